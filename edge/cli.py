@@ -1,0 +1,85 @@
+"""The ``watchpose`` command line: host commands plus those plugins register.
+
+Exit codes: 0 success, 1 a session or command failed, 2 bad configuration or usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from edge import __version__
+from edge.errors import ConfigError, WatchPoseError
+from edge.registry import PluginHost
+
+# Host sub-commands, one module each in edge/commands/.
+HOST_COMMANDS = ("plugins_cmd", "config_cmd", "collect")
+
+log = logging.getLogger("watchpose")
+
+
+def build_parser(host: PluginHost | None = None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="watchpose",
+        description="WatchPose Edge: collect camera-pose training data around an object with a "
+        "Nestmarker, and localize the camera live. Run `watchpose COMMAND --help` for details.",
+    )
+    parser.add_argument("--version", action="version", version=f"watchpose {__version__}")
+    parser.add_argument(
+        "--log-level",
+        default="info",
+        choices=["debug", "info", "warning", "error"],
+        help="how much to log (default: info)",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in HOST_COMMANDS:
+        importlib.import_module(f"edge.commands.{name}").register(sub)
+    (host or PluginHost()).call_each("watchpose_register_commands", subparsers=sub)
+    return parser
+
+
+def setup_logging(level: str) -> None:
+    logging.basicConfig(
+        force=True,
+        level=getattr(logging, level.upper()),
+        format="%(asctime)s %(levelname)-7s %(name)s: %(message)s",
+        datefmt="%H:%M:%S",
+        stream=sys.stderr,
+    )
+
+
+def _early_log_level(argv: list[str]) -> str:
+    """``--log-level`` read before parsing, so plugin-loading messages obey it."""
+    for i, a in enumerate(argv):
+        if a == "--log-level" and i + 1 < len(argv):
+            return argv[i + 1]
+        if a.startswith("--log-level="):
+            return a.split("=", 1)[1]
+    return "info"
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        level = _early_log_level(argv)
+        setup_logging(level if level in ("debug", "info", "warning", "error") else "info")
+        host = PluginHost()
+        parser = build_parser(host)
+        args = parser.parse_args(argv)
+        args.host = host
+        return int(args.func(args) or 0)
+    except ConfigError as exc:
+        print(f"watchpose: error: {exc}", file=sys.stderr)
+        return 2
+    except WatchPoseError as exc:
+        print(f"watchpose: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("watchpose: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Host sub-commands of the ``watchpose`` CLI, one module each with ``register(subparsers)``."""

@@ -1,0 +1,96 @@
+"""``watchpose collect``: run a collection session (camera → tracker → gates → sinks)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+from pathlib import Path
+
+from edge.commands.common import add_session_arguments, host_for, load_config
+from edge.loop import Session, build_parts
+
+log = logging.getLogger("watchpose.collect")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "collect",
+        help="run a collection session",
+        description=(
+            "Run a collection session: frames from --camera go through --tracker; with a "
+            "tracker, the WatchPose gates (tracking reliability, distance shell, viewpoint "
+            "density lambda, motion, blur rho) decide which frames become samples, and the "
+            "sinks (--sink dataset, ...) store them. Without a tracker the loop only feeds "
+            "frames to the sinks. Ctrl-C ends the session cleanly.\n\n"
+            "Example on the simulator:\n"
+            "  watchpose collect --camera sim --tracker aruco --sink dataset --out runs/demo"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_session_arguments(p)
+    g = p.add_argument_group("collection")
+    g.add_argument("--shells", metavar="M,M,...", help="distance shells in metres (default 0.5,1.0,2.0)")
+    g.add_argument("--lambda", dest="lam", metavar="L[,L,...]", help="min viewpoint distance per shell on the unit ball")
+    g.add_argument("--rho", type=float, metavar="R", help="blur threshold (Crete metric; default 0.5)")
+    g.add_argument("--resume", action="store_true", help="continue the dataset in --out")
+    g.add_argument("--scene", metavar="NAME", help="shortcut for --set camera.sim.scene=NAME")
+    g.add_argument("--trajectory", metavar="KIND", help="shortcut for --set camera.sim.trajectory=KIND")
+    p.add_argument("--summary-json", metavar="FILE", help="also write the session summary as JSON")
+    p.set_defaults(func=run)
+
+
+def _floats(text: str | None) -> list[float] | None:
+    if text is None:
+        return None
+    return [float(x) for x in text.split(",") if x.strip()]
+
+
+def collection_flags(args: argparse.Namespace) -> dict:
+    flags: dict = {}
+    if args.shells is not None:
+        flags["collect.shells"] = _floats(args.shells)
+    if args.lam is not None:
+        flags["collect.lambdas"] = _floats(args.lam)
+    if args.rho is not None:
+        flags["collect.rho"] = args.rho
+    if args.scene is not None:
+        flags["camera.sim.scene"] = args.scene
+    if args.trajectory is not None:
+        flags["camera.sim.trajectory"] = args.trajectory
+    return flags
+
+
+def make_processor_factory(cfg, host, resume: bool):
+    """The collection processor when a tracker runs; None (tracking only) otherwise."""
+    if not cfg.session.tracker:
+        return None
+    from edge.collect import processor_factory
+
+    return processor_factory(cfg, host, resume=resume)
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args, collection_flags(args))
+    host = host_for(cfg, args)
+    parts = build_parts(host, cfg)
+    session = Session(
+        host, cfg, parts, processor_factory=make_processor_factory(cfg, host, args.resume),
+        resume=args.resume,
+    )
+
+    def on_term(signum, _frame):  # SIGTERM ends the session like Ctrl-C
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        summary = session.run()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    for line in summary.lines():
+        print(line)
+    if args.summary_json:
+        Path(args.summary_json).write_text(json.dumps(summary.to_dict(), indent=2, default=str))
+    failed = summary.end_reason.startswith(("camera", "sink", "tracker"))
+    return 1 if failed else 0

@@ -1,0 +1,77 @@
+"""Options shared by the commands that build a session from config + flags."""
+
+from __future__ import annotations
+
+import argparse
+
+from edge import config as config_mod
+from edge.registry import PluginHost, factory_options
+
+
+def add_session_arguments(p: argparse.ArgumentParser) -> None:
+    """The config file, ``--set`` overrides and the common session flags."""
+    g = p.add_argument_group("session")
+    g.add_argument("--config", "-c", metavar="FILE", help="TOML config file (see `watchpose config show`)")
+    g.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any config key, e.g. --set camera.sim.scene=cramped-corner (repeatable)",
+    )
+    g.add_argument("--camera", metavar="NAME", help="camera plugin (see `watchpose plugins`)")
+    g.add_argument("--tracker", metavar="NAME", help="tracker plugin, e.g. aruco, apriltag, artoolkit")
+    g.add_argument(
+        "--sink", dest="sinks", action="append", metavar="NAME", help="sink plugin (repeatable)"
+    )
+    g.add_argument("--rig", metavar="FILE", help="marker rig file (JSON)")
+    g.add_argument("--intrinsics", metavar="FILE", help="camera intrinsics (JSON or OpenCV YAML)")
+    g.add_argument("--out", metavar="DIR", help="output folder")
+    g.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
+    g.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+
+
+def session_flags(args: argparse.Namespace) -> dict:
+    """CLI flags as dotted config keys (None = not given)."""
+    return {
+        "session.camera": args.camera,
+        "session.tracker": args.tracker,
+        "session.sinks": args.sinks,
+        "session.rig": args.rig,
+        "session.intrinsics": args.intrinsics,
+        "session.out": args.out,
+        "session.max_frames": args.max_frames,
+        "session.duration_s": args.duration,
+    }
+
+
+def load_config(args: argparse.Namespace, extra: dict | None = None) -> config_mod.Config:
+    flags = session_flags(args)
+    flags.update(extra or {})
+    return config_mod.load(args.config, args.overrides, **flags)
+
+
+def host_for(cfg: config_mod.Config, args: argparse.Namespace | None = None) -> PluginHost:
+    """A plugin host honouring the config's ``plugins.load`` allow-list (the CLI's own host
+    when the config sets none)."""
+    allow = cfg.section("plugins").load
+    existing = getattr(args, "host", None)
+    if allow is None and existing is not None:
+        return existing
+    return PluginHost(load=allow)
+
+
+def effective_dict(cfg: config_mod.Config, host: PluginHost) -> dict:
+    """The config with every selected plugin's option defaults filled in."""
+    out = cfg.to_dict()
+    s = cfg.session
+    chosen = [("camera", s.camera)] + ([("tracker", s.tracker)] if s.tracker else [])
+    chosen += [("sink", n) for n in s.sinks]
+    for kind, name in chosen:
+        reg = host.registration(kind, name)
+        table = {o.name: o.default for o in factory_options(reg.factory) if not o.required}
+        table = {k: v for k, v in table.items() if v is not None}
+        table.update(cfg.options(kind, name))
+        out.setdefault(kind, {})[name] = table
+    return out

@@ -1,0 +1,141 @@
+"""Hook specifications of WatchPose Edge: the whole plugin surface, one place.
+
+A plugin is any module or object with functions named like the hooks below and marked
+with :data:`hookimpl`. Plugins are found through the ``watchpose`` entry-point group;
+the built-in plugins in ``plugins/`` register through the same group, so the host never
+imports one of them by name.
+
+Two kinds of hook:
+
+* **Registration hooks** (``watchpose_register_*``) are called once when the plugin
+  manager starts. Each returns a list of :class:`edge.registry.Registration` (name,
+  factory, summary). A factory is called as ``factory(ctx, **options)`` where ``ctx`` is
+  the :class:`edge.registry.PluginContext` of the session and ``options`` come from the
+  ``[camera.NAME]`` / ``[tracker.NAME]`` / ``[sink.NAME]`` … table of the config; the
+  factory's keyword parameters (with type annotations and defaults) *are* its config
+  schema, so a wrong key or type is reported before the session starts.
+* **Event hooks** (``watchpose_session_*``, ``watchpose_frame_tracked`` …) are fired by
+  the frame loop. They run on the processing thread: keep them cheap. A plugin whose
+  event hook raises is logged by name and, after repeated failures, disabled for the
+  rest of the session; the session goes on.
+
+The objects that factories return follow the protocols in :mod:`edge.interfaces`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import pluggy
+
+if TYPE_CHECKING:
+    import argparse
+
+    from edge.interfaces import MarkerFamily
+    from edge.registry import Registration
+    from edge.session_info import SessionInfo, SessionSummary
+    from edge.types import Alert, Frame, NavigationHint, Sample, Tracking
+
+PROJECT = "watchpose"
+hookspec = pluggy.HookspecMarker(PROJECT)
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+
+# --- registration hooks -------------------------------------------------------------
+
+
+@hookspec
+def watchpose_register_cameras() -> list[Registration]:
+    """Camera backends this plugin provides.
+
+    Each factory returns an :class:`edge.interfaces.Camera`. Used by ``--camera NAME``.
+    """
+
+
+@hookspec
+def watchpose_register_trackers() -> list[Registration]:
+    """Marker trackers this plugin provides.
+
+    Each factory returns an :class:`edge.interfaces.Tracker` that turns a frame into
+    marker observations and, given a rig, the rig pose ``T_cam←MCS``.
+    """
+
+
+@hookspec
+def watchpose_register_sinks() -> list[Registration]:
+    """Sinks this plugin provides (dataset writer, recorder, live view, exporter …).
+
+    Each factory returns an :class:`edge.interfaces.Sink`. Sinks run on their own threads
+    behind bounded queues, so a slow sink never stalls tracking.
+    """
+
+
+@hookspec
+def watchpose_register_estimators() -> list[Registration]:
+    """Image-only pose estimators (for example an ONNX PoseNet).
+
+    Each factory returns an :class:`edge.interfaces.PoseEstimator`.
+    """
+
+
+@hookspec
+def watchpose_register_motion_sources() -> list[Registration]:
+    """Motion sources (IMU, gimbal) that feed the motion monitor.
+
+    Each factory returns an :class:`edge.interfaces.MotionSource`.
+    """
+
+
+@hookspec
+def watchpose_register_marker_families() -> list[MarkerFamily]:
+    """Marker families (ArUco, nested ArUco, AprilTag, ARToolKit patterns …).
+
+    A family draws the printable artwork of a rig element; the simulator and
+    ``watchpose marker make`` find artwork through this hook and never import a tracker.
+    """
+
+
+@hookspec
+def watchpose_register_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Add sub-commands to the ``watchpose`` CLI (like datasette's ``register_commands``).
+
+    Call ``subparsers.add_parser(...)`` and ``set_defaults(func=callable)``; the callable
+    gets the parsed ``argparse.Namespace`` and returns the exit code.
+    """
+
+
+# --- event hooks, fired by the frame loop -------------------------------------------
+
+
+@hookspec
+def watchpose_session_started(info: SessionInfo) -> None:
+    """A session has opened its camera, trackers and sinks and is about to read frames."""
+
+
+@hookspec
+def watchpose_frame_tracked(frame: Frame, tracking: Tracking) -> None:
+    """A frame went through the tracker. Called for every processed frame: keep it cheap."""
+
+
+@hookspec
+def watchpose_sample_accepted(sample: Sample) -> None:
+    """A frame passed every gate and is being written as a training sample."""
+
+
+@hookspec
+def watchpose_warning_raised(alert: Alert) -> None:
+    """Something the operator should know (moving too fast, tracking lost, disk low …)."""
+
+
+@hookspec
+def watchpose_navigation_updated(hint: NavigationHint) -> None:
+    """The live view's hint of where to go next changed.
+
+    Published as data so that a guided operator (the simulator's, or a robot) can follow.
+    """
+
+
+@hookspec
+def watchpose_session_stopped(summary: SessionSummary) -> None:
+    """The session has ended (end of stream, limit reached, Ctrl-C or error)."""
+

@@ -1,0 +1,104 @@
+"""What the frame loop tells plugins about a session, and what it reports at the end."""
+
+from __future__ import annotations
+
+import collections
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edge.rig import Rig
+from edge.types import Alert, Intrinsics, NavigationHint, Sample, Tracking
+
+
+@dataclass
+class SessionInfo:
+    """Handed to ``watchpose_session_started`` and to every sink's ``open``."""
+
+    session_id: str
+    started_unix_s: float
+    camera: str
+    tracker: str | None
+    sinks: list[str]
+    intrinsics: Intrinsics | None
+    rig: Rig | None
+    out_dir: Path | None
+    config: dict[str, Any]
+    resume: bool = False
+
+
+@dataclass
+class FrameResult:
+    """What the processor made of one frame; sinks with ``wants_frames`` receive it.
+
+    ``rejected`` names the first gate that refused the frame (None when kept or when no
+    collection logic runs); ``overlay`` is the AR view drawn on the frame, if any.
+    """
+
+    tracking: Tracking
+    sample: Sample | None = None
+    rejected: str | None = None
+    overlay: np.ndarray | None = None
+    hint: NavigationHint | None = None
+    alerts: list[Alert] = field(default_factory=list)
+    metrics: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class SessionSummary:
+    """Counters of one session. Invariant: ``captured == processed + dropped``."""
+
+    session_id: str
+    end_reason: str = "running"
+    captured: int = 0
+    processed: int = 0
+    dropped: int = 0
+    tracked: int = 0
+    accepted: int = 0
+    rejected: collections.Counter = field(default_factory=collections.Counter)
+    sink_frames_dropped: dict[str, int] = field(default_factory=dict)
+    plugin_errors: dict[str, int] = field(default_factory=dict)
+    duration_s: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def fps(self) -> float:
+        return self.processed / self.duration_s if self.duration_s > 0 else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "session_id": self.session_id,
+            "end_reason": self.end_reason,
+            "captured": self.captured,
+            "processed": self.processed,
+            "dropped": self.dropped,
+            "tracked": self.tracked,
+            "accepted": self.accepted,
+            "rejected": dict(self.rejected),
+            "sink_frames_dropped": dict(self.sink_frames_dropped),
+            "plugin_errors": dict(self.plugin_errors),
+            "duration_s": round(self.duration_s, 3),
+            "fps": round(self.fps, 2),
+            **self.extra,
+        }
+
+    def lines(self) -> list[str]:
+        """A short human-readable report."""
+        out = [
+            f"session {self.session_id} ended: {self.end_reason}",
+            f"  frames: captured {self.captured}, processed {self.processed}, "
+            f"dropped {self.dropped} ({self.fps:.1f} fps over {self.duration_s:.1f} s)",
+            f"  tracked {self.tracked}, kept {self.accepted}",
+        ]
+        if self.rejected:
+            reasons = ", ".join(f"{k} {v}" for k, v in self.rejected.most_common())
+            out.append(f"  rejected: {reasons}")
+        if any(self.sink_frames_dropped.values()):
+            out.append(f"  frames dropped by slow sinks: {self.sink_frames_dropped}")
+        if self.plugin_errors:
+            out.append(f"  plugin errors: {self.plugin_errors}")
+        for k, v in self.extra.items():
+            out.append(f"  {k}: {v}")
+        return out

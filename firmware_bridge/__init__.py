@@ -1,0 +1,1 @@
+"""Gimbal / IMU hardware: transports (serial, HID), protocol codecs, the motion monitor."""

@@ -1,0 +1,1 @@
+"""Pose-regression models: cards, small shipped ONNX models, training and export code."""

@@ -1,0 +1,1 @@
+"""Built-in WatchPose plugins; each registers through the ``watchpose`` entry-point group."""

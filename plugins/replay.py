@@ -1,0 +1,185 @@
+"""``replay`` camera: plays a video file or a folder of images as a camera.
+
+A folder is read in file-name order (``*.png``, ``*.jpg``, ``*.jpeg``, ``*.bmp``,
+``*.tif*``), from the folder itself or its ``frames/`` sub-folder. Next to the images it
+picks up, if present:
+
+* ``intrinsics.json`` (:meth:`edge.types.Intrinsics.to_dict` format) — or give
+  ``intrinsics = "FILE"`` (JSON or OpenCV YAML);
+* ``timestamps.txt`` — one integer per line, the frame's monotonic time in ns (lines
+  starting with ``#`` are comments); or ``timestamps = "FILE"``.
+
+Without timestamps, frame *i* is stamped ``i / fps`` seconds. ``realtime = true`` paces
+playback at the timestamps and makes the source *live* (the loop may then drop frames,
+like with a real camera); otherwise playback runs as fast as the loop consumes.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from edge.errors import CameraError, ConfigError
+from edge.hookspecs import hookimpl
+from edge.registry import PluginContext, Registration
+from edge.types import Frame, Intrinsics
+
+log = logging.getLogger("watchpose.replay")
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+
+
+def list_images(folder: Path) -> list[Path]:
+    """Image files of ``folder`` (or its ``frames/`` sub-folder) in name order."""
+    sub = folder / "frames"
+    where = sub if sub.is_dir() else folder
+    return sorted(p for p in where.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+
+
+def read_timestamps(path: Path) -> list[int]:
+    """Integer ns timestamps, one per line; one clear error for a malformed line."""
+    out = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        try:
+            out.append(int(text.split(",")[-1]))
+        except ValueError:
+            raise ConfigError(f"{path}:{n}: expected an integer timestamp in ns, got {text!r}") from None
+    return out
+
+
+class ReplayCamera:
+    """Frames from a video file or an image folder (see module docstring)."""
+
+    def __init__(
+        self,
+        ctx: PluginContext,
+        path: str = "",
+        fps: float = 30.0,
+        intrinsics: str = "",
+        timestamps: str = "",
+        realtime: bool = False,
+        loop: bool = False,
+        on_corrupt: Literal["stop", "skip"] = "stop",
+    ) -> None:
+        if not path:
+            raise ConfigError("camera.replay.path is required: a video file or a folder of images")
+        self.path = Path(path)
+        if not self.path.exists():
+            raise ConfigError(f"camera.replay.path: {self.path} does not exist")
+        if fps <= 0:
+            raise ConfigError(f"camera.replay.fps must be > 0, got {fps}")
+        self.fps = fps
+        self.live = realtime
+        self.loop = loop
+        self.on_corrupt = on_corrupt
+        self._intrinsics_path = Path(intrinsics) if intrinsics else None
+        self._timestamps_path = Path(timestamps) if timestamps else None
+        self._images: list[Path] | None = None
+        self._video: cv2.VideoCapture | None = None
+        self._timestamps: list[int] = []
+        self._index = 0
+        self._intrinsics: Intrinsics | None = None
+        self._t_start: float | None = None
+        self.skipped = 0
+
+    def open(self) -> Intrinsics | None:
+        if self.path.is_dir():
+            self._images = list_images(self.path)
+            if not self._images:
+                raise CameraError(f"replay: no images in {self.path}")
+            base = self._images[0].parent
+            folder = self.path
+        else:
+            self._video = cv2.VideoCapture(str(self.path))
+            if not self._video.isOpened():
+                raise CameraError(f"replay: cannot open video {self.path}")
+            base = folder = self.path.parent
+        ipath = self._intrinsics_path
+        if ipath is None:
+            for cand in (folder / "intrinsics.json", base / "intrinsics.json"):
+                if cand.exists():
+                    ipath = cand
+                    break
+        if ipath is not None:
+            self._intrinsics = Intrinsics.load(ipath)
+        tpath = self._timestamps_path
+        if tpath is None and (folder / "timestamps.txt").exists():
+            tpath = folder / "timestamps.txt"
+        if tpath is not None:
+            self._timestamps = read_timestamps(tpath)
+        return self._intrinsics
+
+    def _timestamp(self, i: int) -> int:
+        if i < len(self._timestamps):
+            return self._timestamps[i]
+        return round(i / self.fps * 1e9)
+
+    def _next_image(self) -> tuple[np.ndarray, str] | None:
+        assert self._images is not None
+        while True:
+            if self._index >= len(self._images):
+                if not self.loop:
+                    return None
+                self._index = 0
+            p = self._images[self._index]
+            img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+            if img is None or img.size == 0:
+                if self.on_corrupt == "skip":
+                    self.skipped += 1
+                    log.warning("replay: skipping unreadable image %s", p)
+                    self._index += 1
+                    continue
+                raise CameraError(f"replay: cannot decode image {p} (corrupt or not an image)")
+            if img.ndim == 3 and img.shape[2] == 4:
+                img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+            if img.dtype != np.uint8:
+                img = cv2.convertScaleAbs(img, alpha=255.0 / max(1, int(img.max())))
+            return img, p.name
+
+    def read(self) -> Frame | None:
+        if self._images is not None:
+            got = self._next_image()
+            if got is None:
+                return None
+            img, name = got
+        elif self._video is not None:
+            ok, img = self._video.read()
+            if not ok and self.loop:
+                self._video.set(cv2.CAP_PROP_POS_FRAMES, 0)
+                ok, img = self._video.read()
+            if not ok:
+                return None
+            name = f"{self.path.name}#{self._index}"
+        else:
+            raise CameraError("replay: read() before open()")
+        i = self._index
+        self._index += 1
+        t_ns = self._timestamp(i)
+        if self.live:
+            if self._t_start is None:
+                self._t_start = time.monotonic() - t_ns / 1e9
+            delay = self._t_start + t_ns / 1e9 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        intr = self._intrinsics
+        if intr is not None and (img.shape[1], img.shape[0]) != intr.size:
+            intr = intr.scaled(img.shape[1], img.shape[0])
+        return Frame(image=img, t_ns=t_ns, intrinsics=intr, source=f"replay:{name}", index=i)
+
+    def close(self) -> None:
+        if self._video is not None:
+            self._video.release()
+            self._video = None
+
+
+@hookimpl
+def watchpose_register_cameras() -> list[Registration]:
+    return [Registration("replay", ReplayCamera, "plays a video file or a folder of images")]

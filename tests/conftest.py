@@ -1,0 +1,44 @@
+"""Shared fixtures: synthetic frame folders and the location of ../shared test data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    """``../shared/data`` (real marker photos); the test is skipped where it is absent."""
+    path = SHARED / "data"
+    if not path.is_dir():
+        pytest.skip("../shared/data is not next to the repository")
+    return path
+
+
+def write_frames(folder: Path, n: int, size: tuple[int, int] = (160, 120)) -> list[Path]:
+    """``n`` distinct PNG frames (a moving bright square on noise), named 000000.png …"""
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    paths = []
+    w, h = size
+    for i in range(n):
+        img = rng.integers(0, 60, size=(h, w, 3), dtype=np.uint8)
+        x = (i * 7) % (w - 20)
+        img[40:60, x : x + 20] = 255
+        p = folder / f"{i:06d}.png"
+        cv2.imwrite(str(p), img)
+        paths.append(p)
+    return paths
+
+
+@pytest.fixture
+def frames_dir(tmp_path: Path) -> Path:
+    folder = tmp_path / "frames_src"
+    write_frames(folder, 25)
+    return folder
