@@ -105,7 +105,12 @@ def direct(n: int) -> float:
 def through_loop(n: int, host: PluginHost) -> tuple[float, dict]:
     cfg = config_mod.from_dict(
         {
-            "session": {"camera": "memory", "tracker": "noop", "sinks": ["noop"], "status_interval_s": 1e9},
+            "session": {
+                "camera": "memory",
+                "tracker": "noop",
+                "sinks": ["noop"],
+                "status_interval_s": 1e9,
+            },
             "camera": {"memory": {"frames": n}},
         }
     )
@@ -116,7 +121,9 @@ def through_loop(n: int, host: PluginHost) -> tuple[float, dict]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()

@@ -75,7 +75,12 @@ class Bench:
             with open(json_path, "w") as fh:
                 json.dump(
                     [
-                        {"label": t.label, "median_ms": t.median_ms, "p90_ms": t.p90_ms, "ratio": t.ratio}
+                        {
+                            "label": t.label,
+                            "median_ms": t.median_ms,
+                            "p90_ms": t.p90_ms,
+                            "ratio": t.ratio,
+                        }
                         for t in self.results
                     ],
                     fh,

@@ -93,9 +93,7 @@ class Config:
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for name, value in self.sections.items():
-            out[name] = {
-                k: v for k, v in dataclasses.asdict(value).items() if v is not None
-            }
+            out[name] = {k: v for k, v in dataclasses.asdict(value).items() if v is not None}
         for kind, tables in self.plugin_options.items():
             if tables:
                 out[kind] = {n: dict(t) for n, t in tables.items()}
@@ -162,11 +160,15 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     that is not valid TOML is taken as a bare string.
     """
     if "=" not in text:
-        raise ConfigError(f"override {text!r} must look like KEY=VALUE, e.g. session.max_frames=100")
+        raise ConfigError(
+            f"override {text!r} must look like KEY=VALUE, e.g. session.max_frames=100"
+        )
     key, value = text.split("=", 1)
     parts = [p for p in key.strip().split(".") if p]
     if len(parts) < 2:
-        raise ConfigError(f"override key {key!r} needs a table and a key, e.g. session.{key.strip()}")
+        raise ConfigError(
+            f"override key {key!r} needs a table and a key, e.g. session.{key.strip()}"
+        )
     try:
         parsed = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:

@@ -137,7 +137,9 @@ def rotation_error_deg_matrices(R1: np.ndarray, R2: np.ndarray) -> float:
 
 def translation_error(x1: np.ndarray, x2: np.ndarray) -> float:
     """Euclidean distance between two positions, in the positions' unit."""
-    return float(np.linalg.norm(np.asarray(x1, dtype=np.float64) - np.asarray(x2, dtype=np.float64)))
+    return float(
+        np.linalg.norm(np.asarray(x1, dtype=np.float64) - np.asarray(x2, dtype=np.float64))
+    )
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:

@@ -138,4 +138,3 @@ def watchpose_navigation_updated(hint: NavigationHint) -> None:
 @hookspec
 def watchpose_session_stopped(summary: SessionSummary) -> None:
     """The session has ended (end of stream, limit reached, Ctrl-C or error)."""
-

@@ -199,7 +199,9 @@ class SinkRunner:
                 self._consecutive += 1
                 log.exception("sink %r raised %s: %s", self.name, type(exc).__name__, exc)
                 if self._consecutive >= MAX_SINK_FAILURES:
-                    log.error("sink %r failed %d times in a row; disabled", self.name, self._consecutive)
+                    log.error(
+                        "sink %r failed %d times in a row; disabled", self.name, self._consecutive
+                    )
                     self.disabled = True
 
     def finish(self, summary: SessionSummary) -> None:
@@ -240,7 +242,9 @@ def build_parts(host: PluginHost, config: Config) -> SessionParts:
         names.append(("tracker", s.tracker))
     names += [("sink", n) for n in s.sinks]
     for kind, name in names:  # fail fast, one clear line for the first problem
-        validate_options(kind, name, host.registration(kind, name).factory, config.options(kind, name))
+        validate_options(
+            kind, name, host.registration(kind, name).factory, config.options(kind, name)
+        )
     for kind, tables in config.plugin_options.items():
         for name in tables:
             if (kind, name) not in names and name not in host.available(kind):
@@ -251,10 +255,14 @@ def build_parts(host: PluginHost, config: Config) -> SessionParts:
     rig = Rig.load(s.rig) if s.rig else None
     intrinsics = Intrinsics.load(s.intrinsics) if s.intrinsics else None
     out_dir = Path(s.out) if s.out else None
-    ctx = PluginContext(host=host, config=config.to_dict(), rig=rig, out_dir=out_dir, intrinsics=intrinsics)
+    ctx = PluginContext(
+        host=host, config=config.to_dict(), rig=rig, out_dir=out_dir, intrinsics=intrinsics
+    )
     camera = host.create("camera", s.camera, ctx, config.options("camera", s.camera))
     tracker = (
-        host.create("tracker", s.tracker, ctx, config.options("tracker", s.tracker)) if s.tracker else None
+        host.create("tracker", s.tracker, ctx, config.options("tracker", s.tracker))
+        if s.tracker
+        else None
     )
     sinks = {n: host.create("sink", n, ctx, config.options("sink", n)) for n in s.sinks}
     return SessionParts(s.camera, camera, s.tracker, tracker, sinks, rig, ctx)
@@ -384,7 +392,9 @@ class Session:
             except Exception as exc:
                 log.error("camera %r raised while closing: %s", parts.camera_name, exc)
             capture.join(timeout=5.0)
-            self.summary.end_reason = self._abort_reason or ("interrupted" if interrupted else "stopped")
+            self.summary.end_reason = self._abort_reason or (
+                "interrupted" if interrupted else "stopped"
+            )
             self.summary.duration_s = time.monotonic() - t0
             extra = getattr(processor, "summary_extra", None)
             if extra is not None:
@@ -432,11 +442,18 @@ class Session:
                     tracker_failures += 1
                     key = f"tracker:{parts.tracker_name}"
                     self.summary.plugin_errors[key] = self.summary.plugin_errors.get(key, 0) + 1
-                    log.error("tracker %r raised on frame %d: %s: %s",
-                              parts.tracker_name, frame.index, type(exc).__name__, exc)
+                    log.error(
+                        "tracker %r raised on frame %d: %s: %s",
+                        parts.tracker_name,
+                        frame.index,
+                        type(exc).__name__,
+                        exc,
+                    )
                     if tracker_failures >= MAX_TRACKER_FAILURES:
-                        self._abort(f"tracker '{parts.tracker_name}' failed {tracker_failures} "
-                                    f"frames in a row: {exc}")
+                        self._abort(
+                            f"tracker '{parts.tracker_name}' failed {tracker_failures} "
+                            f"frames in a row: {exc}"
+                        )
                         self.summary.dropped += 1  # this frame was not processed
                         return
                     tracking = Tracking()
@@ -475,8 +492,10 @@ class Session:
         m = self.summary
         fps = m.processed / elapsed_s if elapsed_s > 0 else 0.0
         dropped = m.dropped + (self._queue.dropped if self._queue else 0)
-        line = (f"frames {m.processed} ({fps:.1f} fps), tracked {m.tracked}, kept {m.accepted}, "
-                f"dropped {dropped}")
+        line = (
+            f"frames {m.processed} ({fps:.1f} fps), tracked {m.tracked}, kept {m.accepted}, "
+            f"dropped {dropped}"
+        )
         if m.rejected:
             reason, n = m.rejected.most_common(1)[0]
             line += f", most rejected: {reason} ({n})"

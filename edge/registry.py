@@ -170,7 +170,9 @@ def validate_options(kind: str, name: str, factory: Callable[..., Any], options:
     for key, value in options.items():
         if key not in known:
             valid = ", ".join(sorted(known)) or "(none)"
-            raise ConfigError(f"unknown key '{kind}.{name}.{key}'; valid keys for {kind} '{name}': {valid}")
+            raise ConfigError(
+                f"unknown key '{kind}.{name}.{key}'; valid keys for {kind} '{name}': {valid}"
+            )
         out[key] = coerce(value, known[key].annotation, f"{kind}.{name}.{key}")
     return out
 
@@ -236,7 +238,10 @@ class PluginHost:
                         other = reg[kind][item.name].plugin
                         log.warning(
                             "%s %r from plugin %r shadows the one from %r",
-                            kind, item.name, plugin_name, other,
+                            kind,
+                            item.name,
+                            plugin_name,
+                            other,
                         )
                     reg[kind][item.name] = Provided(kind, item, plugin_name)
         self._registry = reg
@@ -316,7 +321,9 @@ class PluginHost:
             n = self._failures[name]
         log.error("plugin %r raised in %s: %s: %s", name, hook_name, type(exc).__name__, exc)
         if n >= MAX_CONSECUTIVE_FAILURES:
-            log.error("plugin %r failed %d times in a row and is disabled for this session", name, n)
+            log.error(
+                "plugin %r failed %d times in a row and is disabled for this session", name, n
+            )
             plugin = self.pm.get_plugin(name)
             if plugin is not None:
                 self.pm.unregister(plugin, name=name)
@@ -330,12 +337,20 @@ class PluginHost:
         for kind, items in self._collect().items():
             for item in items.values():
                 provided.setdefault(item.plugin, []).append(
-                    {"kind": kind, "name": item.registration.name, "summary": item.registration.summary}
+                    {
+                        "kind": kind,
+                        "name": item.registration.name,
+                        "summary": item.registration.summary,
+                    }
                 )
         for fam_plugin, result in self.call_each("watchpose_register_marker_families"):
             for fam in result or []:
                 provided.setdefault(fam_plugin, []).append(
-                    {"kind": "marker_family", "name": fam.name, "summary": (fam.__doc__ or "").strip().split("\n")[0]}
+                    {
+                        "kind": "marker_family",
+                        "name": fam.name,
+                        "summary": (fam.__doc__ or "").strip().split("\n")[0],
+                    }
                 )
         out = []
         for name, plugin in self.pm.list_name_plugin():

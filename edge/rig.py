@@ -220,7 +220,10 @@ def nestmarker(
         name=name,
         elements=(
             RigElement(
-                "big", family_big, marker_id if big_id is None else big_id, outer_m,
+                "big",
+                family_big,
+                marker_id if big_id is None else big_id,
+                outer_m,
                 params=params_big or {},
             ),
             RigElement(

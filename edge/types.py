@@ -96,7 +96,9 @@ class Intrinsics:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Intrinsics:
         try:
-            return cls(K=data["K"], dist=data.get("dist", [0.0] * 5), size=(data["width"], data["height"]))
+            return cls(
+                K=data["K"], dist=data.get("dist", [0.0] * 5), size=(data["width"], data["height"])
+            )
         except (KeyError, ValueError, TypeError) as exc:
             raise ValueError(
                 f"intrinsics need keys K (3x3), width, height and optional dist: {exc}"

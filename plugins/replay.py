@@ -51,7 +51,9 @@ def read_timestamps(path: Path) -> list[int]:
         try:
             out.append(int(text.split(",")[-1]))
         except ValueError:
-            raise ConfigError(f"{path}:{n}: expected an integer timestamp in ns, got {text!r}") from None
+            raise ConfigError(
+                f"{path}:{n}: expected an integer timestamp in ns, got {text!r}"
+            ) from None
     return out
 
 

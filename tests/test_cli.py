@@ -51,10 +51,19 @@ def test_allow_list_env_limits_plugins():
 @pytest.mark.parametrize(
     ("args", "expected"),
     [
-        (["--set", "session.camra=replay"], "unknown key 'session.camra'; valid keys in [session]:"),
-        (["--set", "session.queue_size=big"], "session.queue_size: expected an integer, got str 'big'"),
+        (
+            ["--set", "session.camra=replay"],
+            "unknown key 'session.camra'; valid keys in [session]:",
+        ),
+        (
+            ["--set", "session.queue_size=big"],
+            "session.queue_size: expected an integer, got str 'big'",
+        ),
         (["--camera", "no-such-cam"], "no camera plugin named 'no-such-cam'; installed: "),
-        (["--set", "camera.replay.speed=2"], "unknown key 'camera.replay.speed'; valid keys for camera 'replay': "),
+        (
+            ["--set", "camera.replay.speed=2"],
+            "unknown key 'camera.replay.speed'; valid keys for camera 'replay': ",
+        ),
     ],
 )
 def test_bad_config_exits_2_with_one_line(args, expected, tmp_path):
@@ -80,8 +89,13 @@ def test_config_show_prints_effective_toml(tmp_path):
 def test_collect_replay_summary(frames_dir, tmp_path):
     out = tmp_path / "summary.json"
     r = watchpose(
-        "collect", "--camera", "replay", "--set", f"camera.replay.path={frames_dir}",
-        "--summary-json", str(out),
+        "collect",
+        "--camera",
+        "replay",
+        "--set",
+        f"camera.replay.path={frames_dir}",
+        "--summary-json",
+        str(out),
     )
     assert r.returncode == 0, r.stderr
     s = json.loads(out.read_text())
@@ -93,8 +107,15 @@ def test_collect_replay_summary(frames_dir, tmp_path):
 def test_corrupt_image_is_one_clear_error(frames_dir, tmp_path):
     (frames_dir / "000010.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
     out = tmp_path / "s.json"
-    r = watchpose("collect", "--camera", "replay", "--set", f"camera.replay.path={frames_dir}",
-                  "--summary-json", str(out))
+    r = watchpose(
+        "collect",
+        "--camera",
+        "replay",
+        "--set",
+        f"camera.replay.path={frames_dir}",
+        "--summary-json",
+        str(out),
+    )
     assert r.returncode == 1
     s = json.loads(out.read_text())
     assert "000010.png (corrupt or not an image)" in s["end_reason"]
@@ -106,9 +127,21 @@ def example_site(tmp_path_factory) -> Path:
     """The example plugin really installed (wheel build + install) into a private folder."""
     target = tmp_path_factory.mktemp("site")
     r = subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
-         "--target", str(target), str(EXAMPLE)],
-        capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "--target",
+            str(target),
+            str(EXAMPLE),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert r.returncode == 0, r.stderr
     assert list(target.glob("watchpose_camera_example-*.dist-info/entry_points.txt"))
@@ -123,9 +156,16 @@ def test_example_plugin_is_listed_and_swaps_the_camera(example_site, frames_dir,
     assert ex["distribution"] == "watchpose-camera-example" and ex["version"] == "1.0.0"
     assert ex["kinds"] == ["camera"]
     out = tmp_path / "s.json"
-    r = watchpose("collect", "--camera", "example-camera",
-                  "--set", f"camera.example-camera.folder={frames_dir}",
-                  "--summary-json", str(out), env=env)
+    r = watchpose(
+        "collect",
+        "--camera",
+        "example-camera",
+        "--set",
+        f"camera.example-camera.folder={frames_dir}",
+        "--summary-json",
+        str(out),
+        env=env,
+    )
     assert r.returncode == 0, r.stderr
     s = json.loads(out.read_text())
     assert s["end_reason"] == "end of stream" and s["captured"] == 25

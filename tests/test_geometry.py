@@ -38,7 +38,9 @@ def test_quat_matrix_round_trip_matches_scipy(q):
 
 @given(vec3)
 def test_rodrigues_matches_scipy_rotvec(v):
-    np.testing.assert_allclose(geometry.rodrigues(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(
+        geometry.rodrigues(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-12
+    )
     R = geometry.rodrigues(v)
     np.testing.assert_allclose(geometry.rodrigues(geometry.axis_angle(R)), R, atol=1e-9)
 

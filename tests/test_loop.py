@@ -204,7 +204,10 @@ def test_unplugged_camera_ends_cleanly_and_sinks_close(frames_dir):
         session={"camera": "live-test", "sinks": ["count"]},
         camera={"live-test": {"n": 50, "fail_at": 10}},
     )
-    assert summary.end_reason == "camera 'live-test' failed: device unplugged (simulated USB disconnect)"
+    assert (
+        summary.end_reason
+        == "camera 'live-test' failed: device unplugged (simulated USB disconnect)"
+    )
     assert summary.processed + summary.dropped == summary.captured == 10
     assert TestPlugin.sinks["count"].closed is summary
 
@@ -226,7 +229,9 @@ def test_sink_abort_stops_session_with_its_message(frames_dir):
 
     host.register(P(), "p")
     summary, _ = run(
-        host, session={"camera": "replay", "sinks": ["aborting"]}, camera={"replay": {"path": str(frames_dir)}}
+        host,
+        session={"camera": "replay", "sinks": ["aborting"]},
+        camera={"replay": {"path": str(frames_dir)}},
     )
     assert summary.end_reason == "sink 'aborting': disk full: 0 bytes free in /tmp/x"
     assert summary.captured == summary.processed + summary.dropped
@@ -250,7 +255,10 @@ def test_frame_queue_policies():
     ("raw", "message"),
     [
         ({"session": {"camara": "x"}}, "unknown key 'session.camara'; valid keys in [session]:"),
-        ({"session": {"max_frames": "ten"}}, "session.max_frames: expected an integer, got str 'ten'"),
+        (
+            {"session": {"max_frames": "ten"}},
+            "session.max_frames: expected an integer, got str 'ten'",
+        ),
         ({"sesion": {}}, "unknown table '[sesion]'; valid tables:"),
     ],
 )

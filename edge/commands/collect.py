@@ -31,12 +31,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_session_arguments(p)
     g = p.add_argument_group("collection")
-    g.add_argument("--shells", metavar="M,M,...", help="distance shells in metres (default 0.5,1.0,2.0)")
-    g.add_argument("--lambda", dest="lam", metavar="L[,L,...]", help="min viewpoint distance per shell on the unit ball")
-    g.add_argument("--rho", type=float, metavar="R", help="blur threshold (Crete metric; default 0.5)")
+    g.add_argument(
+        "--shells", metavar="M,M,...", help="distance shells in metres (default 0.5,1.0,2.0)"
+    )
+    g.add_argument(
+        "--lambda",
+        dest="lam",
+        metavar="L[,L,...]",
+        help="min viewpoint distance per shell on the unit ball",
+    )
+    g.add_argument(
+        "--rho", type=float, metavar="R", help="blur threshold (Crete metric; default 0.5)"
+    )
     g.add_argument("--resume", action="store_true", help="continue the dataset in --out")
     g.add_argument("--scene", metavar="NAME", help="shortcut for --set camera.sim.scene=NAME")
-    g.add_argument("--trajectory", metavar="KIND", help="shortcut for --set camera.sim.trajectory=KIND")
+    g.add_argument(
+        "--trajectory", metavar="KIND", help="shortcut for --set camera.sim.trajectory=KIND"
+    )
     p.add_argument("--summary-json", metavar="FILE", help="also write the session summary as JSON")
     p.set_defaults(func=run)
 
@@ -76,7 +87,10 @@ def run(args: argparse.Namespace) -> int:
     host = host_for(cfg, args)
     parts = build_parts(host, cfg)
     session = Session(
-        host, cfg, parts, processor_factory=make_processor_factory(cfg, host, args.resume),
+        host,
+        cfg,
+        parts,
+        processor_factory=make_processor_factory(cfg, host, args.resume),
         resume=args.resume,
     )
 

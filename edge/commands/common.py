@@ -11,7 +11,9 @@ from edge.registry import PluginHost, factory_options
 def add_session_arguments(p: argparse.ArgumentParser) -> None:
     """The config file, ``--set`` overrides and the common session flags."""
     g = p.add_argument_group("session")
-    g.add_argument("--config", "-c", metavar="FILE", help="TOML config file (see `watchpose config show`)")
+    g.add_argument(
+        "--config", "-c", metavar="FILE", help="TOML config file (see `watchpose config show`)"
+    )
     g.add_argument(
         "--set",
         dest="overrides",
@@ -21,7 +23,9 @@ def add_session_arguments(p: argparse.ArgumentParser) -> None:
         help="override any config key, e.g. --set camera.sim.scene=cramped-corner (repeatable)",
     )
     g.add_argument("--camera", metavar="NAME", help="camera plugin (see `watchpose plugins`)")
-    g.add_argument("--tracker", metavar="NAME", help="tracker plugin, e.g. aruco, apriltag, artoolkit")
+    g.add_argument(
+        "--tracker", metavar="NAME", help="tracker plugin, e.g. aruco, apriltag, artoolkit"
+    )
     g.add_argument(
         "--sink", dest="sinks", action="append", metavar="NAME", help="sink plugin (repeatable)"
     )

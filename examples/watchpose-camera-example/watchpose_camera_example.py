@@ -47,7 +47,9 @@ class FolderCamera:
         img = cv2.imread(str(self.files[self.i]))
         if img is None:
             raise CameraError(f"example-camera: cannot decode {self.files[self.i]}")
-        frame = Frame(img, round(self.i / self.fps * 1e9), self.intrinsics, "example-camera", self.i)
+        frame = Frame(
+            img, round(self.i / self.fps * 1e9), self.intrinsics, "example-camera", self.i
+        )
         self.i += 1
         return frame
 
@@ -57,4 +59,6 @@ class FolderCamera:
 
 @hookimpl
 def watchpose_register_cameras():
-    return [Registration("example-camera", FolderCamera, "example plugin: PNG frames from a folder")]
+    return [
+        Registration("example-camera", FolderCamera, "example plugin: PNG frames from a folder")
+    ]
