@@ -15,7 +15,15 @@ from edge.errors import ConfigError, WatchPoseError
 from edge.registry import PluginHost
 
 # Host sub-commands, one module each in edge/commands/.
-HOST_COMMANDS = ("plugins_cmd", "config_cmd", "collect")
+HOST_COMMANDS = (
+    "plugins_cmd",
+    "config_cmd",
+    "collect",
+    "coverage",
+    "calibrate_object",
+    "track",
+    "marker",
+)
 
 log = logging.getLogger("watchpose")
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+import edge.collect  # noqa: F401  (registers the [collect] config table)
 from edge import config as config_mod
 from edge.registry import PluginHost, factory_options
 

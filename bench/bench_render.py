@@ -1,0 +1,96 @@
+"""Render benchmark of the simulator (issue 3: 1024×768 in ≤ 25 ms median on one core).
+
+Run::
+
+    .venv/bin/python -m bench.bench_render            # prints the table
+    .venv/bin/python -m bench.bench_render --json out.json
+
+OpenCV is limited to one thread. The baseline, measured in the same run, is one
+``cv2.warpPerspective`` of a full 1024×768 BGR image (the renderer's unit of work), so the
+ratio column says how many full-frame warps one render costs, whatever the machine load.
+Views: 12 of the ``random`` test trajectory (0.5–2 m from the object, looking at it),
+cycled, per built-in scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import statistics
+import time
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+
+from bench.harness import Bench
+from edge.registry import PluginContext, PluginHost
+from plugins.sim.camera import SimCamera
+
+
+def cpu_median_ms(fn: Callable[[], object], repeat: int, warmup: int = 3) -> float:
+    """Median process CPU time of one call (ms): less sensitive than wall time to other
+    processes competing for the cores (not to cache and hyper-thread contention)."""
+    for _ in range(warmup):
+        fn()
+    samples = []
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn()
+        samples.append(time.process_time() - t0)
+    return statistics.median(samples) * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", default=None, help="also write the results as JSON")
+    ap.add_argument("--repeat", type=int, default=60)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    host = PluginHost()
+    b = Bench("sim render, 1024x768, one OpenCV thread")
+    rng = np.random.default_rng(0)
+    src = rng.integers(0, 256, (768, 1024, 3), dtype=np.uint8)
+    H = np.array([[1.02, 0.03, -8.0], [-0.02, 0.99, 5.0], [1e-5, -2e-5, 1.0]])
+    base = b.time(
+        "baseline: one cv2.warpPerspective 1024x768 BGR",
+        lambda: cv2.warpPerspective(src, H, (1024, 768), flags=cv2.INTER_LINEAR),
+        repeat=args.repeat,
+    )
+    cpu = {
+        "baseline": cpu_median_ms(
+            lambda: cv2.warpPerspective(src, H, (1024, 768), flags=cv2.INTER_LINEAR), args.repeat
+        )
+    }
+    for scene in ("pump-room", "narrow-bay"):
+        cam = SimCamera(PluginContext(host=host), scene=scene, trajectory="random", frames=12)
+        cam.open()
+        poses = [cam.trajectory.pose(float(t)) for t in cam.trajectory.frame_times(12)]
+        views = itertools.cycle(poses)
+        r = cam.renderer
+        b.time(
+            f"{scene}: render (geometry, textures, depth)",
+            lambda r=r, views=views: r.render(*next(views)),
+            repeat=args.repeat,
+            baseline=base,
+        )
+        cpu[scene] = cpu_median_ms(lambda r=r, views=views: r.render(*next(views)), args.repeat)
+        cam.close()
+        cam = SimCamera(PluginContext(host=host), scene=scene, trajectory="random", frames=0)
+        cam.open()
+        b.time(
+            f"{scene}: camera read (+noise, AE, truth)",
+            cam.read,
+            repeat=min(args.repeat, 12),
+            warmup=0,
+            baseline=base,
+        )
+        cam.close()
+    b.report(args.json)
+    print("\nCPU time per call (process_time median, ms; ratio to the baseline's CPU time):")
+    for k, v in cpu.items():
+        print(f"  {k:<12} {v:8.3f}  {v / cpu['baseline']:6.2f}x")
+
+
+if __name__ == "__main__":
+    main()

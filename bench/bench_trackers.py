@@ -1,0 +1,367 @@
+"""Tracker benchmark: range, accuracy, jitter, flip rate and speed, for any tracker by name.
+
+Views are exact-ground-truth renderings of the tracker's rig (artwork from the marker
+families via the plugin host, :mod:`edge.synth`), camera 1024×768 with the paper's
+webcam field of view (65° horizontal), Gaussian sensor noise σ = 2 grey levels.
+
+    .venv/bin/python -m bench.bench_trackers --tracker aruco            # everything
+    .venv/bin/python -m bench.bench_trackers --tracker aruco --only speed
+
+* **range**: per distance, 12 views (tilt 0°, 22.5°, 45° × 4 azimuths, marker roll varied);
+  an element (or the rig) is "in range" where it is found in ≥ 95 % of them; the reported
+  interval is the widest contiguous run of such distances;
+* **accuracy**: camera position error (mm) and rotation error (deg) of the rig pose vs
+  ground truth by distance, median and 95th percentile (``edge.geometry``);
+* **jitter**: static camera, 100 frames with fresh noise, std of camera position (mm) and
+  rotation (deg, about the mean) — and the **flip rate**, the share of those frames whose
+  rotation is > 10° from the truth;
+* **refine**: corner error of each corner refinement method (see :func:`bench_refine`);
+* **sim**: the simulator camera on its own trajectory (see :func:`bench_sim`);
+* **speed**: per frame at 1280×720 and 1920×1080 (the rig at 0.6 m and 1.5 m), the whole
+  ``tracker.track`` vs the raw detector call in the same run (``bench.harness``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from bench.harness import Bench
+from edge import geometry
+from edge.registry import PluginContext, PluginHost
+from edge.synth import add_noise, look_at_pose, render_elements
+from edge.types import Frame, Intrinsics
+
+HFOV = 65.0
+NOISE = 2.0
+
+
+@dataclass
+class Setup:
+    host: PluginHost
+    name: str
+    options: dict
+
+    def tracker(self):
+        return self.host.create("tracker", self.name, PluginContext(host=self.host), self.options)
+
+    def art(self, e, k):
+        return self.host.marker_family(e.family).artwork(e, k)
+
+
+def views(distance: float):
+    for tilt in (0.0, 22.5, 45.0):
+        for j, az in enumerate((0.0, 90.0, 180.0, 270.0)):
+            yield look_at_pose(distance, tilt, azimuth_deg=az + 10.0, roll_deg=25.0 * j)
+
+
+def bench_range_accuracy(s: Setup, distances: np.ndarray, rng) -> dict:
+    intr = Intrinsics.from_fov(1024, 768, HFOV)
+    tr = s.tracker()
+    rig = tr.rig
+    names = [e.name for e in rig.elements]
+    rows = []
+    for d in distances:
+        found = {n: 0 for n in [*names, "rig"]}
+        pos, rot = [], []
+        n = 0
+        for R, t in views(float(d)):
+            img = add_noise(render_elements(rig.elements, s.art, R, t, intr), NOISE, rng)
+            if hasattr(tr, "rig_tracker"):
+                tr.rig_tracker.reset()
+            tk = tr.track(Frame(img, 0, intr, "bench", n))
+            n += 1
+            for o in tk.observations:
+                if o.element in found:
+                    found[o.element] += 1
+            if tk.rig_pose is not None:
+                found["rig"] += 1
+                rp = tk.rig_pose
+                pos.append(1000 * geometry.translation_error(-rp.R.T @ rp.t, -R.T @ t))
+                rot.append(geometry.rotation_error_deg_matrices(rp.R, R))
+        row = {"distance_m": float(d), **{f"rate_{k}": v / n for k, v in found.items()}}
+        if pos:
+            row.update(
+                pos_median_mm=float(np.median(pos)),
+                pos_p95_mm=float(np.percentile(pos, 95)),
+                rot_median_deg=float(np.median(rot)),
+                rot_p95_deg=float(np.percentile(rot, 95)),
+            )
+        rows.append(row)
+        print(
+            f"{d:6.3f} m  "
+            + "  ".join(f"{k} {row[f'rate_{k}']:4.2f}" for k in [*names, "rig"])
+            + (
+                f"  pos med {row['pos_median_mm']:7.2f} p95 {row['pos_p95_mm']:7.2f} mm"
+                f"  rot med {row['rot_median_deg']:5.2f} p95 {row['rot_p95_deg']:5.2f}°"
+                if pos
+                else ""
+            ),
+            flush=True,
+        )
+    ranges = {}
+    for k in [*names, "rig"]:
+        ok = [r[f"rate_{k}"] >= 0.95 for r in rows]
+        best, cur = (None, None), None
+        for i, good in enumerate(ok):
+            if good and cur is None:
+                cur = i
+            if (not good or i == len(ok) - 1) and cur is not None:
+                end = i if good else i - 1
+                if best[0] is None or end - cur > best[1] - best[0]:
+                    best = (cur, end)
+                cur = None
+        ranges[k] = (
+            [rows[best[0]]["distance_m"], rows[best[1]]["distance_m"]]
+            if best[0] is not None
+            else None
+        )
+    print("range (>= 95 % of views up to 45°):", ranges)
+    tr.close()
+    return {"rows": rows, "ranges_m": ranges}
+
+
+def bench_jitter(s: Setup, distance: float, tilt: float, rng, frames: int = 100) -> dict:
+    intr = Intrinsics.from_fov(1024, 768, HFOV)
+    tr = s.tracker()
+    R, t = look_at_pose(distance, tilt, azimuth_deg=30.0)
+    clean = render_elements(tr.rig.elements, s.art, R, t, intr)
+    P, Q, flips, lost = [], [], 0, 0
+    for i in range(frames):
+        tk = tr.track(Frame(add_noise(clean, NOISE, rng), i * 33_000_000, intr, "bench", i))
+        if tk.rig_pose is None:
+            lost += 1
+            continue
+        rp = tk.rig_pose
+        P.append(-rp.R.T @ rp.t)
+        Q.append(rp.R)
+        flips += geometry.rotation_error_deg_matrices(rp.R, R) > 10.0
+    tr.close()
+    if not P:
+        return {"distance_m": distance, "tilt_deg": tilt, "lost": lost}
+    P = np.array(P)
+    mean_R = Q[0]
+    ang = [geometry.rotation_error_deg_matrices(q, mean_R) for q in Q]
+    res = {
+        "distance_m": distance,
+        "tilt_deg": tilt,
+        "pos_std_mm": float(1000 * np.sqrt(np.sum(np.var(P, axis=0)))),
+        "rot_std_deg": float(np.std(ang)),
+        "flip_rate": flips / len(P),
+        "lost": lost,
+    }
+    print(
+        f"jitter at {distance} m, tilt {tilt}°: position std {res['pos_std_mm']:.3f} mm, "
+        f"rotation std {res['rot_std_deg']:.4f}°, flip rate {res['flip_rate']:.3f}, lost {lost}"
+    )
+    return res
+
+
+def raw_detector(name: str, tracker):
+    """The raw detector call the tracker is compared with."""
+    if name == "aruco":
+        det = cv2.aruco.ArucoDetector(tracker.dictionary, tracker.params)
+        return lambda g: det.detectMarkers(g)
+    raw = getattr(tracker, "raw_detect", None)
+    return raw
+
+
+def cpu_ms(fn, repeat: int) -> float:
+    """Median process CPU time of ``fn()`` in ms (batches of 5 calls: process_time has a
+    coarse tick on some systems)."""
+    for _ in range(3):
+        fn()
+    samples = []
+    for _ in range(max(1, repeat // 5)):
+        t0 = time.process_time()
+        for _ in range(5):
+            fn()
+        samples.append((time.process_time() - t0) / 5)
+    return 1e3 * float(np.median(samples))
+
+
+def bench_speed(s: Setup, rng, repeat: int = 40) -> list[dict]:
+    out = []
+    for (w, h), d in (((1280, 720), 0.6), ((1920, 1080), 1.5)):
+        intr = Intrinsics.from_fov(w, h, HFOV)
+        tr = s.tracker()
+        R, t = look_at_pose(d, 30.0, azimuth_deg=40.0)
+        img = add_noise(render_elements(tr.rig.elements, s.art, R, t, intr), NOISE, rng)
+        frame = Frame(img, 0, intr, "bench", 0)
+        b = Bench(f"{s.name} tracker speed at {w}x{h}")
+        raw = raw_detector(s.name, tr)
+        base = (
+            b.time("raw detector", lambda raw=raw, frame=frame: raw(frame.gray), repeat=repeat)
+            if raw
+            else None
+        )
+        whole = b.time(
+            "tracker.track (detect+pose+rig)",
+            lambda tr=tr, frame=frame: tr.track(frame),
+            repeat=repeat,
+            baseline=base,
+        )
+        b.report()
+        # CPU time of this process (all threads): far less sensitive than wall-clock time
+        # to the other jobs sharing the machine
+        cpu_raw = cpu_ms(lambda raw=raw, frame=frame: raw(frame.gray), repeat) if raw else None
+        cpu_track = cpu_ms(lambda tr=tr, frame=frame: tr.track(frame), repeat)
+        cpu_ratio = cpu_track / cpu_raw if cpu_raw else None
+        print(
+            f"CPU time per frame: raw {cpu_raw:.3f} ms, track {cpu_track:.3f} ms, "
+            f"ratio {cpu_ratio:.2f}x"
+            if cpu_raw
+            else f"CPU time per frame: track {cpu_track:.3f} ms"
+        )
+        out.append(
+            {
+                "size": [w, h],
+                "raw_ms": base.median_ms if base else None,
+                "track_ms": whole.median_ms,
+                "ratio": whole.ratio,
+                "cpu_raw_ms": cpu_raw,
+                "cpu_track_ms": cpu_track,
+                "cpu_ratio": cpu_ratio,
+            }
+        )
+        tr.close()
+    return out
+
+
+def bench_refine(s: Setup, rng, views_n: int = 40) -> dict:
+    """Corner error (px) of each ``edge.pose.refine_corners`` method vs the exact
+    projection, on the tracker's own unrefined detections (needs ``tracker.detect`` and a
+    ``refine`` option), 40 random views 0.2–1.5 m, tilt 0–45°, blur σ 0.3–1.2 px, noise."""
+    from edge import pose
+
+    intr = Intrinsics.from_fov(1024, 768, HFOV)
+    tr = s.host.create(
+        "tracker", s.name, PluginContext(host=s.host), {**s.options, "refine": "none"}
+    )
+    errs: dict[str, list[float]] = {m: [] for m in pose.REFINE_METHODS}
+    cpu = dict.fromkeys(pose.REFINE_METHODS, 0.0)
+    quads = 0
+    for _ in range(views_n):
+        R, t = look_at_pose(
+            float(rng.uniform(0.2, 1.5)),
+            float(rng.uniform(0, 45)),
+            float(rng.uniform(0, 360)),
+            float(rng.uniform(0, 360)),
+        )
+        img = render_elements(tr.rig.elements, s.art, R, t, intr)
+        img = add_noise(cv2.GaussianBlur(img, (0, 0), float(rng.uniform(0.3, 1.2))), NOISE, rng)
+        for det in tr.detect(img):
+            el = tr.rig.find(det.family, det.marker_id)
+            if el is None:
+                continue
+            truth = cv2.projectPoints(el.corners_mcs(), cv2.Rodrigues(R)[0], t, intr.K, intr.dist)[
+                0
+            ].reshape(4, 2)
+            quads += 1
+            for m in pose.REFINE_METHODS:
+                t0 = time.process_time()
+                out = pose.refine_corners(img, det.corners, m)
+                cpu[m] += time.process_time() - t0
+                errs[m] += list(np.linalg.norm(out - truth, axis=1))
+    res = {}
+    for m in pose.REFINE_METHODS:
+        e = np.array(errs[m])
+        res[m] = {
+            "median_px": float(np.median(e)),
+            "p95_px": float(np.percentile(e, 95)),
+            "cpu_ms_per_quad": 1e3 * cpu[m] / max(quads, 1),
+        }
+        print(
+            f"refine {m:7s} on {quads} quads: corner error median {res[m]['median_px']:.3f} px, "
+            f"p95 {res[m]['p95_px']:.3f} px, CPU {res[m]['cpu_ms_per_quad']:.3f} ms/quad"
+        )
+    return res
+
+
+def bench_sim(s: Setup, frames: int = 60, seed: int = 1, trajectory: str = "traditional") -> dict:
+    """The ``sim`` camera (blur, noise, exposure, textured scene) on its own trajectory:
+    share of frames with a visible element that give a rig pose, per-element detection
+    rate where visible, camera position error (mm) vs the simulator's truth, CPU/frame."""
+    cam = s.host.create(
+        "camera",
+        "sim",
+        PluginContext(host=s.host),
+        {"frames": frames, "seed": seed, "trajectory": trajectory},
+    )
+    cam.open()
+    rig = cam.scene.rigs[0].rig
+    tr = s.host.create("tracker", s.name, PluginContext(host=s.host, rig=rig), s.options)
+    seen: dict[str, list[int]] = {}
+    visible = tracked = 0
+    errs: list[float] = []
+    cpu = 0.0
+    for f in iter(cam.read, None):
+        vis = {k.split("/", 1)[1] for k, e in f.truth["elements"].items() if e["visible"]}
+        t0 = time.process_time()
+        tk = tr.track(f)
+        cpu += time.process_time() - t0
+        found = {o.element for o in tk.observations}
+        for name in vis:
+            seen.setdefault(name, [0, 0])
+            seen[name][0] += name in found
+            seen[name][1] += 1
+        if vis:
+            visible += 1
+            tracked += tk.rig_pose is not None
+        if tk.rig_pose is not None:
+            gt = f.truth["rigs"][rig.name]
+            rp = tk.rig_pose
+            errs.append(1000 * geometry.translation_error(-rp.R.T @ rp.t, -gt["R"].T @ gt["t"]))
+    cam.close()
+    tr.close()
+    res = {
+        "frames": frames,
+        "visible_frames": visible,
+        "tracked_frames": tracked,
+        "element_found_where_visible": {k: f"{a}/{b}" for k, (a, b) in seen.items()},
+        "pos_median_mm": float(np.median(errs)) if errs else None,
+        "pos_p95_mm": float(np.percentile(errs, 95)) if errs else None,
+        "cpu_ms_per_frame": 1e3 * cpu / max(frames, 1),
+    }
+    print(f"sim ({trajectory}, seed {seed}, options {s.options}): {res}")
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--tracker", default="aruco")
+    p.add_argument("--only", choices=["range", "jitter", "speed", "refine", "sim"], action="append")
+    p.add_argument("-o", "--option", action="append", default=[], metavar="KEY=JSON")
+    p.add_argument("--json", metavar="FILE", help="write all figures as JSON")
+    args = p.parse_args(argv)
+    opts = {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)}
+    s = Setup(PluginHost(), args.tracker, opts)
+    rng = np.random.default_rng(0)
+    parts = args.only or ["range", "jitter", "speed", "refine", "sim"]
+    result: dict = {"tracker": args.tracker, "options": opts}
+    if "range" in parts:
+        dists = np.round(np.geomspace(0.05, 6.0, 22), 3)
+        result["range"] = bench_range_accuracy(s, dists, rng)
+    if "jitter" in parts:
+        result["jitter"] = [
+            bench_jitter(s, d, tilt, rng) for d, tilt in ((0.5, 30.0), (1.0, 30.0), (2.0, 15.0))
+        ]
+    if "speed" in parts:
+        result["speed"] = bench_speed(s, rng)
+    if "refine" in parts:
+        result["refine"] = bench_refine(s, np.random.default_rng(1))
+    if "sim" in parts:
+        result["sim"] = bench_sim(s)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(result, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

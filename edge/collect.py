@@ -1,0 +1,449 @@
+"""The collection processor: per frame, the WatchPose gates decide whether a tracked
+frame becomes a training sample (paper §3.2, issue 5).
+
+The frame loop (:mod:`edge.loop`) calls, per frame, :meth:`CollectionProcessor.process`
+(tracking excluded) and, only when some sink wants frames,
+:meth:`CollectionProcessor.draw_overlay`. The processor fires no hooks; it returns a
+:class:`edge.session_info.FrameResult` (``sample`` when kept, ``rejected`` reason,
+navigation ``hint``, ``alerts``, ``metrics``) and the loop fires the hooks.
+
+Settings are the ``[collect]`` config table (:class:`CollectConfig`). How images and
+poses are written (format, pose unit) is the dataset sink's ``[sink.dataset]`` table.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from edge.blur import BlurMeter
+from edge.calibration import ObjectCalibration
+from edge.config import register_section
+from edge.coverage import RegionSpec, VirtualBalls, shell_key
+from edge.errors import ConfigError
+from edge.gates import REJECT_REASONS, Candidate, GateLimits, Gates, MotionMonitorLike
+from edge.navigation import navigation_hint
+from edge.overlay import OverlayRenderer
+from edge.rig import Rig
+from edge.session_info import FrameResult, SessionInfo
+from edge.types import Alert, Frame, Intrinsics, NavigationHint, Sample, Tracking
+
+log = logging.getLogger("watchpose.collect")
+
+# An alert code is raised at most once per this many nanoseconds (no flooding).
+ALERT_INTERVAL_NS = 1_000_000_000
+
+
+@register_section("collect")
+@dataclass
+class CollectConfig:
+    """The ``[collect]`` table: virtual balls, λ, ρ and the other gates.
+
+    Lengths in metres, λ and reach as chord distances on the unit ball (chord 0.2 ≈
+    11.5°, 0.4 ≈ 23.1°), angles in degrees where named ``_deg``.
+
+    * ``shells`` — ball radii (m); ``shell_bounds`` — ``"geometric"`` (split at geometric
+      means: 0.5/1/2 → [0.35, 0.71, 1.41, 2.83]) or ``"midpoints"``;
+      ``shell_intervals_m`` — explicit ``[[lo, hi], …]`` per shell (overrides bounds);
+    * ``lambdas`` — λ per shell (one value: all shells); 0 keeps every frame;
+    * ``reach`` — a target counts as covered within this chord of a kept viewpoint;
+      ``n_targets`` — Fibonacci targets on the full sphere before the region cut;
+      ``region`` — ``"upper"`` (hemisphere around ``region_axis``, default MCS +z),
+      ``"full"`` or ``"cone"`` (``region_half_angle_deg`` around ``region_axis``);
+    * ``ball_centre_m`` — the ball centre in the MCS when there is no object calibration;
+      ``object_calibration`` — JSON from ``watchpose calibrate-object``: poses and balls
+      are then in the object frame, centred on its ball centre;
+    * ``rho`` — blur threshold; ``blur_width`` — working width (px) at which ρ applies
+      (0 = native); ``blur_h_size`` — the metric's re-blur filter size;
+    * ``max_reprojection_error_px``, ``min_reliability``, ``elements`` (allowed rig
+      elements; empty = any);
+    * ``max_angular_speed_rad_s``, ``max_accel_excess_mps2``, ``max_motion_blur_px``
+      (predicted blur length at native resolution), ``default_exposure_s`` (when frames
+      carry none), ``max_pose_gap_s`` (pose-based speed only across shorter gaps);
+    * ``overlay_inset_px`` — side of the ball inset in the AR overlay.
+    """
+
+    shells: list[float] = field(default_factory=lambda: [0.5, 1.0, 2.0])
+    shell_bounds: Literal["geometric", "midpoints"] = "geometric"
+    shell_intervals_m: list[list[float]] = field(default_factory=list)
+    lambdas: list[float] = field(default_factory=lambda: [0.2])
+    reach: float = 0.25
+    n_targets: int = 2000
+    region: Literal["upper", "full", "cone"] = "upper"
+    region_axis: list[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])
+    region_half_angle_deg: float = 90.0
+    ball_centre_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    object_calibration: str = ""
+    rho: float = 0.5
+    blur_width: int = 1024
+    blur_h_size: int = 11
+    max_reprojection_error_px: float = 2.0
+    min_reliability: float = 0.5
+    elements: list[str] = field(default_factory=list)
+    max_angular_speed_rad_s: float = 1.5
+    max_accel_excess_mps2: float = 4.0
+    max_motion_blur_px: float = 3.0
+    default_exposure_s: float = 0.01
+    max_pose_gap_s: float = 0.25
+    overlay_inset_px: int = 220
+
+    def validate(self) -> None:
+        """Raise one :class:`ConfigError` naming the first bad key."""
+        if not 0.0 < self.rho <= 1.0:
+            raise ConfigError(f"collect.rho is a blur value in (0, 1], got {self.rho}")
+        if self.blur_width < 0 or 0 < self.blur_width < 16:
+            raise ConfigError(
+                f"collect.blur_width must be 0 (native) or ≥ 16 px, got {self.blur_width}"
+            )
+        if self.blur_h_size < 1:
+            raise ConfigError(f"collect.blur_h_size must be ≥ 1, got {self.blur_h_size}")
+        if self.n_targets < 10:
+            raise ConfigError(f"collect.n_targets must be ≥ 10, got {self.n_targets}")
+        if len(self.ball_centre_m) != 3:
+            raise ConfigError(
+                f"collect.ball_centre_m must be [x, y, z] metres, got {self.ball_centre_m}"
+            )
+        for key in (
+            "max_reprojection_error_px",
+            "max_angular_speed_rad_s",
+            "max_accel_excess_mps2",
+            "max_motion_blur_px",
+            "default_exposure_s",
+            "max_pose_gap_s",
+        ):
+            if not getattr(self, key) > 0:
+                raise ConfigError(f"collect.{key} must be > 0, got {getattr(self, key)}")
+        if not 0.0 <= self.min_reliability <= 1.0:
+            raise ConfigError(
+                f"collect.min_reliability must be in [0, 1], got {self.min_reliability}"
+            )
+        if self.overlay_inset_px < 64:
+            raise ConfigError(f"collect.overlay_inset_px must be ≥ 64, got {self.overlay_inset_px}")
+        # shells, lambdas, reach, region: checked by building the balls once
+        self.build_balls()
+
+    def region_spec(self) -> RegionSpec:
+        return RegionSpec(self.region, tuple(self.region_axis), self.region_half_angle_deg)
+
+    def build_balls(self, centre: Iterable[float] | None = None) -> VirtualBalls:
+        return VirtualBalls(
+            radii=self.shells,
+            lambdas=self.lambdas,
+            reach=self.reach,
+            region=self.region_spec(),
+            n_targets=self.n_targets,
+            centre=tuple(centre) if centre is not None else tuple(self.ball_centre_m),
+            bounds=self.shell_bounds,
+            intervals=self.shell_intervals_m or None,
+        )
+
+    def limits(self) -> GateLimits:
+        return GateLimits(
+            max_reprojection_error_px=self.max_reprojection_error_px,
+            min_reliability=self.min_reliability,
+            elements=tuple(self.elements),
+            max_angular_speed_rad_s=self.max_angular_speed_rad_s,
+            max_accel_excess_mps2=self.max_accel_excess_mps2,
+            max_motion_blur_px=self.max_motion_blur_px,
+            default_exposure_s=self.default_exposure_s,
+            max_pose_gap_s=self.max_pose_gap_s,
+            rho=self.rho,
+        )
+
+
+class CollectionProcessor:
+    """Per-frame collection logic (tracking excluded): gates, balls, hint, overlay.
+
+    ``config_section`` is the :class:`CollectConfig`; ``rig`` the marker rig (for the
+    overlay's virtual box); ``intrinsics`` the camera's; ``host`` the plugin host (unused
+    by the gates, kept for plugins' marker artwork); ``motion_monitor`` anything with
+    ``state_at(t_ns)`` (``firmware_bridge.motion.MotionMonitor``); ``seed_samples`` the
+    samples already in a dataset (``--resume``): their viewpoints re-seed the balls.
+    """
+
+    def __init__(
+        self,
+        config_section: CollectConfig,
+        rig: Rig | None,
+        intrinsics: Intrinsics | None,
+        host: Any = None,
+        motion_monitor: MotionMonitorLike | None = None,
+        seed_samples: Iterable[Sample] = (),
+    ) -> None:
+        self.config = config_section
+        self.rig = rig
+        self.intrinsics = intrinsics
+        self.host = host
+        self.calibration: ObjectCalibration | None = None
+        if config_section.object_calibration:
+            self.calibration = ObjectCalibration.load(config_section.object_calibration)
+        if self.calibration is not None:
+            self.pose_frame = "object"
+            centre = self.calibration.ball_centre_object
+            to_ball: Callable | None = self.calibration.to_object
+        else:
+            self.pose_frame = "mcs"
+            centre = np.asarray(config_section.ball_centre_m, dtype=np.float64)
+            to_ball = None
+        self.balls = config_section.build_balls(centre)
+        self.blur_meter = BlurMeter(config_section.blur_width, config_section.blur_h_size)
+        self.gates = Gates(
+            config_section.limits(), self.balls, self.blur_meter, to_ball, motion_monitor
+        )
+        self.frames = 0
+        self.kept = 0
+        self.rejected: collections.Counter[str] = collections.Counter()
+        self.seeded = 0
+        self._last_alert: dict[str, int] = {}
+        self._was_tracked = False
+        self.current_shell: int | None = None
+        self.last_candidate: Candidate | None = None
+        self.last_hint_ball: NavigationHint | None = None  # hint in the ball frame
+        self.renderer = OverlayRenderer(inset_px=config_section.overlay_inset_px)
+        self.seed(seed_samples)
+
+    # -- seeding (resume) --------------------------------------------------------------
+
+    def seed(self, samples: Iterable[Sample]) -> int:
+        """Put already-kept samples' viewpoints on their balls (no gate is applied: they
+        were kept by an earlier session). Samples in another pose frame are refused."""
+        n = 0
+        for s in samples:
+            if s.pose_frame != self.pose_frame:
+                raise ConfigError(
+                    f"--resume: the dataset's samples are in the {s.pose_frame!r} frame but "
+                    f"this session collects in {self.pose_frame!r}; use the same "
+                    "collect.object_calibration as the first session"
+                )
+            shell, viewpoint, _ = self.balls.locate(s.pose.position)
+            if shell is None:
+                continue  # kept under other shell settings; outside the current shells
+            self.balls.add(shell, viewpoint)
+            n += 1
+        self.seeded += n
+        return n
+
+    # -- per frame ---------------------------------------------------------------------
+
+    def _alert(self, alerts: list[Alert], code: str, message: str, t_ns: int) -> None:
+        last = self._last_alert.get(code)
+        if last is not None and 0 <= t_ns - last < ALERT_INTERVAL_NS:
+            return
+        self._last_alert[code] = t_ns
+        alerts.append(Alert(code=code, message=message, t_ns=t_ns))
+
+    def process(self, frame: Frame, tracking: Tracking) -> FrameResult:
+        """Gate one tracked frame; a kept frame's viewpoint is added to its ball."""
+        self.frames += 1
+        if frame.intrinsics is None:
+            frame.intrinsics = self.intrinsics
+        c = Candidate(frame=frame, tracking=tracking)
+        reason = self.gates.run(c)
+        self.last_candidate = c
+        alerts: list[Alert] = []
+        result = FrameResult(tracking=tracking, rejected=reason, alerts=alerts)
+        if tracking.tracked:
+            self._was_tracked = True
+        elif self._was_tracked:
+            self._was_tracked = False
+            self._alert(
+                alerts,
+                "tracking_lost",
+                "marker lost: bring the Nestmarker back into view",
+                frame.t_ns,
+            )
+        if reason in ("motion_speed", "motion_accel", "motion_blur"):
+            self._alert(
+                alerts, "too_fast", f"moving too fast ({REJECT_REASONS[reason]})", frame.t_ns
+            )
+        if self.gates.imu_stale:
+            self._alert(
+                alerts, "imu_stale", "IMU data stale: speed estimated from poses", frame.t_ns
+            )
+        if c.viewpoint is not None:
+            shell = c.shell if c.shell is not None else self.balls.nearest_shell(c.distance_m)
+            self.current_shell = shell
+            if c.shell is None:
+                self._alert(
+                    alerts,
+                    "out_of_shell",
+                    f"distance {c.distance_m:.2f} m is outside every shell; move towards "
+                    f"{self.balls.balls[shell].radius_m:g} m",
+                    frame.t_ns,
+                )
+        if reason is None:
+            assert c.pose is not None and c.shell is not None and c.viewpoint is not None
+            ball = self.balls.balls[c.shell]
+            ball.add(c.viewpoint)
+            rp = tracking.rig_pose
+            assert rp is not None
+            result.sample = Sample(
+                frame_index=frame.index,
+                t_ns=frame.t_ns,
+                pose=c.pose,
+                pose_frame=self.pose_frame,
+                shell_m=ball.radius_m,
+                viewpoint=c.viewpoint.copy(),
+                tracker=rp.tracker,
+                elements=tuple(rp.elements),
+                reprojection_error=float(rp.reprojection_error),
+                reliability=float(rp.reliability),
+                blur=c.blur,
+                motion=dict(c.motion),
+            )
+            self.kept += 1
+        else:
+            self.rejected[reason] += 1
+        self.last_hint_ball = None
+        if c.viewpoint is not None and self.current_shell is not None:
+            hint = navigation_hint(
+                self.balls.balls[self.current_shell], c.viewpoint, self.balls.centre
+            )
+            self.last_hint_ball = hint
+            result.hint = hint if hint is None else self._hint_to_mcs(hint)
+        m = result.metrics
+        if c.blur is not None:
+            m["blur"] = c.blur
+        if c.viewpoint is not None:
+            m["distance_m"] = c.distance_m
+        if c.nearest_chord is not None:
+            m["nearest_viewpoint_chord"] = c.nearest_chord
+        for k, v in c.motion.items():
+            m[k] = v
+        if self.current_shell is not None:
+            m["coverage"] = self.balls.balls[self.current_shell].coverage
+        return result
+
+    def _hint_to_mcs(self, hint: NavigationHint) -> NavigationHint:
+        """The published hint is in MCS coordinates (the simulator's guided operator and
+        any robot follow MCS); with an object calibration the ball frame is rotated."""
+        cal = self.calibration
+        if cal is None:
+            return hint
+        return NavigationHint(
+            shell_m=hint.shell_m,
+            direction=cal.R_mcs_object @ hint.direction,
+            position_m=cal.R_mcs_object @ hint.position_m + cal.t_mcs_object,
+            angle_rad=hint.angle_rad,
+            coverage=hint.coverage,
+        )
+
+    # -- views -------------------------------------------------------------------------
+
+    def draw_overlay(self, frame: Frame, result: FrameResult) -> np.ndarray:
+        """The AR view of this frame (a BGR copy; the frame itself is not changed).
+
+        Everything frame-specific is taken from ``result`` (pose, hint), so the overlay of
+        an earlier frame can be drawn after later ones were processed; the balls are shown
+        as they are now."""
+        candidate = None
+        shell = self.current_shell
+        hint_ball = result.hint
+        rp = result.tracking.rig_pose
+        if rp is not None:
+            pose = rp.camera_pose()
+            if self.calibration is not None:
+                pose = self.calibration.to_object(pose)
+            located, viewpoint, dist = self.balls.locate(pose.position)
+            shell = located if located is not None else self.balls.nearest_shell(dist)
+            candidate = Candidate(frame=frame, tracking=result.tracking, pose=pose,
+                                  shell=located, viewpoint=viewpoint, distance_m=dist)  # fmt: skip
+        if hint_ball is not None and self.calibration is not None:
+            cal = self.calibration
+            hint_ball = NavigationHint(
+                shell_m=hint_ball.shell_m,
+                direction=cal.R_mcs_object.T @ hint_ball.direction,
+                position_m=cal.R_mcs_object.T @ (hint_ball.position_m - cal.t_mcs_object),
+                angle_rad=hint_ball.angle_rad,
+                coverage=hint_ball.coverage,
+            )
+        return self.renderer.draw(
+            frame,
+            result,
+            rig=self.rig,
+            balls=self.balls,
+            shell=shell,
+            candidate=candidate,
+            calibration=self.calibration,
+            hint=hint_ball,
+            status=self.status_text(result),
+        )
+
+    def status_text(self, result: FrameResult) -> list[str]:
+        """The overlay's status lines: shell, coverage per shell, counts, main reason."""
+        cur = self.current_shell
+        shell = f"{self.balls.balls[cur].radius_m:g} m" if cur is not None else "-"
+        cov = " ".join(f"{k} {v:.0%}" for k, v in self.coverage().items())
+        lines = [f"shell {shell} | coverage {cov}"]
+        main = self.rejected.most_common(1)
+        reason = f" (mostly {main[0][0]})" if main else ""
+        last = "KEPT" if result.sample is not None else (result.rejected or "")
+        lines.append(f"kept {self.kept} rejected {sum(self.rejected.values())}{reason} | {last}")
+        if result.alerts:
+            lines.append(" ! " + "; ".join(a.message for a in result.alerts))
+        return lines
+
+    def coverage(self) -> dict[str, float]:
+        """Coverage share (0 … 1) per shell, keyed like ``"1.0m"``."""
+        return {shell_key(b.radius_m): b.coverage for b in self.balls.balls}
+
+    def summary_extra(self) -> dict[str, Any]:
+        """What the session summary adds: coverage per shell and rejection shares."""
+        total = max(1, self.frames)
+        return {
+            "coverage": {k: round(v, 4) for k, v in self.coverage().items()},
+            "kept_per_shell": {shell_key(b.radius_m): b.n_kept for b in self.balls.balls},
+            "seeded": self.seeded,
+            "rejection_shares": {k: round(v / total, 4) for k, v in self.rejected.most_common()},
+            "blur_evaluations": self.gates.counters["blur"],
+            "pose_frame": self.pose_frame,
+        }
+
+    def describe(self) -> dict[str, Any]:
+        """Gate and ball settings (for a manifest)."""
+        return {
+            "gates": self.gates.describe(),
+            "balls": self.balls.coverage(),
+            "pose_frame": self.pose_frame,
+        }
+
+
+def _seed_from_dataset(out_dir: Path | None) -> list[Sample]:
+    if out_dir is None:
+        return []
+    from edge.dataset import MANIFEST_NAME, Dataset
+
+    if not (Path(out_dir) / MANIFEST_NAME).exists():
+        return []
+    return Dataset.open(out_dir, check_images=True).samples()
+
+
+def processor_factory(
+    cfg: Any, host: Any, resume: bool = False, motion_monitor: MotionMonitorLike | None = None
+) -> Callable[[SessionInfo], CollectionProcessor]:
+    """What ``watchpose collect`` hands the loop: builds the processor once the session
+    knows its rig and intrinsics; with ``resume`` it re-seeds the balls from the dataset
+    already in ``--out``."""
+    section: CollectConfig = cfg.section("collect")
+
+    def build(info: SessionInfo) -> CollectionProcessor:
+        seeds = _seed_from_dataset(info.out_dir) if resume else []
+        proc = CollectionProcessor(
+            section,
+            info.rig,
+            info.intrinsics,
+            host,
+            motion_monitor=motion_monitor,
+            seed_samples=seeds,
+        )
+        if seeds:
+            log.info("resume: re-seeded the balls with %d kept viewpoints", proc.seeded)
+        return proc
+
+    return build

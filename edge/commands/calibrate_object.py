@@ -1,0 +1,307 @@
+"""``watchpose calibrate-object``: reference points of the object triangulated in the MCS
+from two or more views with known marker poses → the object frame and the ball centre
+(paper, end of §3.2), written as JSON for ``[collect].object_calibration``.
+
+Three ways in:
+
+* ``--views FILE`` — a JSON list of views, each ``{"R": 3×3, "t": [3] (T_cam←MCS,
+  metres), "points_px": {"name": [u, v], …}}`` with ``"intrinsics"`` per view or at the
+  top level (``{"intrinsics": {...}, "views": [...]}``);
+* interactive (default) — frames come from ``--camera`` through ``--tracker``; every
+  ``--every``-th tracked frame is saved (with the virtual box drawn) to ``--work DIR`` and
+  the prompt asks whether to use it and, if so, for lines ``NAME U V`` (pixel position of
+  a reference point in that image; empty line ends the view, ``q`` ends the session);
+* ``--from-sim SCENE`` — scripted on the simulator: the scene's ground truth gives the
+  pixel positions of reference points of the object frame (as a user would click them,
+  with ``--click-noise-px`` of noise) in views where the marker is seen; the marker pose
+  comes from ``--tracker`` if given, else from the ground truth. The result is compared
+  with the true object frame and the errors printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, TextIO
+
+import cv2
+import numpy as np
+
+from edge import geometry
+from edge.calibration import CalibrationView, calibrate
+from edge.commands.common import add_session_arguments, host_for, load_config
+from edge.errors import ConfigError, InputError
+from edge.types import Frame, Intrinsics
+
+# Reference points used by --from-sim, in the object frame (metres): the reference point
+# (ball centre) and points along the object's x and y axes.
+SIM_POINTS = {
+    "reference": (0.0, 0.0, 0.0),
+    "x_axis": (0.25, 0.0, 0.0),
+    "y_axis": (0.0, 0.25, 0.0),
+    "top": (0.0, 0.0, 0.25),
+}
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "calibrate-object",
+        help="triangulate object reference points in the MCS (object frame, ball centre)",
+        description=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_session_arguments(p)
+    g = p.add_argument_group("object calibration")
+    g.add_argument("--views", metavar="FILE", help="views with marker poses and point pixels")
+    g.add_argument("--from-sim", metavar="SCENE", help="scripted run on a simulator scene")
+    g.add_argument("--n-views", type=int, default=3, help="views to use (default 3, ≥ 2)")
+    g.add_argument("--every", type=int, default=10, help="offer every N-th tracked frame")
+    g.add_argument("--work", metavar="DIR", help="where offered frames are saved (interactive)")
+    g.add_argument("--origin", help="reference point that is the object origin (default centroid)")
+    g.add_argument("--x-point", help="reference point the object x axis points at")
+    g.add_argument("--plane-point", help="third point fixing the object's xy plane")
+    g.add_argument("--ball-centre", help="reference point that is the ball centre (default origin)")
+    g.add_argument("--click-noise-px", type=float, default=0.3, help="--from-sim click noise")
+    g.add_argument("--output", "-o", metavar="FILE", default="object-calibration.json",
+                   help="result JSON (default object-calibration.json)")  # fmt: skip
+    p.set_defaults(func=run)
+
+
+# -- views from a file ---------------------------------------------------------------------
+
+
+def views_from_file(path: str | Path) -> list[CalibrationView]:
+    """Read ``--views``: see the module docstring for the format."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise InputError(f"views file {path}: cannot read: {exc.strerror}") from exc
+    except json.JSONDecodeError as exc:
+        raise InputError(f"views file {path}: not valid JSON: {exc}") from exc
+    common = None
+    if isinstance(data, dict):
+        common = data.get("intrinsics")
+        data = data.get("views")
+    if not isinstance(data, list):
+        raise InputError(f"views file {path}: expected a list of views (or {{'views': [...]}})")
+    views = []
+    for i, v in enumerate(data):
+        where = f"views file {path}: view {i}"
+        try:
+            intr = Intrinsics.from_dict(v.get("intrinsics") or common)
+            pts = {str(k): (float(p[0]), float(p[1])) for k, p in v["points_px"].items()}
+            R = np.asarray(v["R"], dtype=np.float64).reshape(3, 3)
+            t = np.asarray(v["t"], dtype=np.float64).reshape(3)
+        except (AttributeError, KeyError, TypeError, ValueError) as exc:
+            raise InputError(
+                f"{where}: needs R (3x3), t (3), points_px and intrinsics: {exc}"
+            ) from exc
+        views.append(CalibrationView(R=R, t=t, intrinsics=intr, points_px=pts, label=f"view {i}"))
+    return views
+
+
+# -- views from a camera (interactive or scripted) -----------------------------------------
+
+
+def _far_enough(centre: np.ndarray, chosen: list[np.ndarray], min_deg: float) -> bool:
+    return all(
+        np.degrees(np.arccos(np.clip(np.dot(centre, c), -1.0, 1.0))) >= min_deg for c in chosen
+    )
+
+
+def _marker_pose(frame: Frame, tracker: Any, rig_name: str | None):
+    """``(R, t, source)`` of ``T_cam←MCS``: from the tracker, else the sim's ground truth."""
+    if tracker is not None:
+        tr = tracker.track(frame)
+        if tr.rig_pose is None:
+            return None
+        return tr.rig_pose.R, tr.rig_pose.t, "tracker"
+    rigs = (frame.truth or {}).get("rigs") or {}
+    if not rigs:
+        return None
+    name = rig_name if rig_name in rigs else next(iter(rigs))
+    return np.asarray(rigs[name]["R"]), np.asarray(rigs[name]["t"]), "ground truth"
+
+
+def sim_views(
+    frames: Any, tracker: Any, n_views: int, noise_px: float, seed: int = 0
+) -> tuple[list[CalibrationView], np.ndarray, np.ndarray, str]:
+    """Pick ``n_views`` frames ≥ 25° apart (seen from the reference point) in which the
+    marker pose is known and every :data:`SIM_POINTS` point projects into the image.
+
+    Returns the views, the true ``T_MCS←object`` (R, t) and the pose source.
+    """
+    rng = np.random.default_rng(seed)
+    views: list[CalibrationView] = []
+    dirs: list[np.ndarray] = []
+    truth_R = truth_t = None
+    source = ""
+    X_obj = np.asarray(list(SIM_POINTS.values()), dtype=np.float64)
+    for frame in frames:
+        truth = frame.truth or {}
+        if "T_cam_object" not in truth or frame.intrinsics is None:
+            raise InputError("--from-sim: the camera gives no object ground truth")
+        pose = _marker_pose(frame, tracker, None)
+        if pose is None:
+            continue
+        R, t, source = pose
+        Ro = np.asarray(truth["T_cam_object"]["R"])
+        to = np.asarray(truth["T_cam_object"]["t"]).reshape(3)
+        cam_obj = X_obj @ Ro.T + to
+        if np.any(cam_obj[:, 2] <= 0.05):
+            continue
+        rvec, _ = cv2.Rodrigues(Ro)
+        intr = frame.intrinsics
+        px, _ = cv2.projectPoints(X_obj.reshape(-1, 1, 3), rvec, to.reshape(3, 1), intr.K,
+                                  intr.dist)  # fmt: skip
+        px = px.reshape(-1, 2)
+        w, h = intr.size
+        if np.any(px < 0) or np.any(px[:, 0] > w - 1) or np.any(px[:, 1] > h - 1):
+            continue
+        centre_dir = -Ro.T @ to
+        centre_dir /= np.linalg.norm(centre_dir)
+        if not _far_enough(centre_dir, dirs, 25.0):
+            continue
+        px = px + rng.normal(0.0, noise_px, px.shape)
+        points = {name: (float(u), float(v)) for name, (u, v) in zip(SIM_POINTS, px)}
+        views.append(CalibrationView(R=R, t=t, intrinsics=intr, points_px=points,
+                                     label=f"frame {frame.index}"))  # fmt: skip
+        dirs.append(centre_dir)
+        # truth: T_MCS←object = T_MCS←cam · T_cam←object (from the ground-truth rig pose)
+        rigs = truth.get("rigs") or {}
+        if rigs and truth_R is None:
+            g = next(iter(rigs.values()))
+            Rm, tm = geometry.invert(np.asarray(g["R"]), np.asarray(g["t"]))
+            truth_R, truth_t = geometry.compose(Rm, tm, Ro, to)
+        if len(views) >= n_views:
+            break
+    if len(views) < 2:
+        raise InputError(
+            f"--from-sim: found {len(views)} usable view(s) (marker tracked, reference "
+            "points in the image, views 25° apart); give a longer trajectory (--max-frames)"
+        )
+    return views, truth_R, truth_t, source
+
+
+def interactive_views(
+    frames: Any, tracker: Any, n_views: int, every: int, work: Path, stdin: TextIO, out: TextIO
+) -> list[CalibrationView]:
+    """Offer tracked frames one by one; the user types point pixels for the ones used."""
+    from edge.overlay import OverlayRenderer
+
+    work.mkdir(parents=True, exist_ok=True)
+    views: list[CalibrationView] = []
+    renderer = OverlayRenderer()
+    seen = 0
+    for frame in frames:
+        tr = tracker.track(frame)
+        if tr.rig_pose is None:
+            continue
+        seen += 1
+        if (seen - 1) % max(1, every):
+            continue
+        rig = getattr(tracker, "rig", None)
+        img = frame.image
+        if rig is not None and frame.intrinsics is not None:
+            img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
+            renderer.draw_boxes(img, rig, tr.rig_pose.R, tr.rig_pose.t, tr.rig_pose.elements,
+                                frame.intrinsics)  # fmt: skip
+        path = work / f"view-{frame.index:06d}.png"
+        cv2.imwrite(str(path), img)
+        out.write(f"frame {frame.index} saved to {path} (marker tracked). Use it? [y/N/q] ")
+        out.flush()
+        answer = stdin.readline().strip().lower()
+        if answer == "q":
+            break
+        if answer != "y":
+            continue
+        out.write("type reference points as 'NAME U V' (pixels), empty line to finish:\n")
+        points: dict[str, tuple[float, float]] = {}
+        while True:
+            line = stdin.readline()
+            if not line.strip():
+                break
+            parts = line.split()
+            try:
+                if len(parts) != 3:
+                    raise ValueError
+                points[parts[0]] = (float(parts[1]), float(parts[2]))
+            except ValueError:
+                out.write(f"  not 'NAME U V': {line.strip()!r} (ignored)\n")
+        if points and frame.intrinsics is not None:
+            views.append(CalibrationView(tr.rig_pose.R, tr.rig_pose.t, frame.intrinsics, points,
+                                         label=f"frame {frame.index}"))  # fmt: skip
+        if len(views) >= n_views:
+            break
+    return views
+
+
+def _frames(camera: Any, intrinsics: Intrinsics | None, limit: int):
+    n = 0
+    while limit <= 0 or n < limit:
+        frame = camera.read()
+        if frame is None:
+            return
+        if frame.intrinsics is None:
+            frame.intrinsics = intrinsics
+        n += 1
+        yield frame
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.n_views < 2:
+        raise ConfigError(f"--n-views must be at least 2, got {args.n_views}")
+    truth = None
+    if args.views:
+        views = views_from_file(args.views)
+        source = "views file"
+    else:
+        from edge.loop import build_parts
+
+        extra: dict[str, Any] = {}
+        if args.from_sim:
+            extra = {"session.camera": "sim", "camera.sim.scene": args.from_sim}
+        cfg = load_config(args, extra)
+        host = host_for(cfg, args)
+        parts = build_parts(host, cfg)
+        intrinsics = parts.camera.open()
+        intrinsics = parts.ctx.intrinsics or intrinsics
+        limit = cfg.session.max_frames or (600 if args.from_sim else 0)
+        try:
+            frames = _frames(parts.camera, intrinsics, limit)
+            if args.from_sim:
+                views, tR, tt, source = sim_views(
+                    frames, parts.tracker, args.n_views, args.click_noise_px
+                )
+                truth = (tR, tt)
+            else:
+                if parts.tracker is None:
+                    raise ConfigError("calibrate-object needs --tracker (or --views / --from-sim)")
+                work = Path(args.work or "calibrate-object-views")
+                views = interactive_views(frames, parts.tracker, args.n_views, args.every, work,
+                                          sys.stdin, sys.stdout)  # fmt: skip
+                source = "tracker"
+        finally:
+            parts.camera.close()
+            if parts.tracker is not None:
+                parts.tracker.close()
+    if len(views) < 2:
+        raise InputError(f"object calibration needs at least two views, got {len(views)}")
+    origin = args.origin or ("reference" if args.from_sim else None)
+    x_point = args.x_point or ("x_axis" if args.from_sim else None)
+    plane_point = args.plane_point or ("y_axis" if args.from_sim else None)
+    calib = calibrate(views, origin, x_point, plane_point, args.ball_centre)
+    calib.save(args.output)
+    print(f"object calibration from {len(views)} views (marker poses: {source}) → {args.output}")
+    for name, p in calib.points.items():
+        print(f"  {name:>12}: MCS {np.round(p * 1000, 1)} mm, rms {calib.rms_px[name]:.2f} px")
+    if truth is not None and truth[0] is not None:
+        err_mm = 1000 * float(np.linalg.norm(calib.t_mcs_object - truth[1]))
+        err_deg = geometry.rotation_error_deg_matrices(calib.R_mcs_object, truth[0])
+        print(f"  against the simulator's truth: origin {err_mm:.2f} mm, axes {err_deg:.3f} deg")
+        summary = {"origin_error_mm": err_mm, "axes_error_deg": err_deg}
+        Path(args.output).with_suffix(".check.json").write_text(json.dumps(summary, indent=2))
+    return 0

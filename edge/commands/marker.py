@@ -1,0 +1,378 @@
+"""``watchpose marker make``: printable markers at exact physical size.
+
+Writes the rig (default: the nested-ArUco Nestmarker) as
+
+* SVG whose ``width``/``height`` are in millimetres and whose ``viewBox`` is in
+  millimetres: the marker as vector rectangles (binary artwork) or an embedded PNG;
+* PNG at ``--dpi`` (the DPI is stored in the file's ``pHYs`` chunk);
+* PDF (one page of the sheet's size, the marker as an image placed at exact size, the
+  scale bar and caption as vectors);
+
+each with a printed 50 mm scale bar (10 mm ticks) and a caption, plus the matching rig
+file (``<name>.rig.json``) and any pattern files the marker family needs (ARToolKit
+``.patt``). Artwork comes from the marker families through the plugin host.
+
+Rig elements must be coplanar (MCS z = 0) and may be rotated only about the MCS z axis.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from edge.errors import ConfigError
+from edge.registry import PluginHost
+from edge.rig import Rig, RigElement, nestmarker
+
+MARGIN_MM = 10.0
+BAR_MM = 50.0
+FOOTER_MM = 22.0
+FORMATS = ("svg", "pdf", "png")
+SVG_PX_PER_MM = 24.0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("marker", help="printable markers")
+    sub = p.add_subparsers(dest="marker_command", required=True, metavar="SUBCOMMAND")
+    m = sub.add_parser(
+        "make",
+        help="write a marker rig as SVG/PDF/PNG at exact size with a 50 mm scale bar",
+        description=__doc__.split("\n\n")[0],
+    )
+    m.add_argument("--rig", metavar="FILE", help="rig file to print (default: Nestmarker)")
+    m.add_argument("--family", help="one element of this family, e.g. aruco:DICT_4X4_50")
+    m.add_argument("--id", dest="marker_id", default="0", help="marker id (default 0)")
+    m.add_argument("--size-mm", type=float, default=100.0, help="side with --family (mm)")
+    m.add_argument("--out", default=".", metavar="DIR", help="output folder (default .)")
+    m.add_argument("--dpi", type=float, default=300.0, help="PNG/PDF raster resolution")
+    m.add_argument("--format", default="svg,pdf,png", help="comma list of svg, pdf, png")
+    m.add_argument("--name", help="file name stem (default: the rig name)")
+    m.set_defaults(func=run)
+
+
+@dataclass
+class Sheet:
+    """The print layout: MCS x/y (metres) → sheet millimetres (x right, y down)."""
+
+    width_mm: float
+    height_mm: float
+    marker_h_mm: float
+    x0_m: float  # MCS x at sheet x = MARGIN
+    y0_m: float  # MCS y at sheet y = MARGIN (top)
+
+    def to_mm(self, x_m: float, y_m: float) -> tuple[float, float]:
+        return MARGIN_MM + (x_m - self.x0_m) * 1000.0, MARGIN_MM + (self.y0_m - y_m) * 1000.0
+
+
+def _check_planar(rig: Rig) -> None:
+    for e in rig.elements:
+        if not e.known:
+            raise ConfigError(f"rig {rig.name!r}: element {e.name!r} has an unknown pose")
+        R = np.asarray(e.R)
+        if abs(float(np.asarray(e.t)[2])) > 1e-9 or abs(R[2, 2] - 1.0) > 1e-9:
+            raise ConfigError(
+                f"rig {rig.name!r}: element {e.name!r} is not in the MCS z = 0 plane; "
+                "marker make prints coplanar rigs only"
+            )
+
+
+def layout(rig: Rig) -> Sheet:
+    pts = np.vstack([e.corners_mcs() for e in rig.elements])
+    x0, y0 = float(pts[:, 0].min()), float(pts[:, 1].max())
+    w = (float(pts[:, 0].max()) - x0) * 1000.0
+    h = (y0 - float(pts[:, 1].min())) * 1000.0
+    width = max(w, BAR_MM + 10.0) + 2 * MARGIN_MM
+    return Sheet(width, h + 2 * MARGIN_MM + FOOTER_MM, h, x0, y0)
+
+
+def render_sheet(rig: Rig, host: PluginHost, sheet: Sheet, px_per_mm: float) -> np.ndarray:
+    """The marker area of the sheet (no footer) as grey uint8 at ``px_per_mm``."""
+    W = round(sheet.width_mm * px_per_mm)
+    H = round((sheet.marker_h_mm + 2 * MARGIN_MM) * px_per_mm)
+    canvas = np.full((H, W), 255.0, np.float32)
+    els = sorted(rig.elements, key=lambda e: _depth(rig, e))
+    for e in els:
+        art = np.asarray(host.marker_family(e.family).artwork(e, px_per_mm * 1000.0))
+        n = art.shape[0]
+        # artwork pixel centre (u, v) → element (x, y) → MCS → sheet px
+        s = e.size_m / n
+        A = np.array([[s, 0, 0.5 * s - e.size_m / 2], [0, -s, e.size_m / 2 - 0.5 * s], [0, 0, 1]])
+        R2 = np.asarray(e.R)[:2, :2]
+        M_el = np.eye(3)
+        M_el[:2, :2] = R2
+        M_el[:2, 2] = np.asarray(e.t)[:2]
+        k = px_per_mm * 1000.0
+        S = np.array(
+            [
+                [k, 0, (MARGIN_MM / 1000 - sheet.x0_m) * k - 0.5],
+                [0, -k, (MARGIN_MM / 1000 + sheet.y0_m) * k - 0.5],
+                [0, 0, 1],
+            ]
+        )
+        # pixel centres: sheet px index i has centre at i; S maps metres to px edges, so −0.5
+        T = S @ M_el @ A
+        warped = cv2.warpAffine(art.astype(np.float32), T[:2], (W, H), flags=cv2.INTER_LINEAR)
+        mask = cv2.warpAffine(np.ones_like(art, np.float32), T[:2], (W, H), flags=cv2.INTER_LINEAR)
+        canvas = canvas * (1 - mask) + warped
+    return np.clip(np.rint(canvas), 0, 255).astype(np.uint8)
+
+
+def _depth(rig: Rig, e: RigElement) -> int:
+    d = 0
+    while e.parent is not None:
+        e = rig.element(e.parent)
+        d += 1
+    return d
+
+
+def caption_text(rig: Rig) -> str:
+    parts = [f"{e.name} {e.family} #{e.marker_id} {e.size_m * 1000:g} mm" for e in rig.elements]
+    return f"rig '{rig.name}': " + " | ".join(parts) + " | print at 100 %"
+
+
+def _runs(binary: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """Black rectangles (x, y, w, h in px) covering the dark pixels: row runs merged
+    downwards while identical."""
+    rects: list[list[int]] = []
+    open_runs: dict[tuple[int, int], int] = {}
+    for y in range(binary.shape[0]):
+        row = binary[y]
+        d = np.diff(np.concatenate([[0], row.astype(np.int8), [0]]))
+        starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+        now: dict[tuple[int, int], int] = {}
+        for a, b in zip(starts, ends):
+            key = (int(a), int(b))
+            if key in open_runs:
+                idx = open_runs[key]
+                rects[idx][3] += 1
+            else:
+                idx = len(rects)
+                rects.append([int(a), y, int(b - a), 1])
+            now[key] = idx
+        open_runs = now
+    return [tuple(r) for r in rects]
+
+
+def write_svg(path: Path, rig: Rig, sheet: Sheet, raster: np.ndarray, px_per_mm: float) -> None:
+    W, Hmm = sheet.width_mm, sheet.height_mm
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{W:.3f}mm" height="{Hmm:.3f}mm" '
+        f'viewBox="0 0 {W:.3f} {Hmm:.3f}">',
+        f"<!-- units: millimetres; {caption_text(rig)} -->",
+        f'<rect x="0" y="0" width="{W:.3f}" height="{Hmm:.3f}" fill="#ffffff"/>',
+    ]
+    binary = np.isin(raster, (0, 255)).all()
+    if binary:
+        out.append('<g id="marker" fill="#000000" shape-rendering="crispEdges">')
+        s = 1.0 / px_per_mm
+        for x, y, w, h in _runs(raster < 128):
+            out.append(
+                f'<rect x="{x * s:.4f}" y="{y * s:.4f}" width="{w * s:.4f}" height="{h * s:.4f}"/>'
+            )
+        out.append("</g>")
+    else:
+        _ok, png = cv2.imencode(".png", raster)
+        b64 = base64.b64encode(png.tobytes()).decode("ascii")
+        hmm = raster.shape[0] / px_per_mm
+        out.append(
+            f'<image id="marker" x="0" y="0" width="{W:.3f}" height="{hmm:.3f}" '
+            f'image-rendering="pixelated" href="data:image/png;base64,{b64}"/>'
+        )
+    y_bar = sheet.marker_h_mm + 2 * MARGIN_MM
+    out.append(f'<g id="scale-bar" transform="translate({MARGIN_MM:.3f},{y_bar:.3f})">')
+    out.append(f'<rect x="0" y="0" width="{BAR_MM:.3f}" height="3" fill="#000000"/>')
+    for i in range(6):
+        out.append(
+            f'<rect x="{min(i * 10.0, BAR_MM - 0.3):.3f}" y="3" width="0.3" height="2" fill="#000000"/>'
+        )
+    out.append(
+        '<text x="0" y="9" font-family="Helvetica, Arial, sans-serif" font-size="3">'
+        "50 mm</text></g>"
+    )
+    out.append(
+        f'<text id="caption" x="{MARGIN_MM:.3f}" y="{y_bar + 16:.3f}" '
+        f'font-family="Helvetica, Arial, sans-serif" font-size="2">{_xml(caption_text(rig))}</text>'
+    )
+    out.append("</svg>")
+    path.write_text("\n".join(out) + "\n")
+
+
+def _xml(s: str) -> str:
+    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def render_png(rig: Rig, sheet: Sheet, raster: np.ndarray, px_per_mm: float) -> np.ndarray:
+    """Whole sheet (marker, scale bar, caption) as grey uint8."""
+    W = raster.shape[1]
+    H = round(sheet.height_mm * px_per_mm)
+    img = np.full((H, W), 255, np.uint8)
+    img[: raster.shape[0]] = raster
+    k = px_per_mm
+    y_bar = sheet.marker_h_mm + 2 * MARGIN_MM
+    x0 = round(MARGIN_MM * k)
+    y0 = round(y_bar * k)
+    img[y0 : y0 + round(3 * k), x0 : x0 + round(BAR_MM * k)] = 0
+    for i in range(6):
+        x = x0 + round(min(i * 10.0, BAR_MM - 0.3) * k)
+        img[y0 + round(3 * k) : y0 + round(5 * k), x : x + max(1, round(0.3 * k))] = 0
+    scale = max(0.3, 2.6 * k / 22.0)
+    cv2.putText(
+        img, "50 mm", (x0, y0 + round(9 * k)), cv2.FONT_HERSHEY_SIMPLEX, scale, 0, 1, cv2.LINE_AA
+    )
+    cv2.putText(
+        img,
+        caption_text(rig),
+        (x0, round((y_bar + 16) * k)),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        scale * 0.55,
+        0,
+        1,
+        cv2.LINE_AA,
+    )
+    return img
+
+
+def write_png(path: Path, img: np.ndarray, dpi: float) -> None:
+    _ok, buf = cv2.imencode(".png", img)
+    data = buf.tobytes()
+    # insert a pHYs chunk (pixels per metre) after IHDR so viewers print at size
+    ppm = round(dpi / 0.0254)
+    body = b"pHYs" + ppm.to_bytes(4, "big") * 2 + b"\x01"
+    chunk = (9).to_bytes(4, "big") + body + zlib.crc32(body).to_bytes(4, "big")
+    ihdr_end = 8 + 8 + 13 + 4
+    path.write_bytes(data[:ihdr_end] + chunk + data[ihdr_end:])
+
+
+def write_pdf(path: Path, rig: Rig, sheet: Sheet, raster: np.ndarray, px_per_mm: float) -> None:
+    """A one-page PDF: the marker raster as an image XObject at exact size (mm → pt),
+    the scale bar as filled rectangles, the caption in Helvetica."""
+    pt = 72.0 / 25.4
+    Wpt, Hpt = sheet.width_mm * pt, sheet.height_mm * pt
+    h_mm = raster.shape[0] / px_per_mm
+    w_mm = raster.shape[1] / px_per_mm
+    y_bar = sheet.marker_h_mm + 2 * MARGIN_MM
+
+    def Y(y_mm: float) -> float:  # sheet mm (y down) → PDF pt (y up)
+        return Hpt - y_mm * pt
+
+    ops = [
+        "q",
+        f"{w_mm * pt:.4f} 0 0 {h_mm * pt:.4f} 0 {Y(h_mm):.4f} cm",
+        "/Im0 Do",
+        "Q",
+        "0 g",
+        f"{MARGIN_MM * pt:.4f} {Y(y_bar + 3):.4f} {BAR_MM * pt:.4f} {3 * pt:.4f} re f",
+    ]
+    for i in range(6):
+        x = MARGIN_MM + min(i * 10.0, BAR_MM - 0.3)
+        ops.append(f"{x * pt:.4f} {Y(y_bar + 5):.4f} {0.3 * pt:.4f} {2 * pt:.4f} re f")
+    text = caption_text(rig).replace("\\", "\\\\").replace("(", "\\(").replace(")", "\\)")
+    ops.append(f"BT /F1 {3 * pt:.3f} Tf {MARGIN_MM * pt:.4f} {Y(y_bar + 9):.4f} Td (50 mm) Tj ET")
+    ops.append(f"BT /F1 {2 * pt:.3f} Tf {MARGIN_MM * pt:.4f} {Y(y_bar + 16):.4f} Td ({text}) Tj ET")
+    content = "\n".join(ops).encode("latin-1", "replace")
+    img_data = zlib.compress(np.ascontiguousarray(raster).tobytes())
+    objs = [
+        b"<< /Type /Catalog /Pages 2 0 R >>",
+        b"<< /Type /Pages /Kids [3 0 R] /Count 1 >>",
+        f"<< /Type /Page /Parent 2 0 R /MediaBox [0 0 {Wpt:.4f} {Hpt:.4f}] "
+        f"/Resources << /XObject << /Im0 5 0 R >> /Font << /F1 6 0 R >> >> "
+        f"/Contents 4 0 R >>".encode(),
+        b"<< /Length %d >>\nstream\n" % len(content) + content + b"\nendstream",
+        b"<< /Type /XObject /Subtype /Image /Width %d /Height %d /ColorSpace /DeviceGray "
+        b"/BitsPerComponent 8 /Interpolate false /Filter /FlateDecode /Length %d >>\nstream\n"
+        % (raster.shape[1], raster.shape[0], len(img_data))
+        + img_data
+        + b"\nendstream",
+        b"<< /Type /Font /Subtype /Type1 /BaseFont /Helvetica >>",
+    ]
+    out = bytearray(b"%PDF-1.4\n%\xe2\xe3\xcf\xd3\n")
+    offsets = []
+    for i, body in enumerate(objs, start=1):
+        offsets.append(len(out))
+        out += f"{i} 0 obj\n".encode() + body + b"\nendobj\n"
+    xref = len(out)
+    out += f"xref\n0 {len(objs) + 1}\n0000000000 65535 f \n".encode()
+    for off in offsets:
+        out += f"{off:010d} 00000 n \n".encode()
+    out += f"trailer\n<< /Size {len(objs) + 1} /Root 1 0 R >>\nstartxref\n{xref}\n%%EOF\n".encode()
+    path.write_bytes(bytes(out))
+
+
+def resolve_rig(args: argparse.Namespace) -> Rig:
+    if args.rig and args.family:
+        raise ConfigError("marker make: give --rig FILE or --family F --id N, not both")
+    if args.rig:
+        return Rig.load(args.rig)
+    mid: int | str = (
+        int(args.marker_id) if str(args.marker_id).lstrip("-").isdigit() else args.marker_id
+    )
+    if args.family:
+        if args.size_mm <= 0:
+            raise ConfigError("--size-mm must be positive")
+        return Rig(
+            name=f"{args.family.replace(':', '-')}-{mid}",
+            elements=(RigElement("marker", args.family, mid, args.size_mm / 1000.0),),
+        )
+    return nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", mid)
+
+
+def make(
+    rig: Rig, host: PluginHost, out_dir: Path, dpi: float, formats: list[str], stem: str
+) -> list[Path]:
+    """Write the sheet in ``formats`` plus rig and pattern files; returns the paths."""
+    bad = [f for f in formats if f not in FORMATS]
+    if bad:
+        raise ConfigError(f"--format {bad[0]!r}; valid: {', '.join(FORMATS)}")
+    if not 30 <= dpi <= 2400:
+        raise ConfigError(f"--dpi {dpi:g}: must be between 30 and 2400")
+    _check_planar(rig)
+    for e in rig.elements:
+        host.marker_family(e.family)  # one clear error for an unknown family
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sheet = layout(rig)
+    k = dpi / 25.4
+    raster = render_sheet(rig, host, sheet, k)
+    written = []
+    if "svg" in formats:
+        # vector rectangles need a raster where every cell edge falls on a pixel edge: at
+        # 24 px/mm the Nestmarker's 12.5 mm and 6.667 mm cells and 5 mm gaps are integral
+        svg_k = SVG_PX_PER_MM
+        p = out_dir / f"{stem}.svg"
+        write_svg(p, rig, sheet, render_sheet(rig, host, sheet, svg_k), svg_k)
+        written.append(p)
+    if "png" in formats:
+        p = out_dir / f"{stem}.png"
+        write_png(p, render_png(rig, sheet, raster, k), dpi)
+        written.append(p)
+    if "pdf" in formats:
+        p = out_dir / f"{stem}.pdf"
+        write_pdf(p, rig, sheet, raster, k)
+        written.append(p)
+    p = out_dir / f"{stem}.rig.json"
+    rig.save(p)
+    written.append(p)
+    for e in rig.elements:
+        fam = host.marker_family(e.family)
+        if hasattr(fam, "pattern_files"):
+            for name, data in fam.pattern_files(e).items():
+                q = out_dir / name
+                q.write_bytes(data)
+                written.append(q)
+    return written
+
+
+def run(args: argparse.Namespace) -> int:
+    host: PluginHost = getattr(args, "host", None) or PluginHost()
+    rig = resolve_rig(args)
+    formats = [f.strip().lower() for f in args.format.split(",") if f.strip()]
+    paths = make(rig, host, Path(args.out), args.dpi, formats, args.name or rig.name)
+    for p in paths:
+        print(p)
+    return 0

@@ -1,0 +1,293 @@
+"""The collection quality gates, cheapest first (paper §3.2 and issue 5).
+
+A frame becomes a sample only if it passes, in this order:
+
+1. **tracking** — the rig is tracked, its reprojection error ≤ max (pixels), its
+   reliability ≥ min, and (if a list is given) one of the allowed elements produced it;
+2. **shell** — the camera's distance from the ball centre lies in a shell's interval;
+3. **λ** — its viewpoint is at least λ (chord) from every kept viewpoint on that ball;
+4. **motion** — the motion monitor's state (IMU, where attached and not stale): angular
+   speed and acceleration excess under their limits; and the predicted motion-blur length
+   ``(ω + v/d) · exposure · f`` (pixels at the native resolution, ``f`` = fx) under its
+   limit, with ω from the IMU or, without one, from consecutive tracked poses;
+5. **blur** — the Crete blur metric at the working width ≤ ρ (the most expensive: last).
+
+Each gate returns ``None`` to pass or a reason string (the keys of
+:data:`REJECT_REASONS`), so the hot path stops at the first refusal and never computes
+the blur of a frame an earlier gate rejected.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from edge.blur import BlurMeter
+from edge.coverage import VirtualBalls
+from edge.types import CameraPose, Frame, Tracking
+
+REJECT_REASONS = {
+    "not_tracked": "no marker rig pose in the frame",
+    "reprojection_error": "rig pose reprojection error above the maximum",
+    "reliability": "rig pose reliability below the minimum",
+    "element": "the pose came from an element not in collect.elements",
+    "out_of_shell": "camera distance outside every distance shell",
+    "lambda": "viewpoint closer than lambda to a kept viewpoint on its ball",
+    "motion_speed": "angular speed above the maximum",
+    "motion_accel": "acceleration (minus gravity) above the maximum",
+    "motion_blur": "predicted motion-blur length above the maximum",
+    "blur": "Crete blur metric above rho",
+}
+
+
+class MotionStateLike(Protocol):
+    """What ``MotionMonitor.state_at`` returns (``firmware_bridge.motion``): angular speed
+    (rad/s), predicted blur (px), acceleration beyond gravity (m/s²), stale flag."""
+
+    angular_speed_rad_s: float
+    blur_px: float
+    accel_excess_mps2: float
+    stale: bool
+
+
+class MotionMonitorLike(Protocol):
+    def state_at(self, t_ns: int) -> MotionStateLike: ...
+
+
+@dataclass
+class Candidate:
+    """A frame on its way through the gates; each gate fills what later ones need.
+
+    ``pose`` is in the ball's frame (MCS, or object frame once calibrated), metres.
+    """
+
+    frame: Frame
+    tracking: Tracking
+    pose: CameraPose | None = None
+    shell: int | None = None
+    viewpoint: np.ndarray | None = None
+    distance_m: float = float("nan")
+    nearest_chord: float | None = None
+    blur: float | None = None
+    motion: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GateLimits:
+    """Thresholds of the gates (units in the names)."""
+
+    max_reprojection_error_px: float = 2.0
+    min_reliability: float = 0.5
+    elements: tuple[str, ...] = ()
+    max_angular_speed_rad_s: float = 1.5
+    max_accel_excess_mps2: float = 4.0
+    max_motion_blur_px: float = 3.0
+    default_exposure_s: float = 0.01
+    max_pose_gap_s: float = 0.25
+    rho: float = 0.5
+
+
+class PoseMotion:
+    """Angular and linear speed from consecutive tracked poses (no IMU, or IMU stale).
+
+    ``update`` is called on every tracked frame (also those later rejected) so the
+    estimate follows the camera; a gap longer than ``max_gap_s`` resets it.
+    """
+
+    def __init__(self, max_gap_s: float = 0.25) -> None:
+        self.max_gap_ns = int(max_gap_s * 1e9)
+        self._prev: tuple[int, np.ndarray, np.ndarray] | None = None
+        self.angular_speed_rad_s: float | None = None
+        self.linear_speed_m_s: float | None = None
+
+    def update(self, t_ns: int, R_world_cam: np.ndarray, position: np.ndarray) -> None:
+        prev = self._prev
+        self._prev = (t_ns, R_world_cam, position)
+        if prev is None or not 0 < t_ns - prev[0] <= self.max_gap_ns:
+            self.angular_speed_rad_s = self.linear_speed_m_s = None
+            return
+        dt = (t_ns - prev[0]) * 1e-9
+        dR = prev[1].T @ R_world_cam
+        c = max(-1.0, min(1.0, (float(np.trace(dR)) - 1.0) * 0.5))
+        self.angular_speed_rad_s = math.acos(c) / dt
+        self.linear_speed_m_s = float(np.linalg.norm(position - prev[2])) / dt
+
+    def lost(self) -> None:
+        """Tracking was lost: the next pose starts a new estimate."""
+        self._prev = None
+        self.angular_speed_rad_s = self.linear_speed_m_s = None
+
+
+class Gates:
+    """The ordered gate chain. :meth:`run` returns ``None`` (keep) or the reason.
+
+    ``counters`` counts how often each gate was evaluated (``"blur"`` = blur metric
+    computations), which the tests use to show that the expensive gates are skipped.
+    """
+
+    ORDER = ("tracking", "shell", "lambda", "motion", "blur")
+
+    def __init__(
+        self,
+        limits: GateLimits,
+        balls: VirtualBalls,
+        blur_meter: BlurMeter,
+        to_ball_frame: Any = None,
+        motion_monitor: MotionMonitorLike | None = None,
+    ) -> None:
+        self.limits = limits
+        self.balls = balls
+        self.blur_meter = blur_meter
+        self.to_ball_frame = to_ball_frame  # CameraPose(MCS) -> CameraPose(ball frame)
+        self.motion_monitor = motion_monitor
+        self._monitor_takes_depth = _accepts_depth(motion_monitor)
+        self.pose_motion = PoseMotion(limits.max_pose_gap_s)
+        self.counters = dict.fromkeys(self.ORDER, 0)
+        self.imu_stale = False
+
+    # -- individual gates --------------------------------------------------------------
+
+    def tracking_gate(self, c: Candidate) -> str | None:
+        rp = c.tracking.rig_pose
+        if rp is None:
+            return "not_tracked"
+        lim = self.limits
+        if not rp.reprojection_error <= lim.max_reprojection_error_px:
+            return "reprojection_error"
+        if not rp.reliability >= lim.min_reliability:
+            return "reliability"
+        if lim.elements and not any(e in lim.elements for e in rp.elements):
+            return "element"
+        return None
+
+    def shell_gate(self, c: Candidate) -> str | None:
+        rp = c.tracking.rig_pose
+        assert rp is not None
+        pose = rp.camera_pose()
+        if self.to_ball_frame is not None:
+            pose = self.to_ball_frame(pose)
+        c.pose = pose
+        shell, viewpoint, dist = self.balls.locate(pose.position)
+        c.shell, c.viewpoint, c.distance_m = shell, viewpoint, dist
+        return "out_of_shell" if shell is None else None
+
+    def lambda_gate(self, c: Candidate) -> str | None:
+        assert c.shell is not None and c.viewpoint is not None
+        near = self.balls.balls[c.shell].nearest(c.viewpoint)
+        if near is not None:
+            c.nearest_chord = near[1]
+            return "lambda"
+        return None
+
+    def motion_gate(self, c: Candidate) -> str | None:
+        lim = self.limits
+        frame = c.frame
+        omega: float | None = None
+        source = "pose"
+        state = None
+        if self.motion_monitor is not None:
+            if self._monitor_takes_depth and math.isfinite(c.distance_m):
+                state = self.motion_monitor.state_at(frame.t_ns, depth_m=c.distance_m)
+            else:
+                state = self.motion_monitor.state_at(frame.t_ns)
+            self.imu_stale = bool(state.stale)
+            if not state.stale:
+                source = "imu"
+                extra = getattr(state, "as_dict", None)
+                if extra is not None:
+                    c.motion.update({k: float(v) for k, v in extra().items()})
+        if state is not None and not state.stale:
+            omega = float(state.angular_speed_rad_s)
+            c.motion["angular_speed_rad_s"] = omega
+            accel = float(state.accel_excess_mps2)
+            c.motion["accel_excess_mps2"] = accel
+            if omega > lim.max_angular_speed_rad_s:
+                return "motion_speed"
+            if accel > lim.max_accel_excess_mps2:
+                return "motion_accel"
+        elif self.pose_motion.angular_speed_rad_s is not None:
+            omega = self.pose_motion.angular_speed_rad_s
+            c.motion["angular_speed_rad_s"] = omega
+            if omega > lim.max_angular_speed_rad_s:
+                return "motion_speed"
+        c.motion["imu"] = 1.0 if source == "imu" else 0.0
+        if omega is None:
+            return None  # first tracked frame without an IMU: the blur gate still checks
+        exposure = frame.exposure_s if frame.exposure_s else lim.default_exposure_s
+        f = frame.intrinsics.fx if frame.intrinsics is not None else 0.0
+        rate = omega
+        v = self.pose_motion.linear_speed_m_s
+        if v is not None and c.distance_m > 0:
+            c.motion["linear_speed_m_s"] = v
+            rate += v / c.distance_m
+        blur_px = rate * exposure * f
+        if state is not None and not state.stale and math.isfinite(float(state.blur_px)):
+            blur_px = max(blur_px, float(state.blur_px))
+        c.motion["motion_blur_px"] = blur_px
+        return "motion_blur" if blur_px > lim.max_motion_blur_px else None
+
+    def blur_gate(self, c: Candidate) -> str | None:
+        c.blur = self.blur_meter.measure(c.frame.gray)
+        return "blur" if c.blur > self.limits.rho else None
+
+    # -- the chain -----------------------------------------------------------------------
+
+    def run(self, c: Candidate) -> str | None:
+        """Run the gates in order; the first refusal's reason, or None when kept."""
+        k = self.counters
+        k["tracking"] += 1
+        reason = self.tracking_gate(c)
+        if reason is not None:
+            if reason == "not_tracked":
+                self.pose_motion.lost()
+            return reason
+        rp = c.tracking.rig_pose
+        assert rp is not None
+        k["shell"] += 1
+        reason = self.shell_gate(c)
+        assert c.pose is not None
+        self.pose_motion.update(c.frame.t_ns, c.pose.rotation_world_cam(), c.pose.position)
+        if reason is not None:
+            return reason
+        k["lambda"] += 1
+        reason = self.lambda_gate(c)
+        if reason is not None:
+            return reason
+        k["motion"] += 1
+        reason = self.motion_gate(c)
+        if reason is not None:
+            return reason
+        k["blur"] += 1
+        return self.blur_gate(c)
+
+    def describe(self) -> dict[str, Any]:
+        """Gate settings as a dataset manifest records them."""
+        lim = self.limits
+        return {
+            "order": list(self.ORDER),
+            "max_reprojection_error_px": lim.max_reprojection_error_px,
+            "min_reliability": lim.min_reliability,
+            "elements": list(lim.elements),
+            "max_angular_speed_rad_s": lim.max_angular_speed_rad_s,
+            "max_accel_excess_mps2": lim.max_accel_excess_mps2,
+            "max_motion_blur_px": lim.max_motion_blur_px,
+            "default_exposure_s": lim.default_exposure_s,
+            "rho": lim.rho,
+            "blur": self.blur_meter.describe(),
+            "motion_monitor": self.motion_monitor is not None,
+        }
+
+
+def _accepts_depth(monitor: Any) -> bool:
+    """Whether ``monitor.state_at`` takes the ``depth_m`` keyword (translational blur)."""
+    if monitor is None:
+        return False
+    try:
+        params = inspect.signature(monitor.state_at).parameters
+    except (TypeError, ValueError):
+        return False
+    return "depth_m" in params or any(p.kind is p.VAR_KEYWORD for p in params.values())

@@ -1,0 +1,277 @@
+"""Tracker-neutral step from raw detections to a :class:`edge.types.Tracking`.
+
+Every tracker plugin detects squares its own way and hands a list of
+:class:`Detection` (family, id, corners in px — TL, TR, BR, BL upright — and extras) to
+:class:`RigTracker.update`, which
+
+1. matches detections to rig elements (``rig.find(family, id)``);
+2. solves every element alone with :func:`edge.pose.solve_square` (both IPPE solutions);
+3. solves the rig jointly, ``T_cam←MCS``, with :func:`edge.pose.solve_rig` over the
+   corners of every visible element of known pose, started from each element's two
+   solutions mapped through ``T_element←MCS`` and from the previous frame's rig pose; the
+   lowest reprojection error wins unless the choice is ambiguous, then the candidate
+   nearest the previous rig rotation wins (temporal flip handling);
+4. drops an element that disagrees with the joint pose (reprojection error above
+   ``outlier_px`` and 3× the others'; or, when the joint error itself is above
+   ``outlier_px``, the element with the largest error per pixel of side) and solves again;
+5. reports each element's own pose with the IPPE solution that agrees with the rig.
+
+Without a rig (or for a marker the rig does not list) each detection is posed alone with
+``default_size_m``. Frames and units as in :mod:`edge.types`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from edge import geometry, pose
+from edge.rig import Rig, RigElement
+from edge.types import Intrinsics, MarkerObservation, RigPose, Tracking
+
+# Hysteresis only holds a rotation that is still this close (deg) to the previous frame's:
+# a camera that really turned that far is not held back.
+FLIP_HOLD_MAX_DEG = 15.0
+
+
+@dataclass
+class Detection:
+    """One square found by a detector: ``corners`` 4×2 px, TL, TR, BR, BL in the marker's
+    upright reading; ``family`` as in rig files (``"aruco:DICT_4X4_50"``); ``extra`` holds
+    detector-specific data (bit errors, decision margin, …)."""
+
+    family: str
+    marker_id: int | str
+    corners: np.ndarray
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class _Solved:
+    det: Detection
+    element: RigElement | None
+    square: pose.SquarePose
+
+
+def _to_mcs(R_ce: np.ndarray, t_ce: np.ndarray, el: RigElement) -> tuple[np.ndarray, np.ndarray]:
+    """``T_cam←MCS = T_cam←element · T_element←MCS``."""
+    R_em, t_em = geometry.invert(el.R, el.t)
+    return geometry.compose(R_ce, t_ce, R_em, t_em)
+
+
+class RigTracker:
+    """Stateful (one per camera stream): keeps the previous rig rotation for flips.
+
+    ``tracker`` names the producing plugin in the output; ``default_size_m`` is the side
+    (metres) used for markers that no rig element describes; ``history_timeout_s`` is how
+    long (by frame timestamps) the previous pose is trusted for flip decisions;
+    ``outlier_px`` the reprojection error (px) above which an element is dropped from the
+    joint solve when others agree. A rig rotation that would flip away from the previous
+    frame's (the other IPPE branch fitting better, error ratio between ``flip_keep_ratio``
+    and the ambiguity threshold) is only accepted after winning ``flip_confirm_frames``
+    frames in a row.
+    """
+
+    def __init__(
+        self,
+        rig: Rig | None,
+        tracker: str,
+        default_size_m: float = 0.05,
+        history_timeout_s: float = 0.5,
+        outlier_px: float = 1.0,
+        flip_confirm_frames: int = 3,
+        flip_keep_ratio: float = 0.1,
+    ) -> None:
+        self.rig = rig
+        self.tracker = tracker
+        self.default_size_m = default_size_m
+        self.history_timeout_s = history_timeout_s
+        self.outlier_px = outlier_px
+        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+        self._prev_t_ns: int | None = None
+        self._prev_el: dict[str, np.ndarray] = {}
+        self.flip_confirm_frames = flip_confirm_frames
+        self.flip_keep_ratio = flip_keep_ratio
+        self._switch_votes = 0
+        self.flips_resolved_by_history = 0
+
+    def reset(self) -> None:
+        """Forget the temporal state (new sequence)."""
+        self._prev = None
+        self._prev_t_ns = None
+        self._prev_el.clear()
+        self._switch_votes = 0
+
+    # ------------------------------------------------------------------------------
+
+    def _history(self, t_ns: int | None) -> tuple[np.ndarray, np.ndarray] | None:
+        if self._prev is None:
+            return None
+        stale = (
+            t_ns is not None
+            and self._prev_t_ns is not None
+            and abs(t_ns - self._prev_t_ns) > self.history_timeout_s * 1e9
+        )
+        if stale:
+            self.reset()
+            return None
+        return self._prev
+
+    def update(
+        self, detections: list[Detection], intrinsics: Intrinsics, t_ns: int | None = None
+    ) -> Tracking:
+        """Turn one frame's detections into observations and the joint rig pose."""
+        prev = self._history(t_ns)
+        solved: dict[str, _Solved] = {}
+        loose: list[_Solved] = []
+        for det in detections:
+            el = self.rig.find(det.family, det.marker_id) if self.rig is not None else None
+            size = el.size_m if el is not None else self.default_size_m
+            prev_R = None
+            if el is not None:
+                if prev is not None and el.known:
+                    prev_R = prev[0] @ el.R
+                else:
+                    prev_R = self._prev_el.get(el.name)
+            try:
+                sq = pose.solve_square(det.corners, size, intrinsics, previous_R=prev_R)
+            except Exception:  # degenerate quad: not a usable observation
+                continue
+            s = _Solved(det, el, sq)
+            if el is None:
+                loose.append(s)
+            elif el.name not in solved or sq.reliability > solved[el.name].square.reliability:
+                solved[el.name] = s  # the same id twice: keep the more reliable one
+
+        rig_pose = self._solve_rig(list(solved.values()), intrinsics, prev)
+        observations = []
+        for s in solved.values():
+            R, t, err = s.square.R, s.square.t, s.square.reprojection_error
+            if rig_pose is not None and s.element.known and s.square.alternative is not None:
+                R_want = rig_pose.R @ s.element.R
+                Ra, ta = s.square.alternative
+                if pose.rotation_angle_deg(Ra, R_want) < pose.rotation_angle_deg(R, R_want):
+                    R, t, err = Ra, ta, s.square.alternative_error
+            self._prev_el[s.element.name] = R
+            observations.append(self._observation(s, R, t, err))
+        observations += [
+            self._observation(s, s.square.R, s.square.t, s.square.reprojection_error) for s in loose
+        ]
+        if rig_pose is not None:
+            self._prev = (rig_pose.R, rig_pose.t)
+            self._prev_t_ns = t_ns
+        return Tracking(observations=observations, rig_pose=rig_pose)
+
+    def _observation(self, s: _Solved, R, t, err) -> MarkerObservation:
+        rel = pose.reliability_score(err, s.square.ambiguity, s.square.side_px)
+        return MarkerObservation(
+            marker_id=s.det.marker_id,
+            element=s.element.name if s.element is not None else "",
+            corners=np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2),
+            R=R,
+            t=t,
+            reprojection_error=float(err),
+            reliability=rel,
+            tracker=self.tracker,
+            family=s.det.family,
+        )
+
+    def _solve_rig(
+        self, solved: list[_Solved], intr: Intrinsics, prev: tuple[np.ndarray, np.ndarray] | None
+    ) -> RigPose | None:
+        known = [s for s in solved if s.element is not None and s.element.known]
+        if not known or self.rig is None:
+            return None
+        while True:
+            result = self._joint(known, intr, prev)
+            if result is None or len(known) == 1:
+                break
+            R, t = result[0], result[1]
+            errs = [
+                pose.reprojection_rms(s.element.corners_mcs(), s.det.corners, R, t, intr)
+                for s in known
+            ]
+            worst = int(np.argmax(errs))
+            others = np.median([e for i, e in enumerate(errs) if i != worst])
+            if errs[worst] > self.outlier_px and errs[worst] > 3.0 * max(others, 0.2):
+                known = [s for i, s in enumerate(known) if i != worst]
+                continue
+            if result[2] > self.outlier_px:
+                # the elements disagree and the joint pose fits none of them: drop the one
+                # with the largest error relative to its size (small quads have the least
+                # reliable corners), then solve again
+                rel = [e / max(s.square.side_px, 1.0) for e, s in zip(errs, known)]
+                drop = int(np.argmax(rel))
+                known = [s for i, s in enumerate(known) if i != drop]
+                continue
+            break
+        if result is None:
+            return None
+        R, t, rms, ambiguity = result
+        side = max(s.square.side_px for s in known)
+        return RigPose(
+            rig=self.rig.name,
+            R=R,
+            t=t,
+            reprojection_error=rms,
+            reliability=pose.reliability_score(rms, ambiguity, side),
+            elements=tuple(s.element.name for s in known),
+            tracker=self.tracker,
+        )
+
+    def _joint(self, known: list[_Solved], intr: Intrinsics, prev):
+        obj = np.vstack([s.element.corners_mcs() for s in known])
+        img = np.vstack([np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known])
+        starts = []
+        for s in known:
+            starts.append(_to_mcs(s.square.R, s.square.t, s.element))
+            if s.square.alternative is not None:
+                starts.append(_to_mcs(*s.square.alternative, s.element))
+        if prev is not None:
+            starts.append(prev)
+        cands: list[tuple[np.ndarray, np.ndarray, float]] = []
+        unique: list[tuple[np.ndarray, np.ndarray]] = []
+        for R0, t0 in starts:  # starts within 2° of an earlier one converge to the same pose
+            if all(pose.rotation_angle_deg(R0, u[0]) > 2.0 for u in unique):
+                unique.append((R0, t0))
+        for R0, t0 in unique:
+            try:
+                R, t, err = pose.solve_rig(obj, img, intr, initial=(R0, t0))
+            except Exception:
+                continue
+            if t[2] <= 0 or not np.isfinite(err):
+                continue
+            if any(pose.rotation_angle_deg(R, c[0]) < 1.0 for c in cands):
+                continue
+            cands.append((R, t, err))
+        if not cands:
+            return None
+        cands.sort(key=lambda c: c[2])
+        best = cands[0]
+        second = cands[1] if len(cands) > 1 else None
+        if second is None:  # every start converged to one pose: no second minimum
+            ambiguity = pose.MERGED_AMBIGUITY
+        else:
+            ambiguity = pose.error_ratio(best[2], second[2])
+        if second is not None and prev is not None:
+            nearest = min(cands[:2], key=lambda c: pose.rotation_angle_deg(c[0], prev[0]))
+            if nearest is best:
+                self._switch_votes = 0
+            elif ambiguity > pose.AMBIGUITY_THRESHOLD:
+                best = nearest  # ambiguous: keep the rotation of the previous frame
+                self.flips_resolved_by_history += 1
+            elif (
+                pose.error_ratio(best[2], nearest[2]) > self.flip_keep_ratio
+                and pose.rotation_angle_deg(nearest[0], prev[0]) < FLIP_HOLD_MAX_DEG
+                and self._switch_votes + 1 < self.flip_confirm_frames
+            ):
+                # the other solution fits better, but not overwhelmingly: switch only once
+                # it has won flip_confirm_frames frames in a row (hysteresis)
+                self._switch_votes += 1
+                best = nearest
+                self.flips_resolved_by_history += 1
+            else:
+                self._switch_votes = 0
+        return best[0], best[1], best[2], ambiguity

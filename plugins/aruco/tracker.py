@@ -1,0 +1,180 @@
+"""The ``aruco`` tracker: ``cv2.aruco`` markers and nested ArUco outer markers.
+
+Per frame: one ``ArucoDetector.detectMarkers`` call finds the inner-dictionary markers and
+returns every undecoded dark quad as a rejected candidate; the nested-aruco outer markers
+are decoded from those candidates (:mod:`plugins.aruco.nested`). Corners of both are
+refined with :func:`edge.pose.refine_corners` and handed to :class:`edge.tracking.RigTracker`
+(per-element IPPE pose, joint rig pose, temporal flip handling).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+
+from edge import pose
+from edge.errors import ConfigError, InputError
+from edge.registry import PluginContext
+from edge.rig import Rig, nestmarker
+from edge.tracking import Detection, RigTracker
+from edge.types import Frame, Intrinsics, Tracking
+from plugins.aruco import nested
+from plugins.aruco.families import get_dictionary
+
+# Detector defaults that differ from OpenCV's: our own corner refinement runs afterwards.
+_PARAM_DEFAULTS: dict[str, Any] = {"cornerRefinementMethod": cv2.aruco.CORNER_REFINE_NONE}
+
+
+def detector_parameters(overrides: dict[str, Any]) -> cv2.aruco.DetectorParameters:
+    """``cv2.aruco.DetectorParameters`` with attribute overrides; unknown names → one
+    :class:`ConfigError` listing the valid ones."""
+    params = cv2.aruco.DetectorParameters()
+    valid = sorted(
+        n for n in dir(params) if not n.startswith("_") and not callable(getattr(params, n))
+    )
+    for key, value in {**_PARAM_DEFAULTS, **overrides}.items():
+        if key not in valid:
+            raise ConfigError(
+                f"tracker.aruco.detector: unknown ArUco detector parameter {key!r}; valid: "
+                + ", ".join(valid)
+            )
+        try:
+            setattr(params, key, type(getattr(params, key))(value))
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"tracker.aruco.detector.{key}: bad value {value!r}: {exc}") from exc
+    return params
+
+
+def _same_quad(a: np.ndarray, b: np.ndarray) -> bool:
+    """True if two 4×2 quads cover the same square (corner sets within 15 % of a side,
+    in any cyclic order)."""
+    side = pose.side_length_px(a)
+    return any(
+        float(np.mean(np.linalg.norm(np.roll(b, k, axis=0) - a, axis=1))) < 0.15 * side
+        for k in range(4)
+    )
+
+
+class ArucoTracker:
+    """Tracks ArUco and nested-ArUco rig elements; see the module docstring.
+
+    Rig: ``ctx.rig`` if the session has one, else the ``rig`` file, else the default
+    Nestmarker ``nestmarker("aruco:<dictionary>", "nested-aruco:<dictionary>", marker_id)``
+    (40 mm inner ArUco in a 100 mm nested-aruco outer marker).
+    """
+
+    def __init__(
+        self,
+        ctx: PluginContext | None = None,
+        dictionary: str = "DICT_4X4_50",
+        rig: str = "",
+        marker_id: int = 0,
+        marker_size_m: float = 0.05,
+        refine: Literal["none", "subpix", "lines"] = "lines",
+        outer_candidates: Literal["auto", "aruco", "contours", "both"] = "auto",
+        nested: bool = True,
+        min_outer_contrast: float = 20.0,
+        detector: dict[str, Any] | None = None,
+    ) -> None:
+        if marker_size_m <= 0:
+            raise ConfigError(f"tracker.aruco.marker_size_m must be positive, got {marker_size_m}")
+        self.dictionary_name = dictionary
+        self.dictionary = get_dictionary(dictionary)
+        self.family = f"aruco:{dictionary}"
+        self.nested_family = f"nested-aruco:{dictionary}"
+        if ctx is not None and ctx.rig is not None:
+            self.rig: Rig | None = ctx.rig
+        elif rig:
+            self.rig = Rig.load(Path(rig))
+        else:
+            self.rig = nestmarker(self.family, self.nested_family, marker_id)
+        for e in self.rig.elements:
+            if e.family_name not in ("aruco", "nested-aruco"):
+                raise ConfigError(
+                    f"rig {self.rig.name!r}: element {e.name!r} has family {e.family!r}, which "
+                    "the aruco tracker cannot detect (families: aruco:<DICT>, nested-aruco:<DICT>)"
+                )
+            if e.family_variant and e.family_variant != dictionary:
+                raise ConfigError(
+                    f"rig {self.rig.name!r}: element {e.name!r} uses dictionary "
+                    f"{e.family_variant!r} but tracker.aruco.dictionary is {dictionary!r}"
+                )
+        self.want_nested = nested and any(
+            e.family_name == "nested-aruco" for e in self.rig.elements
+        )
+        self.refine = refine
+        self.outer_candidates = outer_candidates
+        self.min_outer_contrast = min_outer_contrast
+        self.params = detector_parameters(detector or {})
+        self.detector = cv2.aruco.ArucoDetector(self.dictionary, self.params)
+        self.default_intrinsics = ctx.intrinsics if ctx is not None else None
+        self.rig_tracker = RigTracker(self.rig, "aruco", default_size_m=marker_size_m)
+
+    def detect(self, gray: np.ndarray) -> list[Detection]:
+        """Raw detections (corners refined) of one grey uint8 image."""
+        if gray.ndim != 2 or gray.dtype != np.uint8:
+            raise InputError(
+                f"aruco tracker: needs a grey uint8 image, got {gray.dtype} {gray.shape}"
+            )
+        corners, ids, rejected = self.detector.detectMarkers(gray)
+        out: list[Detection] = []
+        quads: list[np.ndarray] = []  # unrefined quads of decoded ArUco markers
+        if ids is not None:
+            # the same marker may come twice (contours from two threshold windows): keep
+            # the larger quad of each such pair
+            order = sorted(
+                range(len(corners)),
+                key=lambda j: -cv2.contourArea(corners[j].reshape(4, 2).astype(np.float32)),
+            )
+            for j in order:
+                c4 = corners[j].reshape(4, 2).astype(np.float64)
+                if any(_same_quad(c4, q) for q in quads):
+                    continue
+                quads.append(c4)
+                q = pose.refine_corners(gray, c4, self.refine)
+                out.append(Detection(self.family, int(ids.ravel()[j]), q, {"level": "aruco"}))
+        if self.want_nested:
+            mode = self.outer_candidates
+            cands: list[np.ndarray] = []
+            if mode in ("aruco", "both", "auto"):
+                cands += [r.reshape(4, 2).astype(np.float64) for r in rejected]
+            if mode in ("contours", "both"):
+                cands += nested.find_quads(gray)
+            outers = nested.detect_outer(gray, cands, self.min_outer_contrast)
+            if mode == "auto" and not outers:
+                # ArUco's "too close candidates" filter drops the outer quad of steep or
+                # blurred views (it keeps the contour of the border's inner edge); our own
+                # contour pass on a half-size copy finds it (~2 ms on a textured 1024×768
+                # scene; measured on the simulator, docs/trackers.md)
+                outers = nested.detect_outer(
+                    gray, nested.find_quads(gray, scale=0.5), self.min_outer_contrast
+                )
+            for od in outers:
+                if any(_same_quad(od.corners, q) for q in quads):
+                    continue  # an inner ArUco marker read as an outer grid: not an outer
+
+                q = pose.refine_corners(gray, od.corners, self.refine)
+                out.append(
+                    Detection(
+                        self.nested_family,
+                        od.marker_id,
+                        q,
+                        {"level": "nested-outer", "bit_errors": od.bit_errors},
+                    )
+                )
+        return out
+
+    def track(self, frame: Frame) -> Tracking:
+        intr: Intrinsics | None = frame.intrinsics or self.default_intrinsics
+        if intr is None:
+            raise InputError(
+                "aruco tracker: the frame has no intrinsics; calibrate the camera or pass "
+                "--intrinsics FILE"
+            )
+        return self.rig_tracker.update(self.detect(frame.gray), intr, t_ns=frame.t_ns)
+
+    def close(self) -> None:
+        self.rig_tracker.reset()

@@ -1,0 +1,240 @@
+"""Image effects of the simulated camera, each switchable and seeded.
+
+Order in the camera (``plugins/sim/camera.py``): sub-exposure renders averaged (motion
+blur) → defocus (disc) → exposure gain (auto exposure, bias) with clipping → sensor noise
+(shot + read) → 8-bit quantisation → JPEG. Image values are treated as proportional to
+the collected light (a linear sensor response; the textures are authored in display
+values, which only changes how contrast looks, not the geometry).
+
+All randomness comes from a ``numpy.random.Generator`` the caller seeds per frame.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from edge.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class EffectSettings:
+    """What the camera does to a rendered view.
+
+    ``exposure_s``: exposure time (s); with ``motion_blur`` the view is averaged over
+    sub-exposure poses spread evenly over it, at most ``max_subframes``, about one per
+    ``subframe_px`` pixels of image motion. ``defocus_px``: radius of the disc blur
+    (pixels, 0 = sharp). ``noise``: shot noise (Poisson, approximated as Gaussian with
+    variance = electrons) and read noise ``read_noise_e`` (electrons RMS) for a sensor whose
+    white level is ``full_well_e`` electrons. ``auto_exposure``: gain follows the metered
+    mean brightness towards ``ae_target`` (fraction of white) with time constant
+    ``ae_time_constant_s``, limited to ``ae_gain_range``; ``exposure_bias_ev`` multiplies
+    the gain by ``2**bias`` (negative = under-, positive = over-exposed, clipped at white).
+    ``jpeg_quality``: 1–100 compresses each frame, 0 = off.
+    """
+
+    motion_blur: bool = True
+    exposure_s: float = 1.0 / 120.0
+    max_subframes: int = 24
+    subframe_px: float = 0.75
+    defocus_px: float = 0.0
+    noise: bool = True
+    full_well_e: float = 6000.0
+    read_noise_e: float = 3.0
+    auto_exposure: bool = True
+    ae_target: float = 0.45
+    ae_time_constant_s: float = 0.35
+    ae_gain_range: tuple[float, float] = (0.4, 2.5)
+    exposure_bias_ev: float = 0.0
+    jpeg_quality: int = 0
+
+    def __post_init__(self) -> None:
+        if self.exposure_s < 0:
+            raise ConfigError(f"sim camera: exposure_s must be ≥ 0 seconds, got {self.exposure_s}")
+        if self.defocus_px < 0:
+            raise ConfigError(f"sim camera: defocus_px must be ≥ 0, got {self.defocus_px}")
+        if not 0 <= self.jpeg_quality <= 100:
+            raise ConfigError(
+                f"sim camera: jpeg_quality must be 0 (off) or 1–100, got {self.jpeg_quality}"
+            )
+        if self.max_subframes < 1:
+            raise ConfigError("sim camera: max_subframes must be ≥ 1")
+
+
+def subexposure_times(t_mid_s: float, exposure_s: float, n: int) -> np.ndarray:
+    """``n`` instants spread evenly over the exposure ``[t − e/2, t + e/2]`` (both ends
+    included, so the blur spans the whole motion during the exposure)."""
+    if n <= 1 or exposure_s <= 0:
+        return np.array([t_mid_s])
+    return np.linspace(t_mid_s - 0.5 * exposure_s, t_mid_s + 0.5 * exposure_s, n)
+
+
+def image_motion_px(
+    pose: Callable[[float], tuple[np.ndarray, np.ndarray]],
+    K: np.ndarray,
+    size: tuple[int, int],
+    t0: float,
+    t1: float,
+    depth_m: float = 1.0,
+    anchors_world: Sequence[np.ndarray] = (),
+) -> float:
+    """Largest image displacement (pixels) between times ``t0`` and ``t1`` of the points
+    seen at the image corners and centre at ``depth_m`` from the camera at ``t0``, and of
+    ``anchors_world`` (e.g. the object reference point)."""
+    R0, C0 = pose(t0)
+    R1, C1 = pose(t1)
+    w, h = size
+    pix = np.array(
+        [[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1], [(w - 1) / 2, (h - 1) / 2]], float
+    )
+    rays = np.column_stack([pix, np.ones(len(pix))]) @ np.linalg.inv(K).T
+    pts = [C0 + R0 @ (r * depth_m) for r in rays]
+    pts += [np.asarray(a, float) for a in anchors_world]
+    best = 0.0
+    for P in pts:
+        x0 = R0.T @ (P - C0)
+        x1 = R1.T @ (P - C1)
+        if x0[2] <= 1e-3 or x1[2] <= 1e-3:
+            continue
+        u0 = K @ (x0 / x0[2])
+        u1 = K @ (x1 / x1[2])
+        best = max(best, float(np.hypot(*(u1[:2] - u0[:2]))))
+    return best
+
+
+def subframe_count(motion_px: float, settings: EffectSettings) -> int:
+    """How many sub-exposure renders make a smooth blur of ``motion_px`` pixels."""
+    if not settings.motion_blur or settings.exposure_s <= 0:
+        return 1
+    n = int(np.clip(math.ceil(motion_px / settings.subframe_px) + 1, 1, settings.max_subframes))
+    return n if n % 2 == 1 else n + 1  # odd: the middle sub-exposure is at mid exposure
+
+
+def average(images: Sequence[np.ndarray]) -> np.ndarray:
+    """Mean of equally sized uint8 images as float32 (0..255)."""
+    acc = np.zeros(images[0].shape, np.float32)
+    for im in images:
+        cv2.accumulate(im, acc)
+    acc *= 1.0 / len(images)
+    return acc
+
+
+def disc_kernel(radius_px: float) -> np.ndarray:
+    """Normalised disc (pillbox) kernel of ``radius_px`` with anti-aliased rim (4× super-
+    sampled coverage)."""
+    r = float(radius_px)
+    n = math.ceil(r)
+    ss = 4
+    g = (np.arange((2 * n + 1) * ss) + 0.5) / ss - (n + 0.5)
+    xx, yy = np.meshgrid(g, g)
+    inside = (xx * xx + yy * yy <= r * r).astype(np.float32)
+    k = inside.reshape(2 * n + 1, ss, 2 * n + 1, ss).mean(axis=(1, 3))
+    return k / k.sum()
+
+
+def defocus(img: np.ndarray, radius_px: float) -> np.ndarray:
+    """Disc blur (thin-lens circle of confusion of ``radius_px``); float32 out."""
+    img = img.astype(np.float32, copy=False)
+    if radius_px <= 0.25:
+        return img
+    return cv2.filter2D(img, -1, disc_kernel(radius_px), borderType=cv2.BORDER_REFLECT)
+
+
+class AutoExposure:
+    """First-order auto exposure: the gain moves towards ``target / metered mean`` with
+    time constant ``ae_time_constant_s`` (a camera's AE lag: brightness visibly changes
+    when the view turns from the dark floor to a bright wall)."""
+
+    def __init__(self, settings: EffectSettings) -> None:
+        self.settings = settings
+        self.gain = 1.0
+        self._t: float | None = None
+
+    def update(self, image: np.ndarray, t_s: float) -> float:
+        """Meter ``image`` (float or uint8, 0..255) at time ``t_s``; return the gain to
+        apply to it (the gain set from earlier frames, then updated)."""
+        s = self.settings
+        bias = 2.0**s.exposure_bias_ev
+        if not s.auto_exposure:
+            return bias
+        gain = self.gain
+        small = cv2.resize(image, (64, 48), interpolation=cv2.INTER_AREA)
+        mean = float(np.mean(small)) / 255.0
+        wanted = float(np.clip(s.ae_target / max(mean, 1e-3), *s.ae_gain_range))
+        if self._t is None:
+            self.gain = wanted  # converged at start
+            gain = wanted
+        else:
+            dt = max(0.0, t_s - self._t)
+            a = 1.0 - math.exp(-dt / s.ae_time_constant_s)
+            self.gain = self.gain + a * (wanted - self.gain)
+        self._t = t_s
+        return gain * bias
+
+
+def apply_gain(img: np.ndarray, gain: float) -> np.ndarray:
+    """Scale by the exposure gain and clip at white (over-exposure saturates). float32."""
+    out = img.astype(np.float32) * np.float32(gain)
+    np.clip(out, 0.0, 255.0, out=out)
+    return out
+
+
+class NoiseBank:
+    """Standard normal fields for many frames at the cost of one: a seeded field
+    :data:`BANK_MARGIN` pixels larger than the frame, of which each frame takes a window at
+    a random offset with a random sign (drawing 2.4 M normals per 1024×768×3 frame costs
+    ~40 ms; a window costs nothing). Windows of different frames are shifted copies of one
+    field — independent per pixel within a frame, which is what detectors see."""
+
+    BANK_MARGIN = 256
+
+    def __init__(self, seed: int, shape: tuple[int, int, int]) -> None:
+        h, w, c = shape
+        rng = np.random.default_rng([int(seed), 0x5EED])
+        self.shape = shape
+        self.bank = rng.standard_normal(
+            (h + self.BANK_MARGIN, w + self.BANK_MARGIN, c), dtype=np.float32
+        )
+
+    def field(self, rng: np.random.Generator) -> np.ndarray:
+        h, w, _ = self.shape
+        dy, dx = (int(v) for v in rng.integers(0, self.BANK_MARGIN + 1, size=2))
+        win = self.bank[dy : dy + h, dx : dx + w]
+        return win if rng.random() < 0.5 else -win
+
+
+def sensor_noise(img: np.ndarray, z: np.ndarray, settings: EffectSettings) -> np.ndarray:
+    """Shot + read noise: value ``v`` (0..255) holds ``e = v/255 · full_well`` electrons;
+    the noise has σ_e = √(e + read²) electrons, drawn as ``z · σ`` from the given standard
+    normal field ``z``. float32, clipped to 0..255."""
+    # in image units: σ² = v·255/full_well + (read·255/full_well)²
+    gain = np.float32(255.0 / settings.full_well_e)
+    img = img.astype(np.float32, copy=False)
+    out = np.multiply(img, gain)
+    out += np.float32(settings.read_noise_e * gain) ** 2
+    np.sqrt(out, out=out)
+    out *= z
+    out += img
+    np.clip(out, 0.0, 255.0, out=out)
+    return out
+
+
+def to_uint8(img: np.ndarray) -> np.ndarray:
+    """Round to 8 bits."""
+    if img.dtype == np.uint8:
+        return img
+    return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+
+
+def jpeg(img: np.ndarray, quality: int) -> np.ndarray:
+    """Encode and decode as JPEG at ``quality`` (1–100); ``quality`` 0 returns ``img``."""
+    if quality <= 0:
+        return img
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise RuntimeError("cv2.imencode failed to write JPEG")
+    return cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)

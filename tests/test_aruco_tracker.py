@@ -1,0 +1,254 @@
+"""The aruco tracker, the nested-aruco family and edge.tracking on exact synthetic views."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from edge import geometry
+from edge.errors import ConfigError
+from edge.registry import PluginContext, PluginHost
+from edge.rig import RigElement, nestmarker
+from edge.synth import add_noise, look_at_pose, render_elements
+from edge.tracking import Detection, RigTracker
+from edge.types import Frame, Intrinsics
+from plugins.aruco import families, nested
+from plugins.aruco.tracker import ArucoTracker
+
+INTR = Intrinsics.from_fov(1024, 768, 65.0)
+FAMS = {"aruco": families.ArucoFamily(), "nested-aruco": families.NestedArucoFamily()}
+
+
+def art(e: RigElement, ppm: float) -> np.ndarray:
+    return FAMS[e.family_name].artwork(e, ppm)
+
+
+def frame(img: np.ndarray, i: int = 0) -> Frame:
+    return Frame(img, t_ns=i * 33_000_000, intrinsics=INTR, source="synth", index=i)
+
+
+def cam_pos_err_mm(R, t, R_true, t_true) -> float:
+    return 1000 * geometry.translation_error(-R.T @ t, -R_true.T @ t_true)
+
+
+def test_ring_codes_have_the_documented_distance() -> None:
+    table = families.RING_TABLE  # rotations × ids × bits
+    n = table.shape[1]
+    for i in range(n):
+        for k in (1, 2, 3):
+            assert np.sum(table[0, i] != table[k, i]) >= families.RING_MIN_DISTANCE
+        for j in range(i + 1, n):
+            d = np.sum(table[:, i] != table[0, j][None, :], axis=1).min()
+            assert d >= families.RING_MIN_DISTANCE
+
+
+def test_artwork_is_exact_size_and_geometry() -> None:
+    big = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 3).element("big")
+    img = FAMS["nested-aruco"].artwork(big, 8000.0)  # 100 mm at 8 px/mm
+    assert img.shape == (800, 800) and img.dtype == np.uint8
+    assert np.all(img[:100, :] == 0)  # 12.5 mm black border
+    assert np.all(img[200:600, 200:600] == 255)  # 50 mm white centre
+    small = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 3).element("small")
+    a = FAMS["aruco"].artwork(small, 10000.0)
+    ref = cv2.aruco.generateImageMarker(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), 3, 6, borderBits=1
+    )
+    assert a.shape == (400, 400)
+    centres = ((np.arange(6) + 0.5) * 400 / 6).astype(int)
+    assert np.array_equal(a[np.ix_(centres, centres)], ref)
+    # an edge between cells falling inside a pixel gets the exact area share
+    assert a[66, 70] not in (0, 255) or a[67, 70] not in (0, 255)
+
+
+def test_unknown_dictionary_and_foreign_family_are_one_clear_error() -> None:
+    with pytest.raises(ConfigError, match="unknown ArUco dictionary 'DICT_9X9_1'.*DICT_4X4_50"):
+        ArucoTracker(None, dictionary="DICT_9X9_1")
+    host = PluginHost(load=["aruco"])
+    rig = nestmarker("apriltag:tag36h11", "nested-aruco:DICT_4X4_50", 0)
+    with pytest.raises(ConfigError, match="cannot detect"):
+        host.create("tracker", "aruco", PluginContext(host=host, rig=rig), {})
+    with pytest.raises(ConfigError, match="unknown ArUco detector parameter 'bogus'"):
+        host.create("tracker", "aruco", PluginContext(host=host), {"detector": {"bogus": 1}})
+
+
+@pytest.mark.parametrize("marker_id", [0, 17, 49])
+def test_outer_decodes_own_id_in_every_rotation(marker_id: int) -> None:
+    rig = nestmarker(
+        "aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", marker_id, big_id=(marker_id * 7) % 64
+    )
+    tr = ArucoTracker(None, rig="", marker_id=marker_id)
+    tr.rig = rig
+    tr.rig_tracker = RigTracker(rig, "aruco")
+    for roll in (0.0, 90.0, 180.0, 270.0, 33.0):
+        R, t = look_at_pose(1.0, 35.0, azimuth_deg=20.0, roll_deg=roll)
+        img = render_elements(rig.elements, art, R, t, INTR)
+        dets = tr.detect(img)
+        outer = [d for d in dets if d.family.startswith("nested-aruco")]
+        assert [d.marker_id for d in outer] == [(marker_id * 7) % 64]
+        truth = cv2.projectPoints(
+            rig.element("big").corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K, INTR.dist
+        )[0].reshape(4, 2)
+        assert np.max(np.linalg.norm(outer[0].corners - truth, axis=1)) < 0.6
+
+
+def test_approach_4m_to_6cm_is_continuous_and_accurate() -> None:
+    """A synthetic approach along a slanted line: rig pose in every frame, the big → both →
+    small handoff happens, and the camera position error stays small relative to the
+    distance in every frame (so there is no jump at the handoff either)."""
+    tr = ArucoTracker(None)
+    rng = np.random.default_rng(5)
+    dists = np.geomspace(4.0, 0.06, 36)
+    sets = set()
+    for i, d in enumerate(dists):
+        R, t = look_at_pose(float(d), 25.0, azimuth_deg=40.0, roll_deg=5.0)
+        img = add_noise(render_elements(tr.rig.elements, art, R, t, INTR), 2.0, rng)
+        tk = tr.track(frame(img, i))
+        assert tk.rig_pose is not None, f"lost at {d:.3f} m"
+        err = cam_pos_err_mm(tk.rig_pose.R, tk.rig_pose.t, R, t)
+        # far and small, the rotation (hence camera position) is noise-limited
+        bound = 0.03 * d * 1000 + 2.0 if d < 1.5 else 0.1 * d * 1000
+        assert err < bound, f"{err:.1f} mm at {d:.3f} m"
+        sets.add(frozenset(tk.rig_pose.elements))
+    assert {frozenset({"big"}), frozenset({"big", "small"}), frozenset({"small"})} <= sets
+
+
+def test_where_both_are_seen_they_agree() -> None:
+    """Each element's own pose gives the same camera pose (to the small element's noise:
+    tighter near, looser at 0.7 m where it is ~45 px wide and near-frontal)."""
+    tr = ArucoTracker(None)
+    for d, tilt, tol in ((0.25, 0.0, 0.01), (0.4, 40.0, 0.01), (0.7, 20.0, 0.04)):
+        R, t = look_at_pose(d, tilt, azimuth_deg=-30.0)
+        tr.rig_tracker.reset()  # independent views, not a sequence
+        tk = tr.track(frame(render_elements(tr.rig.elements, art, R, t, INTR)))
+        by = {o.element: o for o in tk.observations}
+        assert set(by) == {"small", "big"}
+        cams = [geometry.invert(by[n].R, by[n].t)[1] for n in ("small", "big")]
+        assert geometry.translation_error(*cams) < tol * d
+        assert geometry.rotation_error_deg_matrices(by["small"].R, by["big"].R) < 3.0
+
+
+def test_joint_rig_pose_beats_each_element_alone() -> None:
+    """Noisy corners of a two-element rig (nested pair + offset extra marker): the joint
+    solve has a lower median camera-position error than any single element."""
+    rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 1)
+    extra = RigElement("extra", "aruco:DICT_4X4_50", 2, 0.04, t=np.array([0.2, 0.0, 0.0]))
+    rig = rig.__class__(rig.name, (*rig.elements, extra))
+    rng = np.random.default_rng(11)
+    errs: dict[str, list[float]] = {"joint": [], "big": [], "small": [], "extra": []}
+    for _ in range(120):
+        R, t = look_at_pose(0.9, 30.0, azimuth_deg=rng.uniform(0, 360))
+        dets = []
+        for e in rig.elements:
+            px = cv2.projectPoints(e.corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K, INTR.dist)[0]
+            dets.append(
+                Detection(e.family, e.marker_id, px.reshape(4, 2) + rng.normal(0, 0.3, (4, 2)))
+            )
+        tk = RigTracker(rig, "test").update(dets, INTR)
+        errs["joint"].append(cam_pos_err_mm(tk.rig_pose.R, tk.rig_pose.t, R, t))
+        for o in tk.observations:
+            e = rig.element(o.element)
+            Rm, tm = geometry.compose(o.R, o.t, *geometry.invert(e.R, e.t))
+            errs[o.element].append(cam_pos_err_mm(Rm, tm, R, t))
+    med = {k: float(np.median(v)) for k, v in errs.items()}
+    assert med["joint"] < min(med["big"], med["small"], med["extra"]), med
+
+
+def test_flip_held_by_history_on_a_static_far_camera() -> None:
+    """Static camera at 2 m, 15° off the normal, with corner noise: the temporal state keeps the
+    rig rotation; without it (fresh tracker each frame) the rotation flips now and then."""
+    rng = np.random.default_rng(2)
+    R, t = look_at_pose(2.0, 15.0, azimuth_deg=15.0)
+    rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0)
+    clean = [
+        cv2.projectPoints(e.corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K, INTR.dist)[0].reshape(
+            4, 2
+        )
+        for e in rig.elements
+    ]
+    held = RigTracker(rig, "test")
+    held.update([Detection(e.family, e.marker_id, c) for e, c in zip(rig.elements, clean)], INTR)
+    flips_held, flips_fresh = 0, 0
+    for _ in range(150):
+        dets = [
+            Detection(e.family, e.marker_id, c + rng.normal(0, 0.3, (4, 2)))
+            for e, c in zip(rig.elements, clean)
+        ]
+        a = held.update(dets, INTR).rig_pose
+        b = RigTracker(rig, "test").update(dets, INTR).rig_pose
+        flips_held += geometry.rotation_error_deg_matrices(a.R, R) > 12.0
+        flips_fresh += geometry.rotation_error_deg_matrices(b.R, R) > 12.0
+    assert flips_fresh > 10
+    assert flips_held < flips_fresh / 5
+
+
+def test_without_rig_observations_use_default_size() -> None:
+    R, t = look_at_pose(0.5, 20.0)
+    e = RigElement("m", "aruco:DICT_4X4_50", 5, 0.05)
+    px = cv2.projectPoints(e.corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K, INTR.dist)[0]
+    tk = RigTracker(None, "test", default_size_m=0.05).update(
+        [Detection(e.family, 5, px.reshape(4, 2))], INTR
+    )
+    assert tk.rig_pose is None and len(tk.observations) == 1
+    assert geometry.translation_error(tk.observations[0].t, t) < 1e-6
+
+
+def test_contour_candidates_find_the_outer_marker_too() -> None:
+    rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 4)
+    R, t = look_at_pose(2.0, 40.0, azimuth_deg=100.0)
+    img = render_elements(rig.elements, art, R, t, INTR)
+    found = nested.detect_outer(img, nested.find_quads(img))
+    assert [f.marker_id for f in found] == [4]
+
+
+def test_simulated_descent_is_tracked_without_gaps(tmp_path) -> None:
+    """The ``sim`` camera (motion blur, noise, auto exposure, textured scene) flying a
+    scripted descent onto the pump-room Nestmarker from 2.2 m to 0.25 m (the scene's camera
+    bounds stop it 0.2 m above the floor): the rig is tracked in every frame where the
+    simulator says an element is visible, across the big → big+small handoff."""
+    import json
+
+    host = PluginHost()
+    if "sim" not in host.available("camera"):
+        pytest.skip("sim camera plugin not installed")
+    d = np.geomspace(2.2, 0.25, 25)
+    tilt = np.radians(20.0)
+    wps = [
+        {
+            "t": float(t),
+            "position": [float(x * np.sin(tilt)), 0.0, float(x * np.cos(tilt))],
+            "look_at": [0.0, 0.0, 0.0],
+        }
+        for t, x in zip(np.linspace(0.0, 12.0, 25), d)
+    ]
+    path = tmp_path / "descent.json"
+    path.write_text(json.dumps({"frame": "mcs", "waypoints": wps}))
+    cam = host.create(
+        "camera",
+        "sim",
+        PluginContext(host=host),
+        {"trajectory": "scripted", "path": str(path), "frames": 24, "fps": 2.0, "seed": 3},
+    )
+    cam.open()
+    try:
+        rig = cam.scene.rigs[0].rig
+        tr = host.create("tracker", "aruco", PluginContext(host=host, rig=rig), {})
+        visible = tracked = 0
+        sets = []
+        for f in iter(cam.read, None):
+            vis = [k for k, e in f.truth["elements"].items() if e["visible"]]
+            tk = tr.track(f)
+            if vis:
+                visible += 1
+                tracked += tk.rig_pose is not None
+            if tk.rig_pose is not None:
+                gt = f.truth["rigs"][rig.name]
+                dist = float(np.linalg.norm(gt["t"]))
+                err = cam_pos_err_mm(tk.rig_pose.R, tk.rig_pose.t, gt["R"], gt["t"])
+                assert err < 0.1 * dist * 1000, f"{err:.0f} mm at {dist:.2f} m"
+                sets.append(frozenset(tk.rig_pose.elements))
+    finally:
+        cam.close()
+    assert visible >= 20
+    assert tracked == visible
+    assert frozenset({"big"}) in sets and frozenset({"big", "small"}) in sets

@@ -1,0 +1,186 @@
+"""The quality gates: each reason, the order cheap → expensive, motion from IMU or poses."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import pytest
+
+from edge import geometry
+from edge.blur import BlurMeter
+from edge.coverage import VirtualBalls
+from edge.gates import REJECT_REASONS, Candidate, GateLimits, Gates
+from edge.types import Frame, Intrinsics, RigPose, Tracking
+
+INTR = Intrinsics.from_fov(640, 360, 70.0)
+_rng = np.random.default_rng(0)
+SHARP = cv2.GaussianBlur(_rng.integers(0, 256, (360, 640), dtype=np.uint8), (0, 0), 0.8)
+BLURRY = cv2.GaussianBlur(SHARP, (0, 0), 6.0)
+
+
+def tracking_at(
+    eye,
+    reprojection_error: float = 0.3,
+    reliability: float = 0.95,
+    elements=("big",),
+    roll_rad: float = 0.0,
+) -> Tracking:
+    """A rig pose for a camera at ``eye`` (MCS, metres) looking at the MCS origin, rolled
+    by ``roll_rad`` about its optical axis."""
+    R_wc = geometry.look_at(np.asarray(eye, float), np.zeros(3), up=(0.0, 1.0, 0.0))
+    R_wc = R_wc @ geometry.rodrigues(np.array([0.0, 0.0, roll_rad]))
+    R = R_wc.T
+    t = -R @ np.asarray(eye, float)
+    rp = RigPose("nest", R, t, reprojection_error, reliability, tuple(elements), "test")
+    return Tracking(observations=[], rig_pose=rp)
+
+
+def frame(image=SHARP, t_ns: int = 0, index: int = 0, exposure_s: float | None = 0.005) -> Frame:
+    return Frame(image, t_ns, INTR, "test", index, exposure_s=exposure_s)
+
+
+def make_gates(monitor=None, **limits) -> Gates:
+    balls = VirtualBalls(lambdas=(0.2,), n_targets=500)
+    return Gates(GateLimits(**limits), balls, BlurMeter(working_width=0), None, monitor)
+
+
+@dataclass
+class State:
+    angular_speed_rad_s: float
+    blur_px: float
+    accel_excess_mps2: float
+    stale: bool
+
+
+class ScriptedMonitor:
+    """A motion monitor that reports a fixed state (stands in for the IMU's)."""
+
+    def __init__(self, state: State) -> None:
+        self.state = state
+        self.asked: list[int] = []
+
+    def state_at(self, t_ns: int) -> State:
+        self.asked.append(t_ns)
+        return self.state
+
+
+def run(g: Gates, fr: Frame, tr: Tracking) -> tuple[str | None, Candidate]:
+    c = Candidate(frame=fr, tracking=tr)
+    return g.run(c), c
+
+
+def test_every_reason_is_documented() -> None:
+    assert set(REJECT_REASONS) >= {
+        "not_tracked", "reprojection_error", "reliability", "element", "out_of_shell",
+        "lambda", "motion_speed", "motion_accel", "motion_blur", "blur",
+    }  # fmt: skip
+
+
+def test_tracking_gate_reasons_and_no_blur_work() -> None:
+    g = make_gates(max_reprojection_error_px=1.0, min_reliability=0.6, elements=("small",))
+    assert run(g, frame(), Tracking())[0] == "not_tracked"
+    assert run(g, frame(), tracking_at((0, 0, 1), reprojection_error=1.5))[0] == (
+        "reprojection_error"
+    )
+    assert run(g, frame(), tracking_at((0, 0, 1), reliability=0.4))[0] == "reliability"
+    assert run(g, frame(), tracking_at((0, 0, 1), elements=("big",)))[0] == "element"
+    nan = tracking_at((0, 0, 1), reprojection_error=float("nan"))
+    assert run(g, frame(), nan)[0] == "reprojection_error"
+    # none of these frames reached the later gates: the blur metric never ran
+    assert g.counters["shell"] == 0 and g.counters["blur"] == 0
+    assert run(g, frame(), tracking_at((0, 0, 1), elements=("small", "big")))[0] is None
+
+
+def test_shell_and_lambda_before_blur() -> None:
+    g = make_gates()
+    reason, c = run(g, frame(BLURRY), tracking_at((0, 0, 3.5)))
+    assert reason == "out_of_shell" and c.distance_m == pytest.approx(3.5)
+    assert g.counters["blur"] == 0
+    reason, c = run(g, frame(SHARP, t_ns=0), tracking_at((0, 0.05, 1.0)))
+    assert reason is None and c.blur is not None and c.blur <= 0.5
+    g.balls.add(c.shell, c.viewpoint)
+    blur_runs = g.counters["blur"]
+    # a blurry frame right next to a kept viewpoint is refused by λ, before blur is measured
+    reason, c = run(g, frame(BLURRY, t_ns=10**9), tracking_at((0.0, 0.1, 1.0)))
+    assert reason == "lambda" and c.nearest_chord is not None and c.nearest_chord < 0.2
+    assert g.counters["blur"] == blur_runs and c.blur is None
+
+
+def test_blur_gate_rejects_blurry_frames() -> None:
+    g = make_gates()
+    reason, c = run(g, frame(BLURRY), tracking_at((0, 0.3, 1.0)))
+    assert reason == "blur" and c.blur is not None and c.blur > 0.5
+    assert g.counters["blur"] == 1
+
+
+def test_motion_from_poses_without_imu() -> None:
+    g = make_gates(max_angular_speed_rad_s=1.0)
+    eye = np.array([0.0, 0.3, 1.0])
+    # 0.2 rad of roll between frames 50 ms apart: 4 rad/s, too fast
+    assert run(g, frame(t_ns=0), tracking_at(eye))[0] is None  # first pose: no estimate
+    reason, c = run(g, frame(t_ns=50_000_000), tracking_at(eye, roll_rad=0.2))
+    assert reason == "motion_speed"
+    assert c.motion["angular_speed_rad_s"] == pytest.approx(4.0, rel=1e-6)
+    assert g.counters["blur"] == 1  # only the first frame was measured
+    # the same step over 2 s is slow; the predicted blur is 0.1 rad/s · 5 ms · f
+    g2 = make_gates(max_angular_speed_rad_s=1.0, max_pose_gap_s=5.0)
+    run(g2, frame(t_ns=0), tracking_at(eye))
+    reason, c = run(g2, frame(t_ns=2 * 10**9), tracking_at(eye, roll_rad=0.2))
+    assert reason is None
+    assert c.motion["motion_blur_px"] == pytest.approx(0.1 * 0.005 * INTR.fx, rel=1e-6)
+    assert c.motion["imu"] == 0.0
+    # moving sideways adds v / d to the image-plane rate
+    g3 = make_gates(max_pose_gap_s=5.0)
+    run(g3, frame(t_ns=0), tracking_at(eye))
+    moved = eye + np.array([0.1, 0.0, 0.0])
+    reason, c = run(g3, frame(t_ns=10**9), tracking_at(moved))
+    assert c.motion["linear_speed_m_s"] == pytest.approx(0.1)
+
+
+def test_predicted_motion_blur_from_exposure_and_focal_length() -> None:
+    # ω = 0.5 rad/s passes the speed limit; with 20 ms exposure and f ≈ 457 px the blur is
+    # 0.5 · 0.02 · 457 ≈ 4.6 px > 3 px
+    mon = ScriptedMonitor(State(0.5, float("nan"), 0.0, False))
+    g = make_gates(monitor=mon)
+    reason, c = run(g, frame(exposure_s=0.02), tracking_at((0, 0.3, 1.0)))
+    assert reason == "motion_blur"
+    assert c.motion["motion_blur_px"] == pytest.approx(0.5 * 0.02 * INTR.fx)
+    assert mon.asked == [0] and g.counters["blur"] == 0
+    # a shorter exposure passes
+    reason, _ = run(make_gates(monitor=mon), frame(exposure_s=0.005), tracking_at((0, 0.3, 1.0)))
+    assert reason is None
+
+
+def test_imu_speed_and_acceleration_limits() -> None:
+    fast = ScriptedMonitor(State(3.0, 0.0, 0.0, False))
+    assert run(make_gates(monitor=fast), frame(), tracking_at((0, 0.3, 1)))[0] == "motion_speed"
+    jerk = ScriptedMonitor(State(0.1, 0.0, 9.0, False))
+    assert run(make_gates(monitor=jerk), frame(), tracking_at((0, 0.3, 1)))[0] == "motion_accel"
+    blur = ScriptedMonitor(State(0.1, 8.0, 0.0, False))
+    assert run(make_gates(monitor=blur), frame(), tracking_at((0, 0.3, 1)))[0] == "motion_blur"
+
+
+def test_stale_imu_falls_back_to_poses() -> None:
+    stale = ScriptedMonitor(State(9.0, 99.0, 99.0, True))  # stale: its numbers are ignored
+    g = make_gates(monitor=stale)
+    reason, c = run(g, frame(), tracking_at((0, 0.3, 1.0)))
+    assert reason is None and g.imu_stale
+    assert c.motion["imu"] == 0.0
+
+
+def test_lost_tracking_resets_pose_motion() -> None:
+    g = make_gates(max_angular_speed_rad_s=1.0)
+    eye1 = np.array([0.0, 0.3, 1.0])
+    eye2 = geometry.rodrigues(np.array([0.0, 0.0, 0.3])) @ eye1
+    run(g, frame(t_ns=0), tracking_at(eye1))
+    run(g, frame(t_ns=30_000_000), Tracking())
+    reason, c = run(g, frame(t_ns=60_000_000), tracking_at(eye2))
+    assert reason is None and "angular_speed_rad_s" not in c.motion
+
+
+def test_describe_records_where_rho_applies() -> None:
+    d = make_gates().describe()
+    assert d["order"] == ["tracking", "shell", "lambda", "motion", "blur"]
+    assert d["rho"] == 0.5 and d["blur"]["working_width_px"] == "native"
