@@ -66,7 +66,12 @@ class CollectConfig:
     * ``max_angular_speed_rad_s``, ``max_accel_excess_mps2``, ``max_motion_blur_px``
       (predicted blur length at native resolution), ``default_exposure_s`` (when frames
       carry none), ``max_pose_gap_s`` (pose-based speed only across shorter gaps);
-    * ``overlay_inset_px`` — side of the ball inset in the AR overlay.
+    * ``overlay_inset_px`` — side of the ball inset in the AR overlay;
+    * ``goal_coverage`` — once the current shell's coverage reaches it (or nothing on it is
+      left to cover), the hint sends the operator to the nearest shell still below it;
+      ``hint_patience_s`` — a hinted target that brings no new coverage for this long
+      (frame time) is given up as unreachable (a wall, the floor, an occluded marker) and
+      the next one is offered; 0 never gives up.
     """
 
     shells: list[float] = field(default_factory=lambda: [0.5, 1.0, 2.0])
@@ -92,6 +97,8 @@ class CollectConfig:
     default_exposure_s: float = 0.01
     max_pose_gap_s: float = 0.25
     overlay_inset_px: int = 220
+    goal_coverage: float = 0.8
+    hint_patience_s: float = 5.0
 
     def validate(self) -> None:
         """Raise one :class:`ConfigError` naming the first bad key."""
@@ -123,6 +130,10 @@ class CollectConfig:
             raise ConfigError(
                 f"collect.min_reliability must be in [0, 1], got {self.min_reliability}"
             )
+        if self.hint_patience_s < 0:
+            raise ConfigError(f"collect.hint_patience_s must be ≥ 0, got {self.hint_patience_s}")
+        if not 0.0 < self.goal_coverage <= 1.0:
+            raise ConfigError(f"collect.goal_coverage must be in (0, 1], got {self.goal_coverage}")
         if self.overlay_inset_px < 64:
             raise ConfigError(f"collect.overlay_inset_px must be ≥ 64, got {self.overlay_inset_px}")
         # shells, lambdas, reach, region: checked by building the balls once
@@ -206,6 +217,11 @@ class CollectionProcessor:
         self.last_candidate: Candidate | None = None
         self.last_hint_ball: NavigationHint | None = None  # hint in the ball frame
         self.renderer = OverlayRenderer(inset_px=config_section.overlay_inset_px)
+        # targets given up as unreachable, per ball; the hinted target and since when
+        self.hint_skipped = [np.zeros(len(b.targets), dtype=bool) for b in self.balls.balls]
+        self._hint_key: tuple[int, int] | None = None
+        self._hint_since_ns = 0
+        self._hint_covered = 0
         self.seed(seed_samples)
 
     # -- seeding (resume) --------------------------------------------------------------
@@ -302,9 +318,7 @@ class CollectionProcessor:
             self.rejected[reason] += 1
         self.last_hint_ball = None
         if c.viewpoint is not None and self.current_shell is not None:
-            hint = navigation_hint(
-                self.balls.balls[self.current_shell], c.viewpoint, self.balls.centre
-            )
+            hint = self._navigation(c.viewpoint, frame.t_ns)
             self.last_hint_ball = hint
             result.hint = hint if hint is None else self._hint_to_mcs(hint)
         m = result.metrics
@@ -319,6 +333,46 @@ class CollectionProcessor:
         if self.current_shell is not None:
             m["coverage"] = self.balls.balls[self.current_shell].coverage
         return result
+
+    def _navigation(self, viewpoint: np.ndarray, t_ns: int) -> NavigationHint | None:
+        """The hint in the ball frame, giving up on a target that brought no new coverage
+        for ``hint_patience_s``."""
+        bi = self._hint_ball()
+        ball = self.balls.balls[bi]
+        for _ in range(2):
+            hint = navigation_hint(ball, viewpoint, self.balls.centre, self.hint_skipped[bi])
+            if hint is None:
+                self._hint_key = None
+                return None
+            key = (bi, int(np.argmax(ball.targets @ hint.direction)))
+            if key != self._hint_key or ball.n_covered > self._hint_covered:
+                self._hint_key, self._hint_since_ns, self._hint_covered = key, t_ns, ball.n_covered
+                return hint
+            patience = self.config.hint_patience_s
+            if patience <= 0 or (t_ns - self._hint_since_ns) < patience * 1e9:
+                return hint
+            self.hint_skipped[bi][key[1]] = True  # unreachable: offer the next target
+            self._hint_key = None
+        return hint
+
+    def _hint_ball(self) -> int:
+        """The ball the hint points into: the current one until it reaches the goal
+        coverage (or has nothing left), then the nearest shell still below the goal."""
+        balls = self.balls.balls
+        cur = self.current_shell
+        assert cur is not None
+        goal = self.config.goal_coverage
+
+        def open_(i: int) -> bool:
+            b = balls[i]
+            return b.coverage < goal and bool((~b.covered & ~self.hint_skipped[i]).any())
+
+        if open_(cur):
+            return cur
+        others = [i for i in range(len(balls)) if open_(i)]
+        if not others:
+            return cur
+        return min(others, key=lambda i: abs(balls[i].radius_m - balls[cur].radius_m))
 
     def _hint_to_mcs(self, hint: NavigationHint) -> NavigationHint:
         """The published hint is in MCS coordinates (the simulator's guided operator and

@@ -48,12 +48,15 @@ class SessionConfig:
 
     ``queue_size`` bounds the capture→processing queue (frames); ``max_frames`` and
     ``duration_s`` end the session on their own (0 = no limit); ``rig`` and
-    ``intrinsics`` are files overriding what the camera or tracker would use.
+    ``intrinsics`` are files overriding what the camera or tracker would use;
+    ``motion_source`` names a motion source plugin (IMU: ``sim-imu``, ``wt901``; options
+    in ``[motion_source.NAME]``) whose samples feed the motion monitor ("" = none).
     """
 
     camera: str = "sim"
     tracker: str = ""
     sinks: list[str] = field(default_factory=list)
+    motion_source: str = ""
     rig: str = ""
     intrinsics: str = ""
     out: str = ""

@@ -6,10 +6,16 @@ A frame becomes a sample only if it passes, in this order:
    reliability ≥ min, and (if a list is given) one of the allowed elements produced it;
 2. **shell** — the camera's distance from the ball centre lies in a shell's interval;
 3. **λ** — its viewpoint is at least λ (chord) from every kept viewpoint on that ball;
-4. **motion** — the motion monitor's state (IMU, where attached and not stale): angular
-   speed and acceleration excess under their limits; and the predicted motion-blur length
-   ``(ω + v/d) · exposure · f`` (pixels at the native resolution, ``f`` = fx) under its
-   limit, with ω from the IMU or, without one, from consecutive tracked poses;
+4. **motion** — angular speed, acceleration excess and predicted motion-blur length
+   (pixels at the native resolution) under their limits. With a motion monitor (IMU)
+   attached and not stale, the speeds are the IMU's and the blur is the monitor's
+   ``blur_px``: the net image motion of the object (at the marker distance ``d``) over the
+   exposure, rotation and translation combined with their signs, after the pose-derived
+   camera velocity (camera frame, m/s) has been handed to the monitor with
+   ``set_velocity`` — an operator circling the object while keeping it centred smears the
+   background, not the object. Without an IMU (or stale, or a monitor without a blur
+   figure) the blur is bounded by ``(ω + v/d) · exposure · f`` (``f`` = fx) with ω and
+   ``v`` from consecutive tracked poses;
 5. **blur** — the Crete blur metric at the working width ≤ ρ (the most expensive: last).
 
 Each gate returns ``None`` to pass or a reason string (the keys of
@@ -55,6 +61,10 @@ class MotionStateLike(Protocol):
 
 
 class MotionMonitorLike(Protocol):
+    """What the gates ask of a motion monitor. ``firmware_bridge.motion.MotionMonitor``
+    also takes ``depth_m`` and offers ``set_velocity(t_ns, v_cam_mps)``; both are used
+    when present."""
+
     def state_at(self, t_ns: int) -> MotionStateLike: ...
 
 
@@ -103,23 +113,31 @@ class PoseMotion:
         self._prev: tuple[int, np.ndarray, np.ndarray] | None = None
         self.angular_speed_rad_s: float | None = None
         self.linear_speed_m_s: float | None = None
+        # camera velocity in the camera frame at the latest pose (m/s), or None
+        self.velocity_cam_mps: np.ndarray | None = None
 
     def update(self, t_ns: int, R_world_cam: np.ndarray, position: np.ndarray) -> None:
+        """A tracked pose: ``R_world_cam`` (3×3) and camera ``position`` (m) in the ball's
+        frame at ``t_ns``. The velocity is the finite difference to the previous pose."""
         prev = self._prev
         self._prev = (t_ns, R_world_cam, position)
         if prev is None or not 0 < t_ns - prev[0] <= self.max_gap_ns:
             self.angular_speed_rad_s = self.linear_speed_m_s = None
+            self.velocity_cam_mps = None
             return
         dt = (t_ns - prev[0]) * 1e-9
         dR = prev[1].T @ R_world_cam
         c = max(-1.0, min(1.0, (float(np.trace(dR)) - 1.0) * 0.5))
         self.angular_speed_rad_s = math.acos(c) / dt
-        self.linear_speed_m_s = float(np.linalg.norm(position - prev[2])) / dt
+        v_world = (np.asarray(position, np.float64) - prev[2]) / dt
+        self.linear_speed_m_s = float(np.linalg.norm(v_world))
+        self.velocity_cam_mps = np.asarray(R_world_cam, np.float64).T @ v_world
 
     def lost(self) -> None:
         """Tracking was lost: the next pose starts a new estimate."""
         self._prev = None
         self.angular_speed_rad_s = self.linear_speed_m_s = None
+        self.velocity_cam_mps = None
 
 
 class Gates:
@@ -145,6 +163,7 @@ class Gates:
         self.to_ball_frame = to_ball_frame  # CameraPose(MCS) -> CameraPose(ball frame)
         self.motion_monitor = motion_monitor
         self._monitor_takes_depth = _accepts_depth(motion_monitor)
+        self._set_velocity = getattr(motion_monitor, "set_velocity", None)
         self.pose_motion = PoseMotion(limits.max_pose_gap_s)
         self.counters = dict.fromkeys(self.ORDER, 0)
         self.imu_stale = False
@@ -190,6 +209,10 @@ class Gates:
         source = "pose"
         state = None
         if self.motion_monitor is not None:
+            v_cam = self.pose_motion.velocity_cam_mps
+            if self._set_velocity is not None and v_cam is not None:
+                # the monitor combines it with the IMU rotation, signs and all
+                self._set_velocity(frame.t_ns, v_cam)
             if self._monitor_takes_depth and math.isfinite(c.distance_m):
                 state = self.motion_monitor.state_at(frame.t_ns, depth_m=c.distance_m)
             else:
@@ -200,6 +223,7 @@ class Gates:
                 extra = getattr(state, "as_dict", None)
                 if extra is not None:
                     c.motion.update({k: float(v) for k, v in extra().items()})
+        c.motion["imu"] = 1.0 if source == "imu" else 0.0
         if state is not None and not state.stale:
             omega = float(state.angular_speed_rad_s)
             c.motion["angular_speed_rad_s"] = omega
@@ -214,19 +238,23 @@ class Gates:
             c.motion["angular_speed_rad_s"] = omega
             if omega > lim.max_angular_speed_rad_s:
                 return "motion_speed"
-        c.motion["imu"] = 1.0 if source == "imu" else 0.0
         if omega is None:
             return None  # first tracked frame without an IMU: the blur gate still checks
-        exposure = frame.exposure_s if frame.exposure_s else lim.default_exposure_s
-        f = frame.intrinsics.fx if frame.intrinsics is not None else 0.0
-        rate = omega
         v = self.pose_motion.linear_speed_m_s
-        if v is not None and c.distance_m > 0:
+        if v is not None:
             c.motion["linear_speed_m_s"] = v
-            rate += v / c.distance_m
-        blur_px = rate * exposure * f
-        if state is not None and not state.stale and math.isfinite(float(state.blur_px)):
-            blur_px = max(blur_px, float(state.blur_px))
+        if source == "imu" and state is not None and math.isfinite(float(state.blur_px)):
+            # the monitor's net image motion of the object (rotation and translation with
+            # their signs); adding our own unsigned (ω + v/d) term on top of it would reject
+            # every frame of an operator circling the object with it centred
+            blur_px = float(state.blur_px)
+        else:
+            exposure = frame.exposure_s if frame.exposure_s else lim.default_exposure_s
+            f = frame.intrinsics.fx if frame.intrinsics is not None else 0.0
+            rate = omega
+            if v is not None and c.distance_m > 0:
+                rate += v / c.distance_m
+            blur_px = rate * exposure * f
         c.motion["motion_blur_px"] = blur_px
         return "motion_blur" if blur_px > lim.max_motion_blur_px else None
 

@@ -13,6 +13,14 @@ Threads and queues::
   instead (back-pressure), so nothing is dropped.
 * Every sink has its own thread. Frames to a slow sink are dropped oldest-first and
   counted per sink; kept samples are never dropped — the loop waits for the sink.
+* A motion source (``session.motion_source``, an IMU) is read on its own thread into a
+  :class:`firmware_bridge.motion.MotionMonitor` (:class:`MotionFeed`), which the processor
+  factory receives; its too-fast warnings are fired as alerts when they change. A source
+  that fails (unplugged serial port) is logged once and the session carries on without
+  IMU (the monitor goes stale and the gates fall back to pose-derived motion). With a
+  camera that is not live (simulator, files), a source that offers ``follow(clock)`` is
+  paced to the captured frames' clock, and each frame waits (at most
+  :data:`MOTION_WAIT_S`) until the IMU has reached the end of its exposure.
 * The session ends at end of stream, at ``max_frames`` / ``duration_s``, on Ctrl-C, or
   when a sink raises :class:`SessionAbort`. Queued frames are processed on a normal end
   and counted as dropped on an interrupt, so ``captured == processed + dropped`` always.
@@ -46,6 +54,11 @@ log = logging.getLogger("watchpose.loop")
 MAX_TRACKER_FAILURES = 10
 # A sink that fails this many calls in a row is disabled for the rest of the session.
 MAX_SINK_FAILURES = 3
+# With a camera that is not live, a frame waits at most this long (s) for the IMU to reach
+# its exposure end; after MOTION_WAIT_GIVE_UP such waits in a row time out (the IMU is on
+# another clock or has stopped), frames no longer wait.
+MOTION_WAIT_S = 1.0
+MOTION_WAIT_GIVE_UP = 3
 _END = object()
 
 
@@ -218,9 +231,115 @@ class SinkRunner:
             log.exception("sink %r raised while closing: %s", self.name, exc)
 
 
+class MotionFeed:
+    """Reads a motion source on its own thread and pushes its samples into ``monitor``.
+
+    :meth:`start` opens the source; a failure to open or to read (``CameraError`` from an
+    unplugged WT901, or anything a backend raises) is logged once, kept in :attr:`error`
+    and ends the feed: the monitor receives no more samples and goes stale, and the
+    session carries on. :attr:`samples` counts the samples pushed; :attr:`latest_t_ns` is
+    the newest one's time (ns, the source's clock).
+    """
+
+    def __init__(self, name: str, source: Any, monitor: Any) -> None:
+        self.name = name
+        self.source = source
+        self.monitor = monitor
+        self.samples = 0
+        self.latest_t_ns: int | None = None
+        self.error: str | None = None
+        self.opened = False
+        self._stop = threading.Event()
+        self._cond = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name=f"motion-{name}", daemon=True)
+
+    @property
+    def alive(self) -> bool:
+        """The reader thread is running (not stopped, not failed)."""
+        return self._thread.is_alive()
+
+    def start(self) -> bool:
+        """Open the source and start reading; False (logged) if it could not be opened."""
+        try:
+            self.source.open()
+        except Exception as exc:
+            self._fail(f"could not open: {exc}")
+            return False
+        self.opened = True
+        self._thread.start()
+        return True
+
+    def _fail(self, what: str) -> None:
+        self.error = what
+        log.error(
+            "motion source %r failed: %s; continuing without IMU (motion from poses)",
+            self.name,
+            what,
+        )
+        with self._cond:
+            self._cond.notify_all()
+
+    def _run(self) -> None:
+        monitor = self.monitor
+        try:
+            while not self._stop.is_set():
+                sample = self.source.read(0.1)
+                if sample is None:
+                    continue
+                monitor.push(sample)
+                with self._cond:
+                    self.samples += 1
+                    self.latest_t_ns = int(sample.t_ns)
+                    self._cond.notify_all()
+        except Exception as exc:  # CameraError (unplugged) and anything a backend raises
+            if not self._stop.is_set():
+                self._fail(str(exc) or type(exc).__name__)
+        finally:
+            with self._cond:
+                self._cond.notify_all()
+
+    def wait_until(self, t_ns: int, timeout_s: float) -> bool:
+        """Wait until a sample at or after ``t_ns`` was pushed (True), or the feed ended or
+        ``timeout_s`` passed (False)."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self.latest_t_ns is None or self.latest_t_ns < t_ns:
+                left = deadline - time.monotonic()
+                if left <= 0 or self.error is not None or not self._thread.is_alive():
+                    return False
+                self._cond.wait(min(left, 0.05))
+            return True
+
+    def stop(self) -> None:
+        """Stop the reader thread and close the source (errors while closing are logged)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=3.0)
+        if self.opened:
+            try:
+                self.source.close()
+            except Exception as exc:
+                log.error("motion source %r raised while closing: %s", self.name, exc)
+
+    def summary(self) -> dict[str, Any]:
+        """What the session summary records under ``extra["motion"]``."""
+        out: dict[str, Any] = {"source": self.name, "imu_samples": self.samples}
+        if self.error is not None:
+            out["error"] = self.error
+        stats = getattr(self.source, "stats", None)
+        if callable(stats):
+            with contextlib.suppress(Exception):
+                out["source_stats"] = dict(stats())
+        return out
+
+
 @dataclass
 class SessionParts:
-    """Everything a session runs, built and validated before any device opens."""
+    """Everything a session runs, built and validated before any device opens.
+
+    ``motion_monitor`` exists when a motion source is configured; hand it to the
+    processor factory (``edge.collect.processor_factory(..., motion_monitor=...)``).
+    """
 
     camera_name: str
     camera: Any
@@ -229,6 +348,31 @@ class SessionParts:
     sinks: dict[str, Any]
     rig: Rig | None
     ctx: PluginContext
+    motion_source_name: str = ""
+    motion_source: Any = None
+    motion_monitor: Any = None
+
+
+def make_motion_monitor(config: Config, intrinsics: Intrinsics | None) -> Any:
+    """The motion monitor of a session: limits from ``[collect]`` when that table is
+    registered (so its warnings agree with the motion gate), focal length (px) from the
+    intrinsics (updated from the frames' intrinsics later), exposure (s) from
+    ``collect.default_exposure_s`` until frames carry ``exposure_s``."""
+    from firmware_bridge.motion import MotionMonitor, MotionThresholds
+
+    coll = config.sections.get("collect")
+    if coll is not None:
+        th = MotionThresholds(
+            max_angular_speed_rad_s=coll.max_angular_speed_rad_s,
+            max_blur_px=coll.max_motion_blur_px,
+            max_accel_excess_mps2=coll.max_accel_excess_mps2,
+        )
+        exposure = coll.default_exposure_s
+    else:
+        th = MotionThresholds()
+        exposure = 0.01
+    focal = float(intrinsics.fx) if intrinsics is not None else 1.0
+    return MotionMonitor(focal, exposure, th)
 
 
 def build_parts(host: PluginHost, config: Config) -> SessionParts:
@@ -241,6 +385,8 @@ def build_parts(host: PluginHost, config: Config) -> SessionParts:
     if s.tracker:
         names.append(("tracker", s.tracker))
     names += [("sink", n) for n in s.sinks]
+    if s.motion_source:
+        names.append(("motion_source", s.motion_source))
     for kind, name in names:  # fail fast, one clear line for the first problem
         validate_options(
             kind, name, host.registration(kind, name).factory, config.options(kind, name)
@@ -265,7 +411,25 @@ def build_parts(host: PluginHost, config: Config) -> SessionParts:
         else None
     )
     sinks = {n: host.create("sink", n, ctx, config.options("sink", n)) for n in s.sinks}
-    return SessionParts(s.camera, camera, s.tracker, tracker, sinks, rig, ctx)
+    motion_source = monitor = None
+    if s.motion_source:
+        ctx.camera = camera  # e.g. sim-imu follows the sim camera's own trajectory
+        motion_source = host.create(
+            "motion_source", s.motion_source, ctx, config.options("motion_source", s.motion_source)
+        )
+        monitor = make_motion_monitor(config, intrinsics or getattr(camera, "intrinsics", None))
+    return SessionParts(
+        s.camera,
+        camera,
+        s.tracker,
+        tracker,
+        sinks,
+        rig,
+        ctx,
+        motion_source_name=s.motion_source,
+        motion_source=motion_source,
+        motion_monitor=monitor,
+    )
 
 
 class Session:
@@ -295,6 +459,17 @@ class Session:
         self._lock = threading.Lock()
         self._last_hint: NavigationHint | None = None
         self.last_result: FrameResult | None = None
+        self.motion_feed: MotionFeed | None = None
+        self._frame_t_ns: int | None = None  # newest captured frame (the frame clock)
+        self._motion_codes: frozenset[str] = frozenset()
+        self._motion_waits_failed = 0
+        self._motion_pacing = False
+        self._motion_alert_counts: collections.Counter[str] = collections.Counter()
+
+    def frame_clock(self) -> int | None:
+        """``t_ns`` of the newest captured frame (None before the first): the clock a
+        motion source of a non-live camera is paced to (thread-safe)."""
+        return self._frame_t_ns
 
     # -- control ---------------------------------------------------------------------
 
@@ -333,6 +508,7 @@ class Session:
                     self.stop("end of stream")
                     break
                 self.summary.captured += 1
+                self._frame_t_ns = frame.t_ns
                 if not queue.put(frame):
                     self.summary.dropped += 1
                     break
@@ -364,6 +540,7 @@ class Session:
             resume=self.resume,
         )
         self.info = info
+        self._start_motion(intrinsics)
         processor = self.processor_factory(info) if self.processor_factory else TrackingOnly()
         self.processor = processor
         runners: list[SinkRunner] = []
@@ -392,6 +569,11 @@ class Session:
             except Exception as exc:
                 log.error("camera %r raised while closing: %s", parts.camera_name, exc)
             capture.join(timeout=5.0)
+            if self.motion_feed is not None:
+                self.motion_feed.stop()
+                motion = self.motion_feed.summary()
+                motion["alerts"] = dict(self._motion_alert_counts)
+                self.summary.extra["motion"] = motion
             self.summary.end_reason = self._abort_reason or (
                 "interrupted" if interrupted else "stopped"
             )
@@ -414,6 +596,68 @@ class Session:
             self.host.fire("watchpose_session_stopped", summary=self.summary)
         return self.summary
 
+    def _start_motion(self, intrinsics: Intrinsics | None) -> None:
+        """Open the motion source (after the camera) and start feeding the monitor."""
+        parts = self.parts
+        if parts.motion_source is None or parts.motion_monitor is None:
+            return
+        if intrinsics is not None:
+            parts.motion_monitor.focal_px = float(intrinsics.fx)
+        live = bool(getattr(parts.camera, "live", False))
+        follow = getattr(parts.motion_source, "follow", None)
+        if not live and callable(follow):
+            follow(self.frame_clock)
+        self._motion_pacing = not live
+        feed = MotionFeed(parts.motion_source_name, parts.motion_source, parts.motion_monitor)
+        self.motion_feed = feed
+        feed.start()
+
+    def _motion_before(self, frame: Frame) -> None:
+        """Per frame, before tracking: the monitor's focal length and exposure follow the
+        frame; with a non-live camera, wait for the IMU to reach the exposure's end."""
+        feed = self.motion_feed
+        if feed is None:
+            return
+        mon = feed.monitor
+        if frame.intrinsics is not None and frame.intrinsics.fx > 0:
+            mon.focal_px = float(frame.intrinsics.fx)
+        if frame.exposure_s:
+            mon.exposure_s = float(frame.exposure_s)
+        if not self._motion_pacing or not feed.alive:
+            return
+        end = frame.t_ns + round(0.5 * mon.exposure_s * 1e9)
+        if feed.wait_until(end, MOTION_WAIT_S):
+            self._motion_waits_failed = 0
+            return
+        self._motion_waits_failed += 1
+        if self._motion_waits_failed >= MOTION_WAIT_GIVE_UP:
+            self._motion_pacing = False
+            log.warning(
+                "motion source %r: no IMU sample reached the frame clock within %g s "
+                "%d times in a row (another clock, or the stream stopped); frames no "
+                "longer wait for it",
+                feed.name,
+                MOTION_WAIT_S,
+                MOTION_WAIT_GIVE_UP,
+            )
+
+    def _motion_alerts(self, frame: Frame, result: FrameResult) -> None:
+        """Add the monitor's warnings to ``result.alerts`` when the set of codes changes
+        (a warning is raised once when it starts, not on every frame it lasts)."""
+        feed = self.motion_feed
+        if feed is None:
+            return
+        depth = result.metrics.get("distance_m")
+        mon = feed.monitor
+        state = mon.state_at(frame.t_ns, depth_m=depth)
+        alerts = mon.alerts(state=state)
+        codes = frozenset(a.code for a in alerts)
+        new = [a for a in alerts if a.code not in self._motion_codes]
+        self._motion_codes = codes
+        result.alerts.extend(new)
+        for a in new:
+            self._motion_alert_counts[a.code] += 1
+
     def _process_until_end(self, queue, processor, runners, intrinsics, t0) -> None:
         s = self.config.session
         parts = self.parts
@@ -434,6 +678,7 @@ class Session:
             frame: Frame = item
             if frame.intrinsics is None:
                 frame.intrinsics = intrinsics
+            self._motion_before(frame)
             if tracker is not None:
                 try:
                     tracking = tracker.track(frame)
@@ -464,6 +709,7 @@ class Session:
                 self.summary.tracked += 1
             host.fire("watchpose_frame_tracked", frame=frame, tracking=tracking)
             result = processor.process(frame, tracking)
+            self._motion_alerts(frame, result)
             self.last_result = result
             if result.rejected:
                 self.summary.rejected[result.rejected] += 1

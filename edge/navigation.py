@@ -17,7 +17,9 @@ from edge.coverage import Ball
 from edge.types import NavigationHint
 
 
-def nearest_uncovered(ball: Ball, viewpoint: np.ndarray) -> tuple[int, float] | None:
+def nearest_uncovered(
+    ball: Ball, viewpoint: np.ndarray, skip: np.ndarray | None = None
+) -> tuple[int, float] | None:
     """``(target index, great-circle angle in radians)`` of the uncovered target nearest
     to ``viewpoint``, or None when every target is covered.
 
@@ -28,6 +30,8 @@ def nearest_uncovered(ball: Ball, viewpoint: np.ndarray) -> tuple[int, float] | 
         return None
     scores = ball.targets @ np.asarray(viewpoint, dtype=np.float64)
     open_ = ~ball.covered & ~ball.blocked
+    if skip is not None:
+        open_ &= ~skip
     if not open_.any():
         open_ = ~ball.covered
     scores[~open_] = -np.inf
@@ -35,9 +39,14 @@ def nearest_uncovered(ball: Ball, viewpoint: np.ndarray) -> tuple[int, float] | 
     return i, math.acos(max(-1.0, min(1.0, float(scores[i]))))
 
 
-def navigation_hint(ball: Ball, viewpoint: np.ndarray, centre: np.ndarray) -> NavigationHint | None:
-    """The hint for an operator at ``viewpoint`` on ``ball`` (None when the ball is full)."""
-    found = nearest_uncovered(ball, viewpoint)
+def navigation_hint(
+    ball: Ball, viewpoint: np.ndarray, centre: np.ndarray, skip: np.ndarray | None = None
+) -> NavigationHint | None:
+    """The hint for an operator at ``viewpoint`` on ``ball`` (None when the ball is full).
+
+    ``skip`` (bool per target) marks targets given up as unreachable; they are offered only
+    when nothing else is left."""
+    found = nearest_uncovered(ball, viewpoint, skip)
     if found is None:
         return None
     i, angle = found

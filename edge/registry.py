@@ -52,13 +52,16 @@ class Registration:
 
 @dataclass
 class PluginContext:
-    """What a factory may use: the effective config, the rig, the output folder, the host."""
+    """What a factory may use: the effective config, the rig, the output folder, the host;
+    ``camera`` is the session's camera object (set before the motion source is built, so
+    e.g. a simulated IMU can follow the simulated camera's trajectory; not opened yet)."""
 
     host: PluginHost
     config: dict[str, Any] = field(default_factory=dict)
     rig: Any = None
     out_dir: Path | None = None
     intrinsics: Any = None
+    camera: Any = None
 
 
 @dataclass(frozen=True)

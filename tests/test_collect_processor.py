@@ -264,3 +264,36 @@ def test_coverage_command_and_resume_from_a_written_dataset(tmp_path, capsys) ->
     resumed = processor_factory(cfg, host=None, resume=True)(info)
     assert resumed.seeded == len(kept)
     assert resumed.coverage() == pytest.approx(proc.coverage())
+
+
+def test_hint_moves_to_the_nearest_unfinished_shell() -> None:
+    """While the 1 m ball is below the goal the hint stays on it; once the goal is reached
+    the hint points into a neighbouring shell that is still below it."""
+    proc = make_processor(lambdas=[0.0], goal_coverage=0.3, region="upper")
+    first = feed(proc, hemisphere_walk(3, 1.0, 5))
+    assert first[-1].hint is not None and first[-1].hint.shell_m == 1.0
+    ball_1m = proc.balls.balls[1]
+    results = feed(proc, hemisphere_walk(400, 1.0, 6), start=3)
+    assert ball_1m.coverage >= 0.3
+    hint = results[-1].hint
+    assert hint is not None and hint.shell_m in (0.5, 2.0)
+    assert np.isclose(np.linalg.norm(hint.position_m - proc.balls.centre), hint.shell_m)
+    with pytest.raises(ConfigError, match="goal_coverage"):
+        CollectConfig(goal_coverage=0.0).validate()
+
+
+def test_hint_gives_up_on_an_unreachable_target() -> None:
+    """An operator who cannot reach the hinted target (standing still, every frame refused
+    by λ) is offered another one after ``hint_patience_s`` of frame time."""
+    proc = make_processor(lambdas=[0.2], hint_patience_s=5.0)
+    eye = np.array([0.0, -0.6, 0.8])
+    results = feed(proc, [eye] * 12, dt_ns=10**9)  # 1 s per frame
+    first = results[1].hint
+    assert first is not None
+    same = [np.allclose(r.hint.direction, first.direction) for r in results[1:]]
+    assert all(same[:4])  # hinted at t = 0 s; patience (5 s) not yet exhausted
+    assert not same[-1]  # given up: another target is offered
+    assert proc.hint_skipped[1].sum() >= 1
+    never = make_processor(lambdas=[0.2], hint_patience_s=0.0)
+    results = feed(never, [eye] * 12)
+    assert all(np.allclose(r.hint.direction, results[1].hint.direction) for r in results[1:])

@@ -107,7 +107,10 @@ def test_camera_stays_in_free_space_and_looks_at_target(kind: str, room: str) ->
         assert 0.25 < d < 2.7, f"{kind}/{room}: distance {d:.2f} m at t={t:.2f}"
         in_swing = any(a - 0.05 <= t <= b + 0.05 for a, b in swings)
         if not in_swing:
-            to_target = (layout.target_world - p) / d
+            aim = layout.target_world
+            if kind == "guided":  # the operator aims between the object and the marker
+                aim = aim + traj.aim_marker * (layout.T_world_mcs[:3, 3] - aim)
+            to_target = (aim - p) / np.linalg.norm(aim - p)
             off = math.degrees(math.acos(min(1.0, float(R[:, 2] @ to_target))))
             assert off < 8.0, f"{kind}/{room}: looks {off:.1f}° off the target at t={t:.2f}"
     if kind == "guided":

@@ -25,7 +25,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "sinks (--sink dataset, ...) store them. Without a tracker the loop only feeds "
             "frames to the sinks. Ctrl-C ends the session cleanly.\n\n"
             "Example on the simulator:\n"
-            "  watchpose collect --camera sim --tracker aruco --sink dataset --out runs/demo"
+            "  watchpose collect --camera sim --tracker aruco --sink dataset --out runs/demo\n"
+            "With the simulated IMU paired to the simulated camera (speed warnings):\n"
+            "  watchpose collect --camera sim --tracker aruco --motion-source sim-imu"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -73,13 +75,14 @@ def collection_flags(args: argparse.Namespace) -> dict:
     return flags
 
 
-def make_processor_factory(cfg, host, resume: bool):
-    """The collection processor when a tracker runs; None (tracking only) otherwise."""
+def make_processor_factory(cfg, host, resume: bool, motion_monitor=None):
+    """The collection processor when a tracker runs; None (tracking only) otherwise.
+    ``motion_monitor`` (the session's, when ``--motion-source`` is set) feeds the gates."""
     if not cfg.session.tracker:
         return None
     from edge.collect import processor_factory
 
-    return processor_factory(cfg, host, resume=resume)
+    return processor_factory(cfg, host, resume=resume, motion_monitor=motion_monitor)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -90,7 +93,9 @@ def run(args: argparse.Namespace) -> int:
         host,
         cfg,
         parts,
-        processor_factory=make_processor_factory(cfg, host, args.resume),
+        processor_factory=make_processor_factory(
+            cfg, host, args.resume, motion_monitor=parts.motion_monitor
+        ),
         resume=args.resume,
     )
 

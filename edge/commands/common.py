@@ -30,6 +30,11 @@ def add_session_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--sink", dest="sinks", action="append", metavar="NAME", help="sink plugin (repeatable)"
     )
+    g.add_argument(
+        "--motion-source",
+        metavar="NAME",
+        help="motion source (IMU) plugin, e.g. sim-imu, wt901; options in [motion_source.NAME]",
+    )
     g.add_argument("--rig", metavar="FILE", help="marker rig file (JSON)")
     g.add_argument("--intrinsics", metavar="FILE", help="camera intrinsics (JSON or OpenCV YAML)")
     g.add_argument("--out", metavar="DIR", help="output folder")
@@ -43,6 +48,7 @@ def session_flags(args: argparse.Namespace) -> dict:
         "session.camera": args.camera,
         "session.tracker": args.tracker,
         "session.sinks": args.sinks,
+        "session.motion_source": getattr(args, "motion_source", None),
         "session.rig": args.rig,
         "session.intrinsics": args.intrinsics,
         "session.out": args.out,
@@ -73,6 +79,8 @@ def effective_dict(cfg: config_mod.Config, host: PluginHost) -> dict:
     s = cfg.session
     chosen = [("camera", s.camera)] + ([("tracker", s.tracker)] if s.tracker else [])
     chosen += [("sink", n) for n in s.sinks]
+    if s.motion_source:
+        chosen.append(("motion_source", s.motion_source))
     for kind, name in chosen:
         reg = host.registration(kind, name)
         table = {o.name: o.default for o in factory_options(reg.factory) if not o.required}

@@ -25,6 +25,14 @@ that already owns a trajectory (the guided operator follows live hints, so a sec
 would diverge) should share it: :meth:`SimImuSource.from_trajectory`; and pace it with
 :meth:`SimImuSource.follow` (the sim camera is not live), else a reader thread runs the
 IMU far ahead of the frames.
+
+In a session (``session.motion_source = "sim-imu"``) the loop puts the camera on the
+plugin context before building the motion source. When that camera is the ``sim``
+camera, the factory pairs with it: :meth:`SimImuSource.open` takes the camera's own
+trajectory object (built when the camera opened), so ``scene``, ``trajectory``, ``path``
+and ``duration_s`` are then not used (an open-ended guided camera gives an open-ended
+IMU); ``seed`` still seeds the IMU noise. The loop paces it to the frames with
+:meth:`SimImuSource.follow`.
 """
 
 from __future__ import annotations
@@ -35,6 +43,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
+from typing import Any
 
 from edge.errors import CameraError, ConfigError
 from edge.hookspecs import hookimpl
@@ -94,6 +103,7 @@ class SimImuSource:
         self._pending: ImuSample | None = None
         self._clock: Callable[[], int | None] | None = None
         self._lead_ns = 0
+        self.paired_camera: Any = _sim_camera_of(ctx)
 
     @classmethod
     def from_trajectory(
@@ -148,10 +158,23 @@ class SimImuSource:
         return Scene.load(self.scene_name).layout()
 
     def open(self) -> None:
+        """Build (or take the paired sim camera's) trajectory and start the sample stream.
+        A paired camera must be opened first (its trajectory is built then)."""
+        cam = self.paired_camera
+        if self.trajectory is None and cam is not None:
+            if cam.trajectory is None:
+                raise ConfigError(
+                    "motion_source.sim-imu: paired with the sim camera, which is not open yet "
+                    "(open the camera before the motion source)"
+                )
+            self.trajectory = cam.trajectory
+            self.kind = getattr(cam, "trajectory_kind", self.kind)
         if self.trajectory is None:
             self.trajectory = self._build_trajectory()
         end = self.duration_s or self.trajectory.duration_s
-        if not math.isfinite(end):
+        if not math.isfinite(end) and cam is not None:
+            end = math.inf  # paced by the camera's frames, ends with the session
+        elif not math.isfinite(end):
             raise ConfigError(
                 f"motion_source.sim-imu: trajectory {self.kind!r} is open-ended; set duration_s"
             )
@@ -187,6 +210,16 @@ class SimImuSource:
 
     def close(self) -> None:
         self._it = None
+
+
+def _sim_camera_of(ctx: PluginContext | None) -> Any:
+    """The session's camera when it is the ``sim`` camera (``ctx.camera``), else None."""
+    cam = getattr(ctx, "camera", None) if ctx is not None else None
+    if cam is None:
+        return None
+    from plugins.sim.camera import SimCamera
+
+    return cam if isinstance(cam, SimCamera) else None
 
 
 def stream_to_pty(

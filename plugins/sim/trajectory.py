@@ -29,6 +29,7 @@ clearance (tremor is < 1 mm, far inside the margin).
 
 from __future__ import annotations
 
+import abc
 import bisect
 import itertools
 import json
@@ -273,7 +274,7 @@ class _Move:
         return self.a + (self.b - self.a) * s
 
 
-class HandheldTrajectory:
+class HandheldTrajectory(abc.ABC):
     """Base of the continuous kinds: base path + tremor + aim jitter + swings."""
 
     fps: float = 30.0
@@ -296,9 +297,9 @@ class HandheldTrajectory:
 
     # -- to be provided by the kinds ----------------------------------------------------
 
+    @abc.abstractmethod
     def _base(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Base path: (camera position, look-at point), world frame, metres."""
-        raise NotImplementedError
 
     # -- swings -------------------------------------------------------------------------
 
@@ -643,7 +644,8 @@ class GuidedOperator(_MoveChain):
     :meth:`set_hint`): an :class:`edge.types.NavigationHint` in MCS coordinates, turned into
     world coordinates with ``layout.T_world_mcs``. It then walks around the object towards
     ``hint.position_m`` at ``speed_mps``, at most ``max_step_deg`` of arc per move, looking at
-    the target. With no hint (or a hint it cannot reach) it wanders around the object on the
+    the target (``aim_marker`` of the way towards the marker, so that the marker stays in
+    view). With no hint (or a hint it cannot reach) it wanders around the object on the
     nearest shell. ``pose(t)`` must be called with (nearly) non-decreasing ``t``: moves are
     planned lazily, the past stays available for derivatives and motion blur.
     """
@@ -658,8 +660,12 @@ class GuidedOperator(_MoveChain):
         fps: float = 30.0,
         max_step_deg: float = 45.0,
         start_shell_m: float | None = None,
+        aim_marker: float = 0.5,
     ) -> None:
         super().__init__(layout, motion, seed, margin_m)
+        if not 0.0 <= aim_marker <= 1.0:
+            raise ConfigError(f"guided trajectory: aim_marker must be in [0, 1], got {aim_marker}")
+        self.aim_marker = float(aim_marker)
         self.fps = float(fps)
         self.hint_source = hint_source
         self._pushed: NavigationHint | None = None
@@ -683,6 +689,14 @@ class GuidedOperator(_MoveChain):
 
     def _hint(self) -> NavigationHint | None:
         return self.hint_source() if self.hint_source is not None else self._pushed
+
+    def _base(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Like every walk around the object, but the operator aims ``aim_marker`` of the
+        way from the object's reference point towards the marker, keeping the marker in
+        view as the live view's virtual box asks (0 = at the object, 1 = at the marker)."""
+        p, c = super()._base(t)
+        assert self.layout is not None
+        return p, c + self.aim_marker * (self.layout.T_world_mcs[:3, 3] - c)
 
     def _sph_at(self, t: float) -> np.ndarray:
         while self._end_time() <= t + 0.05:
