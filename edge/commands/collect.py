@@ -46,6 +46,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--rho", type=float, metavar="R", help="blur threshold (Crete metric; default 0.5)"
     )
     g.add_argument("--resume", action="store_true", help="continue the dataset in --out")
+    g.add_argument(
+        "--live-view",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="record the AR live view (sink 'live-view': DIR/live_view.avi + live_view.jpg)",
+    )
     g.add_argument("--scene", metavar="NAME", help="shortcut for --set camera.sim.scene=NAME")
     g.add_argument(
         "--trajectory", metavar="KIND", help="shortcut for --set camera.sim.trajectory=KIND"
@@ -87,6 +93,11 @@ def make_processor_factory(cfg, host, resume: bool, motion_monitor=None):
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args, collection_flags(args))
+    sinks = cfg.session.sinks
+    if args.live_view and "live-view" not in sinks:
+        sinks.append("live-view")
+    elif args.live_view is False and "live-view" in sinks:
+        sinks.remove("live-view")
     host = host_for(cfg, args)
     parts = build_parts(host, cfg)
     session = Session(
