@@ -31,11 +31,11 @@ import numpy as np
 
 from edge import geometry
 from edge.errors import CameraError, ConfigError
-from edge.rig import square_corners
+from edge.rig import Rig, square_corners
 from edge.types import CameraPose, Frame, Intrinsics, NavigationHint
 from plugins.sim import effects
 from plugins.sim.render import Renderer, SceneModel
-from plugins.sim.scene import Scene
+from plugins.sim.scene import Scene, load_rig
 
 DEFAULT_HFOV_DEG = 65.0  # a typical 1080p USB webcam's horizontal field (paper's device)
 
@@ -83,7 +83,11 @@ class SimCamera:
     field of view; ``distortion`` OpenCV coefficients "k1,k2,p1,p2[,k3]" (empty = none);
     ``seed``; effects ``motion_blur``, ``exposure_s``, ``defocus_px``, ``noise``,
     ``auto_exposure``, ``exposure_bias_ev``, ``jpeg_quality`` (0 = off); ``render_clean``
-    adds the marker-free view to the truth; ``speed_mps`` (0 = trajectory default).
+    adds the marker-free view to the truth; ``speed_mps`` (0 = trajectory default);
+    ``rig``: the rig to print instead of the scene's primary rig, at the same place — a rig
+    file or a built-in name ``aruco`` | ``apriltag`` | ``artoolkit`` (that tracker family's
+    default Nestmarker, :func:`plugins.sim.scene.builtin_rigs`); empty = the session's rig
+    (``ctx.rig``, from ``watchpose collect --rig FILE``) if it has one, else the scene's own.
     """
 
     live = False
@@ -110,6 +114,7 @@ class SimCamera:
         jpeg_quality: int = 0,
         render_clean: bool = False,
         speed_mps: float = 0.0,
+        rig: str = "",
     ) -> None:
         if width < 16 or height < 16:
             raise ConfigError(f"sim camera: width and height must be ≥ 16 px, got {width}×{height}")
@@ -130,6 +135,7 @@ class SimCamera:
         self.seed = int(seed)
         self.render_clean = bool(render_clean)
         self.speed_mps = float(speed_mps)
+        self.print_rig: Rig | None = load_rig(rig) if rig.strip() else getattr(ctx, "rig", None)
         self.settings = effects.EffectSettings(
             motion_blur=motion_blur,
             exposure_s=float(exposure_s),
@@ -184,6 +190,8 @@ class SimCamera:
             return self.intrinsics
         if self.scene is None:
             self.scene = Scene.load(self.scene_name)
+        if self.print_rig is not None:
+            self.scene = self.scene.with_primary_rig(self.print_rig)
         if self.trajectory is None:
             from plugins.sim.trajectory import make_trajectory
 

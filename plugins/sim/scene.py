@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +70,8 @@ from edge.errors import ConfigError
 from edge.rig import Rig, nestmarker
 
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
+RIG_DIR = Path(__file__).resolve().parent / "rigs"
+MAT_MARGIN_M = 0.03  # white sheet left around a replacing rig that outgrows the scene's mat
 MAT_LIFT_M = 0.0005  # a mat is 0.5 mm thick: its face lies this far above its surface
 SHAPES = ("box", "cylinder")
 PART_TEXTURES = ("paint", "rust", "stripes", "label", "metal")
@@ -80,6 +82,26 @@ WALL_TEXTURES = ("wall", "plain")
 def builtin_scenes() -> dict[str, Path]:
     """Built-in scene names and their TOML files."""
     return {p.stem: p for p in sorted(SCENE_DIR.glob("*.toml"))}
+
+
+def builtin_rigs() -> dict[str, Path]:
+    """Built-in rig names and their files: each tracker family's default Nestmarker
+    (``aruco``, ``apriltag``, ``artoolkit``), shipped as ``watchpose-rig/1`` JSON so the
+    simulator never imports a tracker plugin. ``tests/test_collect_trackers.py`` checks they
+    equal the trackers' own defaults."""
+    return {p.stem: p for p in sorted(RIG_DIR.glob("*.json"))}
+
+
+def load_rig(spec: str | Path) -> Rig:
+    """A rig by built-in name (:func:`builtin_rigs`) or rig file path."""
+    text = str(spec)
+    rigs = builtin_rigs()
+    if text in rigs:
+        return Rig.load(rigs[text])
+    path = Path(text)
+    if not path.is_file():
+        raise ConfigError(f"rig {text!r}: not a built-in rig ({', '.join(rigs)}) and no such file")
+    return Rig.load(path)
 
 
 def parse_colour(value: Any, where: str) -> tuple[int, int, int]:
@@ -219,6 +241,35 @@ class Scene:
     @property
     def primary(self) -> RigPlacement:
         return self.rigs[0]
+
+    def with_primary_rig(self, rig: Rig) -> Scene:
+        """A copy whose primary rig (``rigs[0]``) is ``rig``, lying at the same place
+        (same ``T_world←MCS``) on the same mat; the mat grows (centred on the MCS origin,
+        :data:`MAT_MARGIN_M` of sheet around the elements) if the rig does not fit it.
+        Other rigs are kept. Raises :class:`ConfigError` if an element is not flat in the
+        MCS plane or has an unknown pose, or if the rig shares its name with another rig of
+        the scene."""
+        if not rig.elements:
+            raise ConfigError(f"scene {self.name!r}: the printed rig {rig.name!r} has no elements")
+        old = self.primary
+        others = {pl.rig.name for pl in self.rigs[1:]}
+        if rig.name in others:
+            raise ConfigError(
+                f"scene {self.name!r}: the printed rig's name {rig.name!r} is already used "
+                "by another rig of the scene (truth is keyed by rig name)"
+            )
+        mat = old.mat_size_m
+        if all(e.known for e in rig.elements):  # unknown poses: check_rig_fits says so
+            corners = np.concatenate([e.corners_mcs() for e in rig.elements])
+            need = 2.0 * np.abs(corners[:, :2]).max(axis=0)
+            if need[0] > mat[0] + 1e-9 or need[1] > mat[1] + 1e-9:
+                mat = (
+                    max(mat[0], float(need[0]) + 2 * MAT_MARGIN_M),
+                    max(mat[1], float(need[1]) + 2 * MAT_MARGIN_M),
+                )
+        placement = replace(old, rig=rig, mat_size_m=mat)
+        check_rig_fits(placement, f"scene {self.name!r}: printed rig {rig.name!r}")
+        return replace(self, rigs=[placement, *self.rigs[1:]])
 
     def camera_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Where a camera may be (world AABB): the file's ``[bounds]`` or the floor/wall
