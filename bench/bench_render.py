@@ -9,12 +9,17 @@ OpenCV is limited to one thread. The baseline, measured in the same run, is one
 ``cv2.warpPerspective`` of a full 1024×768 BGR image (the renderer's unit of work), so the
 ratio column says how many full-frame warps one render costs, whatever the machine load.
 Views: 12 of the ``random`` test trajectory (0.5–2 m from the object, looking at it),
-cycled, per built-in scene.
+cycled, per built-in scene. ``camera read`` is a whole ``SimCamera.read()`` (render, sensor
+noise, auto exposure, ground truth): on the static ``random`` views (one render per frame)
+and on the moving ``traditional`` walk, where motion blur renders several sub-exposures
+(the mean count is printed); the last case repeats the walk with the earlier default
+sub-exposure spacing of 0.75 px of image motion (twice the renders) for comparison.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import statistics
 import time
@@ -57,6 +62,7 @@ def main() -> None:
         lambda: cv2.warpPerspective(src, H, (1024, 768), flags=cv2.INTER_LINEAR),
         repeat=args.repeat,
     )
+    sub: dict[str, float] = {}
     cpu = {
         "baseline": cpu_median_ms(
             lambda: cv2.warpPerspective(src, H, (1024, 768), flags=cv2.INTER_LINEAR), args.repeat
@@ -79,17 +85,43 @@ def main() -> None:
         cam = SimCamera(PluginContext(host=host), scene=scene, trajectory="random", frames=0)
         cam.open()
         b.time(
-            f"{scene}: camera read (+noise, AE, truth)",
+            f"{scene}: camera read, static views",
             cam.read,
             repeat=min(args.repeat, 12),
             warmup=0,
             baseline=base,
         )
         cam.close()
+        for spacing in (None, 0.75):
+            cam = SimCamera(
+                PluginContext(host=host), scene=scene, trajectory="traditional", frames=0
+            )
+            if spacing is not None:
+                cam.settings = dataclasses.replace(cam.settings, subframe_px=spacing)
+            cam.open()
+            counts: list[int] = []
+
+            def read(cam: SimCamera = cam, counts: list[int] = counts) -> None:
+                frame = cam.read()
+                counts.append(int(frame.truth["exposure"]["subframes"]))
+
+            label = "walk, motion blur" if spacing is None else f"walk, blur at {spacing} px"
+            t = b.time(
+                f"{scene}: camera read, {label}",
+                read,
+                repeat=min(args.repeat, 8),
+                warmup=1,
+                baseline=base,
+            )
+            sub[t.label] = statistics.mean(counts[1:])
+            cam.close()
     b.report(args.json)
     print("\nCPU time per call (process_time median, ms; ratio to the baseline's CPU time):")
     for k, v in cpu.items():
         print(f"  {k:<12} {v:8.3f}  {v / cpu['baseline']:6.2f}x")
+    print("\nMean sub-exposure renders per blurred read (same walk, same frames):")
+    for k, v in sub.items():
+        print(f"  {k:<56} {v:5.1f}")
 
 
 if __name__ == "__main__":

@@ -27,7 +27,9 @@ class EffectSettings:
 
     ``exposure_s``: exposure time (s); with ``motion_blur`` the view is averaged over
     sub-exposure poses spread evenly over it, at most ``max_subframes``, about one per
-    ``subframe_px`` pixels of image motion. ``defocus_px``: radius of the disc blur
+    ``subframe_px`` pixels of the largest image motion during the exposure (1.5 px: the
+    blur's measured length stays within ~6 % of the true motion, as with 0.75 px, at half
+    the renders; ~2.8 px spacing reaches 12 %). ``defocus_px``: radius of the disc blur
     (pixels, 0 = sharp). ``noise``: shot noise (Poisson, approximated as Gaussian with
     variance = electrons) and read noise ``read_noise_e`` (electrons RMS) for a sensor whose
     white level is ``full_well_e`` electrons. ``auto_exposure``: gain follows the metered
@@ -40,7 +42,7 @@ class EffectSettings:
     motion_blur: bool = True
     exposure_s: float = 1.0 / 120.0
     max_subframes: int = 24
-    subframe_px: float = 0.75
+    subframe_px: float = 1.5
     defocus_px: float = 0.0
     noise: bool = True
     full_well_e: float = 6000.0
@@ -115,12 +117,25 @@ def subframe_count(motion_px: float, settings: EffectSettings) -> int:
 
 
 def average(images: Sequence[np.ndarray]) -> np.ndarray:
-    """Mean of equally sized uint8 images as float32 (0..255)."""
-    acc = np.zeros(images[0].shape, np.float32)
+    """Mean of equally sized images (0..255) as float32 (0..255).
+
+    uint8 images (the renderer's output) are summed exactly in a uint16 accumulator (no
+    overflow up to 257 images) and scaled once: ~4× cheaper than ``cv2.accumulate``."""
+    if not len(images):
+        raise ValueError("average: needs at least one image")
+    first = images[0]
+    if first.dtype == np.uint8 and len(images) <= 257:
+        acc = np.zeros(first.shape, np.uint16)
+        for im in images:
+            if im.shape != first.shape or im.dtype != np.uint8:
+                raise ValueError("average: images differ in shape or dtype")
+            np.add(acc, im, out=acc)
+        return np.multiply(acc, np.float32(1.0 / len(images)), dtype=np.float32)
+    facc = np.zeros(first.shape, np.float32)
     for im in images:
-        cv2.accumulate(im, acc)
-    acc *= 1.0 / len(images)
-    return acc
+        cv2.accumulate(im, facc)
+    facc *= np.float32(1.0 / len(images))
+    return facc
 
 
 def disc_kernel(radius_px: float) -> np.ndarray:
@@ -144,6 +159,23 @@ def defocus(img: np.ndarray, radius_px: float) -> np.ndarray:
     return cv2.filter2D(img, -1, disc_kernel(radius_px), borderType=cv2.BORDER_REFLECT)
 
 
+def _mean_value(image: np.ndarray) -> float:
+    """Mean over all pixels and channels (0..255): the exposure meter (``cv2.mean`` sums
+    in double precision, 4× cheaper than averaging a 64×48 ``INTER_AREA`` thumbnail, and
+    equal to it when the image size is a multiple of the thumbnail's)."""
+    ch = 1 if image.ndim == 2 else image.shape[2]
+    if ch <= 4:
+        return float(sum(cv2.mean(image)[:ch]) / ch)
+    return float(np.mean(image))
+
+
+def _flat(img: np.ndarray) -> np.ndarray:
+    """A 2-D single-channel view of an H×W×C image (scalars then apply to every channel
+    of OpenCV's element-wise operations); a copy only if ``img`` is not contiguous."""
+    img = np.ascontiguousarray(img)
+    return img.reshape(img.shape[0], -1) if img.ndim == 3 else img
+
+
 class AutoExposure:
     """First-order auto exposure: the gain moves towards ``target / metered mean`` with
     time constant ``ae_time_constant_s`` (a camera's AE lag: brightness visibly changes
@@ -162,8 +194,7 @@ class AutoExposure:
         if not s.auto_exposure:
             return bias
         gain = self.gain
-        small = cv2.resize(image, (64, 48), interpolation=cv2.INTER_AREA)
-        mean = float(np.mean(small)) / 255.0
+        mean = _mean_value(image) / 255.0
         wanted = float(np.clip(s.ae_target / max(mean, 1e-3), *s.ae_gain_range))
         if self._t is None:
             self.gain = wanted  # converged at start
@@ -177,10 +208,13 @@ class AutoExposure:
 
 
 def apply_gain(img: np.ndarray, gain: float) -> np.ndarray:
-    """Scale by the exposure gain and clip at white (over-exposure saturates). float32."""
-    out = img.astype(np.float32) * np.float32(gain)
-    np.clip(out, 0.0, 255.0, out=out)
-    return out
+    """Scale by the exposure gain and clip to 0..255 (over-exposure saturates at white).
+    float32, same shape as ``img``."""
+    src = _flat(img.astype(np.float32, copy=False))
+    out = np.multiply(src, np.float32(gain), dtype=np.float32)  # (cv2.multiply: 2× slower)
+    cv2.min(out, 255.0, dst=out)
+    cv2.max(out, 0.0, dst=out)
+    return out.reshape(img.shape)
 
 
 class NoiseBank:
@@ -199,35 +233,43 @@ class NoiseBank:
         self.bank = rng.standard_normal(
             (h + self.BANK_MARGIN, w + self.BANK_MARGIN, c), dtype=np.float32
         )
+        self._negated = -self.bank  # so that a negative window is a view, not a copy
 
     def field(self, rng: np.random.Generator) -> np.ndarray:
+        """A standard normal H×W×C float32 window (a read-only view into the bank)."""
         h, w, _ = self.shape
         dy, dx = (int(v) for v in rng.integers(0, self.BANK_MARGIN + 1, size=2))
-        win = self.bank[dy : dy + h, dx : dx + w]
-        return win if rng.random() < 0.5 else -win
+        bank = self.bank if rng.random() < 0.5 else self._negated
+        win = bank[dy : dy + h, dx : dx + w]
+        win.flags.writeable = False
+        return win
 
 
 def sensor_noise(img: np.ndarray, z: np.ndarray, settings: EffectSettings) -> np.ndarray:
     """Shot + read noise: value ``v`` (0..255) holds ``e = v/255 · full_well`` electrons;
     the noise has σ_e = √(e + read²) electrons, drawn as ``z · σ`` from the given standard
-    normal field ``z``. float32, clipped to 0..255."""
+    normal field ``z`` (same shape as ``img``). float32, clipped to 0..255."""
+    if z.shape != img.shape:
+        raise ValueError(f"sensor_noise: noise field {z.shape} does not match image {img.shape}")
     # in image units: σ² = v·255/full_well + (read·255/full_well)²
-    gain = np.float32(255.0 / settings.full_well_e)
-    img = img.astype(np.float32, copy=False)
-    out = np.multiply(img, gain)
-    out += np.float32(settings.read_noise_e * gain) ** 2
-    np.sqrt(out, out=out)
-    out *= z
-    out += img
-    np.clip(out, 0.0, 255.0, out=out)
-    return out
+    gain = 255.0 / settings.full_well_e
+    src = _flat(img.astype(np.float32, copy=False))
+    out = cv2.addWeighted(src, gain, src, 0.0, (settings.read_noise_e * gain) ** 2)  # σ²
+    cv2.sqrt(out, dst=out)
+    out3 = out.reshape(img.shape)
+    np.multiply(out3, z, out=out3)  # z may be a strided window of a larger bank
+    np.add(out, src, out=out)
+    cv2.min(out, 255.0, dst=out)
+    cv2.max(out, 0.0, dst=out)
+    return out.reshape(img.shape)
 
 
 def to_uint8(img: np.ndarray) -> np.ndarray:
-    """Round to 8 bits."""
+    """Round to 8 bits (nearest, saturating at 0 and 255)."""
     if img.dtype == np.uint8:
         return img
-    return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+    src = _flat(img.astype(np.float32, copy=False))
+    return cv2.add(src, 0.0, dtype=cv2.CV_8U).reshape(img.shape)
 
 
 def jpeg(img: np.ndarray, quality: int) -> np.ndarray:

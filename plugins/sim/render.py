@@ -16,9 +16,17 @@ Occlusion
 ---------
 A per-pixel inverse-depth buffer. For a plane ``n·X = d`` (camera frame) the inverse depth
 ``1/z = (n·K⁻¹·[u, v, 1]) / d`` is affine in the pixel coordinates, so each face's depth is
-written exactly with one fused multiply-add over its bounding box; a face's pixels win
-where their ``1/z`` is larger than the buffer's (nearer). Faces are clipped against the
-near plane (z = ``near_m``) in camera space before projection; back faces are culled.
+written exactly with one fused multiply-add over its bounding box (a large face: over
+each 64-row band of it, cut to the polygon's extent there); a face's pixels win where
+their ``1/z`` is larger than the buffer's (nearer). Faces are clipped against the near
+plane (z = ``near_m``) in camera space before projection; back faces are culled. Faces
+are drawn front to back, the room's shell (floor, walls) after every part and mat, so
+that almost every pixel is warped once; a rectangle whose pixels are all hidden costs no
+warp.
+
+Speed (issue 3: 1024×768 in ≤ 25 ms on one core): everything per face that is not pixel
+work — culling, level choice, homographies — is computed for all faces at once with
+numpy; the per-face loop only fills the coverage mask, tests depth and warps.
 
 Lens distortion: the view is rendered undistorted on a canvas large enough for the whole
 distorted field, then remapped through the exact inverse of OpenCV's distortion model
@@ -57,8 +65,8 @@ MARKER_PX_PER_M = 5000.0  # marker sheets: 0.2 mm per texel
 CYLINDER_FACETS = 24  # facets of a cylinder with radius ≥ 0.1 m (16 below)
 SHININESS = 60.0
 BACKGROUND_BGR = (40, 40, 40)
-BAND = 48  # rows per warp band of a large face
-BAND_MIN_AREA = 60_000  # px: faces with a larger box are warped band by band
+BAND = 64  # rows per depth-test / warp band of a large face
+BAND_MIN_AREA = 60_000  # px: faces with a larger box are depth-tested and warped by bands
 
 
 @dataclass
@@ -566,6 +574,7 @@ class Renderer:
         self._evs = np.array([f.ev for f in faces])
         self._centres = np.array([f.centre for f in faces])
         self._specular = np.array([f.specular for f in faces])
+        self._shell = np.array([f.kind in ("floor", "wall") for f in faces])
         # texel size (du, dv) per pyramid level, m; the pyramid levels carry a PAD border
         self._texel = [
             [
@@ -583,6 +592,19 @@ class Renderer:
             ]
             for f in faces
         ]
+        # The same as arrays for the vectorised level choice: (faces, levels, 2), NaN-padded.
+        n_lev = max(len(t) for t in self._texel)
+        n_lev = max([n_lev] + [len(t) for t in self._texel_clean if t is not None])
+        self._texels = np.full((len(faces), n_lev, 2), np.nan)
+        self._texels_clean = np.full((len(faces), n_lev, 2), np.nan)
+        self._nlev = np.array([len(t) for t in self._texel])
+        self._nlev_clean = self._nlev.copy()
+        self._has_clean = np.array([t is not None for t in self._texel_clean])
+        for i, (tx, tc) in enumerate(zip(self._texel, self._texel_clean, strict=True)):
+            self._texels[i, : len(tx)] = tx
+            tc = tx if tc is None else tc
+            self._texels_clean[i, : len(tc)] = tc
+            self._nlev_clean[i] = len(tc)
 
     def render(
         self, R_world_cam: np.ndarray, position: np.ndarray, *, clean: bool = False
@@ -614,7 +636,10 @@ class Renderer:
         needs_clip = zmin < near
         on_canvas = needs_clip | ((umax >= -1) & (umin <= cw) & (vmax >= -1) & (vmin <= ch))
         todo = np.nonzero(front & (zmax >= near) & on_canvas)[0]
-        todo = todo[np.argsort(np.maximum(zmin[todo], near), kind="stable")]  # front to back
+        # Front to back, the room's shell (floor, walls) last: it can hide no part, and a
+        # floor drawn early (its near edge is close) would be overdrawn by every part on it.
+        order = np.lexsort((np.maximum(zmin[todo], near), self._shell[todo]))
+        todo = todo[order]
         nc_all = self._normals @ R_cw.T
         oc_all = self._origins @ R_cw.T + t_cw
         eu_all = self._eus @ R_cw.T
@@ -636,8 +661,13 @@ class Renderer:
                 cosang = np.einsum("ij,ij->i", self._normals[shiny], hv)
                 spec += li.intensity * np.maximum(cosang, 0.0) ** SHININESS
             glints[shiny] = 255.0 * self._specular[shiny] * spec
-        first = True
-        for index in todo:
+        # Pyramid level and homography (canvas px ← padded texels) of every face to draw,
+        # from the texel footprint at its centroid (clipped faces: redone on the clipped
+        # polygon in the loop).
+        H_all, tex_all = self._homographies(todo, centroids, nc_all, oc_all, eu_all, ev_all, clean)
+        pts16_all = np.round(uv_all * 16.0).astype(np.int32)
+        first = True  # nothing drawn yet: the first face needs no depth test
+        for k_face, index in enumerate(todo):
             face = self.model.faces[index]
             s0, cnt = st[index], self._counts[index]
             if needs_clip[index]:
@@ -660,65 +690,72 @@ class Renderer:
                 centroid = centroids[index]
             if x0 >= x1 or y0 >= y1:
                 continue
-            o_c = oc_all[index]
-            n_c = nc_all[index]
-            # Coverage and depth test first: a face hidden behind nearer ones costs no warp.
-            mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            pts = np.round((uv - (x0, y0)) * 16.0).astype(np.int32)
-            cv2.fillConvexPoly(mask, pts, 255, cv2.LINE_8, 4)
-            a, b, c = abc_all[index]
-            invz = cv2.addWeighted(
-                self._U[y0:y1, x0:x1], float(a), self._V[y0:y1, x0:x1], float(b), float(c)
-            )
-            zroi = zbuf[y0:y1, x0:x1]
-            if not first:
-                closer = cv2.compare(invz, zroi, cv2.CMP_GT)
-                cv2.bitwise_and(closer, mask, dst=mask)
-                if not cv2.countNonZero(mask):
-                    continue
-            first = False
-            if clean and face.clean_levels is not None:
-                levels, texel = face.clean_levels, self._texel_clean[index]
+            # Coverage first; then, rectangle by rectangle (row bands of a large face, each
+            # cut to the polygon's extent in it), the depth test, the warp and the writes:
+            # a hidden part of a face costs no warp and no depth write.
+            ww, hh = x1 - x0, y1 - y0
+            mask = np.zeros((hh, ww), np.uint8)
+            if needs_clip[index]:
+                pts = np.round((uv - (x0, y0)) * 16.0).astype(np.int32)
             else:
-                levels, texel = face.levels, self._texel[index]
-            eu_c, ev_c = eu_all[index], ev_all[index]
-            # Texel footprint at the visible part's centroid picks the pyramid level:
-            # pixel area of one texel = f² · du·dv · |n·r̂| / (|r|² · r̂_z³) = f²·du·dv·|n·r|/z³.
-            cx_, cy_, cz_ = centroid
-            ndot = abs(n_c[0] * cx_ + n_c[1] * cy_ + n_c[2] * cz_)
-            px_area = fx * fy * texel[0][0] * texel[0][1] * ndot / cz_**3
-            level = min(
-                max(math.floor(-0.5 * math.log2(px_area + 1e-30) + 0.5), 0), len(levels) - 1
-            )
-            tex = levels[level]
-            du, dv = texel[level]
-            M = np.empty((3, 3))
-            M[:, 0] = eu_c * du
-            M[:, 1] = ev_c * dv
-            M[:, 2] = o_c + (0.5 - PAD) * (M[:, 0] + M[:, 1])
-            H = Kc @ M
+                pts = pts16_all[s0 : s0 + cnt] - np.array([16 * x0, 16 * y0], np.int32)
+            cv2.fillConvexPoly(mask, pts, 255, cv2.LINE_8, 4)
+            if ww * hh > BAND_MIN_AREA:
+                rects = []
+                for by in range(0, hh, BAND):
+                    bx, sy, bw, bh = cv2.boundingRect(mask[by : by + BAND])
+                    if bw:
+                        rects.append((bx, by + sy, bw, bh))
+            else:
+                rects = [(0, 0, ww, hh)]
+            a, b, c = (float(v) for v in abc_all[index])
+            H = None
             glint = glints[index]
-            # Warp only where the face shows: the visible pixels' bounding box, in bands of
-            # BAND rows for large faces (a diagonal strip's box is mostly empty).
-            hh = y1 - y0
-            step = BAND if (x1 - x0) * hh > BAND_MIN_AREA else hh
-            for by in range(0, hh, step):
-                sub = mask[by : by + step]
-                bx, sy, bw, bh = cv2.boundingRect(sub)
-                if bw == 0:
+            drawn = False
+            for rx, ry, rw, rh in rects:
+                ax, ay = x0 + rx, y0 + ry
+                m = mask[ry : ry + rh, rx : rx + rw]
+                invz = cv2.addWeighted(
+                    self._U[ay : ay + rh, ax : ax + rw],
+                    a,
+                    self._V[ay : ay + rh, ax : ax + rw],
+                    b,
+                    c,
+                )
+                zroi = zbuf[ay : ay + rh, ax : ax + rw]
+                if not first:
+                    closer = cv2.compare(invz, zroi, cv2.CMP_GT)
+                    cv2.bitwise_and(closer, m, dst=m)
+                vx, vy, vw, vh = cv2.boundingRect(m)
+                if vw == 0:
                     continue
-                ox, oy = x0 + bx, y0 + by + sy
-                Hs = H.copy()
-                Hs[0] -= ox * Hs[2]
-                Hs[1] -= oy * Hs[2]
+                if H is None:
+                    if needs_clip[index]:
+                        H, tex = self._face_homography(
+                            index,
+                            face,
+                            centroid,
+                            nc_all[index],
+                            oc_all[index],
+                            eu_all[index],
+                            ev_all[index],
+                            clean,
+                        )
+                    else:
+                        H, tex = H_all[k_face], tex_all[k_face]
+                sub = m[vy : vy + vh, vx : vx + vw]
+                ox, oy = ax + vx, ay + vy
+                Hs = np.array(((1.0, 0.0, -ox), (0.0, 1.0, -oy), (0.0, 0.0, 1.0))) @ H
                 warped = cv2.warpPerspective(
-                    tex, Hs, (bw, bh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+                    tex, Hs, (vw, vh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
                 )
                 if glint >= 1.0:
                     cv2.convertScaleAbs(warped, dst=warped, alpha=1.0, beta=glint)
-                m = sub[sy : sy + bh, bx : bx + bw]
-                cv2.copyTo(warped, m, img[oy : oy + bh, ox : ox + bw])
-            cv2.copyTo(invz, mask, zroi)
+                cv2.copyTo(warped, sub, img[oy : oy + vh, ox : ox + vw])
+                cv2.copyTo(invz, m, zroi)
+                drawn = True
+            if drawn:
+                first = False
         if self._maps is not None:
             out = cv2.remap(
                 img, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
@@ -726,6 +763,75 @@ class Renderer:
         else:
             out = img
         return RenderOutput(out, zbuf, Kc, self.canvas_offset)
+
+    def _homographies(
+        self,
+        todo: np.ndarray,
+        centroids: np.ndarray,
+        nc_all: np.ndarray,
+        oc_all: np.ndarray,
+        eu_all: np.ndarray,
+        ev_all: np.ndarray,
+        clean: bool,
+    ) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Vectorised :meth:`_face_homography` for the faces ``todo`` at their unclipped
+        centroids: homographies (n×3×3) and the chosen pyramid level of each."""
+        if not len(todo):
+            return np.zeros((0, 3, 3)), []
+        use_clean = self._has_clean[todo] if clean else np.zeros(len(todo), bool)
+        texels = np.where(use_clean[:, None, None], self._texels_clean[todo], self._texels[todo])
+        nlev = np.where(use_clean, self._nlev_clean[todo], self._nlev[todo])
+        Kc = self.canvas_K
+        cen = centroids[todo]
+        n_c = nc_all[todo]
+        cz = np.maximum(cen[:, 2], self.near_m)
+        ndot = np.abs(np.einsum("ij,ij->i", n_c, cen))
+        px_area = Kc[0, 0] * Kc[1, 1] * texels[:, 0, 0] * texels[:, 0, 1] * ndot / cz**3
+        level = np.floor(-0.5 * np.log2(px_area + 1e-30) + 0.5).astype(np.int64)
+        level = np.minimum(np.maximum(level, 0), nlev - 1)
+        duv = texels[np.arange(len(todo)), level]
+        M = np.empty((len(todo), 3, 3))
+        M[:, :, 0] = eu_all[todo] * duv[:, 0:1]
+        M[:, :, 1] = ev_all[todo] * duv[:, 1:2]
+        M[:, :, 2] = oc_all[todo] + (0.5 - PAD) * (M[:, :, 0] + M[:, :, 1])
+        H = np.einsum("ij,njk->nik", Kc, M)
+        faces = self.model.faces
+        tex = [
+            (faces[i].clean_levels if u else faces[i].levels)[lv]
+            for i, u, lv in zip(todo.tolist(), use_clean.tolist(), level.tolist(), strict=True)
+        ]
+        return H, tex
+
+    def _face_homography(
+        self,
+        index: int,
+        face: Face,
+        centroid: np.ndarray,
+        n_c: np.ndarray,
+        o_c: np.ndarray,
+        eu_c: np.ndarray,
+        ev_c: np.ndarray,
+        clean: bool,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Pyramid level of face ``index`` for this view and the homography (canvas pixels ←
+        padded texels of that level); camera-frame normal, origin and texture axes."""
+        if clean and face.clean_levels is not None:
+            levels, texel = face.clean_levels, self._texel_clean[index]
+        else:
+            levels, texel = face.levels, self._texel[index]
+        Kc = self.canvas_K
+        # Texel footprint at the visible part's centroid picks the pyramid level:
+        # pixel area of one texel = f² · du·dv · |n·r̂| / (|r|² · r̂_z³) = f²·du·dv·|n·r|/z³.
+        cx_, cy_, cz_ = centroid
+        ndot = abs(n_c[0] * cx_ + n_c[1] * cy_ + n_c[2] * cz_)
+        px_area = Kc[0, 0] * Kc[1, 1] * texel[0][0] * texel[0][1] * ndot / cz_**3
+        level = min(max(math.floor(-0.5 * math.log2(px_area + 1e-30) + 0.5), 0), len(levels) - 1)
+        du, dv = texel[level]
+        M = np.empty((3, 3))
+        M[:, 0] = eu_c * du
+        M[:, 1] = ev_c * dv
+        M[:, 2] = o_c + (0.5 - PAD) * (M[:, 0] + M[:, 1])
+        return Kc @ M, levels[level]
 
     # -- truth helpers -----------------------------------------------------------------
 
