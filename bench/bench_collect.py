@@ -273,12 +273,15 @@ def coverage_study(
     size: tuple[int, int] = (640, 480),
     scene: str = "pump-room",
     object_calibration: str = "",
+    config: str | None = None,
 ) -> list[dict]:
     """Coverage reached against frames seen, per trajectory and λ (the paper's Table 5
     idea), through the real loop: sim camera → aruco → collection processor (the guided
     operator follows the published hints). ``object_calibration`` (from ``watchpose
     calibrate-object --from-sim SCENE``) centres the balls on the object's reference point,
-    which the simulated operator walks around. Returns one record per run."""
+    which the simulated operator walks around. ``config`` (a session TOML such as
+    ``configs/demo.toml``) supplies everything else (region, fps, gates). Returns one record
+    per run."""
     from edge import config as edge_config
     from edge.collect import processor_factory
     from edge.loop import Session, build_parts
@@ -289,7 +292,7 @@ def coverage_study(
         for lam in lambdas:
             host = PluginHost()
             cfg = edge_config.load(
-                None,
+                config,
                 [
                     f"camera.sim.scene={scene}",
                     f"camera.sim.trajectory={trajectory}",
@@ -303,6 +306,7 @@ def coverage_study(
                     "session.tracker": "aruco",
                     "session.max_frames": frames,
                     "session.status_interval_s": 1e9,
+                    "session.sinks": [],
                 },
             )
             parts = build_parts(host, cfg)
@@ -356,9 +360,13 @@ def main(argv: list[str] | None = None) -> int:
                    help="only run the coverage-vs-frames study (sim + loop), FRAMES per run")  # fmt: skip
     p.add_argument("--object-calibration", default="", metavar="JSON",
                    help="--study: centre the balls on the calibrated object (recommended)")  # fmt: skip
+    p.add_argument("--config", default=None, metavar="TOML",
+                   help="--study: session config to start from, e.g. configs/demo.toml")  # fmt: skip
     args = p.parse_args(argv)
     if args.study:
-        runs = coverage_study(frames=args.study, object_calibration=args.object_calibration)
+        runs = coverage_study(
+            frames=args.study, object_calibration=args.object_calibration, config=args.config
+        )
         if args.json:
             with open(args.json, "w") as fh:
                 json.dump(runs, fh, indent=2)

@@ -31,8 +31,16 @@ AMBIGUITY_THRESHOLD = 0.4
 # Reprojection errors below this floor (px) are treated as equal when forming the ratio,
 # so that two near-perfect fits of a noise-free image are not called unambiguous by 1e-9.
 ERROR_FLOOR_PX = 0.05
+# Corner noise (px RMS) of refined corners on real-looking frames: two IPPE solutions whose
+# reprojection errors differ by less than this cannot be told apart (see flip_margin_factor).
+FLIP_NOISE_PX = 0.1
 # Ambiguity reported when both IPPE solutions refine to the same pose (one minimum).
 MERGED_AMBIGUITY = 0.01
+
+# Profile passes of the line refinement (the first centres the profiles on the edges).
+LINE_PASSES = 2
+# Sampling step (px) of the edge profiles.
+PROFILE_STEP_PX = 0.25
 
 REFINE_METHODS = ("none", "subpix", "lines")
 DEFAULT_REFINE = "lines"
@@ -138,6 +146,22 @@ def reliability_score(reprojection_error_px: float, ambiguity: float, side_px: f
     s = float(np.clip((side_px - 8.0) / (30.0 - 8.0), 0.0, 1.0))
     size = s * s * (3.0 - 2.0 * s)
     return float(np.clip(fit * amb * size, 0.0, 1.0))
+
+
+def flip_margin_factor(best_error_px: float, alternative_error_px: float) -> float:
+    """How safely the image tells a square's two IPPE branches apart, in [0.2, 1].
+
+    ``best_error_px`` / ``alternative_error_px``: RMS reprojection errors (px) of the chosen
+    and of the other branch. Their gap is compared with the corner noise
+    :data:`FLIP_NOISE_PX`: 0.2 up to a gap of 1× the noise (the branch was picked by noise:
+    a flip is as likely as not), smoothstep to 1 at 2× (``inf`` alternative, one minimum:
+    1). Small or far squares have the smallest gaps, so this is what keeps their flips out
+    of collected data (the ``[collect] min_reliability`` gate, 0.5 by default)."""
+    if not np.isfinite(alternative_error_px):
+        return 1.0
+    x = (alternative_error_px - best_error_px) / FLIP_NOISE_PX
+    s = float(np.clip(x - 1.0, 0.0, 1.0))
+    return 0.2 + 0.8 * s * s * (3.0 - 2.0 * s)
 
 
 def error_ratio(best: float, second: float) -> float:
@@ -285,6 +309,22 @@ def solve_rig(
     return R, t, reprojection_rms(obj, img, R, t, intrinsics)
 
 
+def offset_quad(corners_px: np.ndarray, delta_px: float) -> np.ndarray:
+    """The quad (4×2 px, any consistent order) with every edge line moved ``delta_px``
+    pixels outwards (negative: inwards), corners re-intersected: the inverse of a uniform
+    erosion of a dark square, such as over-exposure of its light surround causes."""
+    c = _check_points(corners_px, 4, "offset_quad corners")
+    nxt = np.roll(c, -1, axis=0)
+    d = nxt - c
+    n = np.stack([d[:, 1], -d[:, 0]], axis=1) / np.linalg.norm(d, axis=1)[:, None]
+    n[np.sum(n * (c.mean(axis=0) - c), axis=1) > 0] *= -1.0  # outwards
+    lines = [np.array([n[i, 0], n[i, 1], float(n[i] @ c[i]) + delta_px]) for i in range(4)]
+    out = _intersect(lines)
+    if out is None:
+        raise InputError("offset_quad: degenerate quad (parallel adjacent edges)")
+    return out
+
+
 # --- sub-pixel corner refinement ------------------------------------------------------
 
 
@@ -318,77 +358,150 @@ def _fit_line(pts: np.ndarray) -> np.ndarray | None:
     return np.array([n[0], n[1], float(n @ m)])
 
 
+def _edge_profiles(
+    img: np.ndarray, c: np.ndarray, r_in: float, r_out: float, s_par: np.ndarray, step: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Grey profiles along the outward normals of the quad's 4 edges (corners ``c`` in the
+    ROI's pixels), sampled every ``step`` px from ``-r_in`` (inside) to ``+r_out``; at the
+    fractions ``s_par`` of each edge. Returns ``(profiles 4n×m, offsets m, base 4×n×2,
+    outward normals 4×2)``."""
+    a = c
+    b = np.roll(c, -1, axis=0)
+    d = (b - a) / np.linalg.norm(b - a, axis=1)[:, None]
+    nrm = np.stack([-d[:, 1], d[:, 0]], axis=1)
+    inward = np.sum(nrm * (c.mean(axis=0) - a), axis=1) > 0
+    nrm[inward] *= -1.0  # normals point outwards
+    steps = np.arange(-r_in, r_out + 0.5 * step, step)
+    base = a[:, None, :] + s_par[None, :, None] * (b - a)[:, None, :]  # 4 × n × 2
+    pts = base[:, :, None, :] + steps[None, None, :, None] * nrm[:, None, None, :]
+    mx = pts[..., 0].reshape(-1, len(steps)).astype(np.float32)
+    my = pts[..., 1].reshape(-1, len(steps)).astype(np.float32)
+    prof = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return prof.astype(np.float64), steps, base, nrm
+
+
+def _edge_crossings(
+    prof: np.ndarray, steps: np.ndarray, groups: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel position (px along the profile) of each profile's dark→light edge and the
+    edge contrast (grey levels).
+
+    The edge is the first crossing, going outwards from the darkest sample inside (offsets
+    ≤ 0), of the level halfway between the dark and the light level, linearly interpolated:
+    for a symmetric blur of an unclipped edge that level is crossed on the edge. Dark level:
+    the darkest sample inside. Light level: the brightest sample outside — unless the
+    profile falls again further out (a dark neighbour within a few blur widths, such as the
+    outer marker's ring cells 5 mm outside a nested inner marker: the light plateau is never
+    reached there and the half level would sit too low, moving the edge inwards by ~0.15 px),
+    then the median light level of the profiles of the same group (``groups`` equal
+    consecutive blocks of rows: one per edge) that do reach a plateau (of all groups if
+    fewer than 3 of its own do). NaN where a profile has no crossing."""
+    i0 = int(np.searchsorted(steps, 0.0))
+    dark = prof[:, : i0 + 1].min(axis=1)
+    outer = prof[:, i0:]
+    bright = outer.max(axis=1)
+    # light side falls again by more than 10 % of the contrast after its maximum
+    k_max = np.argmax(outer, axis=1)
+    after = np.where(np.arange(outer.shape[1])[None, :] >= k_max[:, None], outer, np.inf)
+    bar = bright - after.min(axis=1) > 0.1 * (bright - dark)
+    level = bright.copy()
+    everywhere = bright[~bar]
+    per = prof.shape[0] // max(groups, 1)
+    for g in range(max(groups, 1)):
+        rows = slice(g * per, (g + 1) * per if g < groups - 1 else prof.shape[0])
+        if not bar[rows].any():
+            continue
+        plateau = bright[rows][~bar[rows]]
+        if plateau.size < 3:
+            plateau = everywhere  # the whole edge has dark neighbours: the quad's others
+        if plateau.size >= 3:
+            lv = level[rows]
+            mid = float(np.partition(plateau, plateau.size // 2)[plateau.size // 2])
+            lv[bar[rows]] = np.maximum(bright[rows][bar[rows]], mid)
+            level[rows] = lv
+    half = 0.5 * (dark + level)
+    k_dark = np.argmin(prof[:, : i0 + 1], axis=1)
+    lo, hi = prof[:, :-1], prof[:, 1:]
+    idx = np.arange(prof.shape[1] - 1)
+    cross = (lo < half[:, None]) & (hi >= half[:, None]) & (idx[None, :] >= k_dark[:, None])
+    k = np.argmax(cross, axis=1)
+    rows_all = np.arange(prof.shape[0])
+    p0, p1 = lo[rows_all, k], hi[rows_all, k]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.clip((half - p0) / (p1 - p0), 0.0, 1.0)
+    pos = steps[k] + frac * (steps[1] - steps[0])
+    pos[~cross[rows_all, k]] = np.nan
+    return pos, bright - dark
+
+
+def _intersect(lines: list[np.ndarray]) -> np.ndarray | None:
+    """Corner ``i`` = intersection of edge lines ``i−1`` and ``i`` (``nx·x + ny·y = c``)."""
+    out = np.empty((4, 2))
+    for i in range(4):
+        a1, b1, c1 = lines[(i - 1) % 4]
+        a2, b2, c2 = lines[i]
+        det = a1 * b2 - a2 * b1
+        if abs(det) < 1e-9:
+            return None
+        out[i] = ((c1 * b2 - c2 * b1) / det, (a1 * c2 - a2 * c1) / det)
+    return out
+
+
 def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
-    """Fit a straight line to each of the quad's 4 edges from sub-pixel edge points found
-    along the edge normals (maximum of the rising intensity gradient, parabola-interpolated,
-    all edges sampled in one ``cv2.remap``), then intersect adjacent lines. Robust to blur,
-    where corner detectors round corners off. Assumes a dark square on a lighter surround
-    (every marker family here)."""
+    """Fit a straight line to each of the quad's 4 edges, then intersect adjacent lines.
+
+    Edge points: grey profiles across each edge (outward normal, every 0.25 px, from
+    ``side/9`` px inside — within the black border of every family here — to ``side/10``
+    px outside) at 15–85 % of its length, all sampled in one ``cv2.remap``; on each the
+    half-contrast crossing (:func:`_edge_crossings`, exact for a symmetric blur, where the
+    maximum of the gradient is not). Lines: total least squares with one outlier-rejection
+    pass (:func:`_fit_line`) over the points of at least a quarter of the edge's best
+    contrast. :data:`LINE_PASSES` passes, each re-sampling around the last one's quad: a
+    profile that starts ~1 px off its edge may miss the light plateau. Over-exposure
+    (clipped white) still moves all edges inwards by about the same amount; the joint rig
+    solve corrects that (:meth:`edge.tracking.RigTracker`, ``erosion_max_px``). Assumes a
+    dark square on a lighter surround (every marker family here). Corners in and out: 4×2
+    px."""
     c = corners.astype(np.float64).reshape(4, 2)
     side = side_length_px(c)
     n_samples = int(min(max(side / 2.0, 6.0), 40.0))
-    reach = min(max(side / 14.0, 1.5), 6.0)
-    m_steps = round(2 * reach / 0.5) + 1
-    steps = np.linspace(-reach, reach, m_steps)
-    step = steps[1] - steps[0]
-    pad = reach + 3.0
+    r_in = min(max(side / 9.0, 1.5), 6.0)
+    r_out = min(max(side / 10.0, 1.5), 6.0)
+    pad = max(r_in, r_out) + 3.0
     x0 = int(max(0, np.floor(c[:, 0].min() - pad)))
     y0 = int(max(0, np.floor(c[:, 1].min() - pad)))
     x1 = int(min(gray.shape[1], np.ceil(c[:, 0].max() + pad) + 1))
     y1 = int(min(gray.shape[0], np.ceil(c[:, 1].max() + pad) + 1))
     if x1 - x0 < 4 or y1 - y0 < 4:
         return c
+    if np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).min() < 4:
+        return c
     # work on the quad's neighbourhood only (float copy of a small ROI, not the frame)
     img = gray[y0:y1, x0:x1].astype(np.float32)
-    a = c
-    b = np.roll(c, -1, axis=0)
-    d = b - a
-    length = np.linalg.norm(d, axis=1)
-    if length.min() < 4:
-        return c
-    d = d / length[:, None]
-    nrm = np.stack([-d[:, 1], d[:, 0]], axis=1)
-    inward = np.sum(nrm * (c.mean(axis=0) - a), axis=1) > 0
-    nrm[inward] *= -1.0  # normals point outwards
+    origin = np.array([x0, y0], dtype=np.float64)
+    cur = c - origin
     s_par = np.linspace(0.15, 0.85, n_samples)
-    base = a[:, None, :] + s_par[None, :, None] * (b - a)[:, None, :]  # 4 × n × 2
-    pts = base[:, :, None, :] + steps[None, None, :, None] * nrm[:, None, None, :]
-    mx = (pts[..., 0] - x0).reshape(4 * n_samples, m_steps).astype(np.float32)
-    my = (pts[..., 1] - y0).reshape(4 * n_samples, m_steps).astype(np.float32)
-    prof = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    # going outwards the grey rises at the outer edge; an inner edge (dark border → light
-    # cell) falls, so only rising steps count
-    grad = np.maximum(np.diff(prof, axis=1), 0.0)  # 4n × (m-1)
-    k = np.argmax(grad, axis=1)
-    rows = np.arange(grad.shape[0])
-    last = grad.shape[1] - 1
-    g0 = grad[rows, np.maximum(k - 1, 0)]
-    g1 = grad[rows, k]
-    g2 = grad[rows, np.minimum(k + 1, last)]
-    den = g0 - 2 * g1 + g2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        off = np.where(np.abs(den) > 1e-6, 0.5 * (g0 - g2) / den, 0.0)
-    off = np.clip(off, -0.5, 0.5)
-    pos = (steps[0] + (k + 0.5 + off) * step).reshape(4, n_samples)
-    g1 = g1.reshape(4, n_samples)
-    strong = g1 > 0.25 * g1.max(axis=1, keepdims=True)
-    edge_pts = base + pos[:, :, None] * nrm[:, None, :]
-    lines = []
-    for i in range(4):
-        line = _fit_line(edge_pts[i][strong[i]])
-        if line is None:
+    out = cur
+    for _ in range(LINE_PASSES):
+        # each pass re-centres the profiles on the last pass's edges: a profile that starts
+        # ~1 px off the edge may not reach the light plateau, which biases its half level
+        prof, steps, base, nrm = _edge_profiles(img, out, r_in, r_out, s_par, PROFILE_STEP_PX)
+        pos, contrast = _edge_crossings(prof, steps, groups=4)
+        pos = pos.reshape(4, n_samples)
+        contrast = contrast.reshape(4, n_samples)
+        good = np.isfinite(pos) & (contrast > 0.25 * contrast.max(axis=1, keepdims=True))
+        edge_pts = base + np.nan_to_num(pos)[:, :, None] * nrm[:, None, :]
+        lines = []
+        for i in range(4):
+            line = _fit_line(edge_pts[i][good[i]])
+            if line is None:
+                return c
+            lines.append(line)
+        nxt = _intersect(lines)
+        if nxt is None or np.max(np.linalg.norm(nxt - cur, axis=1)) > max(3.0, 0.2 * side):
             return c
-        lines.append(np.array([line[0], line[1], -line[2]]))
-    out = np.empty((4, 2))
-    for i in range(4):
-        (a1, b1, c1), (a2, b2, c2) = lines[(i - 1) % 4], lines[i]
-        det = a1 * b2 - a2 * b1  # intersection of a·x + b·y + c = 0 lines
-        if abs(det) < 1e-9:
-            return c
-        out[i] = ((b1 * c2 - b2 * c1) / det, (a2 * c1 - a1 * c2) / det)
-    if np.max(np.linalg.norm(out - c, axis=1)) > max(3.0, 0.2 * side):
-        return c
-    return out
+        out = nxt
+    return out + origin
 
 
 def refine_corners(

@@ -71,7 +71,9 @@ class RigTracker:
     joint solve when others agree. A rig rotation that would flip away from the previous
     frame's (the other IPPE branch fitting better, error ratio between ``flip_keep_ratio``
     and the ambiguity threshold) is only accepted after winning ``flip_confirm_frames``
-    frames in a row.
+    frames in a row. ``erosion_max_px`` > 0 (px) lets the joint solve undo a common inward
+    shift of every element's edges (:meth:`_erosion_corrected`; off by default: the aruco
+    tracker turns it on for its nested pair, where it was measured).
     """
 
     def __init__(
@@ -83,12 +85,14 @@ class RigTracker:
         outlier_px: float = 1.0,
         flip_confirm_frames: int = 3,
         flip_keep_ratio: float = 0.1,
+        erosion_max_px: float = 0.0,
     ) -> None:
         self.rig = rig
         self.tracker = tracker
         self.default_size_m = default_size_m
         self.history_timeout_s = history_timeout_s
         self.outlier_px = outlier_px
+        self.erosion_max_px = erosion_max_px
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._prev_t_ns: int | None = None
         self._prev_el: dict[str, np.ndarray] = {}
@@ -210,16 +214,60 @@ class RigTracker:
         if result is None:
             return None
         R, t, rms, ambiguity = result
+        if self.erosion_max_px > 0:
+            R, t, rms = self._erosion_corrected(known, intr, R, t, rms)
         side = max(s.square.side_px for s in known)
+        reliability = pose.reliability_score(rms, ambiguity, side)
+        if len(known) == 1:
+            # one square alone: its flip rests on the gap between its two IPPE branches,
+            # however the joint solve's candidates (the previous pose among them) came out
+            sq = known[0].square
+            reliability *= pose.flip_margin_factor(sq.reprojection_error, sq.alternative_error)
         return RigPose(
             rig=self.rig.name,
             R=R,
             t=t,
             reprojection_error=rms,
-            reliability=pose.reliability_score(rms, ambiguity, side),
+            reliability=reliability,
             elements=tuple(s.element.name for s in known),
             tracker=self.tracker,
         )
+
+    def _erosion_corrected(
+        self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray, rms: float
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """The joint pose with every element's quad grown by one common ``δ`` px (edge lines
+        moved outwards, :func:`edge.pose.offset_quad`), ``δ`` in ±``erosion_max_px``
+        chosen by the lowest reprojection error.
+
+        Over-exposure (a clipped light surround) or a neighbouring dark edge shrinks every
+        dark square's detected edges by about the same amount: ``δ`` is a scale error per
+        element, so it is observable only from ≥ 2 elements of different sizes (the
+        Nestmarker pair), and then it is applied only if it lowers the RMS error by a third
+        or more. Otherwise ``(R, t, rms)`` is returned unchanged."""
+        sizes = {round(s.element.size_m, 6) for s in known}
+        if len(known) < 2 or len(sizes) < 2:
+            return R, t, rms
+        obj = np.vstack([s.element.corners_mcs() for s in known])
+
+        def solve(delta: float):
+            img = np.vstack([pose.offset_quad(s.det.corners, delta) for s in known])
+            return pose.solve_rig(obj, img, intr, initial=(R, t))
+
+        try:
+            grid = np.linspace(-self.erosion_max_px, self.erosion_max_px, 17)
+            errs = [solve(float(d))[2] for d in grid]
+            k = int(np.clip(np.argmin(errs), 1, len(grid) - 2))
+            e0, e1, e2 = errs[k - 1], errs[k], errs[k + 1]
+            den = e0 - 2.0 * e1 + e2
+            off = 0.5 * (e0 - e2) / den if den > 1e-12 else 0.0
+            delta = float(grid[k] + np.clip(off, -1.0, 1.0) * (grid[1] - grid[0]))
+            R2, t2, rms2 = solve(delta)
+        except Exception:  # a degenerate offset quad: keep the plain solve
+            return R, t, rms
+        if rms2 < (2.0 / 3.0) * rms and t2[2] > 0:
+            return R2, t2, rms2
+        return R, t, rms
 
     def _joint(self, known: list[_Solved], intr: Intrinsics, prev):
         obj = np.vstack([s.element.corners_mcs() for s in known])

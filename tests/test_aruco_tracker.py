@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from edge import geometry
+from edge import geometry, pose
 from edge.errors import ConfigError
 from edge.registry import PluginContext, PluginHost
 from edge.rig import RigElement, nestmarker
@@ -252,3 +252,44 @@ def test_simulated_descent_is_tracked_without_gaps(tmp_path) -> None:
     assert visible >= 20
     assert tracked == visible
     assert frozenset({"big"}) in sets and frozenset({"big", "small"}) in sets
+
+
+def test_single_small_element_with_ambiguous_flip_is_not_reliable() -> None:
+    """A rig pose that rests on one small square whose two IPPE branches fit about equally
+    is kept out of collection (reliability < 0.5, the default gate); a decisive view of the
+    same square is not."""
+    rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0)
+    small = rig.element("small")
+
+    def rig_reliability(d: float, tilt: float) -> float:
+        R, t = look_at_pose(d, tilt, azimuth_deg=30.0)
+        px = cv2.projectPoints(small.corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K, INTR.dist)
+        det = Detection(small.family, small.marker_id, px[0].reshape(4, 2))
+        tk = RigTracker(rig, "aruco").update([det], INTR)
+        assert tk.rig_pose is not None and tk.rig_pose.elements == ("small",)
+        return tk.rig_pose.reliability
+
+    assert rig_reliability(1.0, 8.0) < 0.5
+    assert rig_reliability(0.4, 45.0) > 0.9
+
+
+def test_joint_solve_undoes_a_common_erosion_of_both_elements() -> None:
+    """Over-exposure shrinks every dark square by about the same amount; with the nested
+    pair (two sizes) the joint solve finds that amount and the pose is exact again."""
+    rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0)
+    R, t = look_at_pose(0.8, 35.0, azimuth_deg=20.0)
+    dets = []
+    for el in rig.elements:
+        px = cv2.projectPoints(el.corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K, INTR.dist)
+        dets.append(Detection(el.family, el.marker_id, pose.offset_quad(px[0], -0.5)))
+    plain = RigTracker(rig, "aruco", erosion_max_px=0.0).update(dets, INTR).rig_pose
+    fixed = RigTracker(rig, "aruco", erosion_max_px=1.0).update(dets, INTR).rig_pose
+    assert cam_pos_err_mm(plain.R, plain.t, R, t) > 5.0
+    assert cam_pos_err_mm(fixed.R, fixed.t, R, t) < 0.1
+    assert fixed.reprojection_error < 0.01
+
+
+def test_erosion_option_is_checked() -> None:
+    with pytest.raises(ConfigError, match="erosion_max_px"):
+        ArucoTracker(None, erosion_max_px=-1.0)
+    assert ArucoTracker(None, erosion_max_px=0.0).rig_tracker.erosion_max_px == 0.0

@@ -147,3 +147,43 @@ def test_bad_inputs_raise_input_error() -> None:
         pose.refine_corners(np.zeros((10, 10), np.uint8), np.zeros((4, 2)), "magic")
     with pytest.raises(InputError, match="at least 4"):
         pose.solve_rig(np.zeros((3, 3)), np.zeros((3, 2)), INTR)
+
+
+def test_refine_lines_is_unbiased_on_blurred_edges() -> None:
+    """σ = 1.2 px blur: the half-contrast crossing sits on the edge (the maximum of the
+    gradient, sampled and parabola-interpolated, was off by ~0.07 px median here)."""
+    rng = np.random.default_rng(7)
+    errs = []
+    for k in range(6):
+        R, t = look_at_pose(0.5 + 0.1 * k, 35.0, azimuth_deg=55.0 * k, roll_deg=8.0 * k)
+        img, truth = _warped_square(R, t, 0.06, rng, blur=1.2, noise=1.0)
+        start = truth + rng.normal(0, 0.7, (4, 2))
+        errs.append(np.linalg.norm(pose.refine_corners(img, start, "lines") - truth, axis=1))
+    e = np.concatenate(errs)
+    assert np.median(e) < 0.03, np.median(e)
+    assert e.max() < 0.1, e.max()
+
+
+def test_offset_quad_moves_every_edge_line() -> None:
+    sq = np.array([[10.0, 10.0], [30.0, 10.0], [30.0, 30.0], [10.0, 30.0]])
+    grown = pose.offset_quad(sq, 0.5)
+    assert np.allclose(grown, [[9.5, 9.5], [30.5, 9.5], [30.5, 30.5], [9.5, 30.5]])
+    R, t = look_at_pose(0.6, 40.0, azimuth_deg=25.0)
+    quad = project(square_corners(0.05), R, t)
+    assert np.allclose(pose.offset_quad(pose.offset_quad(quad, -0.7), 0.7), quad, atol=1e-9)
+    with pytest.raises(InputError, match="4×2"):
+        pose.offset_quad(np.zeros((3, 2)), 1.0)
+
+
+def test_flip_margin_factor_needs_a_gap_of_two_noise_levels() -> None:
+    n = pose.FLIP_NOISE_PX
+    assert pose.flip_margin_factor(0.05, 0.05) == pytest.approx(0.2)
+    assert pose.flip_margin_factor(0.05, 0.05 + n) == pytest.approx(0.2)
+    assert 0.2 < pose.flip_margin_factor(0.05, 0.05 + 1.5 * n) < 1.0
+    assert pose.flip_margin_factor(0.05, 0.05 + 2.0 * n) == pytest.approx(1.0)
+    assert pose.flip_margin_factor(0.05, float("inf")) == 1.0
+    # kept by history, the worse-fitting branch: no margin at all
+    assert pose.flip_margin_factor(0.3, 0.1) == pytest.approx(0.2)
+    # the simulator case that got through: a 36 px inner marker alone at 1.03 m, errors
+    # 0.106 px (kept, 46° off) and 0.207 px (the true pose)
+    assert pose.flip_margin_factor(0.106, 0.207) < 0.25

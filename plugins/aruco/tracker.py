@@ -63,7 +63,9 @@ class ArucoTracker:
 
     Rig: ``ctx.rig`` if the session has one, else the ``rig`` file, else the default
     Nestmarker ``nestmarker("aruco:<dictionary>", "nested-aruco:<dictionary>", marker_id)``
-    (40 mm inner ArUco in a 100 mm nested-aruco outer marker).
+    (40 mm inner ArUco in a 100 mm nested-aruco outer marker). ``erosion_max_px``: the
+    largest common edge shift (px) the joint solve may undo when both elements are seen
+    (:class:`edge.tracking.RigTracker`; 0 turns it off).
     """
 
     def __init__(
@@ -78,9 +80,14 @@ class ArucoTracker:
         nested: bool = True,
         min_outer_contrast: float = 20.0,
         detector: dict[str, Any] | None = None,
+        erosion_max_px: float = 1.0,
     ) -> None:
         if marker_size_m <= 0:
             raise ConfigError(f"tracker.aruco.marker_size_m must be positive, got {marker_size_m}")
+        if not 0.0 <= erosion_max_px <= 3.0:
+            raise ConfigError(
+                f"tracker.aruco.erosion_max_px must be in [0, 3] px, got {erosion_max_px}"
+            )
         self.dictionary_name = dictionary
         self.dictionary = get_dictionary(dictionary)
         self.family = f"aruco:{dictionary}"
@@ -111,7 +118,11 @@ class ArucoTracker:
         self.params = detector_parameters(detector or {})
         self.detector = cv2.aruco.ArucoDetector(self.dictionary, self.params)
         self.default_intrinsics = ctx.intrinsics if ctx is not None else None
-        self.rig_tracker = RigTracker(self.rig, "aruco", default_size_m=marker_size_m)
+        # nested-aruco pairs: the joint solve undoes the common inward shift that a clipped
+        # (over-exposed) white surround gives every edge (edge.tracking, erosion_max_px)
+        self.rig_tracker = RigTracker(
+            self.rig, "aruco", default_size_m=marker_size_m, erosion_max_px=erosion_max_px
+        )
 
     def detect(self, gray: np.ndarray) -> list[Detection]:
         """Raw detections (corners refined) of one grey uint8 image."""
