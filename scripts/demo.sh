@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 out="${1:-runs/demo-$(date +%Y%m%d-%H%M%S)}"
-frames="${DEMO_FRAMES:-1500}"
+frames="${DEMO_FRAMES:-3000}"
 mkdir -p "$out"
 wp=.venv/bin/watchpose
 echo "== 1/3 object calibration on the simulator"

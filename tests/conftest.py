@@ -42,3 +42,17 @@ def frames_dir(tmp_path: Path) -> Path:
     folder = tmp_path / "frames_src"
     write_frames(folder, 25)
     return folder
+
+
+def small_room():
+    """A 5.6 m square room with a 0.4 m box at the origin, object reference 0.45 m above
+    it: the layout the trajectory, IMU and WT901 tests walk around."""
+    from plugins.sim.trajectory import SceneLayout
+
+    return SceneLayout(
+        target_world=np.array([0.0, 0.0, 0.45]),
+        T_world_mcs=np.eye(4),
+        bounds_min=np.array([-2.8, -2.8, 0.15]),
+        bounds_max=np.array([2.8, 2.8, 2.4]),
+        obstacles=[(np.array([-0.2, -0.2, 0.0]), np.array([0.2, 0.2, 0.75]))],
+    )

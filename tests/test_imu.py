@@ -7,13 +7,14 @@ import math
 
 import numpy as np
 import pytest
+from conftest import small_room
 
 from edge import geometry
 from edge.errors import ConfigError
 from edge.registry import PluginContext, PluginHost
 from plugins.sim import imu_plugin
 from plugins.sim.imu import GRAVITY_MPS2, ImuNoise, SimImu
-from plugins.sim.trajectory import SceneLayout, make_trajectory
+from plugins.sim.trajectory import make_trajectory
 
 STILL = {
     "tremor_m": 0.0,
@@ -22,16 +23,6 @@ STILL = {
     "roll_jitter_rad": 0.0,
     "swing_rate_hz": 0.0,
 }
-
-
-def room() -> SceneLayout:
-    return SceneLayout(
-        target_world=np.array([0.0, 0.0, 0.45]),
-        T_world_mcs=np.eye(4),
-        bounds_min=np.array([-2.8, -2.8, 0.15]),
-        bounds_max=np.array([2.8, 2.8, 2.4]),
-        obstacles=[(np.array([-0.2, -0.2, 0.0]), np.array([0.2, 0.2, 0.75]))],
-    )
 
 
 def quat_exp(rvec: np.ndarray) -> np.ndarray:
@@ -56,7 +47,7 @@ def integrate_gyro(q0: np.ndarray, gyro: np.ndarray, dt: float) -> np.ndarray:
     [("traditional", "identity"), ("guided", "identity"), ("traditional", "rotated")],
 )
 def test_gyro_only_integration_returns_true_orientation_after_10s(kind: str, mount: str) -> None:
-    traj = make_trajectory(kind, room(), seed=2, swing_rate_hz=0.3)
+    traj = make_trajectory(kind, small_room(), seed=2, swing_rate_hz=0.3)
     # a 10 s window that contains a fast swing, so the test covers the hard part
     t0 = max(0.0, traj.swing_times(60.0)[0][0] - 3.0)
     assert any(t0 < a < t0 + 9.0 for a, _ in traj.swing_times(t0 + 10.0))
@@ -77,7 +68,7 @@ def test_gyro_only_integration_returns_true_orientation_after_10s(kind: str, mou
 
 
 def test_accelerometer_at_rest_reads_gravity_along_world_up() -> None:
-    traj = make_trajectory("random", room(), seed=1, n_views=5)
+    traj = make_trajectory("random", small_room(), seed=1, n_views=5)
     imu = SimImu(traj, noise=ImuNoise.none())
     for s in imu.samples(0.0, 5.0):
         R = traj.pose(s.t_ns * 1e-9)[0]
@@ -90,7 +81,7 @@ def test_accelerometer_at_rest_reads_gravity_along_world_up() -> None:
         {"t": 2.0, "position": [0.0, 1.2, 1.0], "look_at": [0, 0, 0.45]},
         {"t": 4.0, "position": [0.0, 1.2, 1.0], "look_at": [0, 0, 0.45]},
     ]
-    path = make_trajectory("scripted", room(), waypoints=wps, **STILL)
+    path = make_trajectory("scripted", small_room(), waypoints=wps, **STILL)
     gyro, accel = SimImu(path, noise=ImuNoise.none()).truth(3.0)
     R = path.pose(3.0)[0]
     assert np.allclose(accel, R.T @ [0, 0, GRAVITY_MPS2], atol=1e-6)
@@ -105,7 +96,7 @@ def test_accelerometer_sees_the_motion_and_lever_arm() -> None:
         {"t": 0.0, "position": p0, "look_at": p0 + [-1, 0, 0]},
         {"t": 1.5, "position": p0 + d, "look_at": p0 + d + [-1, 0, 0]},
     ]
-    path = make_trajectory("scripted", room(), waypoints=wps, **STILL)
+    path = make_trajectory("scripted", small_room(), waypoints=wps, **STILL)
     imu = SimImu(path, noise=ImuNoise.none())
     R = path.pose(0.0)[0]
     for t in (0.2, 0.5, 0.75, 1.1):
@@ -115,7 +106,7 @@ def test_accelerometer_sees_the_motion_and_lever_arm() -> None:
         assert np.allclose(accel, R.T @ (d * s2 + [0, 0, GRAVITY_MPS2]), atol=1e-5)
         assert np.allclose(gyro, 0.0, atol=1e-9)
     # an IMU 5 cm off the optical centre on a turning camera feels the centripetal term
-    spin = make_trajectory("guided", room(), seed=0, **STILL)
+    spin = make_trajectory("guided", small_room(), seed=0, **STILL)
     arm = np.array([0.05, 0.0, 0.0])
     kin = spin.kinematics(4.0)
     kin_arm = spin.kinematics(4.0, arm)
@@ -127,7 +118,7 @@ def test_accelerometer_sees_the_motion_and_lever_arm() -> None:
 
 
 def test_noise_bias_and_rate() -> None:
-    traj = make_trajectory("random", room(), seed=3, n_views=20)
+    traj = make_trajectory("random", small_room(), seed=3, n_views=20)
     noise = ImuNoise(
         gyro_bias=(0.01, -0.02, 0.005),
         accel_bias=(0.1, 0.0, -0.05),
@@ -153,7 +144,7 @@ def test_noise_bias_and_rate() -> None:
 
 
 def test_timestamps_are_on_the_frame_clock() -> None:
-    traj = make_trajectory("traditional", room(), seed=0)
+    traj = make_trajectory("traditional", small_room(), seed=0)
     imu = SimImu(traj, rate_hz=200.0)
     stamps = [s.t_ns for s in imu.samples(1.0, 1.1)]
     assert stamps == [1_000_000_000 + 5_000_000 * k for k in range(20)]

@@ -7,25 +7,16 @@ import time
 
 import numpy as np
 import pytest
+from conftest import small_room
 
 from edge.errors import ConfigError
 from edge.types import ImuSample
 from firmware_bridge.motion import MotionMonitor, MotionThresholds
 from plugins.sim.imu import ImuNoise, SimImu
-from plugins.sim.trajectory import SceneLayout, make_trajectory
+from plugins.sim.trajectory import make_trajectory
 
 FOCAL_PX = 800.0
 EXPOSURE_S = 0.01
-
-
-def room() -> SceneLayout:
-    return SceneLayout(
-        target_world=np.array([0.0, 0.0, 0.45]),
-        T_world_mcs=np.eye(4),
-        bounds_min=np.array([-2.8, -2.8, 0.15]),
-        bounds_max=np.array([2.8, 2.8, 2.4]),
-        obstacles=[(np.array([-0.2, -0.2, 0.0]), np.array([0.2, 0.2, 0.75]))],
-    )
 
 
 def fed_monitor(traj, t_end: float, noise: ImuNoise | None = None, **kw) -> MotionMonitor:
@@ -37,7 +28,7 @@ def fed_monitor(traj, t_end: float, noise: ImuNoise | None = None, **kw) -> Moti
 
 
 def test_still_camera_raises_no_warning() -> None:
-    traj = make_trajectory("random", room(), seed=0, n_views=10)
+    traj = make_trajectory("random", small_room(), seed=0, n_views=10)
     mon = fed_monitor(traj, 10.0)
     for t in traj.frame_times():
         st = mon.state_at(round(t * 1e9))
@@ -48,7 +39,7 @@ def test_still_camera_raises_no_warning() -> None:
 
 
 def test_fast_swings_raise_rotation_warnings_and_calm_walking_does_not() -> None:
-    traj = make_trajectory("traditional", room(), seed=5, swing_rate_hz=0.25)
+    traj = make_trajectory("traditional", small_room(), seed=5, swing_rate_hz=0.25)
     t_end = 40.0
     mon = fed_monitor(traj, t_end)
     swings = traj.swing_times(t_end)
@@ -59,7 +50,7 @@ def test_fast_swings_raise_rotation_warnings_and_calm_walking_does_not() -> None
         # the session gives the monitor the tracked velocity and marker distance per frame
         kin = traj.kinematics(t)
         mon.set_velocity(round(t * 1e9), kin.R_world_cam.T @ kin.velocity)
-        depth = float(np.linalg.norm(kin.position - room().target_world))
+        depth = float(np.linalg.norm(kin.position - small_room().target_world))
         st = mon.state_at(round(t * 1e9), depth_m=depth)
         warned[round(t, 4)] = [a.code for a in mon.alerts(state=st)]
     for a, b in swings:
@@ -88,12 +79,12 @@ def _true_blur_px(traj, t: float, depth: float) -> float:
 
 
 def test_predicted_blur_matches_true_image_motion_within_20_percent() -> None:
-    traj = make_trajectory("traditional", room(), seed=5, swing_rate_hz=0.25)
+    traj = make_trajectory("traditional", small_room(), seed=5, swing_rate_hz=0.25)
     mon = fed_monitor(traj, 30.0, noise=ImuNoise.none())
     errors: list[float] = []
     for a, b in traj.swing_times(30.0):
         for t in np.linspace(a + 0.03, b - 0.03, 9):
-            depth = float(np.linalg.norm(traj.pose(t)[1] - room().target_world))
+            depth = float(np.linalg.norm(traj.pose(t)[1] - small_room().target_world))
             kin = traj.kinematics(t)
             mon.set_velocity(round(t * 1e9), kin.R_world_cam.T @ kin.velocity)
             true = _true_blur_px(traj, t, depth)
@@ -124,7 +115,7 @@ def test_fast_translation_raises_motion_warning() -> None:
         {"t": 1.5, "position": p0 + [0.0, 0.8, 0.0], "look_at": [0, 0.8, 0.45]},  # a jerk
         {"t": 3.0, "position": p0 + [0.0, 0.8, 0.0], "look_at": [0, 0.8, 0.45]},
     ]
-    traj = make_trajectory("scripted", room(), waypoints=wps, **still)
+    traj = make_trajectory("scripted", small_room(), waypoints=wps, **still)
     mon = fed_monitor(traj, 3.0, noise=ImuNoise())
     assert mon.alerts(500_000_000) == []
     codes = {a.code for t in np.arange(1.0, 1.5, 0.01) for a in mon.alerts(round(t * 1e9))}

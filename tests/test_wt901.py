@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import small_room
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -26,22 +27,12 @@ from firmware_bridge.wt901 import (
 )
 from plugins import wt901 as wt901_plugin
 from plugins.sim.imu import ImuNoise, SimImu
-from plugins.sim.trajectory import SceneLayout, make_trajectory
+from plugins.sim.trajectory import make_trajectory
 
 # 0x51 acceleration (0, 0, +1 g) at 25.00 °C, worked out by hand from the datasheet:
 # az = 1 g → 32768/16 = 2048 = 0x0800; T = 2500 = 0x09C4;
 # SUM = 0x55 + 0x51 + 0x08 + 0xC4 + 0x09 = 0x17B → 0x7B
 EXAMPLE_ACCEL = bytes.fromhex("55 51 00 00 00 00 00 08 C4 09 7B")
-
-
-def room() -> SceneLayout:
-    return SceneLayout(
-        target_world=np.array([0.0, 0.0, 0.45]),
-        T_world_mcs=np.eye(4),
-        bounds_min=np.array([-2.8, -2.8, 0.15]),
-        bounds_max=np.array([2.8, 2.8, 2.4]),
-        obstacles=[(np.array([-0.2, -0.2, 0.0]), np.array([0.2, 0.2, 0.75]))],
-    )
 
 
 def test_example_packet_decodes_per_datasheet() -> None:
@@ -177,7 +168,7 @@ def test_decoder_never_raises_on_any_bytes(junk: bytes, cuts: list[int]) -> None
 
 
 def _sim_samples(seconds: float, rate: float = 200.0):
-    traj = make_trajectory("traditional", room(), seed=1, swing_rate_hz=0.5)
+    traj = make_trajectory("traditional", small_room(), seed=1, swing_rate_hz=0.5)
     imu = SimImu(traj, rate_hz=rate, noise=ImuNoise(), seed=1)
     return traj, list(imu.samples(0.0, seconds))
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from edge.hookspecs import hookimpl
 from edge.registry import Registration
 from plugins.apriltag.families import AprilTagFamily
-from plugins.apriltag.tracker import create_tracker
+from plugins.apriltag.tracker import AprilTagTracker
 
 
 @hookimpl
@@ -20,7 +20,7 @@ def watchpose_register_trackers() -> list[Registration]:
     return [
         Registration(
             "apriltag",
-            create_tracker,
+            AprilTagTracker,
             "AprilTag 3 tags (pupil_apriltags), any family, nested tagCustom48h12 rigs",
         )
     ]

@@ -238,33 +238,3 @@ class AprilTagTracker:
         """Forget per-session state. The shared detector stays (one per process)."""
         self._closed = True
         self.reset()
-
-
-def create_tracker(
-    ctx: Any,
-    families: str = "tag36h11",
-    rig: str = "",
-    tag_size_m: float = 0.05,
-    nthreads: int = 1,
-    quad_decimate: float = 1.0,
-    quad_sigma: float = 0.0,
-    refine_edges: bool = True,
-    decode_sharpening: float = 0.25,
-    max_hamming: int = 2,
-    corner_refinement: str = "none",
-) -> AprilTagTracker:
-    """Factory of the ``apriltag`` tracker (keywords = config schema, see
-    :class:`AprilTagTracker`)."""
-    return AprilTagTracker(
-        ctx,
-        families=families,
-        rig=rig,
-        tag_size_m=tag_size_m,
-        nthreads=nthreads,
-        quad_decimate=quad_decimate,
-        quad_sigma=quad_sigma,
-        refine_edges=refine_edges,
-        decode_sharpening=decode_sharpening,
-        max_hamming=max_hamming,
-        corner_refinement=corner_refinement,
-    )
