@@ -67,9 +67,6 @@ SHININESS = 60.0
 BACKGROUND_BGR = (40, 40, 40)
 BAND = 64  # rows per depth-test / warp band of a large face
 BAND_MIN_AREA = 60_000  # px: faces with a larger box are depth-tested and warped by bands
-GAP_SPLIT = 32  # px: empty column runs longer than this split a warp (see _visible_boxes)
-GAP_SPLIT_AREA = 8_000  # px: only visible boxes larger than this are split
-TILE = 32  # px: side of the tiles that record where anything has been drawn yet
 
 
 @dataclass
@@ -471,29 +468,6 @@ class SceneModel:
         return cls(scene, faces, elements, mat_faces)
 
 
-def _visible_boxes(
-    m: np.ndarray, vx: int, vy: int, vw: int, vh: int
-) -> list[tuple[int, int, int, int]]:
-    """Boxes ``(x, y, w, h)`` (pixels of mask ``m``) to warp for the visible pixels of ``m``,
-    whose bounding box is ``(vx, vy, vw, vh)``: the box itself, or, for a large box with
-    empty column runs of more than :data:`GAP_SPLIT` px (a face seen around a nearer one),
-    one box per run of non-empty columns, each cut to its own rows."""
-    if vw * vh <= GAP_SPLIT_AREA:
-        return [(vx, vy, vw, vh)]
-    sub = m[vy : vy + vh, vx : vx + vw]
-    cols = np.flatnonzero(np.bitwise_or.reduce(sub, axis=0))
-    gaps = np.flatnonzero(np.diff(cols) > GAP_SPLIT)
-    if not len(gaps):
-        return [(vx, vy, vw, vh)]
-    starts = [int(cols[0])] + cols[gaps + 1].tolist()
-    ends = cols[gaps].tolist() + [int(cols[-1])]
-    boxes = []
-    for c0, c1 in zip(starts, ends, strict=True):
-        bx, by, bw, bh = cv2.boundingRect(sub[:, c0 : c1 + 1])
-        boxes.append((vx + c0 + bx, vy + by, bw, bh))
-    return boxes
-
-
 def clip_near(poly: np.ndarray, near: float) -> np.ndarray:
     """Sutherland–Hodgman clip of a polygon (n×3, camera frame) against ``z ≥ near``."""
     z = poly[:, 2]
@@ -692,16 +666,11 @@ class Renderer:
         # polygon in the loop).
         H_all, tex_all = self._homographies(todo, centroids, nc_all, oc_all, eu_all, ev_all, clean)
         pts16_all = np.round(uv_all * 16.0).astype(np.int32)
-        # Tiles of TILE×TILE px that hold drawn pixels: a rectangle over none of them needs
-        # no depth test (the buffer is still empty there).
-        touched = np.zeros(((ch + TILE - 1) // TILE, (cw + TILE - 1) // TILE), bool)
-        abc_list = abc_all.tolist()
-        clip_list = needs_clip.tolist()
-        for k_face, index in enumerate(todo.tolist()):
+        first = True  # nothing drawn yet: the first face needs no depth test
+        for k_face, index in enumerate(todo):
             face = self.model.faces[index]
-            s0, cnt = int(st[index]), int(self._counts[index])
-            clipped = clip_list[index]
-            if clipped:
+            s0, cnt = st[index], self._counts[index]
+            if needs_clip[index]:
                 poly = clip_near(Vc[s0 : s0 + cnt], near)
                 if len(poly) < 3:
                     continue
@@ -726,7 +695,7 @@ class Renderer:
             # a hidden part of a face costs no warp and no depth write.
             ww, hh = x1 - x0, y1 - y0
             mask = np.zeros((hh, ww), np.uint8)
-            if clipped:
+            if needs_clip[index]:
                 pts = np.round((uv - (x0, y0)) * 16.0).astype(np.int32)
             else:
                 pts = pts16_all[s0 : s0 + cnt] - np.array([16 * x0, 16 * y0], np.int32)
@@ -739,9 +708,10 @@ class Renderer:
                         rects.append((bx, by + sy, bw, bh))
             else:
                 rects = [(0, 0, ww, hh)]
-            a, b, c = abc_list[index]
+            a, b, c = (float(v) for v in abc_all[index])
             H = None
             glint = glints[index]
+            drawn = False
             for rx, ry, rw, rh in rects:
                 ax, ay = x0 + rx, y0 + ry
                 m = mask[ry : ry + rh, rx : rx + rw]
@@ -753,14 +723,14 @@ class Renderer:
                     c,
                 )
                 zroi = zbuf[ay : ay + rh, ax : ax + rw]
-                if touched[ay // TILE : (ay + rh - 1) // TILE + 1, ax // TILE : (ax + rw - 1) // TILE + 1].any():
+                if not first:
                     closer = cv2.compare(invz, zroi, cv2.CMP_GT)
                     cv2.bitwise_and(closer, m, dst=m)
                 vx, vy, vw, vh = cv2.boundingRect(m)
                 if vw == 0:
                     continue
                 if H is None:
-                    if clipped:
+                    if needs_clip[index]:
                         H, tex = self._face_homography(
                             index,
                             face,
@@ -773,20 +743,19 @@ class Renderer:
                         )
                     else:
                         H, tex = H_all[k_face], tex_all[k_face]
-                for qx, qy, qw, qh in _visible_boxes(m, vx, vy, vw, vh):
-                    ox, oy = ax + qx, ay + qy
-                    Hs = np.array(((1.0, 0.0, -ox), (0.0, 1.0, -oy), (0.0, 0.0, 1.0))) @ H
-                    warped = cv2.warpPerspective(
-                        tex, Hs, (qw, qh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
-                    )
-                    if glint >= 1.0:
-                        cv2.convertScaleAbs(warped, dst=warped, alpha=1.0, beta=glint)
-                    cv2.copyTo(
-                        warped, m[qy : qy + qh, qx : qx + qw], img[oy : oy + qh, ox : ox + qw]
-                    )
+                sub = m[vy : vy + vh, vx : vx + vw]
                 ox, oy = ax + vx, ay + vy
+                Hs = np.array(((1.0, 0.0, -ox), (0.0, 1.0, -oy), (0.0, 0.0, 1.0))) @ H
+                warped = cv2.warpPerspective(
+                    tex, Hs, (vw, vh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+                )
+                if glint >= 1.0:
+                    cv2.convertScaleAbs(warped, dst=warped, alpha=1.0, beta=glint)
+                cv2.copyTo(warped, sub, img[oy : oy + vh, ox : ox + vw])
                 cv2.copyTo(invz, m, zroi)
-                touched[oy // TILE : (oy + vh - 1) // TILE + 1, ox // TILE : (ox + vw - 1) // TILE + 1] = True
+                drawn = True
+            if drawn:
+                first = False
         if self._maps is not None:
             out = cv2.remap(
                 img, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
