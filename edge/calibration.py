@@ -31,6 +31,7 @@ from scipy.optimize import least_squares
 
 from edge import geometry
 from edge.errors import InputError
+from edge.files import read_json
 from edge.types import CameraPose, Intrinsics
 
 FORMAT = "watchpose-object-calibration/1"
@@ -226,13 +227,7 @@ class ObjectCalibration:
 
     @classmethod
     def load(cls, path: str | Path) -> ObjectCalibration:
-        path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except OSError as exc:
-            raise InputError(f"object calibration {path}: cannot read: {exc.strerror}") from exc
-        except json.JSONDecodeError as exc:
-            raise InputError(f"object calibration {path}: not valid JSON: {exc}") from exc
+        data = read_json(path, "object calibration", InputError)
         return cls.from_dict(data, source=f"object calibration {path}")
 
 

@@ -36,6 +36,7 @@ import numpy as np
 
 from edge import geometry
 from edge.errors import ConfigError
+from edge.files import read_json
 
 RIG_FORMAT = "watchpose-rig/1"
 
@@ -192,13 +193,7 @@ class Rig:
 
     @classmethod
     def load(cls, path: str | Path) -> Rig:
-        path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except OSError as exc:
-            raise ConfigError(f"rig file {path}: cannot read: {exc.strerror}") from exc
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"rig file {path}: not valid JSON: {exc}") from exc
+        data = read_json(path, "rig file")
         return cls.from_dict(data, source=f"rig file {path}")
 
 

@@ -33,6 +33,7 @@ from edge import geometry
 from edge.calibration import CalibrationView, calibrate
 from edge.commands.common import add_session_arguments, host_for, load_config
 from edge.errors import ConfigError, InputError
+from edge.files import read_json
 from edge.types import Frame, Intrinsics
 
 # Reference points used by --from-sim, in the object frame (metres): the reference point
@@ -75,12 +76,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def views_from_file(path: str | Path) -> list[CalibrationView]:
     """Read ``--views``: see the module docstring for the format."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise InputError(f"views file {path}: cannot read: {exc.strerror}") from exc
-    except json.JSONDecodeError as exc:
-        raise InputError(f"views file {path}: not valid JSON: {exc}") from exc
+    data = read_json(path, "views file", InputError)
     common = None
     if isinstance(data, dict):
         common = data.get("intrinsics")

@@ -40,6 +40,7 @@ import numpy as np
 import edge
 from edge import dataset as fmt
 from edge.errors import ConfigError, InputError, SessionAbort
+from edge.files import read_json
 from edge.rig import Rig
 from edge.session_info import SessionInfo, SessionSummary
 from edge.types import Alert, Frame, Intrinsics, Sample
@@ -306,12 +307,7 @@ class DatasetSink:
         if isinstance(source, dict):
             return _json_roundtrip(source)
         path = Path(source)
-        try:
-            data = json.loads(path.read_text())
-        except OSError as exc:
-            raise ConfigError(f"object calibration {path}: cannot read: {exc.strerror}") from exc
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"object calibration {path}: not valid JSON: {exc}") from exc
+        data = read_json(path, "object calibration")
         if not isinstance(data, dict):
             raise ConfigError(f"object calibration {path}: must be a JSON object")
         return data
