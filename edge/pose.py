@@ -123,7 +123,8 @@ def rotation_angle_deg(R1: np.ndarray, R2: np.ndarray) -> float:
 def side_length_px(corners_px: np.ndarray) -> float:
     """Mean edge length of a 4×2 quad in pixels."""
     c = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
-    return float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
+    d = c[[1, 2, 3, 0]] - c
+    return float(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]).sum() / 4.0)
 
 
 def reliability_score(reprojection_error_px: float, ambiguity: float, side_px: float) -> float:
@@ -314,11 +315,12 @@ def offset_quad(corners_px: np.ndarray, delta_px: float) -> np.ndarray:
     pixels outwards (negative: inwards), corners re-intersected: the inverse of a uniform
     erosion of a dark square, such as over-exposure of its light surround causes."""
     c = _check_points(corners_px, 4, "offset_quad corners")
-    nxt = np.roll(c, -1, axis=0)
-    d = nxt - c
-    n = np.stack([d[:, 1], -d[:, 0]], axis=1) / np.linalg.norm(d, axis=1)[:, None]
+    d = c[[1, 2, 3, 0]] - c
+    n = np.stack([d[:, 1], -d[:, 0]], axis=1) / np.sqrt(np.sum(d * d, axis=1))[:, None]
     n[np.sum(n * (c.mean(axis=0) - c), axis=1) > 0] *= -1.0  # outwards
-    lines = [np.array([n[i, 0], n[i, 1], float(n[i] @ c[i]) + delta_px]) for i in range(4)]
+    lines = np.empty((4, 3))
+    lines[:, :2] = n
+    lines[:, 2] = np.sum(n * c, axis=1) + delta_px
     out = _intersect(lines)
     if out is None:
         raise InputError("offset_quad: degenerate quad (parallel adjacent edges)")
@@ -337,25 +339,36 @@ def _refine_subpix(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
     return pts.reshape(-1, 2).astype(np.float64)
 
 
-def _fit_line(pts: np.ndarray) -> np.ndarray | None:
-    """Total-least-squares line ``(nx, ny, c)`` with ``nx·x + ny·y = c`` through ``pts``
-    (k×2), refitted once without points farther than max(0.5 px, ~3σ)."""
-    for _ in range(2):
-        if len(pts) < 3:
+def _fit_lines(pts: np.ndarray, good: np.ndarray) -> np.ndarray | None:
+    """Total-least-squares lines ``(nx, ny, c)`` (4×3, ``nx·x + ny·y = c``) through the
+    points ``pts[i][good[i]]`` of each of the 4 edges (``pts`` 4×n×2 px, ``good`` 4×n), each
+    refitted once without its points farther than max(0.5 px, ~3σ); all 4 edges at once.
+    ``None`` if an edge has fewer than 3 points."""
+    w = good.astype(np.float64)
+    lines = np.empty((4, 3))
+    for it in range(2):
+        cnt = w.sum(axis=1)
+        if np.any(cnt < 3):
             return None
-        m = pts.mean(axis=0)
-        q = pts - m
-        sxx = float(q[:, 0] @ q[:, 0])
-        syy = float(q[:, 1] @ q[:, 1])
-        sxy = float(q[:, 0] @ q[:, 1])
+        m = (w[:, :, None] * pts).sum(axis=1) / cnt[:, None]  # 4×2
+        q = pts - m[:, None, :]
+        qx, qy = q[..., 0], q[..., 1]
+        sxx = np.sum(w * qx * qx, axis=1)
+        syy = np.sum(w * qy * qy, axis=1)
+        sxy = np.sum(w * qx * qy, axis=1)
         theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of largest spread
-        n = np.array([-np.sin(theta), np.cos(theta)])
-        r = np.abs(q @ n)
-        keep = r <= max(0.5, 3.75 * float(r.mean()))  # mean|r| ≈ 0.8σ: 3σ
-        if keep.all():
+        nx, ny = -np.sin(theta), np.cos(theta)
+        lines[:, 0], lines[:, 1] = nx, ny
+        lines[:, 2] = nx * m[:, 0] + ny * m[:, 1]
+        if it == 1:
             break
-        pts = pts[keep]
-    return np.array([n[0], n[1], float(n @ m)])
+        r = np.abs(qx * nx[:, None] + qy * ny[:, None])
+        mean_r = np.sum(w * r, axis=1) / cnt  # mean|r| ≈ 0.8σ: 3σ
+        keep = r <= np.maximum(0.5, 3.75 * mean_r)[:, None]
+        if np.all(keep | (w == 0.0)):
+            break  # no outliers: the refit would give the same lines
+        w = w * keep
+    return lines
 
 
 def _edge_profiles(
@@ -366,17 +379,20 @@ def _edge_profiles(
     fractions ``s_par`` of each edge. Returns ``(profiles 4n×m, offsets m, base 4×n×2,
     outward normals 4×2)``."""
     a = c
-    b = np.roll(c, -1, axis=0)
-    d = (b - a) / np.linalg.norm(b - a, axis=1)[:, None]
+    b = c[[1, 2, 3, 0]]
+    d = (b - a) / np.sqrt(np.sum((b - a) ** 2, axis=1))[:, None]
     nrm = np.stack([-d[:, 1], d[:, 0]], axis=1)
     inward = np.sum(nrm * (c.mean(axis=0) - a), axis=1) > 0
     nrm[inward] *= -1.0  # normals point outwards
     steps = np.arange(-r_in, r_out + 0.5 * step, step)
     base = a[:, None, :] + s_par[None, :, None] * (b - a)[:, None, :]  # 4 × n × 2
-    pts = base[:, :, None, :] + steps[None, None, :, None] * nrm[:, None, None, :]
-    mx = pts[..., 0].reshape(-1, len(steps)).astype(np.float32)
-    my = pts[..., 1].reshape(-1, len(steps)).astype(np.float32)
-    prof = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # one coordinate grid per axis (4n profiles × m samples), all sampled in one remap
+    m = len(steps)
+    mx = (base[:, :, 0, None] + steps[None, None, :] * nrm[:, None, None, 0]).astype(np.float32)
+    my = (base[:, :, 1, None] + steps[None, None, :] * nrm[:, None, None, 1]).astype(np.float32)
+    prof = cv2.remap(
+        img, mx.reshape(-1, m), my.reshape(-1, m), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    )
     return prof.astype(np.float64), steps, base, nrm
 
 
@@ -397,54 +413,55 @@ def _edge_crossings(
     consecutive blocks of rows: one per edge) that do reach a plateau (of all groups if
     fewer than 3 of its own do). NaN where a profile has no crossing."""
     i0 = int(np.searchsorted(steps, 0.0))
-    dark = prof[:, : i0 + 1].min(axis=1)
-    outer = prof[:, i0:]
-    bright = outer.max(axis=1)
-    # light side falls again by more than 10 % of the contrast after its maximum
-    k_max = np.argmax(outer, axis=1)
-    after = np.where(np.arange(outer.shape[1])[None, :] >= k_max[:, None], outer, np.inf)
-    bar = bright - after.min(axis=1) > 0.1 * (bright - dark)
-    level = bright.copy()
-    everywhere = bright[~bar]
-    per = prof.shape[0] // max(groups, 1)
-    for g in range(max(groups, 1)):
-        rows = slice(g * per, (g + 1) * per if g < groups - 1 else prof.shape[0])
-        if not bar[rows].any():
-            continue
-        plateau = bright[rows][~bar[rows]]
-        if plateau.size < 3:
-            plateau = everywhere  # the whole edge has dark neighbours: the quad's others
-        if plateau.size >= 3:
-            lv = level[rows]
-            mid = float(np.partition(plateau, plateau.size // 2)[plateau.size // 2])
-            lv[bar[rows]] = np.maximum(bright[rows][bar[rows]], mid)
-            level[rows] = lv
-    half = 0.5 * (dark + level)
+    rows_all = np.arange(prof.shape[0])
     k_dark = np.argmin(prof[:, : i0 + 1], axis=1)
+    dark = prof[rows_all, k_dark]
+    outer = prof[:, i0:]
+    k_max = np.argmax(outer, axis=1)
+    bright = outer[rows_all, k_max]
+    # light side falls again by more than 10 % of the contrast after its maximum: the
+    # minimum after the maximum is the suffix minimum (reversed running minimum) there
+    suffix_min = np.minimum.accumulate(outer[:, ::-1], axis=1)[:, ::-1]
+    bar = bright - suffix_min[rows_all, k_max] > 0.1 * (bright - dark)
+    level = bright.copy()
+    if bar.any():
+        everywhere = bright[~bar]
+        per = prof.shape[0] // max(groups, 1)
+        for g in range(max(groups, 1)):
+            rows = slice(g * per, (g + 1) * per if g < groups - 1 else prof.shape[0])
+            bar_g = bar[rows]
+            if not bar_g.any():
+                continue
+            bright_g = bright[rows]
+            plateau = bright_g[~bar_g]
+            if plateau.size < 3:
+                plateau = everywhere  # the whole edge has dark neighbours: the quad's others
+            if plateau.size >= 3:
+                mid = float(np.partition(plateau, plateau.size // 2)[plateau.size // 2])
+                level[rows][bar_g] = np.maximum(bright_g[bar_g], mid)
+    half = (0.5 * (dark + level))[:, None]
     lo, hi = prof[:, :-1], prof[:, 1:]
     idx = np.arange(prof.shape[1] - 1)
-    cross = (lo < half[:, None]) & (hi >= half[:, None]) & (idx[None, :] >= k_dark[:, None])
+    cross = (lo < half) & (hi >= half) & (idx[None, :] >= k_dark[:, None])
     k = np.argmax(cross, axis=1)
-    rows_all = np.arange(prof.shape[0])
     p0, p1 = lo[rows_all, k], hi[rows_all, k]
     with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.clip((half - p0) / (p1 - p0), 0.0, 1.0)
+        frac = np.clip((half[:, 0] - p0) / (p1 - p0), 0.0, 1.0)
     pos = steps[k] + frac * (steps[1] - steps[0])
     pos[~cross[rows_all, k]] = np.nan
     return pos, bright - dark
 
 
-def _intersect(lines: list[np.ndarray]) -> np.ndarray | None:
+def _intersect(lines: list[np.ndarray] | np.ndarray) -> np.ndarray | None:
     """Corner ``i`` = intersection of edge lines ``i−1`` and ``i`` (``nx·x + ny·y = c``)."""
-    out = np.empty((4, 2))
-    for i in range(4):
-        a1, b1, c1 = lines[(i - 1) % 4]
-        a2, b2, c2 = lines[i]
-        det = a1 * b2 - a2 * b1
-        if abs(det) < 1e-9:
-            return None
-        out[i] = ((c1 * b2 - c2 * b1) / det, (a1 * c2 - a2 * c1) / det)
-    return out
+    L2 = np.asarray(lines, dtype=np.float64).reshape(4, 3)
+    L1 = L2[[3, 0, 1, 2]]
+    a1, b1, c1 = L1[:, 0], L1[:, 1], L1[:, 2]
+    a2, b2, c2 = L2[:, 0], L2[:, 1], L2[:, 2]
+    det = a1 * b2 - a2 * b1
+    if np.any(np.abs(det) < 1e-9):
+        return None
+    return np.stack([(c1 * b2 - c2 * b1) / det, (a1 * c2 - a2 * c1) / det], axis=1)
 
 
 def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
@@ -455,7 +472,7 @@ def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
     px outside) at 15–85 % of its length, all sampled in one ``cv2.remap``; on each the
     half-contrast crossing (:func:`_edge_crossings`, exact for a symmetric blur, where the
     maximum of the gradient is not). Lines: total least squares with one outlier-rejection
-    pass (:func:`_fit_line`) over the points of at least a quarter of the edge's best
+    pass (:func:`_fit_lines`) over the points of at least a quarter of the edge's best
     contrast. :data:`LINE_PASSES` passes, each re-sampling around the last one's quad: a
     profile that starts ~1 px off its edge may miss the light plateau. Over-exposure
     (clipped white) still moves all edges inwards by about the same amount; the joint rig
@@ -474,7 +491,8 @@ def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
     y1 = int(min(gray.shape[0], np.ceil(c[:, 1].max() + pad) + 1))
     if x1 - x0 < 4 or y1 - y0 < 4:
         return c
-    if np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).min() < 4:
+    e = c[[1, 2, 3, 0]] - c
+    if float(np.min(e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1])) < 16.0:  # an edge under 4 px
         return c
     # work on the quad's neighbourhood only (float copy of a small ROI, not the frame)
     img = gray[y0:y1, x0:x1].astype(np.float32)
@@ -490,15 +508,16 @@ def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
         pos = pos.reshape(4, n_samples)
         contrast = contrast.reshape(4, n_samples)
         good = np.isfinite(pos) & (contrast > 0.25 * contrast.max(axis=1, keepdims=True))
-        edge_pts = base + np.nan_to_num(pos)[:, :, None] * nrm[:, None, :]
-        lines = []
-        for i in range(4):
-            line = _fit_line(edge_pts[i][good[i]])
-            if line is None:
-                return c
-            lines.append(line)
+        edge_pts = base + np.where(good, pos, 0.0)[:, :, None] * nrm[:, None, :]
+        lines = _fit_lines(edge_pts, good)
+        if lines is None:
+            return c
         nxt = _intersect(lines)
-        if nxt is None or np.max(np.linalg.norm(nxt - cur, axis=1)) > max(3.0, 0.2 * side):
+        if nxt is None:
+            return c
+        moved = nxt - cur
+        lim = max(3.0, 0.2 * side)
+        if float(np.max(np.sum(moved * moved, axis=1))) > lim * lim:
             return c
         out = nxt
     return out + origin

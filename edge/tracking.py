@@ -244,25 +244,49 @@ class RigTracker:
         dark square's detected edges by about the same amount: ``δ`` is a scale error per
         element, so it is observable only from ≥ 2 elements of different sizes (the
         Nestmarker pair), and then it is applied only if it lowers the RMS error by a third
-        or more. Otherwise ``(R, t, rms)`` is returned unchanged."""
+        or more. Otherwise ``(R, t, rms)`` is returned unchanged.
+
+        The offset corners are linear in ``δ`` (``q(δ) = q + δ·(q(1) − q)``, ``q`` the
+        detected corners, px), and the squared RMS error of the pose refitted to them is, to
+        first order, a parabola in ``δ``: it is sampled at ``δ = ±erosion_max_px`` (the plain
+        solve gives ``δ = 0``), its vertex (clipped to the range) is refined once more the
+        same way from the three samples nearest to it, and the pose is solved there (4
+        Levenberg–Marquardt runs)."""
         sizes = {round(s.element.size_m, 6) for s in known}
         if len(known) < 2 or len(sizes) < 2:
             return R, t, rms
         obj = np.vstack([s.element.corners_mcs() for s in known])
+        m = self.erosion_max_px
+        try:
+            q0 = np.vstack(
+                [np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known]
+            )
+            dq = np.vstack([pose.offset_quad(s.det.corners, 1.0) for s in known]) - q0
+        except Exception:  # a degenerate quad: keep the plain solve
+            return R, t, rms
 
-        def solve(delta: float):
-            img = np.vstack([pose.offset_quad(s.det.corners, delta) for s in known])
-            return pose.solve_rig(obj, img, intr, initial=(R, t))
+        def solve(delta: float) -> tuple[np.ndarray, np.ndarray, float]:
+            return pose.solve_rig(obj, q0 + delta * dq, intr, initial=(R, t))
+
+        def vertex(samples: list[tuple[float, float]]) -> float:
+            """Argmin in [−m, m] of the parabola through three ``(δ, rms)`` samples, fitted
+            to rms² (lowest sample if the three do not make a convex parabola)."""
+            (x0, f0), (x1, f1), (x2, f2) = ((x, e * e) for x, e in samples)
+            # second divided difference (curvature / 2) and the vertex of the parabola
+            s01, s12 = (f1 - f0) / (x1 - x0), (f2 - f1) / (x2 - x1)
+            a = (s12 - s01) / (x2 - x0)
+            if a > 1e-15:
+                return float(np.clip(0.5 * (x0 + x1) - 0.5 * s01 / a, -m, m))
+            return min(samples, key=lambda s: s[1])[0]
 
         try:
-            grid = np.linspace(-self.erosion_max_px, self.erosion_max_px, 17)
-            errs = [solve(float(d))[2] for d in grid]
-            k = int(np.clip(np.argmin(errs), 1, len(grid) - 2))
-            e0, e1, e2 = errs[k - 1], errs[k], errs[k + 1]
-            den = e0 - 2.0 * e1 + e2
-            off = 0.5 * (e0 - e2) / den if den > 1e-12 else 0.0
-            delta = float(grid[k] + np.clip(off, -1.0, 1.0) * (grid[1] - grid[0]))
-            R2, t2, rms2 = solve(delta)
+            samples = [(-m, solve(-m)[2]), (0.0, float(rms)), (m, solve(m)[2])]
+            d1 = vertex(samples)
+            if all(abs(d1 - x) > 1e-6 for x, _ in samples):
+                samples.append((d1, solve(d1)[2]))
+                samples.sort(key=lambda s: abs(s[0] - d1))
+                d1 = vertex(sorted(samples[:3]))
+            R2, t2, rms2 = solve(d1)
         except Exception:  # a degenerate offset quad: keep the plain solve
             return R, t, rms
         if rms2 < (2.0 / 3.0) * rms and t2[2] > 0:

@@ -48,14 +48,19 @@ def detector_parameters(overrides: dict[str, Any]) -> cv2.aruco.DetectorParamete
     return params
 
 
+# index rows of np.roll(q, k, axis=0) for k = 0..3 (row k, column i: q[(i - k) % 4])
+_CYCLIC_SHIFTS = np.array([[(i - k) % 4 for i in range(4)] for k in range(4)])
+
+
 def _same_quad(a: np.ndarray, b: np.ndarray) -> bool:
     """True if two 4×2 quads cover the same square (corner sets within 15 % of a side,
     in any cyclic order)."""
     side = pose.side_length_px(a)
-    return any(
-        float(np.mean(np.linalg.norm(np.roll(b, k, axis=0) - a, axis=1))) < 0.15 * side
-        for k in range(4)
-    )
+    # all 4 cyclic shifts of b at once: shifted[k] = np.roll(b, k, axis=0)
+    shifted = np.asarray(b, dtype=np.float64)[_CYCLIC_SHIFTS]  # 4×4×2
+    d = shifted - np.asarray(a, dtype=np.float64)[None]
+    mean_dist = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]).mean(axis=1)
+    return bool(np.any(mean_dist < 0.15 * side))
 
 
 class ArucoTracker:
