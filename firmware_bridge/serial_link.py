@@ -78,15 +78,26 @@ class PtyPair:
         buf = fcntl.ioctl(self._slave_fd, termios.TIOCINQ, b"\0\0\0\0")
         return int(struct.unpack("I", buf)[0])
 
-    def drain(self, timeout_s: float = 1.0) -> bool:
+    def drain(self, timeout_s: float = 1.0, settle_s: float = 0.05) -> bool:
         """Wait until a reader has taken every byte written (True) or ``timeout_s``
-        passed (False). Closing the master drops unread bytes, as a pulled cable does."""
+        passed (False). Closing the master drops unread bytes, as a pulled cable does.
+
+        The kernel moves bytes from the master to the device side's input queue
+        asynchronously (the tty flip buffer), so an empty queue right after a write does
+        not prove that nothing is in flight: the queue must stay empty for ``settle_s``."""
         deadline = time.monotonic() + timeout_s
-        while self.pending() > 0:
-            if time.monotonic() >= deadline:
+        empty_since: float | None = None
+        while True:
+            now = time.monotonic()
+            if self.pending() > 0:
+                empty_since = None
+            elif empty_since is None:
+                empty_since = now
+            elif now - empty_since >= settle_s:
+                return True
+            if now >= deadline:
                 return False
             time.sleep(0.005)
-        return True
 
     def release_slave(self) -> None:
         """Close this object's own handle on the device side (a reader keeps its own)."""
