@@ -13,9 +13,10 @@ A frame becomes a sample only if it passes, in this order:
    exposure, rotation and translation combined with their signs, after the pose-derived
    camera velocity (camera frame, m/s) has been handed to the monitor with
    ``set_velocity`` — an operator circling the object while keeping it centred smears the
-   background, not the object. Without an IMU (or stale, or a monitor without a blur
-   figure) the blur is bounded by ``(ω + v/d) · exposure · f`` (``f`` = fx) with ω and
-   ``v`` from consecutive tracked poses;
+   background, not the object. Without an IMU (or stale) it is the same net image motion
+   (:func:`edge.geometry.centre_shift_px`) with the angular and linear velocity from
+   consecutive tracked poses; with a monitor that has no blur figure, the bound
+   ``(ω + v/d) · exposure · f`` (``f`` = fx);
 5. **blur** — the Crete blur metric at the working width ≤ ρ (the most expensive: last).
 
 Each gate returns ``None`` to pass or a reason string (the keys of
@@ -32,6 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from edge import geometry
 from edge.blur import BlurMeter
 from edge.coverage import VirtualBalls
 from edge.types import CameraPose, Frame, Tracking
@@ -113,8 +115,10 @@ class PoseMotion:
         self._prev: tuple[int, np.ndarray, np.ndarray] | None = None
         self.angular_speed_rad_s: float | None = None
         self.linear_speed_m_s: float | None = None
-        # camera velocity in the camera frame at the latest pose (m/s), or None
+        # camera velocity (m/s) and angular velocity (rad/s), both in the camera frame at the
+        # latest pose, or None
         self.velocity_cam_mps: np.ndarray | None = None
+        self.angular_velocity_cam_rad_s: np.ndarray | None = None
 
     def update(self, t_ns: int, R_world_cam: np.ndarray, position: np.ndarray) -> None:
         """A tracked pose: ``R_world_cam`` (3×3) and camera ``position`` (m) in the ball's
@@ -123,12 +127,13 @@ class PoseMotion:
         self._prev = (t_ns, R_world_cam, position)
         if prev is None or not 0 < t_ns - prev[0] <= self.max_gap_ns:
             self.angular_speed_rad_s = self.linear_speed_m_s = None
-            self.velocity_cam_mps = None
+            self.velocity_cam_mps = self.angular_velocity_cam_rad_s = None
             return
         dt = (t_ns - prev[0]) * 1e-9
-        dR = prev[1].T @ R_world_cam
-        c = max(-1.0, min(1.0, (float(np.trace(dR)) - 1.0) * 0.5))
-        self.angular_speed_rad_s = math.acos(c) / dt
+        # R(t + dt) = R(t) · exp([ω]× dt) for ω in the camera frame
+        omega = geometry.axis_angle(prev[1].T @ R_world_cam) / dt
+        self.angular_velocity_cam_rad_s = omega
+        self.angular_speed_rad_s = float(np.linalg.norm(omega))
         v_world = (np.asarray(position, np.float64) - prev[2]) / dt
         self.linear_speed_m_s = float(np.linalg.norm(v_world))
         self.velocity_cam_mps = np.asarray(R_world_cam, np.float64).T @ v_world
@@ -137,7 +142,7 @@ class PoseMotion:
         """Tracking was lost: the next pose starts a new estimate."""
         self._prev = None
         self.angular_speed_rad_s = self.linear_speed_m_s = None
-        self.velocity_cam_mps = None
+        self.velocity_cam_mps = self.angular_velocity_cam_rad_s = None
 
 
 class Gates:
@@ -251,10 +256,23 @@ class Gates:
         else:
             exposure = frame.exposure_s if frame.exposure_s else lim.default_exposure_s
             f = frame.intrinsics.fx if frame.intrinsics is not None else 0.0
-            rate = omega
-            if v is not None and c.distance_m > 0:
-                rate += v / c.distance_m
-            blur_px = rate * exposure * f
+            w_cam = self.pose_motion.angular_velocity_cam_rad_s
+            v_cam = self.pose_motion.velocity_cam_mps
+            if source == "pose" and w_cam is not None and v_cam is not None and c.distance_m > 0:
+                # the same net image motion of the object as the IMU monitor's, from poses
+                blur_px = geometry.centre_shift_px(
+                    w_cam[0] * exposure,
+                    w_cam[1] * exposure,
+                    v_cam[0] * exposure,
+                    v_cam[1] * exposure,
+                    c.distance_m,
+                    f,
+                )
+            else:  # an IMU without a blur figure: bound the rotation and translation apart
+                rate = omega
+                if v is not None and c.distance_m > 0:
+                    rate += v / c.distance_m
+                blur_px = rate * exposure * f
         c.motion["motion_blur_px"] = blur_px
         return "motion_blur" if blur_px > lim.max_motion_blur_px else None
 

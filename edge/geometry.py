@@ -8,6 +8,8 @@ chains is clearer.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -140,6 +142,23 @@ def translation_error(x1: np.ndarray, x2: np.ndarray) -> float:
     return float(
         np.linalg.norm(np.asarray(x1, dtype=np.float64) - np.asarray(x2, dtype=np.float64))
     )
+
+
+def centre_shift_px(
+    dtheta_x: float, dtheta_y: float, dx_m: float, dy_m: float, depth_m: float, focal_px: float
+) -> float:
+    """Image displacement (px) of the point on the optical axis at ``depth_m`` (m) while the
+    camera turns by the small angles ``dtheta_x``, ``dtheta_y`` (rad, about its own x and y
+    axes) and moves by ``dx_m``, ``dy_m`` (m, camera frame).
+
+    From ``Ẋ = −ω × X − v`` at ``X = (0, 0, d)``: ``du = f(−θ_y − x/d)``,
+    ``dv = f(θ_x − y/d)``. Rotation and translation combine with their signs, so an
+    operator who circles the object while keeping it centred moves it by ~0 px (the
+    background smears, the object does not): this is the motion blur that matters for the
+    object, integrated over an exposure."""
+    du = -dtheta_y - dx_m / depth_m
+    dv = dtheta_x - dy_m / depth_m
+    return focal_px * math.hypot(du, dv)
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from edge.errors import ConfigError
+from edge.geometry import centre_shift_px
 from edge.types import Alert, ImuSample
 
 GRAVITY_MPS2 = 9.80665
@@ -269,9 +270,7 @@ class MotionMonitor:
             e = self.exposure_s
             blur_trans = math.hypot(vx, vy) * e * f / depth_m
             # net motion of the centre pixel: u̇ = f(−ω_y − v_x/d), v̇ = f(ω_x − v_y/d)
-            du = f * (-(a_hi[2] - a_lo[2]) - vx * e / depth_m)
-            dv = f * ((a_hi[1] - a_lo[1]) - vy * e / depth_m)
-            blur = math.hypot(du, dv)
+            blur = centre_shift_px(a_hi[1] - a_lo[1], a_hi[2] - a_lo[2], vx * e, vy * e, depth_m, f)
         return MotionState(
             t_ns=t,
             angular_speed_rad_s=speed,

@@ -124,13 +124,39 @@ def test_motion_from_poses_without_imu() -> None:
     assert reason == "motion_speed"
     assert c.motion["angular_speed_rad_s"] == pytest.approx(4.0, rel=1e-6)
     assert g.counters["blur"] == 1  # only the first frame was measured
-    # the same step over 2 s is slow; the predicted blur is 0.1 rad/s · 5 ms · f
+    # the same step over 2 s is slow; a roll about the optical axis does not move the
+    # object at the image centre
     g2 = make_gates(max_angular_speed_rad_s=1.0, max_pose_gap_s=5.0)
     run(g2, frame(t_ns=0), tracking_at(eye))
     reason, c = run(g2, frame(t_ns=2 * 10**9), tracking_at(eye, roll_rad=0.2))
     assert reason is None
-    assert c.motion["motion_blur_px"] == pytest.approx(0.1 * 0.005 * INTR.fx, rel=1e-6)
+    assert c.motion["motion_blur_px"] == pytest.approx(0.0, abs=1e-9)
     assert c.motion["imu"] == 0.0
+
+
+def test_pose_motion_blur_is_the_net_image_motion_of_the_object() -> None:
+    """Without an IMU the predicted blur is the object's image motion over the exposure
+    (5 ms) from the pose-derived ω and v, signs included: a pan smears it by ω·e·f, a
+    centred orbit (rotation and translation cancelling) hardly at all."""
+    d = 1.0
+    eye = np.array([0.0, 0.0, d])
+    g = make_gates(max_pose_gap_s=5.0)
+    run(g, frame(t_ns=0), tracking_at(eye))
+    # pan: 0.2 rad about the camera's y axis in 1 s, the camera not moving
+    R0 = geometry.look_at(eye, np.zeros(3), up=(0.0, 1.0, 0.0))
+    R1 = R0 @ geometry.rodrigues(np.array([0.0, 0.2, 0.0]))
+    rp = RigPose("nest", R1.T, -R1.T @ eye, 0.3, 0.95, ("big",), "test")
+    reason, c = run(g, frame(t_ns=10**9), Tracking(observations=[], rig_pose=rp))
+    assert c.motion["motion_blur_px"] == pytest.approx(0.2 * 0.005 * INTR.fx, rel=1e-6)
+    # orbit: 0.5 rad/s about the vertical axis through the object, looking at it
+    g = make_gates(max_pose_gap_s=5.0)
+    step = 0.05  # rad in 0.1 s
+    orbit = geometry.rodrigues(np.array([0.0, step, 0.0])) @ eye
+    run(g, frame(t_ns=0), tracking_at(eye))
+    reason, c = run(g, frame(t_ns=10**8), tracking_at(orbit))
+    unsigned = (0.5 + 0.5 * d / d) * 0.005 * INTR.fx  # (ω + v/d)·e·f
+    assert reason is None
+    assert c.motion["motion_blur_px"] < 0.05 * unsigned
     # moving sideways adds v / d to the image-plane rate
     g3 = make_gates(max_pose_gap_s=5.0)
     run(g3, frame(t_ns=0), tracking_at(eye))

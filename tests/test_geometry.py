@@ -93,3 +93,22 @@ def test_look_at_points_camera_z_at_target():
     z = R[:, 2]
     np.testing.assert_allclose(z, -eye / np.linalg.norm(eye), atol=1e-12)
     assert R[:, 1] @ np.array([0, 0, 1.0]) < 0  # image down points away from world up
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.lists(st.floats(-2e-3, 2e-3), min_size=3, max_size=3),
+    st.lists(st.floats(-2e-3, 2e-3), min_size=3, max_size=3),
+    st.floats(0.3, 3.0),
+)
+def test_centre_shift_is_the_projected_motion_of_the_axis_point(theta, move, depth):
+    """A small camera motion (rotation ``theta`` rad and displacement ``move`` m, camera
+    frame) moves the image of the point on the optical axis at ``depth`` by what the
+    pinhole projection says, to first order (the motion is ≤ 2 mrad / 2 mm per axis)."""
+    f = 800.0
+    R = geometry.rodrigues(np.array(theta))  # R_cam0←cam1
+    X1 = R.T @ (np.array([0.0, 0.0, depth]) - np.array(move))  # the point in camera 1
+    shift = f * np.hypot(X1[0] / X1[2], X1[1] / X1[2])
+    got = geometry.centre_shift_px(theta[0], theta[1], move[0], move[1], depth, f)
+    # second-order terms: relative ~ δz/d + |θ| ≤ 1 %, absolute ~ f·θ² (θ ≤ 3.5 mrad)
+    assert abs(got - shift) <= 0.02 * shift + 2e-5 * f

@@ -305,11 +305,13 @@ def test_motion_source_flag_reaches_the_config() -> None:
     assert ctx.camera is None
 
 
-def test_motion_gate_lets_a_centred_orbit_through_and_stops_swings() -> None:
+@pytest.mark.parametrize("with_imu", [True, False], ids=["imu", "poses"])
+def test_motion_gate_lets_a_centred_orbit_through_and_stops_swings(with_imu: bool) -> None:
     """The operator walks around the object keeping it centred (traditional walk, 30 fps,
-    1024 px, 1/120 s): the background smears (``blur_rot_px`` often > 3 px) but the
-    object does not, so outside the swings the IMU gate must not reject; inside the swing
-    it must. The IMU is fed as the session's reader thread would, up to each frame."""
+    1024 px, 1/120 s): the background smears (rotation alone often > 3 px) but the
+    object does not, so outside the swings the gate must not reject; inside the swing it
+    must. With the IMU, fed as the session's reader thread would, up to each frame; without
+    it, from the tracked poses alone."""
     import numpy as np
 
     from edge.blur import BlurMeter
@@ -332,7 +334,7 @@ def test_motion_gate_lets_a_centred_orbit_through_and_stops_swings() -> None:
     balls = VirtualBalls(
         radii=layout.shells_m, lambdas=(0.0,), n_targets=200, centre=tuple(layout.target_world)
     )
-    gates = Gates(lim, balls, BlurMeter(working_width=0), None, mon)
+    gates = Gates(lim, balls, BlurMeter(working_width=0), None, mon if with_imu else None)
     image = np.random.default_rng(0).integers(0, 255, (48, 64), dtype=np.uint8)
     swings = traj.swing_times(t_end)
     assert swings and swings[0][0] > 5.0
@@ -347,13 +349,15 @@ def test_motion_gate_lets_a_centred_orbit_through_and_stops_swings() -> None:
         rp = RigPose("nest", R_wc.T, -R_wc.T @ C, 0.3, 0.9, ("big",), "test")
         c = Candidate(Frame(image, t_ns, intr, "test", k, exposure_s=exposure), Tracking([], rp))
         reason = gates.run(c)
-        assert c.motion.get("imu") == 1.0  # the IMU is never stale here
+        assert c.motion.get("imu") == (1.0 if with_imu else 0.0)  # never stale here
         if any(a - 0.3 <= t <= b + 0.3 for a, b in swings):
             if any(a + 0.1 <= t <= b - 0.1 for a, b in swings):
                 swing_reasons.append(reason)
         elif "motion_blur_px" in c.motion:
             calm.append((reason, c.motion))
-    smeared = sum(m["blur_rot_px"] > lim.max_motion_blur_px for _, m in calm) / len(calm)
+    rot_px = "blur_rot_px" if with_imu else "angular_speed_rad_s"
+    scale = 1.0 if with_imu else exposure * intr.fx
+    smeared = sum(m[rot_px] * scale > lim.max_motion_blur_px for _, m in calm) / len(calm)
     rejected = sum(r is not None and r.startswith("motion_") for r, _ in calm) / len(calm)
     print(f"calm frames {len(calm)}: rotation alone > 3 px {smeared:.1%}, rejected {rejected:.1%}")
     assert smeared > 0.3  # a gate adding |ω|·e·f would reject these
