@@ -15,6 +15,7 @@ Conventions (see :mod:`edge.types`):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -94,6 +95,13 @@ def reprojection_rms(
     """RMS distance in pixels between ``points_px`` and the projection of ``points_3d``
     (object frame, metres) through ``T_cam←object = (R, t)``."""
     rvec, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64))
+    return _rms(points_3d, points_px, rvec, t, intr)
+
+
+def _rms(
+    points_3d: np.ndarray, points_px: np.ndarray, rvec: np.ndarray, t: np.ndarray, intr: Intrinsics
+) -> float:
+    """:func:`reprojection_rms` from a Rodrigues vector ``rvec`` (rad) instead of ``R``."""
     proj, _ = cv2.projectPoints(
         np.asarray(points_3d, dtype=np.float64),
         rvec,
@@ -102,22 +110,30 @@ def reprojection_rms(
         intr.dist,
     )
     d = proj.reshape(-1, 2) - np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
-    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+    return math.sqrt(float((d * d).sum()) / d.shape[0])
 
 
-def _refine_lm(obj: np.ndarray, img: np.ndarray, intr: Intrinsics, R: np.ndarray, t: np.ndarray):
+def _refine_lm(
+    obj: np.ndarray, img: np.ndarray, intr: Intrinsics, R: np.ndarray, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(R, t, rms px)`` after ``solvePnPRefineLM`` from ``(R, t)`` (object → camera, m)."""
     rvec, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64))
     tvec = np.asarray(t, dtype=np.float64).reshape(3, 1).copy()
     rvec, tvec = cv2.solvePnPRefineLM(obj, img, intr.K, intr.dist, rvec, tvec, _LM_CRITERIA)
     R2, _ = cv2.Rodrigues(rvec)
-    return R2, tvec.reshape(3)
+    return R2, tvec.reshape(3), _rms(obj, img, rvec, tvec, intr)
+
+
+def _clip01(x: float, lo: float = 0.0) -> float:
+    """``x`` clipped to ``[lo, 1]`` (plain floats: ``np.clip`` on a scalar costs ~5 µs)."""
+    return min(1.0, max(lo, float(x)))
 
 
 def rotation_angle_deg(R1: np.ndarray, R2: np.ndarray) -> float:
     """Angle of ``R1ᵀR2`` in degrees (same metric as
     :func:`edge.geometry.rotation_error_deg_matrices`, cheaper: trace form, clipped)."""
-    c = (float(np.sum(np.asarray(R1) * np.asarray(R2))) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(min(1.0, max(-1.0, c)))))
+    c = (float((np.asarray(R1) * np.asarray(R2)).sum()) - 1.0) / 2.0
+    return math.degrees(math.acos(_clip01(c, -1.0)))
 
 
 def side_length_px(corners_px: np.ndarray) -> float:
@@ -142,11 +158,11 @@ def reliability_score(reprojection_error_px: float, ambiguity: float, side_px: f
     if not np.isfinite(reprojection_error_px) or side_px <= 0:
         return 0.0
     fit = 1.0 / (1.0 + (reprojection_error_px / 1.0) ** 2)
-    a = float(np.clip((ambiguity - 0.5) / 0.5, 0.0, 1.0))
+    a = _clip01((ambiguity - 0.5) / 0.5)
     amb = 1.0 - 0.5 * a * a
-    s = float(np.clip((side_px - 8.0) / (30.0 - 8.0), 0.0, 1.0))
+    s = _clip01((side_px - 8.0) / (30.0 - 8.0))
     size = s * s * (3.0 - 2.0 * s)
-    return float(np.clip(fit * amb * size, 0.0, 1.0))
+    return _clip01(fit * amb * size)
 
 
 def flip_margin_factor(best_error_px: float, alternative_error_px: float) -> float:
@@ -161,7 +177,7 @@ def flip_margin_factor(best_error_px: float, alternative_error_px: float) -> flo
     if not np.isfinite(alternative_error_px):
         return 1.0
     x = (alternative_error_px - best_error_px) / FLIP_NOISE_PX
-    s = float(np.clip(x - 1.0, 0.0, 1.0))
+    s = _clip01(x - 1.0)
     return 0.2 + 0.8 * s * s * (3.0 - 2.0 * s)
 
 
@@ -169,7 +185,7 @@ def error_ratio(best: float, second: float) -> float:
     """``err(best)/err(second)`` with both floored at :data:`ERROR_FLOOR_PX`, in (0, 1]."""
     b = max(best, ERROR_FLOOR_PX)
     s = max(second, ERROR_FLOOR_PX)
-    return float(np.clip(b / s, 1e-6, 1.0)) if s > 0 else 1.0
+    return _clip01(b / s, 1e-6) if s > 0 else 1.0
 
 
 def solve_square(
@@ -221,10 +237,10 @@ def solve_square(
         if k > 0 and error_ratio(raw[0][0], err0) < 0.5 * AMBIGUITY_THRESHOLD:
             sols.append((err0, R0, t0))
             continue
-        R, t = _refine_lm(obj, img, intrinsics, R0, t0)
+        R, t, err = _refine_lm(obj, img, intrinsics, R0, t0)
         if t[2] <= 0:  # behind the camera: LM wandered off, keep the unrefined one
-            R, t = R0, t0
-        sols.append((reprojection_rms(obj, img, R, t, intrinsics), R, t))
+            R, t, err = R0, t0, reprojection_rms(obj, img, R0, t0, intrinsics)
+        sols.append((err, R, t))
     if not sols:
         raise InputError("solve_square: IPPE found no finite pose for these corners")
     sols.sort(key=lambda s: s[0])
@@ -276,8 +292,7 @@ def solve_rig_candidates(
         if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
             continue
         R0, _ = cv2.Rodrigues(rvec)
-        R, t = _refine_lm(obj, img, intrinsics, R0, tvec)
-        out.append((R, t, reprojection_rms(obj, img, R, t, intrinsics)))
+        out.append(_refine_lm(obj, img, intrinsics, R0, tvec))
     if not out:
         raise InputError("solve_rig: no finite pose for these points (degenerate layout)")
     out.sort(key=lambda s: s[2])
@@ -306,8 +321,19 @@ def solve_rig(
     if initial is None:
         R, t, err = solve_rig_candidates(obj, img, intrinsics)[0]
         return R, t, err
-    R, t = _refine_lm(obj, img, intrinsics, initial[0], initial[1])
-    return R, t, reprojection_rms(obj, img, R, t, intrinsics)
+    return _refine_lm(obj, img, intrinsics, initial[0], initial[1])
+
+
+def _outward_normals(c: np.ndarray) -> np.ndarray:
+    """Unit normals (4×2) of the edges ``c[i] → c[i+1]`` of a 4×2 quad, pointing away from
+    its centre (either corner order)."""
+    e = c[[1, 2, 3, 0]] - c
+    inv = 1.0 / np.sqrt(e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1])
+    n = np.empty((4, 2))
+    n[:, 0], n[:, 1] = e[:, 1] * inv, -e[:, 0] * inv
+    centre = c.sum(axis=0) / 4.0
+    n[n[:, 0] * (centre[0] - c[:, 0]) + n[:, 1] * (centre[1] - c[:, 1]) > 0] *= -1.0
+    return n
 
 
 def offset_quad(corners_px: np.ndarray, delta_px: float) -> np.ndarray:
@@ -315,12 +341,10 @@ def offset_quad(corners_px: np.ndarray, delta_px: float) -> np.ndarray:
     pixels outwards (negative: inwards), corners re-intersected: the inverse of a uniform
     erosion of a dark square, such as over-exposure of its light surround causes."""
     c = _check_points(corners_px, 4, "offset_quad corners")
-    d = c[[1, 2, 3, 0]] - c
-    n = np.stack([d[:, 1], -d[:, 0]], axis=1) / np.sqrt(np.sum(d * d, axis=1))[:, None]
-    n[np.sum(n * (c.mean(axis=0) - c), axis=1) > 0] *= -1.0  # outwards
+    n = _outward_normals(c)
     lines = np.empty((4, 3))
     lines[:, :2] = n
-    lines[:, 2] = np.sum(n * c, axis=1) + delta_px
+    lines[:, 2] = n[:, 0] * c[:, 0] + n[:, 1] * c[:, 1] + delta_px
     out = _intersect(lines)
     if out is None:
         raise InputError("offset_quad: degenerate quad (parallel adjacent edges)")
@@ -372,28 +396,26 @@ def _fit_lines(pts: np.ndarray, good: np.ndarray) -> np.ndarray | None:
 
 
 def _edge_profiles(
-    img: np.ndarray, c: np.ndarray, r_in: float, r_out: float, s_par: np.ndarray, step: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    img: np.ndarray, c: np.ndarray, steps: np.ndarray, s_par: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Grey profiles along the outward normals of the quad's 4 edges (corners ``c`` in the
-    ROI's pixels), sampled every ``step`` px from ``-r_in`` (inside) to ``+r_out``; at the
-    fractions ``s_par`` of each edge. Returns ``(profiles 4n×m, offsets m, base 4×n×2,
-    outward normals 4×2)``."""
-    a = c
-    b = c[[1, 2, 3, 0]]
-    d = (b - a) / np.sqrt(np.sum((b - a) ** 2, axis=1))[:, None]
-    nrm = np.stack([-d[:, 1], d[:, 0]], axis=1)
-    inward = np.sum(nrm * (c.mean(axis=0) - a), axis=1) > 0
-    nrm[inward] *= -1.0  # normals point outwards
-    steps = np.arange(-r_in, r_out + 0.5 * step, step)
-    base = a[:, None, :] + s_par[None, :, None] * (b - a)[:, None, :]  # 4 × n × 2
-    # one coordinate grid per axis (4n profiles × m samples), all sampled in one remap
+    ROI's pixels), sampled at the offsets ``steps`` (px, negative: inside) at the fractions
+    ``s_par`` of each edge. Returns ``(profiles 4n×m, base 4×n×2, outward normals 4×2)``."""
+    e = c[[1, 2, 3, 0]] - c
+    nrm = _outward_normals(c)
+    base = c[:, None, :] + s_par[None, :, None] * e[:, None, :]  # 4 × n × 2
+    # one two-channel coordinate map (4n profiles × m samples), sampled in one remap; each
+    # axis written straight into it (a broadcast over a last axis of 2 is ~5× slower)
     m = len(steps)
-    mx = (base[:, :, 0, None] + steps[None, None, :] * nrm[:, None, None, 0]).astype(np.float32)
-    my = (base[:, :, 1, None] + steps[None, None, :] * nrm[:, None, None, 1]).astype(np.float32)
+    grid = np.empty((4, len(s_par), m, 2), dtype=np.float32)
+    for ax in (0, 1):
+        np.add(
+            base[:, :, ax, None], steps[None, None, :] * nrm[:, None, None, ax], out=grid[..., ax]
+        )
     prof = cv2.remap(
-        img, mx.reshape(-1, m), my.reshape(-1, m), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        img, grid.reshape(-1, m, 2), None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
     )
-    return prof.astype(np.float64), steps, base, nrm
+    return prof.astype(np.float64), base, nrm
 
 
 def _edge_crossings(
@@ -499,11 +521,12 @@ def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
     origin = np.array([x0, y0], dtype=np.float64)
     cur = c - origin
     s_par = np.linspace(0.15, 0.85, n_samples)
+    steps = np.arange(-r_in, r_out + 0.5 * PROFILE_STEP_PX, PROFILE_STEP_PX)
     out = cur
     for _ in range(LINE_PASSES):
         # each pass re-centres the profiles on the last pass's edges: a profile that starts
         # ~1 px off the edge may not reach the light plateau, which biases its half level
-        prof, steps, base, nrm = _edge_profiles(img, out, r_in, r_out, s_par, PROFILE_STEP_PX)
+        prof, base, nrm = _edge_profiles(img, out, steps, s_par)
         pos, contrast = _edge_crossings(prof, steps, groups=4)
         pos = pos.reshape(4, n_samples)
         contrast = contrast.reshape(4, n_samples)

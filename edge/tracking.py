@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 
 from edge import geometry, pose
@@ -59,6 +60,41 @@ def _to_mcs(R_ce: np.ndarray, t_ce: np.ndarray, el: RigElement) -> tuple[np.ndar
     """``T_cam←MCS = T_cam←element · T_element←MCS``."""
     R_em, t_em = geometry.invert(el.R, el.t)
     return geometry.compose(R_ce, t_ce, R_em, t_em)
+
+
+# The erosion correction is applied only if it lowers the joint RMS error to this fraction.
+_EROSION_GAIN = 2.0 / 3.0
+# ... and it is only tried (one LM solve) if the linear prediction is below GAIN × this.
+_EROSION_PREDICT_MARGIN = 1.15
+
+
+def _erosion_vertex(
+    obj: np.ndarray,
+    q0: np.ndarray,
+    dq: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    intr: Intrinsics,
+    max_px: float,
+) -> tuple[float, float]:
+    """``(δ, rms)``: the common edge offset ``δ`` (px, clipped to ±``max_px``) that
+    minimises the RMS error (px) of a pose refitted to the corners ``q0 + δ·dq`` (N×2 px;
+    ``obj`` N×3 m), and that predicted RMS, both to first order about the pose ``(R, t)``.
+
+    With ``J`` the 2N×6 Jacobian of the projection at ``(R, t)`` and ``P`` the projector
+    onto the complement of its columns, the refitted residual is ``P(r0 − δ·dq)`` (``r0``
+    the residual at ``(R, t)``): a parabola in ``δ``, minimised in closed form."""
+    rvec, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64))
+    proj, jac = cv2.projectPoints(obj, rvec, np.asarray(t, dtype=np.float64), intr.K, intr.dist)
+    Q, _ = np.linalg.qr(jac[:, :6])
+    r0 = (proj.reshape(-1, 2) - q0).ravel()
+    b = dq.ravel()
+    a = r0 - Q @ (Q.T @ r0)
+    b = b - Q @ (Q.T @ b)
+    bb = float(b @ b)
+    delta = float(np.clip(float(a @ b) / bb, -max_px, max_px)) if bb > 1e-12 else 0.0
+    res = a - delta * b
+    return delta, float(np.sqrt(float(res @ res) / len(obj)))
 
 
 class RigTracker:
@@ -247,49 +283,28 @@ class RigTracker:
         or more. Otherwise ``(R, t, rms)`` is returned unchanged.
 
         The offset corners are linear in ``δ`` (``q(δ) = q + δ·(q(1) − q)``, ``q`` the
-        detected corners, px), and the squared RMS error of the pose refitted to them is, to
-        first order, a parabola in ``δ``: it is sampled at ``δ = ±erosion_max_px`` (the plain
-        solve gives ``δ = 0``), its vertex (clipped to the range) is refined once more the
-        same way from the three samples nearest to it, and the pose is solved there (4
-        Levenberg–Marquardt runs)."""
+        detected corners, px), so the squared error of the pose refitted to them is, to
+        first order, a parabola in ``δ`` whose vertex and value come in closed form from
+        the projection Jacobian at ``(R, t)`` (:func:`_erosion_vertex`). Only when that
+        predicts the required gain (with a margin) is the pose solved at the vertex (one
+        Levenberg–Marquardt run) and the gain checked on the real refit."""
         sizes = {round(s.element.size_m, 6) for s in known}
         if len(known) < 2 or len(sizes) < 2:
             return R, t, rms
         obj = np.vstack([s.element.corners_mcs() for s in known])
-        m = self.erosion_max_px
         try:
             q0 = np.vstack(
                 [np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known]
             )
             dq = np.vstack([pose.offset_quad(s.det.corners, 1.0) for s in known]) - q0
-        except Exception:  # a degenerate quad: keep the plain solve
+            delta, predicted = _erosion_vertex(obj, q0, dq, R, t, intr, self.erosion_max_px)
+            # the linear model is accurate to a few % here; refit only where it can pay
+            if predicted > _EROSION_PREDICT_MARGIN * _EROSION_GAIN * rms:
+                return R, t, rms
+            R2, t2, rms2 = pose.solve_rig(obj, q0 + delta * dq, intr, initial=(R, t))
+        except Exception:  # a degenerate (offset) quad: keep the plain solve
             return R, t, rms
-
-        def solve(delta: float) -> tuple[np.ndarray, np.ndarray, float]:
-            return pose.solve_rig(obj, q0 + delta * dq, intr, initial=(R, t))
-
-        def vertex(samples: list[tuple[float, float]]) -> float:
-            """Argmin in [−m, m] of the parabola through three ``(δ, rms)`` samples, fitted
-            to rms² (lowest sample if the three do not make a convex parabola)."""
-            (x0, f0), (x1, f1), (x2, f2) = ((x, e * e) for x, e in samples)
-            # second divided difference (curvature / 2) and the vertex of the parabola
-            s01, s12 = (f1 - f0) / (x1 - x0), (f2 - f1) / (x2 - x1)
-            a = (s12 - s01) / (x2 - x0)
-            if a > 1e-15:
-                return float(np.clip(0.5 * (x0 + x1) - 0.5 * s01 / a, -m, m))
-            return min(samples, key=lambda s: s[1])[0]
-
-        try:
-            samples = [(-m, solve(-m)[2]), (0.0, float(rms)), (m, solve(m)[2])]
-            d1 = vertex(samples)
-            if all(abs(d1 - x) > 1e-6 for x, _ in samples):
-                samples.append((d1, solve(d1)[2]))
-                samples.sort(key=lambda s: abs(s[0] - d1))
-                d1 = vertex(sorted(samples[:3]))
-            R2, t2, rms2 = solve(d1)
-        except Exception:  # a degenerate offset quad: keep the plain solve
-            return R, t, rms
-        if rms2 < (2.0 / 3.0) * rms and t2[2] > 0:
+        if rms2 < _EROSION_GAIN * rms and t2[2] > 0:
             return R2, t2, rms2
         return R, t, rms
 

@@ -29,6 +29,14 @@ _CELL_PX = 6  # pixels per cell in the unwarped sample image
 _CODE_BITS = np.stack([code_bits(c) for c in RING_CODES])  # ids × 20
 _BORDER_IDX = tuple(np.array(BORDER_CELLS).T)
 _RING_IDX = tuple(np.array(RING_CELLS).T)
+# flat cell index (into the 8×8 grid) of every ring bit in each of the 4 readings
+# np.rot90(grid, k)[_RING_IDX], k = 0..3: all four read in one gather (4×20)
+_RING_ROT_FLAT = np.stack(
+    [
+        np.rot90(np.arange(OUTER_CELLS * OUTER_CELLS).reshape(OUTER_CELLS, -1), k)[_RING_IDX]
+        for k in range(4)
+    ]
+)
 _UNWARP = np.array(
     [
         [0, 0],
@@ -79,17 +87,14 @@ def decode_outer(
     thr = 0.5 * (dark + bright)
     if int(np.sum(border > thr)) > 2:
         return None
-    grid = (cells > thr).astype(np.uint8)
-    best = (RING_MAX_CORRECTION + 1, -1, 0)
-    for k in range(4):
-        bits = np.rot90(grid, k)[_RING_IDX]
-        d = np.sum(bits[None, :] != _CODE_BITS, axis=1)
-        i = int(np.argmin(d))
-        if d[i] < best[0]:
-            best = (int(d[i]), i, k)
-    if best[1] < 0:
+    bits = (cells.ravel() > thr)[_RING_ROT_FLAT]  # 4 rotations × 20 ring bits
+    # bit distances of the 4 readings to every code (4 × ids); the first minimum in
+    # (rotation, id) order wins
+    d = (bits[:, None, :] != _CODE_BITS[None, :, :]).sum(axis=2)
+    k, marker_id = divmod(int(np.argmin(d)), d.shape[1])
+    errors = int(d[k, marker_id])
+    if errors > RING_MAX_CORRECTION:
         return None
-    errors, marker_id, k = best
     corners = np.roll(np.asarray(quad, dtype=np.float64).reshape(4, 2), -k, axis=0)
     return OuterDetection(marker_id, corners, errors, contrast)
 
@@ -129,19 +134,40 @@ def find_quads(
     return out
 
 
+def _inside(points: np.ndarray, quad: np.ndarray) -> bool:
+    """True if every point (k×2 px) lies strictly inside the convex ``quad`` (4×2 px, either
+    corner order)."""
+    e = quad[[1, 2, 3, 0]] - quad
+    rel = points[:, None, :] - quad[None, :, :]  # k × 4 edges × 2
+    cross = e[None, :, 0] * rel[..., 1] - e[None, :, 1] * rel[..., 0]
+    return bool(np.all(cross > 0) or np.all(cross < 0))
+
+
 def detect_outer(
-    gray: np.ndarray, candidates: list[np.ndarray], min_contrast: float = 20.0
+    gray: np.ndarray,
+    candidates: list[np.ndarray],
+    min_contrast: float = 20.0,
+    known: list[np.ndarray] | None = None,
 ) -> list[OuterDetection]:
     """Decode every candidate; where several quads decode to the same id (the outer and
-    the inner contour of the border), keep the largest."""
+    the inner contour of the border), keep the largest.
+
+    Candidates are tried largest first, and one lying wholly inside a quad that is already
+    accounted for — an inner-dictionary marker in ``known`` (4×2 px each) or an outer
+    marker decoded before it — is skipped without sampling: it is part of that marker's
+    pattern (bit cells, ring cells, the border's inner contour), never another outer
+    marker, which is always larger than what it contains (~45 µs saved per candidate)."""
     found: dict[int, OuterDetection] = {}
-    for quad in candidates:
+    taken = [np.asarray(q, dtype=np.float64).reshape(4, 2) for q in known or []]
+    areas = [cv2.contourArea(np.asarray(q, dtype=np.float32).reshape(4, 2)) for q in candidates]
+    for j in sorted(range(len(candidates)), key=lambda j: -areas[j]):
+        quad = np.asarray(candidates[j], dtype=np.float64).reshape(4, 2)
+        if any(_inside(quad, q) for q in taken):
+            continue
         det = decode_outer(gray, quad, min_contrast)
         if det is None:
             continue
-        prev = found.get(det.marker_id)
-        if prev is None or cv2.contourArea(det.corners.astype(np.float32)) > cv2.contourArea(
-            prev.corners.astype(np.float32)
-        ):
+        if det.marker_id not in found:  # largest first: a later quad of the same id is smaller
             found[det.marker_id] = det
+            taken.append(det.corners)
     return list(found.values())

@@ -159,14 +159,14 @@ class ArucoTracker:
                 cands += [r.reshape(4, 2).astype(np.float64) for r in rejected]
             if mode in ("contours", "both"):
                 cands += nested.find_quads(gray)
-            outers = nested.detect_outer(gray, cands, self.min_outer_contrast)
+            outers = nested.detect_outer(gray, cands, self.min_outer_contrast, known=quads)
             if mode == "auto" and not outers:
                 # ArUco's "too close candidates" filter drops the outer quad of steep or
                 # blurred views (it keeps the contour of the border's inner edge); our own
                 # contour pass on a half-size copy finds it (~2 ms on a textured 1024×768
                 # scene; measured on the simulator, docs/trackers.md)
                 outers = nested.detect_outer(
-                    gray, nested.find_quads(gray, scale=0.5), self.min_outer_contrast
+                    gray, nested.find_quads(gray, scale=0.5), self.min_outer_contrast, known=quads
                 )
             for od in outers:
                 if any(_same_quad(od.corners, q) for q in quads):
