@@ -432,8 +432,9 @@ def _edge_crossings(
     outer marker's ring cells 5 mm outside a nested inner marker: the light plateau is never
     reached there and the half level would sit too low, moving the edge inwards by ~0.15 px),
     then the median light level of the profiles of the same group (``groups`` equal
-    consecutive blocks of rows: one per edge) that do reach a plateau (of all groups if
-    fewer than 3 of its own do). NaN where a profile has no crossing."""
+    consecutive blocks of rows, the row count a multiple of it: one per edge) that do
+    reach a plateau (of all groups if fewer than 3 of its own do;
+    :func:`_plateau_levels`). NaN where a profile has no crossing."""
     i0 = int(np.searchsorted(steps, 0.0))
     rows_all = np.arange(prof.shape[0])
     k_dark = np.argmin(prof[:, : i0 + 1], axis=1)
@@ -445,45 +446,54 @@ def _edge_crossings(
     # minimum after the maximum is the suffix minimum (reversed running minimum) there
     suffix_min = np.minimum.accumulate(outer[:, ::-1], axis=1)[:, ::-1]
     bar = bright - suffix_min[rows_all, k_max] > 0.1 * (bright - dark)
-    level = bright.copy()
-    if bar.any():
-        everywhere = bright[~bar]
-        per = prof.shape[0] // max(groups, 1)
-        for g in range(max(groups, 1)):
-            rows = slice(g * per, (g + 1) * per if g < groups - 1 else prof.shape[0])
-            bar_g = bar[rows]
-            if not bar_g.any():
-                continue
-            bright_g = bright[rows]
-            plateau = bright_g[~bar_g]
-            if plateau.size < 3:
-                plateau = everywhere  # the whole edge has dark neighbours: the quad's others
-            if plateau.size >= 3:
-                mid = float(np.partition(plateau, plateau.size // 2)[plateau.size // 2])
-                level[rows][bar_g] = np.maximum(bright_g[bar_g], mid)
+    level = _plateau_levels(bright, bar, groups) if bar.any() else bright
     half = (0.5 * (dark + level))[:, None]
-    lo, hi = prof[:, :-1], prof[:, 1:]
-    idx = np.arange(prof.shape[1] - 1)
-    cross = (lo < half) & (hi >= half) & (idx[None, :] >= k_dark[:, None])
+    # first sample pair (lo < half <= hi) at or after the darkest inside sample
+    ge = prof >= half
+    cross = (ge[:, 1:] > ge[:, :-1]) & (np.arange(prof.shape[1] - 1) >= k_dark[:, None])
     k = np.argmax(cross, axis=1)
-    p0, p1 = lo[rows_all, k], hi[rows_all, k]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.clip((half[:, 0] - p0) / (p1 - p0), 0.0, 1.0)
-    pos = steps[k] + frac * (steps[1] - steps[0])
-    pos[~cross[rows_all, k]] = np.nan
+    found = cross[rows_all, k]
+    p0, p1 = prof[rows_all, k], prof[rows_all, k + 1]
+    frac = (half[:, 0] - p0) / np.where(found, p1 - p0, 1.0)
+    pos = steps[k] + np.minimum(np.maximum(frac, 0.0), 1.0) * (steps[1] - steps[0])
+    pos[~found] = np.nan
     return pos, bright - dark
 
 
+def _plateau_levels(bright: np.ndarray, bar: np.ndarray, groups: int) -> np.ndarray:
+    """Light levels of :func:`_edge_crossings`: ``bright`` where ``bar`` is False; where it
+    is True, the larger of ``bright`` and the median (upper median, grey levels) of the
+    non-``bar`` values of the same group (``groups`` equal consecutive blocks) — of all
+    groups if fewer than 3 of its own — or ``bright`` if fewer than 3 exist at all. All
+    groups at once: a per-group loop cost ~4× more."""
+    g = max(groups, 1)
+    B, bar_g = bright.reshape(g, -1), bar.reshape(g, -1)
+    cnt = B.shape[1] - bar_g.sum(axis=1)  # plateau profiles per group
+    srt = np.sort(np.where(bar_g, np.inf, B), axis=1)  # plateau values first, ascending
+    mid = srt[np.arange(g), np.minimum(cnt // 2, B.shape[1] - 1)]
+    usable = cnt >= 3
+    if not usable.all():
+        everywhere = bright[~bar]  # the whole edge has dark neighbours: the quad's others
+        if everywhere.size >= 3:
+            mid = np.where(
+                usable, mid, np.partition(everywhere, everywhere.size // 2)[everywhere.size // 2]
+            )
+            usable[:] = True
+    return np.where(bar_g & usable[:, None], np.maximum(B, mid[:, None]), B).ravel()
+
+
 def _intersect(lines: list[np.ndarray] | np.ndarray) -> np.ndarray | None:
-    """Corner ``i`` = intersection of edge lines ``i−1`` and ``i`` (``nx·x + ny·y = c``)."""
-    L2 = np.asarray(lines, dtype=np.float64).reshape(4, 3)
-    L1 = L2[[3, 0, 1, 2]]
-    a1, b1, c1 = L1[:, 0], L1[:, 1], L1[:, 2]
-    a2, b2, c2 = L2[:, 0], L2[:, 1], L2[:, 2]
-    det = a1 * b2 - a2 * b1
-    if np.any(np.abs(det) < 1e-9):
-        return None
-    return np.stack([(c1 * b2 - c2 * b1) / det, (a1 * c2 - a2 * c1) / det], axis=1)
+    """Corner ``i`` = intersection of edge lines ``i−1`` and ``i`` (``nx·x + ny·y = c``).
+
+    Plain float arithmetic: on 4 lines numpy's per-call overhead costs ~5× the work."""
+    L = np.asarray(lines, dtype=np.float64).reshape(4, 3).tolist()
+    out = []
+    for (a1, b1, c1), (a2, b2, c2) in zip(L[-1:] + L[:-1], L):
+        det = a1 * b2 - a2 * b1
+        if abs(det) < 1e-9:
+            return None
+        out.append(((c1 * b2 - c2 * b1) / det, (a1 * c2 - a2 * c1) / det))
+    return np.array(out)
 
 
 def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
