@@ -201,6 +201,45 @@ def test_contour_candidates_find_the_outer_marker_too() -> None:
     assert [f.marker_id for f in found] == [4]
 
 
+def test_candidates_inside_a_known_marker_are_not_sampled() -> None:
+    """A candidate wholly inside a quad already accounted for is skipped: with a known quad
+    around the whole marker nothing is decoded; the outer marker's own inner quads (its
+    border's inner contour, ring cells) never replace it."""
+    rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 4)
+    R, t = look_at_pose(1.0, 30.0, azimuth_deg=60.0)
+    img = render_elements(rig.elements, art, R, t, INTR)
+    cands = nested.find_quads(img)
+    found = nested.detect_outer(img, cands)
+    assert [f.marker_id for f in found] == [4]
+    c = found[0].corners
+    big = c.mean(axis=0) + 1.5 * (c - c.mean(axis=0))
+    assert nested.detect_outer(img, cands, known=[big]) == []
+    area = cv2.contourArea(c.astype(np.float32))
+    assert area >= max(cv2.contourArea(q.astype(np.float32)) for q in cands) - 1e-6
+
+
+def test_linear_erosion_estimate_matches_the_refit() -> None:
+    """The closed-form δ of the erosion correction recovers a common erosion, and its
+    predicted RMS matches the pose really refitted there."""
+    from edge.tracking import _erosion_vertex
+
+    rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0)
+    R, t = look_at_pose(1.2, 25.0, azimuth_deg=70.0)
+    obj, q0, dq = [], [], []
+    for el in rig.elements:
+        px = cv2.projectPoints(el.corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K, INTR.dist)
+        q = pose.offset_quad(px[0], -0.4)
+        obj.append(el.corners_mcs())
+        q0.append(q)
+        dq.append(pose.offset_quad(q, 1.0) - q)
+    obj, q0, dq = np.vstack(obj), np.vstack(q0), np.vstack(dq)
+    R0, t0, rms0 = pose.solve_rig(obj, q0, INTR, initial=(R, t))
+    delta, predicted = _erosion_vertex(obj, q0, dq, R0, t0, INTR, 1.0)
+    assert abs(delta - 0.4) < 0.01
+    refit = pose.solve_rig(obj, q0 + delta * dq, INTR, initial=(R0, t0))[2]
+    assert refit < 0.05 * rms0 and abs(predicted - refit) < 0.01
+
+
 def test_simulated_descent_is_tracked_without_gaps(tmp_path) -> None:
     """The ``sim`` camera (motion blur, noise, auto exposure, textured scene) flying a
     scripted descent onto the pump-room Nestmarker from 2.2 m to 0.25 m (the scene's camera

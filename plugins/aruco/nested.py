@@ -155,8 +155,8 @@ def detect_outer(
     Candidates are tried largest first, and one lying wholly inside a quad that is already
     accounted for — an inner-dictionary marker in ``known`` (4×2 px each) or an outer
     marker decoded before it — is skipped without sampling: it is part of that marker's
-    pattern (bit cells, ring cells, the border's inner contour), never another outer
-    marker, which is always larger than what it contains (~45 µs saved per candidate)."""
+    pattern (bit cells, ring cells, the border's inner contour), and an outer marker never
+    lies inside another marker (~45 µs of CPU saved per skipped candidate)."""
     found: dict[int, OuterDetection] = {}
     taken = [np.asarray(q, dtype=np.float64).reshape(4, 2) for q in known or []]
     areas = [cv2.contourArea(np.asarray(q, dtype=np.float32).reshape(4, 2)) for q in candidates]
