@@ -125,7 +125,7 @@ def _refine_lm(
 
 
 def _clip01(x: float, lo: float = 0.0) -> float:
-    """``x`` clipped to ``[lo, 1]`` (plain floats: ``np.clip`` on a scalar costs ~5 µs)."""
+    """``x`` clipped to ``[lo, 1]`` (plain floats: ``np.clip`` on a scalar costs a few µs)."""
     return min(1.0, max(lo, float(x)))
 
 
