@@ -12,6 +12,7 @@ from edge import geometry
 from edge.errors import ConfigError
 from edge.types import NavigationHint
 from plugins.sim.trajectory import (
+    MARKER_AIM_CONE_RAD,
     TRAJECTORY_KINDS,
     SceneLayout,
     look_at_fast,
@@ -109,7 +110,7 @@ def test_camera_stays_in_free_space_and_looks_at_target(kind: str, room: str) ->
         if not in_swing:
             aim = layout.target_world
             if kind == "guided":  # the operator aims between the object and the marker
-                aim = aim + traj.aim_marker * (layout.T_world_mcs[:3, 3] - aim)
+                aim = traj.aim_point(p, aim)
             to_target = (aim - p) / np.linalg.norm(aim - p)
             off = math.degrees(math.acos(min(1.0, float(R[:, 2] @ to_target))))
             assert off < 8.0, f"{kind}/{room}: looks {off:.1f}° off the target at t={t:.2f}"
@@ -220,6 +221,34 @@ def test_guided_operator_walks_to_the_hinted_position() -> None:
     radii = [np.linalg.norm(traj.pose(t + 0.1 * k)[1] - layout.target_world) for k in range(300)]
     assert abs(np.median(radii) - 2.0) < 0.05
     assert np.ptp([traj.pose(t + 0.1 * k)[1][0] for k in range(300)]) > 0.3
+
+
+@pytest.mark.parametrize("room", ["pump-room", "narrow-bay"])
+def test_guided_operator_keeps_the_marker_in_view_close_up(room: str) -> None:
+    """Wandering on the 0.5 m shell (no hint), the operator keeps the marker within
+    MARKER_AIM_CONE_RAD of the view's centre (plus hand tremor and aim jitter); a fixed aim
+    halfway to the marker put it up to 28° off in pump-room, where a 100 mm marker at
+    0.5 m no longer fits in a 65° webcam's ±25° vertical field."""
+    from plugins.sim.scene import Scene
+
+    layout = Scene.load(room).layout()
+    traj = make_trajectory("guided", layout, seed=2, start_shell_m=0.5)
+    marker = layout.T_world_mcs[:3, 3]
+    swings = traj.swing_times(60.0)
+    off, off_halfway = [], []
+    for t in np.arange(0.0, 60.0, 0.1):
+        if any(a - 0.05 <= t <= b + 0.05 for a, b in swings):
+            continue
+        R, p = traj.pose(float(t))
+        to_marker = (marker - p) / np.linalg.norm(marker - p)
+        off.append(math.degrees(math.acos(min(1.0, float(R[:, 2] @ to_marker)))))
+        halfway = layout.target_world + 0.5 * (marker - layout.target_world) - p
+        cos_h = float(halfway @ to_marker) / float(np.linalg.norm(halfway))
+        off_halfway.append(math.degrees(math.acos(min(1.0, cos_h))))
+    cone = math.degrees(MARKER_AIM_CONE_RAD)
+    assert np.percentile(off, 95) < cone + 6.0, f"{room}: marker {np.percentile(off, 95):.1f}°"
+    if room == "pump-room":  # the old fixed aim put it near the edge of the field (±25° high)
+        assert np.percentile(off_halfway, 95) > cone + 10.0
 
 
 def test_scripted_passes_waypoints_and_pauses(tmp_path) -> None:
