@@ -113,12 +113,20 @@ class PoseMotion:
     def __init__(self, max_gap_s: float = 0.25) -> None:
         self.max_gap_ns = int(max_gap_s * 1e9)
         self._prev: tuple[int, np.ndarray, np.ndarray] | None = None
-        self.angular_speed_rad_s: float | None = None
-        self.linear_speed_m_s: float | None = None
         # camera velocity (m/s) and angular velocity (rad/s), both in the camera frame at the
         # latest pose, or None
         self.velocity_cam_mps: np.ndarray | None = None
         self.angular_velocity_cam_rad_s: np.ndarray | None = None
+
+    @property
+    def angular_speed_rad_s(self) -> float | None:
+        w = self.angular_velocity_cam_rad_s
+        return None if w is None else float(np.linalg.norm(w))
+
+    @property
+    def linear_speed_m_s(self) -> float | None:
+        v = self.velocity_cam_mps
+        return None if v is None else float(np.linalg.norm(v))
 
     def update(self, t_ns: int, R_world_cam: np.ndarray, position: np.ndarray) -> None:
         """A tracked pose: ``R_world_cam`` (3×3) and camera ``position`` (m) in the ball's
@@ -126,22 +134,17 @@ class PoseMotion:
         prev = self._prev
         self._prev = (t_ns, R_world_cam, position)
         if prev is None or not 0 < t_ns - prev[0] <= self.max_gap_ns:
-            self.angular_speed_rad_s = self.linear_speed_m_s = None
             self.velocity_cam_mps = self.angular_velocity_cam_rad_s = None
             return
         dt = (t_ns - prev[0]) * 1e-9
         # R(t + dt) = R(t) · exp([ω]× dt) for ω in the camera frame
-        omega = geometry.axis_angle(prev[1].T @ R_world_cam) / dt
-        self.angular_velocity_cam_rad_s = omega
-        self.angular_speed_rad_s = float(np.linalg.norm(omega))
+        self.angular_velocity_cam_rad_s = geometry.axis_angle(prev[1].T @ R_world_cam) / dt
         v_world = (np.asarray(position, np.float64) - prev[2]) / dt
-        self.linear_speed_m_s = float(np.linalg.norm(v_world))
         self.velocity_cam_mps = np.asarray(R_world_cam, np.float64).T @ v_world
 
     def lost(self) -> None:
         """Tracking was lost: the next pose starts a new estimate."""
         self._prev = None
-        self.angular_speed_rad_s = self.linear_speed_m_s = None
         self.velocity_cam_mps = self.angular_velocity_cam_rad_s = None
 
 
@@ -213,8 +216,8 @@ class Gates:
         omega: float | None = None
         source = "pose"
         state = None
+        v_cam = self.pose_motion.velocity_cam_mps
         if self.motion_monitor is not None:
-            v_cam = self.pose_motion.velocity_cam_mps
             if self._set_velocity is not None and v_cam is not None:
                 # the monitor combines it with the IMU rotation, signs and all
                 self._set_velocity(frame.t_ns, v_cam)
@@ -257,7 +260,6 @@ class Gates:
             exposure = frame.exposure_s if frame.exposure_s else lim.default_exposure_s
             f = frame.intrinsics.fx if frame.intrinsics is not None else 0.0
             w_cam = self.pose_motion.angular_velocity_cam_rad_s
-            v_cam = self.pose_motion.velocity_cam_mps
             if source == "pose" and w_cam is not None and v_cam is not None and c.distance_m > 0:
                 # the same net image motion of the object as the IMU monitor's, from poses
                 blur_px = geometry.centre_shift_px(
