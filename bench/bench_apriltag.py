@@ -4,7 +4,7 @@ corner refinement choice.
 
 Run: ``.venv/bin/python -m bench.bench_apriltag [--quick] [--json OUT]``
 
-Scenes are rendered with :func:`edge.synth.render_elements` (exact ground truth) through
+Scenes are rendered with :func:`edge.markers.synth.render_elements` (exact ground truth) through
 an ideal pinhole of the paper's webcam field of view (60° horizontal), Gaussian noise of
 2 grey levels. Speed: medians of repeated calls and the ratio to the raw
 ``pupil_apriltags.Detector.detect`` measured in the same run (absolute times depend on
@@ -20,9 +20,10 @@ import cv2
 import numpy as np
 
 from bench.harness import Bench
-from edge import geometry, synth
-from edge.registry import PluginContext
-from edge.rig import square_corners
+from edge import geometry
+from edge.host.registry import PluginContext
+from edge.markers import synth
+from edge.markers.rig import square_corners
 from edge.types import Frame, Intrinsics
 from plugins.apriltag import families as fams
 from plugins.apriltag.detector import DetectorParams, shared_detector
@@ -131,7 +132,7 @@ def corner_refinement(frames: int) -> list[dict]:
     blurred (Gaussian σ 0.8 px) and noisy, side 20–200 px; with the cost per tag."""
     import time
 
-    from edge import pose
+    from edge.markers import pose
 
     intr = Intrinsics.from_fov(1024, 768, HFOV_DEG)
     el_rig = fams.nested_rig((3,), families=("tag36h11",), size_m=0.08, names=("tag",))

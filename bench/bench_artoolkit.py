@@ -6,7 +6,7 @@ choice) and the corner refinement choice.
 
 Run: ``.venv/bin/python -m bench.bench_artoolkit [--quick] [--json OUT]``
 
-Views are rendered with :func:`edge.synth.render_elements` (exact ground truth) through an
+Views are rendered with :func:`edge.markers.synth.render_elements` (exact ground truth) through an
 ideal pinhole of 60° horizontal field (the paper's webcam, as in ``bench_apriltag``),
 1024×768 unless stated, Gaussian noise of 2 grey levels. A detection counts when the
 element's corners are within 3 px of the truth. Speed: medians of repeated calls and the
@@ -23,8 +23,9 @@ import cv2
 import numpy as np
 
 from bench.harness import Bench
-from edge import geometry, synth
-from edge.registry import PluginContext
+from edge import geometry
+from edge.host.registry import PluginContext
+from edge.markers import synth
 from edge.types import Frame, Intrinsics
 from plugins.artoolkit.detect import dark_mask, detect_quads
 from plugins.artoolkit.family import ArtoolkitFamily, default_rig

@@ -9,12 +9,12 @@
 Sections (each a function ``bench_<name>(args) -> Bench``; add one to ``SECTIONS`` to
 extend):
 
-* ``blur`` — :func:`edge.blur.blur_effect` against ``skimage.measure.blur_effect`` on the
+* ``blur`` — :func:`edge.collection.blur.blur_effect` against ``skimage.measure.blur_effect`` on the
   same 1024×768 grey frame (ratio = ours / skimage), plus the 1280×720 → 1024 working-width
   measurement the gate does and the colour path;
-* ``nn`` — the λ gate's neighbour query (:class:`edge.coverage.SphereGrid`) against a
+* ``nn`` — the λ gate's neighbour query (:class:`edge.collection.balls.SphereGrid`) against a
   numpy brute-force nearest search, per query, with 500 / 5 000 / 50 000 kept viewpoints;
-* ``processor`` — :meth:`edge.collect.CollectionProcessor.process` per frame at 1280×720
+* ``processor`` — :meth:`edge.collection.processor.CollectionProcessor.process` per frame at 1280×720
   with 5 000 kept viewpoints on the current ball (tracking excluded): the typical reject
   path (λ), untracked frames, the accept path (all gates incl. blur) and the overlay.
 
@@ -38,11 +38,11 @@ import numpy as np
 
 from bench.harness import Bench
 from edge import geometry
-from edge.blur import BlurMeter, blur_effect
-from edge.collect import CollectConfig, CollectionProcessor
-from edge.coverage import SphereGrid, nearest_brute_force
-from edge.rig import nestmarker
-from edge.session_info import FrameResult
+from edge.collection.balls import SphereGrid, nearest_brute_force
+from edge.collection.blur import BlurMeter, blur_effect
+from edge.collection.processor import CollectConfig, CollectionProcessor
+from edge.host.session_info import FrameResult
+from edge.markers.rig import nestmarker
 from edge.types import Frame, Intrinsics, RigPose, Tracking
 
 W, H = 1280, 720
@@ -80,7 +80,7 @@ def bench_blur(args: argparse.Namespace) -> Bench:
     base = b.time(
         "skimage.measure.blur_effect", lambda: sk_blur_effect(gray), repeat=args.repeat_slow
     )
-    b.time("edge.blur.blur_effect (uint8 integer path)", lambda: blur_effect(gray),
+    b.time("edge.collection.blur.blur_effect (uint8 integer path)", lambda: blur_effect(gray),
            repeat=args.repeat, baseline=base)  # fmt: skip
     frame = textured(H, W, 2)
     meter = BlurMeter(1024)
@@ -88,7 +88,7 @@ def bench_blur(args: argparse.Namespace) -> Bench:
            repeat=args.repeat, baseline=base)  # fmt: skip
     colour = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
     colour[:, :, 0] = textured(768, 1024, 3)
-    b.time("edge.blur.blur_effect (BGR float64 path)", lambda: blur_effect(colour),
+    b.time("edge.collection.blur.blur_effect (BGR float64 path)", lambda: blur_effect(colour),
            repeat=args.repeat_slow, baseline=base)  # fmt: skip
     return b
 
@@ -201,11 +201,11 @@ def make_pictures(out_dir: str, frames: int = 150) -> list[str]:
     ``--pictures DIR``. (The coverage picture comes from ``watchpose coverage``.)"""
     from pathlib import Path
 
-    from edge import config as edge_config
-    from edge.collect import processor_factory
-    from edge.loop import build_parts
-    from edge.registry import PluginHost
-    from edge.session_info import SessionInfo
+    from edge.collection.processor import processor_factory
+    from edge.host import config as edge_config
+    from edge.host.loop import build_parts
+    from edge.host.registry import PluginHost
+    from edge.host.session_info import SessionInfo
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -282,10 +282,10 @@ def coverage_study(
     which the simulated operator walks around. ``config`` (a session TOML such as
     ``configs/demo.toml``) supplies everything else (region, fps, gates). Returns one record
     per run."""
-    from edge import config as edge_config
-    from edge.collect import processor_factory
-    from edge.loop import Session, build_parts
-    from edge.registry import PluginHost
+    from edge.collection.processor import processor_factory
+    from edge.host import config as edge_config
+    from edge.host.loop import Session, build_parts
+    from edge.host.registry import PluginHost
 
     runs = []
     for trajectory in trajectories:

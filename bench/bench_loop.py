@@ -16,10 +16,10 @@ import time
 
 import numpy as np
 
-from edge import config as config_mod
-from edge.hookspecs import hookimpl
-from edge.loop import Session, build_parts
-from edge.registry import PluginHost, Registration
+from edge.host import config as config_mod
+from edge.host.hookspecs import hookimpl
+from edge.host.loop import Session, build_parts
+from edge.host.registry import PluginHost, Registration
 from edge.types import Frame, Intrinsics, Tracking
 
 W, H = 1280, 720

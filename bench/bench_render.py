@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from bench.harness import Bench
-from edge.registry import PluginContext, PluginHost
+from edge.host.registry import PluginContext, PluginHost
 from plugins.sim.camera import SimCamera
 
 

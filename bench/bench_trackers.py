@@ -1,7 +1,7 @@
 """Tracker benchmark: range, accuracy, jitter, flip rate and speed, for any tracker by name.
 
 Views are exact-ground-truth renderings of the tracker's rig (artwork from the marker
-families via the plugin host, :mod:`edge.synth`), camera 1024×768 with the paper's
+families via the plugin host, :mod:`edge.markers.synth`), camera 1024×768 with the paper's
 webcam field of view (65° horizontal), Gaussian sensor noise σ = 2 grey levels.
 
     .venv/bin/python -m bench.bench_trackers --tracker aruco            # everything
@@ -33,8 +33,8 @@ import numpy as np
 
 from bench.harness import Bench
 from edge import geometry
-from edge.registry import PluginContext, PluginHost
-from edge.synth import add_noise, look_at_pose, render_elements
+from edge.host.registry import PluginContext, PluginHost
+from edge.markers.synth import add_noise, look_at_pose, render_elements
 from edge.types import Frame, Intrinsics
 
 HFOV = 65.0
@@ -234,10 +234,10 @@ def bench_speed(s: Setup, rng, repeat: int = 40) -> list[dict]:
 
 
 def bench_refine(s: Setup, rng, views_n: int = 40) -> dict:
-    """Corner error (px) of each ``edge.pose.refine_corners`` method vs the exact
+    """Corner error (px) of each ``edge.markers.pose.refine_corners`` method vs the exact
     projection, on the tracker's own unrefined detections (needs ``tracker.detect`` and a
     ``refine`` option), 40 random views 0.2–1.5 m, tilt 0–45°, blur σ 0.3–1.2 px, noise."""
-    from edge import pose
+    from edge.markers import pose
 
     intr = Intrinsics.from_fov(1024, 768, HFOV)
     tr = s.host.create(

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from edge import geometry  # noqa: E402
-from edge.registry import PluginContext, PluginHost  # noqa: E402
+from edge.host.registry import PluginContext, PluginHost  # noqa: E402
 from plugins.sim.camera import SimCamera  # noqa: E402
 from plugins.sim.scene import builtin_scenes  # noqa: E402
 

@@ -206,7 +206,7 @@ class Wt901StreamWriter:
 
 
 class SerialImuReader:
-    """Reads a WT901 on ``port`` with pyserial; an :class:`edge.interfaces.MotionSource`.
+    """Reads a WT901 on ``port`` with pyserial; an :class:`edge.host.interfaces.MotionSource`.
 
     ``R_cam_dev`` maps device axes to the camera frame (see :mod:`firmware_bridge.wt901`);
     ``timestamps`` is ``"host"`` (receive time, corrected for wire time) or ``"device"``

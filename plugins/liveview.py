@@ -18,8 +18,8 @@ import cv2
 import numpy as np
 
 from edge.errors import ConfigError, SessionAbort
-from edge.hookspecs import hookimpl
-from edge.registry import PluginContext, Registration
+from edge.host.hookspecs import hookimpl
+from edge.host.registry import PluginContext, Registration
 
 log = logging.getLogger("watchpose.liveview")
 

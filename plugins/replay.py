@@ -25,8 +25,8 @@ import cv2
 import numpy as np
 
 from edge.errors import CameraError, ConfigError
-from edge.hookspecs import hookimpl
-from edge.registry import PluginContext, Registration
+from edge.host.hookspecs import hookimpl
+from edge.host.registry import PluginContext, Registration
 from edge.types import Frame, Intrinsics
 
 log = logging.getLogger("watchpose.replay")

@@ -17,15 +17,15 @@ from __future__ import annotations
 
 from typing import Literal
 
-from edge.hookspecs import hookimpl
-from edge.registry import PluginContext, Registration
+from edge.host.hookspecs import hookimpl
+from edge.host.registry import PluginContext, Registration
 from edge.types import ImuSample
 from firmware_bridge.serial_link import SerialImuReader
 from firmware_bridge.wt901 import DEFAULT_MOUNT, parse_mount
 
 
 class Wt901Source:
-    """:class:`edge.interfaces.MotionSource` of a WT901 on ``port``."""
+    """:class:`edge.host.interfaces.MotionSource` of a WT901 on ``port``."""
 
     def __init__(
         self,

@@ -12,10 +12,11 @@ import cv2
 import numpy as np
 import pytest
 
-from edge import geometry, synth
+from edge import geometry
 from edge.errors import ConfigError
-from edge.registry import PluginContext, PluginHost
-from edge.rig import Rig, RigElement, square_corners
+from edge.host.registry import PluginContext, PluginHost
+from edge.markers import synth
+from edge.markers.rig import Rig, RigElement, square_corners
 from edge.types import Frame, Intrinsics
 from plugins.apriltag import families as fams
 from plugins.apriltag.detector import DetectorParams, bits_corrected, shared_detector
@@ -294,7 +295,7 @@ def test_detector_survives_session_recreation_in_subprocess() -> None:
     script = textwrap.dedent(
         """
         import numpy as np
-        from edge.registry import PluginContext, PluginHost
+        from edge.host.registry import PluginContext, PluginHost
         from edge.types import Frame, Intrinsics
         from plugins.apriltag import families as fams
         from plugins.apriltag.detector import shared_detector

@@ -1,4 +1,4 @@
-"""The aruco tracker, the nested-aruco family and edge.tracking on exact synthetic views."""
+"""The aruco tracker, the nested-aruco family and edge.markers.tracking on exact synthetic views."""
 
 from __future__ import annotations
 
@@ -6,12 +6,13 @@ import cv2
 import numpy as np
 import pytest
 
-from edge import geometry, pose
+from edge import geometry
 from edge.errors import ConfigError
-from edge.registry import PluginContext, PluginHost
-from edge.rig import RigElement, nestmarker
-from edge.synth import add_noise, look_at_pose, render_elements
-from edge.tracking import Detection, RigTracker
+from edge.host.registry import PluginContext, PluginHost
+from edge.markers import pose
+from edge.markers.rig import RigElement, nestmarker
+from edge.markers.synth import add_noise, look_at_pose, render_elements
+from edge.markers.tracking import Detection, RigTracker
 from edge.types import Frame, Intrinsics
 from plugins.aruco import families, nested
 from plugins.aruco.tracker import ArucoTracker
@@ -221,7 +222,7 @@ def test_candidates_inside_a_known_marker_are_not_sampled() -> None:
 def test_linear_erosion_estimate_matches_the_refit() -> None:
     """The closed-form δ of the erosion correction recovers a common erosion, and its
     predicted RMS matches the pose really refitted there."""
-    from edge.tracking import _erosion_vertex
+    from edge.markers.tracking import _erosion_vertex
 
     rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0)
     R, t = look_at_pose(1.2, 25.0, azimuth_deg=70.0)

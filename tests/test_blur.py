@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from skimage.measure import blur_effect as sk_blur_effect
 
-from edge.blur import BlurMeter, blur_effect
+from edge.collection.blur import BlurMeter, blur_effect
 from edge.errors import InputError
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"

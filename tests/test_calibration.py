@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from edge import geometry
-from edge.calibration import (
+from edge.collection.object_calibration import (
     CalibrationView,
     ObjectCalibration,
     calibrate,
@@ -112,7 +112,7 @@ def test_bad_input_is_one_clear_error() -> None:
 def _command(argv: list[str]) -> int:
     import argparse
 
-    from edge.commands import calibrate_object
+    from edge.cli import calibrate_object
 
     parser = argparse.ArgumentParser()
     calibrate_object.register(parser.add_subparsers())
@@ -151,7 +151,7 @@ def test_command_from_sim_end_to_end(tmp_path) -> None:
     import json
 
     try:
-        from edge.registry import PluginHost
+        from edge.host.registry import PluginHost
 
         if "sim" not in PluginHost().available("camera"):
             pytest.skip("sim camera plugin not installed")
@@ -170,7 +170,7 @@ def test_command_from_sim_end_to_end(tmp_path) -> None:
 def test_interactive_prompts_build_views(tmp_path) -> None:
     import io
 
-    from edge.commands.calibrate_object import interactive_views
+    from edge.cli.calibrate_object import interactive_views
     from edge.types import Frame, RigPose, Tracking
 
     rng = np.random.default_rng(3)

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 from edge import geometry
-from edge.blur import BlurMeter
 from edge.cli import main
-from edge.coverage import shell_key
-from edge.dataset import Dataset
-from edge.registry import PluginContext, PluginHost
+from edge.collection.balls import shell_key
+from edge.collection.blur import BlurMeter
+from edge.dataset.format import Dataset
+from edge.host.registry import PluginContext, PluginHost
 
 SIM = {"scene": "pump-room", "trajectory": "random", "seed": 3, "auto_exposure": False}
 LAMBDA = 0.2

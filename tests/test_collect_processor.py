@@ -9,14 +9,14 @@ import cv2
 import numpy as np
 import pytest
 
-from edge import config as edge_config
 from edge import geometry
-from edge.blur import blur_effect
-from edge.calibration import ObjectCalibration
-from edge.collect import CollectConfig, CollectionProcessor, processor_factory
+from edge.collection.blur import blur_effect
+from edge.collection.object_calibration import ObjectCalibration
+from edge.collection.processor import CollectConfig, CollectionProcessor, processor_factory
 from edge.errors import ConfigError
-from edge.rig import nestmarker
-from edge.session_info import SessionInfo
+from edge.host import config as edge_config
+from edge.host.session_info import SessionInfo
+from edge.markers.rig import nestmarker
 from edge.types import CameraPose, Frame, Intrinsics, RigPose, Sample, Tracking
 
 INTR = Intrinsics.from_fov(640, 360, 70.0)
@@ -208,8 +208,8 @@ def test_draw_overlay_returns_a_copy() -> None:
 
 def _write_dataset(root, samples_frames, config: dict) -> None:
     """Store samples with the real dataset sink (plugins/dataset), as a session would."""
-    from edge.registry import PluginContext
-    from edge.session_info import SessionSummary
+    from edge.host.registry import PluginContext
+    from edge.host.session_info import SessionSummary
     from plugins.dataset import dataset as dataset_sink
 
     sink = dataset_sink(PluginContext(host=None, out_dir=root), fsync=False)
@@ -221,7 +221,7 @@ def _write_dataset(root, samples_frames, config: dict) -> None:
 
 
 def test_coverage_command_and_resume_from_a_written_dataset(tmp_path, capsys) -> None:
-    from edge.commands import coverage as coverage_cmd
+    from edge.cli import coverage as coverage_cmd
 
     cfg = edge_config.from_dict({"collect": {"lambdas": [0.3], "n_targets": 600, "blur_width": 0}})
     proc = processor_factory(cfg, host=None)(

@@ -9,7 +9,7 @@ Tolerances were measured on this exact setup (pump-room, ``random`` static views
 640×480, 65° FOV, sensor noise on, auto exposure off; no motion blur since the views are
 static): 12 frames, 4 tracked and 3 kept per tracker, at 0.95–1.42 m (the big element about
 40 px wide). Worst position error as a share of the camera–marker distance (measured
-13 Dec 2026 02:03 UTC; the renderer and ``edge/pose.py`` were changing, which moved these
+13 Dec 2026 02:03 UTC; the renderer and ``edge/markers/pose.py`` were changing, which moved these
 by a few tenths of a per cent between runs): aruco 0.31 %, apriltag 1.78 % (its detected
 quad is the inner 60 mm of the 100 mm tag), artoolkit 1.09 %; worst rotation error 0.87°
 (apriltag), aruco 0.09°, artoolkit 0.16°. The bounds below are about 2× that; a wrong rig
@@ -32,10 +32,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edge.dataset import Dataset
+from edge.dataset.format import Dataset
 from edge.errors import ConfigError
-from edge.registry import PluginContext, PluginHost
-from edge.rig import Rig, RigElement
+from edge.host.registry import PluginContext, PluginHost
+from edge.markers.rig import Rig, RigElement
 from plugins.sim.scene import Scene, builtin_rigs
 
 REPO = Path(__file__).resolve().parents[1]
@@ -78,7 +78,7 @@ def rotation_angle_deg(q1: np.ndarray, q2: np.ndarray) -> float:
 def test_builtin_sim_rigs_equal_the_trackers_defaults() -> None:
     """The rig files the sim ships (so it never imports a tracker) are the trackers' own
     default Nestmarkers."""
-    from edge.rig import nestmarker
+    from edge.markers.rig import nestmarker
     from plugins.apriltag.families import nested_rig
     from plugins.artoolkit.family import default_rig
 

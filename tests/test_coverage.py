@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from edge.coverage import (
+from edge.collection.balls import (
     Ball,
     RegionSpec,
     SphereGrid,
@@ -20,8 +20,8 @@ from edge.coverage import (
     nearest_brute_force,
     shell_intervals,
 )
+from edge.collection.navigation import navigation_hint, nearest_uncovered, tangent_towards
 from edge.errors import ConfigError
-from edge.navigation import navigation_hint, nearest_uncovered, tangent_towards
 
 
 def random_unit(rng: np.random.Generator, n: int) -> np.ndarray:

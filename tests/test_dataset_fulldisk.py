@@ -20,12 +20,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edge.dataset import IMAGES_DIR, JOURNAL_NAME, MANIFEST_NAME, TEMP_PREFIX, Dataset, read_journal
+from edge.dataset.format import (
+    IMAGES_DIR,
+    JOURNAL_NAME,
+    MANIFEST_NAME,
+    TEMP_PREFIX,
+    Dataset,
+    read_journal,
+)
 from edge.errors import SessionAbort
-from edge.hookspecs import hookimpl
-from edge.registry import PluginContext, PluginHost
-from edge.rig import nestmarker
-from edge.session_info import SessionInfo, SessionSummary
+from edge.host.hookspecs import hookimpl
+from edge.host.registry import PluginContext, PluginHost
+from edge.host.session_info import SessionInfo, SessionSummary
+from edge.markers.rig import nestmarker
 from edge.types import CameraPose, Frame, Intrinsics, Sample
 from plugins.dataset.journal import write_all
 
@@ -250,7 +257,7 @@ class NoiseCamera:
 class NoiseCameraPlugin:
     @hookimpl
     def watchpose_register_cameras(self):
-        from edge.registry import Registration
+        from edge.host.registry import Registration
 
         return [Registration("noise", NoiseCamera, "noise frames (test)")]
 
@@ -259,7 +266,7 @@ class KeepEveryFrame:
     """A processor that keeps every frame as a sample (the gates are not under test)."""
 
     def process(self, frame, tracking):
-        from edge.session_info import FrameResult
+        from edge.host.session_info import FrameResult
 
         return FrameResult(tracking=tracking, sample=sample_frame(frame.index)[0])
 
@@ -267,8 +274,8 @@ class KeepEveryFrame:
 def test_full_disk_through_the_frame_loop(tiny_tmpfs):
     """The real loop: the sink's SessionAbort ends the session with the disk-full message
     as its end reason, the sink is closed, and the dataset is valid."""
-    from edge import config as config_mod
-    from edge.loop import Session, build_parts
+    from edge.host import config as config_mod
+    from edge.host.loop import Session, build_parts
 
     out = tiny_tmpfs / "ds"
     host = PluginHost(load=["dataset"])

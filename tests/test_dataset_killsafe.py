@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from edge import geometry
-from edge.dataset import JOURNAL_NAME, Dataset, read_journal
+from edge.dataset.format import JOURNAL_NAME, Dataset, read_journal
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -28,9 +28,9 @@ import sys, time
 from pathlib import Path
 import numpy as np
 from edge import geometry
-from edge.registry import PluginContext, PluginHost
-from edge.rig import nestmarker
-from edge.session_info import SessionInfo
+from edge.host.registry import PluginContext, PluginHost
+from edge.markers.rig import nestmarker
+from edge.host.session_info import SessionInfo
 from edge.types import CameraPose, Frame, Intrinsics, Sample
 
 out, session, fsync = Path(sys.argv[1]), sys.argv[2], sys.argv[3] == "1"
@@ -156,9 +156,9 @@ def test_sigkill_at_random_moments_loses_nothing_durable(tmp_path):
 
     # a last, clean session (in this process) continues the dataset and leaves it tidy:
     # the torn tail is cut, temp files removed, an orphan's index reused
-    from edge.registry import PluginContext, PluginHost
-    from edge.rig import nestmarker
-    from edge.session_info import SessionInfo, SessionSummary
+    from edge.host.registry import PluginContext, PluginHost
+    from edge.host.session_info import SessionInfo, SessionSummary
+    from edge.markers.rig import nestmarker
     from edge.types import CameraPose, Frame, Intrinsics, Sample
 
     host = PluginHost(load=["dataset"])

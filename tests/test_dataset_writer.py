@@ -1,4 +1,4 @@
-"""The dataset sink (plugins.dataset via PluginHost) and the reader (edge.dataset)."""
+"""The dataset sink (plugins.dataset via PluginHost) and the reader (edge.dataset.format)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 
 import edge
 from edge import geometry
-from edge.dataset import (
+from edge.dataset.format import (
     FORMAT,
     IMAGES_DIR,
     JOURNAL_NAME,
@@ -24,9 +24,9 @@ from edge.dataset import (
     read_posenet_txt,
 )
 from edge.errors import ConfigError, InputError
-from edge.registry import PluginContext, PluginHost
-from edge.rig import nestmarker
-from edge.session_info import SessionInfo, SessionSummary
+from edge.host.registry import PluginContext, PluginHost
+from edge.host.session_info import SessionInfo, SessionSummary
+from edge.markers.rig import nestmarker
 from edge.types import CameraPose, Frame, Intrinsics, Sample
 
 W, H = 160, 120

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from edge import geometry
-from edge.blur import BlurMeter
-from edge.coverage import VirtualBalls
-from edge.gates import REJECT_REASONS, Candidate, GateLimits, Gates
+from edge.collection.balls import VirtualBalls
+from edge.collection.blur import BlurMeter
+from edge.collection.gates import REJECT_REASONS, Candidate, GateLimits, Gates
 from edge.types import Frame, Intrinsics, RigPose, Tracking
 
 INTR = Intrinsics.from_fov(640, 360, 70.0)

@@ -9,11 +9,11 @@ import time
 import numpy as np
 import pytest
 
-from edge import config as config_mod
 from edge.errors import CameraError, SessionAbort
-from edge.hookspecs import hookimpl
-from edge.loop import FrameQueue, Session, build_parts
-from edge.registry import PluginHost, Registration
+from edge.host import config as config_mod
+from edge.host.hookspecs import hookimpl
+from edge.host.loop import FrameQueue, Session, build_parts
+from edge.host.registry import PluginHost, Registration
 from edge.types import Frame, Intrinsics
 
 

@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from edge.commands import marker, track
+from edge.cli import marker, track
 from edge.errors import ConfigError, PluginNotFound
-from edge.registry import PluginHost
-from edge.rig import Rig
+from edge.host.registry import PluginHost
+from edge.markers.rig import Rig
 
 
 def parse(cmd, argv: list[str]) -> argparse.Namespace:

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from conftest import small_room
 
+from edge.collection.motion import MotionMonitor, MotionThresholds
 from edge.errors import ConfigError
 from edge.types import ImuSample
-from firmware_bridge.motion import MotionMonitor, MotionThresholds
 from plugins.sim.imu import ImuNoise, SimImu
 from plugins.sim.trajectory import make_trajectory
 

@@ -19,14 +19,14 @@ from pathlib import Path
 
 import pytest
 
-from edge import config as edge_config
 from edge.cli import build_parser
-from edge.commands.collect import make_processor_factory
-from edge.dataset import Dataset
+from edge.cli.collect import make_processor_factory
+from edge.dataset.format import Dataset
 from edge.errors import ConfigError, PluginNotFound
-from edge.hookspecs import hookimpl
-from edge.loop import Session, build_parts
-from edge.registry import PluginContext, PluginHost
+from edge.host import config as edge_config
+from edge.host.hookspecs import hookimpl
+from edge.host.loop import Session, build_parts
+from edge.host.registry import PluginContext, PluginHost
 from edge.types import Alert, ImuSample
 from firmware_bridge.serial_link import PtyPair, Wt901StreamWriter
 from firmware_bridge.wt901 import Wt901Encoder, parse_mount
@@ -294,7 +294,7 @@ def test_missing_port_is_one_error_and_the_session_runs(
 
 def test_motion_source_flag_reaches_the_config() -> None:
     p = argparse.ArgumentParser()
-    from edge.commands.common import add_session_arguments, load_config
+    from edge.cli.common import add_session_arguments, load_config
 
     add_session_arguments(p)
     args = p.parse_args(["--motion-source", "sim-imu"])
@@ -314,11 +314,11 @@ def test_motion_gate_lets_a_centred_orbit_through_and_stops_swings(with_imu: boo
     it, from the tracked poses alone."""
     import numpy as np
 
-    from edge.blur import BlurMeter
-    from edge.coverage import VirtualBalls
-    from edge.gates import Candidate, GateLimits, Gates
+    from edge.collection.balls import VirtualBalls
+    from edge.collection.blur import BlurMeter
+    from edge.collection.gates import Candidate, GateLimits, Gates
+    from edge.collection.motion import MotionMonitor, MotionThresholds
     from edge.types import Frame, Intrinsics, RigPose, Tracking
-    from firmware_bridge.motion import MotionMonitor, MotionThresholds
     from plugins.sim.imu import ImuNoise, SimImu
     from plugins.sim.scene import Scene
     from plugins.sim.trajectory import make_trajectory, t_ns_of

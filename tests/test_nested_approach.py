@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edge.gates import GateLimits
-from edge.registry import PluginContext, PluginHost
+from edge.collection.gates import GateLimits
+from edge.host.registry import PluginContext, PluginHost
 from edge.types import CameraPose
 from plugins.sim.camera import SimCamera
 from plugins.sim.scene import Scene
@@ -200,7 +200,7 @@ def test_rig_pose_error_bounded_along_the_approach(approach: list[dict]) -> None
     Measured worst (reliable frames): 0.62 % and 0.32° (18.5 mm at 3 m when frame 0 is
     right), 0.12 mm and 0.09° below 0.2 m. Frame 0 (3 m, 30° off the normal, the big element
     ~27 px, no temporal history yet) came out on the wrong branch of the planar ambiguity
-    (≈ 3 m / 59°) in some states of ``edge/pose.py`` during this round, and then with
+    (≈ 3 m / 59°) in some states of ``edge/markers/pose.py`` during this round, and then with
     reliability 0.38: the gates reject it.
     """
     gate = GateLimits().min_reliability

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from edge import geometry
-from edge.coverage import VirtualBalls
-from edge.overlay import (
+from edge.collection.balls import VirtualBalls
+from edge.collection.overlay import (
     BLUE,
     RED,
     OverlayRenderer,
@@ -16,8 +16,8 @@ from edge.overlay import (
     element_colour,
     project_points,
 )
-from edge.rig import nestmarker
-from edge.session_info import FrameResult
+from edge.host.session_info import FrameResult
+from edge.markers.rig import nestmarker
 from edge.types import Frame, Intrinsics, RigPose, Tracking
 
 INTR = Intrinsics(

@@ -1,4 +1,4 @@
-"""edge.pose: square and rig pose, flip handling, reliability, corner refinement."""
+"""edge.markers.pose: square and rig pose, flip handling, reliability, corner refinement."""
 
 from __future__ import annotations
 
@@ -6,10 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
-from edge import geometry, pose
+from edge import geometry
 from edge.errors import InputError
-from edge.rig import square_corners
-from edge.synth import artwork_homography, look_at_pose
+from edge.markers import pose
+from edge.markers.rig import square_corners
+from edge.markers.synth import artwork_homography, look_at_pose
 from edge.types import Intrinsics
 
 INTR = Intrinsics.from_fov(1024, 768, 65.0)

@@ -10,7 +10,7 @@ import pytest
 from conftest import write_frames
 
 from edge.errors import CameraError, ConfigError
-from edge.registry import PluginContext, PluginHost
+from edge.host.registry import PluginContext, PluginHost
 from edge.types import Intrinsics
 
 

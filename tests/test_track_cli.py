@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 
 from edge import geometry
-from edge.commands import track
-from edge.registry import PluginHost
-from edge.rig import nestmarker
-from edge.synth import look_at_pose, render_elements
+from edge.cli import track
+from edge.host.registry import PluginHost
+from edge.markers.rig import nestmarker
+from edge.markers.synth import look_at_pose, render_elements
 from edge.types import Intrinsics
 
 

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from edge import geometry
 from edge.errors import CameraError, ConfigError, InputError
-from edge.registry import PluginContext, PluginHost
+from edge.host.registry import PluginContext, PluginHost
 from edge.types import ImuSample
 from firmware_bridge import wt901
 from firmware_bridge.serial_link import PtyPair, SerialImuReader, Wt901StreamWriter

@@ -1,1 +1,7 @@
-"""Host sub-commands of the ``watchpose`` CLI, one module each with ``register(subparsers)``."""
+"""The ``watchpose`` command line: :func:`main` and one module per host sub-command
+(``register(subparsers)`` + ``run(args)``). The CLI wires the wings together, so it may
+import any of them; no wing imports the CLI."""
+
+from edge.cli.app import build_parser, main
+
+__all__ = ["build_parser", "main"]

@@ -30,8 +30,8 @@ import cv2
 import numpy as np
 
 from edge import geometry
-from edge.calibration import CalibrationView, calibrate
-from edge.commands.common import add_session_arguments, host_for, load_config
+from edge.cli.common import add_session_arguments, host_for, load_config
+from edge.collection.object_calibration import CalibrationView, calibrate
 from edge.errors import ConfigError, InputError
 from edge.files import read_json
 from edge.types import Frame, Intrinsics
@@ -186,7 +186,7 @@ def interactive_views(
     frames: Any, tracker: Any, n_views: int, every: int, work: Path, stdin: TextIO, out: TextIO
 ) -> list[CalibrationView]:
     """Offer tracked frames one by one; the user types point pixels for the ones used."""
-    from edge.overlay import OverlayRenderer
+    from edge.collection.overlay import OverlayRenderer
 
     work.mkdir(parents=True, exist_ok=True)
     views: list[CalibrationView] = []
@@ -255,7 +255,7 @@ def run(args: argparse.Namespace) -> int:
         views = views_from_file(args.views)
         source = "views file"
     else:
-        from edge.loop import build_parts
+        from edge.host.loop import build_parts
 
         extra: dict[str, Any] = {}
         if args.from_sim:

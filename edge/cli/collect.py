@@ -8,8 +8,8 @@ import logging
 import signal
 from pathlib import Path
 
-from edge.commands.common import add_session_arguments, host_for, load_config
-from edge.loop import Session, build_parts
+from edge.cli.common import add_session_arguments, host_for, load_config
+from edge.host.loop import Session, build_parts
 
 log = logging.getLogger("watchpose.collect")
 
@@ -86,7 +86,7 @@ def make_processor_factory(cfg, host, resume: bool, motion_monitor=None):
     ``motion_monitor`` (the session's, when ``--motion-source`` is set) feeds the gates."""
     if not cfg.session.tracker:
         return None
-    from edge.collect import processor_factory
+    from edge.collection.processor import processor_factory
 
     return processor_factory(cfg, host, resume=resume, motion_monitor=motion_monitor)
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-import edge.collect  # noqa: F401  (registers the [collect] config table)
-from edge import config as config_mod
-from edge.registry import PluginHost, factory_options
+import edge.collection.processor  # noqa: F401  (registers the [collect] config table)
+from edge.host import config as config_mod
+from edge.host.registry import PluginHost, factory_options
 
 
 def add_session_arguments(p: argparse.ArgumentParser) -> None:

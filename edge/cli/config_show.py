@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from edge import config as config_mod
-from edge.commands.common import add_session_arguments, effective_dict, host_for, load_config
+from edge.cli.common import add_session_arguments, effective_dict, host_for, load_config
+from edge.host import config as config_mod
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -21,11 +21,11 @@ import cv2
 import numpy as np
 
 from edge import geometry
-from edge.calibration import ObjectCalibration
-from edge.collect import CollectConfig
-from edge.coverage import VirtualBalls, shell_key
+from edge.collection.balls import VirtualBalls, shell_key
+from edge.collection.object_calibration import ObjectCalibration
+from edge.collection.overlay import GREY, draw_sphere
+from edge.collection.processor import CollectConfig
 from edge.errors import ConfigError, InputError
-from edge.overlay import GREY, draw_sphere
 
 # View directions of the picture's columns (from the ball centre towards the viewer) and
 # the world "up" shown upwards in each.
@@ -138,7 +138,7 @@ def render_picture(balls: VirtualBalls, size: int = 260) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> int:
-    from edge.dataset import Dataset
+    from edge.dataset.format import Dataset
 
     root = Path(args.dataset)
     dataset = Dataset.open(root)

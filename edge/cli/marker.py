@@ -27,8 +27,8 @@ import cv2
 import numpy as np
 
 from edge.errors import ConfigError
-from edge.registry import PluginHost
-from edge.rig import Rig, RigElement, nestmarker
+from edge.host.registry import PluginHost
+from edge.markers.rig import Rig, RigElement, nestmarker
 
 MARGIN_MM = 10.0
 BAR_MM = 50.0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from edge.registry import PluginHost
+from edge.host.registry import PluginHost
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

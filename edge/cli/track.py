@@ -21,8 +21,8 @@ import cv2
 import numpy as np
 
 from edge.errors import ConfigError, InputError, WatchPoseError
-from edge.registry import PluginContext, PluginHost
-from edge.rig import Rig
+from edge.host.registry import PluginContext, PluginHost
+from edge.markers.rig import Rig
 from edge.types import CameraPose, Frame, Intrinsics, Tracking
 
 DEFAULT_HFOV_DEG = 65.0

@@ -34,8 +34,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from edge import geometry
-from edge.blur import BlurMeter
-from edge.coverage import VirtualBalls
+from edge.collection.balls import VirtualBalls
+from edge.collection.blur import BlurMeter
 from edge.types import CameraPose, Frame, Tracking
 
 REJECT_REASONS = {
@@ -53,7 +53,7 @@ REJECT_REASONS = {
 
 
 class MotionStateLike(Protocol):
-    """What ``MotionMonitor.state_at`` returns (``firmware_bridge.motion``): angular speed
+    """What ``MotionMonitor.state_at`` returns (``edge.collection.motion``): angular speed
     (rad/s), predicted blur (px), acceleration beyond gravity (m/s²), stale flag."""
 
     angular_speed_rad_s: float
@@ -63,7 +63,7 @@ class MotionStateLike(Protocol):
 
 
 class MotionMonitorLike(Protocol):
-    """What the gates ask of a motion monitor. ``firmware_bridge.motion.MotionMonitor``
+    """What the gates ask of a motion monitor. ``edge.collection.motion.MotionMonitor``
     also takes ``depth_m`` and offers ``set_velocity(t_ns, v_cam_mps)``; both are used
     when present."""
 

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from edge.coverage import Ball
+from edge.collection.balls import Ball
 from edge.types import NavigationHint
 
 

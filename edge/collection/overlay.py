@@ -27,9 +27,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from edge.coverage import Ball, VirtualBalls
-from edge.rig import Rig
-from edge.session_info import FrameResult
+from edge.collection.balls import Ball, VirtualBalls
+from edge.host.session_info import FrameResult
+from edge.markers.rig import Rig
 from edge.types import Frame, Intrinsics
 
 BLUE = (255, 80, 0)

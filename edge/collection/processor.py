@@ -1,10 +1,10 @@
 """The collection processor: per frame, the WatchPose gates decide whether a tracked
 frame becomes a training sample (paper §3.2, issue 5).
 
-The frame loop (:mod:`edge.loop`) calls, per frame, :meth:`CollectionProcessor.process`
+The frame loop (:mod:`edge.host.loop`) calls, per frame, :meth:`CollectionProcessor.process`
 (tracking excluded) and, only when some sink wants frames,
 :meth:`CollectionProcessor.draw_overlay`. The processor fires no hooks; it returns a
-:class:`edge.session_info.FrameResult` (``sample`` when kept, ``rejected`` reason,
+:class:`edge.host.session_info.FrameResult` (``sample`` when kept, ``rejected`` reason,
 navigation ``hint``, ``alerts``, ``metrics``) and the loop fires the hooks.
 
 Settings are the ``[collect]`` config table (:class:`CollectConfig`). How images and
@@ -22,16 +22,16 @@ from typing import Any, Literal
 
 import numpy as np
 
-from edge.blur import BlurMeter
-from edge.calibration import ObjectCalibration
-from edge.config import register_section
-from edge.coverage import RegionSpec, VirtualBalls, shell_key
+from edge.collection.balls import RegionSpec, VirtualBalls, shell_key
+from edge.collection.blur import BlurMeter
+from edge.collection.gates import REJECT_REASONS, Candidate, GateLimits, Gates, MotionMonitorLike
+from edge.collection.navigation import navigation_hint
+from edge.collection.object_calibration import ObjectCalibration
+from edge.collection.overlay import OverlayRenderer
 from edge.errors import ConfigError
-from edge.gates import REJECT_REASONS, Candidate, GateLimits, Gates, MotionMonitorLike
-from edge.navigation import navigation_hint
-from edge.overlay import OverlayRenderer
-from edge.rig import Rig
-from edge.session_info import FrameResult, SessionInfo
+from edge.host.config import register_section
+from edge.host.session_info import FrameResult, SessionInfo
+from edge.markers.rig import Rig
 from edge.types import Alert, Frame, Intrinsics, NavigationHint, Sample, Tracking
 
 log = logging.getLogger("watchpose.collect")
@@ -174,7 +174,7 @@ class CollectionProcessor:
     ``config_section`` is the :class:`CollectConfig`; ``rig`` the marker rig (for the
     overlay's virtual box); ``intrinsics`` the camera's; ``host`` the plugin host (unused
     by the gates, kept for plugins' marker artwork); ``motion_monitor`` anything with
-    ``state_at(t_ns)`` (``firmware_bridge.motion.MotionMonitor``); ``seed_samples`` the
+    ``state_at(t_ns)`` (``edge.collection.motion.MotionMonitor``); ``seed_samples`` the
     samples already in a dataset (``--resume``): their viewpoints re-seed the balls.
     """
 
@@ -471,7 +471,7 @@ class CollectionProcessor:
 def _seed_from_dataset(out_dir: Path | None) -> list[Sample]:
     if out_dir is None:
         return []
-    from edge.dataset import MANIFEST_NAME, Dataset
+    from edge.dataset.format import MANIFEST_NAME, Dataset
 
     if not (Path(out_dir) / MANIFEST_NAME).exists():
         return []

@@ -10,7 +10,7 @@ Layout of the file (every table optional)::
     [camera.sim]              # options of the camera named "sim" (its factory's keywords)
     scene = "pump-room"
     [tracker.aruco]           # likewise for [sink.NAME], [estimator.NAME], [motion_source.NAME]
-    [collect]                 # the collection session's settings (edge.collect)
+    [collect]                 # the collection session's settings (edge.collection.processor)
 
 Host sections are dataclasses registered with :func:`register_section`; their fields are
 the valid keys and their annotations the types. A wrong key or value raises one
@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 from edge.errors import ConfigError
-from edge.registry import KINDS, coerce
+from edge.host.registry import KINDS, coerce
 
 _SECTIONS: dict[str, type] = {}
 

@@ -8,9 +8,9 @@ imports one of them by name.
 Two kinds of hook:
 
 * **Registration hooks** (``watchpose_register_*``) are called once when the plugin
-  manager starts. Each returns a list of :class:`edge.registry.Registration` (name,
+  manager starts. Each returns a list of :class:`edge.host.registry.Registration` (name,
   factory, summary). A factory is called as ``factory(ctx, **options)`` where ``ctx`` is
-  the :class:`edge.registry.PluginContext` of the session and ``options`` come from the
+  the :class:`edge.host.registry.PluginContext` of the session and ``options`` come from the
   ``[camera.NAME]`` / ``[tracker.NAME]`` / ``[sink.NAME]`` … table of the config; the
   factory's keyword parameters (with type annotations and defaults) *are* its config
   schema, so a wrong key or type is reported before the session starts.
@@ -19,7 +19,7 @@ Two kinds of hook:
   event hook raises is logged by name and, after repeated failures, disabled for the
   rest of the session; the session goes on.
 
-The objects that factories return follow the protocols in :mod:`edge.interfaces`.
+The objects that factories return follow the protocols in :mod:`edge.host.interfaces`.
 """
 
 from __future__ import annotations
@@ -31,9 +31,9 @@ import pluggy
 if TYPE_CHECKING:
     import argparse
 
-    from edge.interfaces import MarkerFamily
-    from edge.registry import Registration
-    from edge.session_info import SessionInfo, SessionSummary
+    from edge.host.interfaces import MarkerFamily
+    from edge.host.registry import Registration
+    from edge.host.session_info import SessionInfo, SessionSummary
     from edge.types import Alert, Frame, NavigationHint, Sample, Tracking
 
 PROJECT = "watchpose"
@@ -48,7 +48,7 @@ hookimpl = pluggy.HookimplMarker(PROJECT)
 def watchpose_register_cameras() -> list[Registration]:
     """Camera backends this plugin provides.
 
-    Each factory returns an :class:`edge.interfaces.Camera`. Used by ``--camera NAME``.
+    Each factory returns an :class:`edge.host.interfaces.Camera`. Used by ``--camera NAME``.
     """
 
 
@@ -56,7 +56,7 @@ def watchpose_register_cameras() -> list[Registration]:
 def watchpose_register_trackers() -> list[Registration]:
     """Marker trackers this plugin provides.
 
-    Each factory returns an :class:`edge.interfaces.Tracker` that turns a frame into
+    Each factory returns an :class:`edge.host.interfaces.Tracker` that turns a frame into
     marker observations and, given a rig, the rig pose ``T_cam←MCS``.
     """
 
@@ -65,7 +65,7 @@ def watchpose_register_trackers() -> list[Registration]:
 def watchpose_register_sinks() -> list[Registration]:
     """Sinks this plugin provides (dataset writer, recorder, live view, exporter …).
 
-    Each factory returns an :class:`edge.interfaces.Sink`. Sinks run on their own threads
+    Each factory returns an :class:`edge.host.interfaces.Sink`. Sinks run on their own threads
     behind bounded queues, so a slow sink never stalls tracking.
     """
 
@@ -74,7 +74,7 @@ def watchpose_register_sinks() -> list[Registration]:
 def watchpose_register_estimators() -> list[Registration]:
     """Image-only pose estimators (for example an ONNX PoseNet).
 
-    Each factory returns an :class:`edge.interfaces.PoseEstimator`.
+    Each factory returns an :class:`edge.host.interfaces.PoseEstimator`.
     """
 
 
@@ -82,7 +82,7 @@ def watchpose_register_estimators() -> list[Registration]:
 def watchpose_register_motion_sources() -> list[Registration]:
     """Motion sources (IMU, gimbal) that feed the motion monitor.
 
-    Each factory returns an :class:`edge.interfaces.MotionSource`.
+    Each factory returns an :class:`edge.host.interfaces.MotionSource`.
     """
 
 

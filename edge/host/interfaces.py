@@ -10,8 +10,8 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 if TYPE_CHECKING:
     import numpy as np
 
-    from edge.rig import RigElement
-    from edge.session_info import FrameResult, SessionInfo, SessionSummary
+    from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
+    from edge.markers.rig import RigElement
     from edge.types import CameraPose, Frame, ImuSample, Intrinsics, Sample, Tracking
 
 

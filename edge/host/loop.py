@@ -14,7 +14,7 @@ Threads and queues::
 * Every sink has its own thread. Frames to a slow sink are dropped oldest-first and
   counted per sink; kept samples are never dropped — the loop waits for the sink.
 * A motion source (``session.motion_source``, an IMU) is read on its own thread into a
-  :class:`firmware_bridge.motion.MotionMonitor` (:class:`MotionFeed`), which the processor
+  :class:`edge.collection.motion.MotionMonitor` (:class:`MotionFeed`), which the processor
   factory receives; its too-fast warnings are fired as alerts when they change. A source
   that fails (unplugged serial port) is logged once and the session carries on without
   IMU (the monitor goes stale and the gates fall back to pose-derived motion). With a
@@ -41,11 +41,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from edge.config import Config
 from edge.errors import CameraError, ConfigError, SessionAbort
-from edge.registry import PluginContext, PluginHost, validate_options
-from edge.rig import Rig
-from edge.session_info import FrameResult, SessionInfo, SessionSummary
+from edge.host.config import Config
+from edge.host.registry import PluginContext, PluginHost, validate_options
+from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
+from edge.markers.rig import Rig
 from edge.types import Frame, Intrinsics, NavigationHint, Tracking
 
 log = logging.getLogger("watchpose.loop")
@@ -338,7 +338,7 @@ class SessionParts:
     """Everything a session runs, built and validated before any device opens.
 
     ``motion_monitor`` exists when a motion source is configured; hand it to the
-    processor factory (``edge.collect.processor_factory(..., motion_monitor=...)``).
+    processor factory (``edge.collection.processor.processor_factory(..., motion_monitor=...)``).
     """
 
     camera_name: str
@@ -358,7 +358,7 @@ def make_motion_monitor(config: Config, intrinsics: Intrinsics | None) -> Any:
     registered (so its warnings agree with the motion gate), focal length (px) from the
     intrinsics (updated from the frames' intrinsics later), exposure (s) from
     ``collect.default_exposure_s`` until frames carry ``exposure_s``."""
-    from firmware_bridge.motion import MotionMonitor, MotionThresholds
+    from edge.collection.motion import MotionMonitor, MotionThresholds
 
     coll = config.sections.get("collect")
     if coll is not None:

@@ -22,8 +22,8 @@ from typing import Any
 
 import pluggy
 
-from edge import hookspecs
 from edge.errors import ConfigError, PluginNotFound
+from edge.host import hookspecs
 
 log = logging.getLogger("watchpose.plugins")
 

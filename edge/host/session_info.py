@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from edge.rig import Rig
+from edge.markers.rig import Rig
 from edge.types import Alert, Intrinsics, NavigationHint, Sample, Tracking
 
 

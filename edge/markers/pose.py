@@ -7,7 +7,7 @@ solve a whole rig jointly, refine corners and score reliability.
 Conventions (see :mod:`edge.types`):
 
 * corners are in pixels, shape 4×2, ordered TL, TR, BR, BL in the marker's upright
-  reading; the object points are :func:`edge.rig.square_corners` (x right, y up, z out of
+  reading; the object points are :func:`edge.markers.rig.square_corners` (x right, y up, z out of
   the face), exactly what ``SOLVEPNP_IPPE_SQUARE`` expects;
 * poses are ``T_cam←element`` (``X_cam = R @ X_element + t``), metres and radians;
 * reprojection errors are RMS over the points, in pixels.
@@ -23,7 +23,7 @@ import numpy as np
 
 from edge import geometry
 from edge.errors import InputError
-from edge.rig import square_corners
+from edge.markers.rig import square_corners
 from edge.types import Intrinsics
 
 # A pose pair whose error ratio err(best)/err(second) is above this is "ambiguous": the
@@ -508,7 +508,7 @@ def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
     contrast. :data:`LINE_PASSES` passes, each re-sampling around the last one's quad: a
     profile that starts ~1 px off its edge may miss the light plateau. Over-exposure
     (clipped white) still moves all edges inwards by about the same amount; the joint rig
-    solve corrects that (:meth:`edge.tracking.RigTracker`, ``erosion_max_px``). Assumes a
+    solve corrects that (:meth:`edge.markers.tracking.RigTracker`, ``erosion_max_px``). Assumes a
     dark square on a lighter surround (every marker family here). Corners in and out: 4×2
     px."""
     c = corners.astype(np.float64).reshape(4, 2)

@@ -5,8 +5,8 @@ Every tracker plugin detects squares its own way and hands a list of
 :class:`RigTracker.update`, which
 
 1. matches detections to rig elements (``rig.find(family, id)``);
-2. solves every element alone with :func:`edge.pose.solve_square` (both IPPE solutions);
-3. solves the rig jointly, ``T_cam←MCS``, with :func:`edge.pose.solve_rig` over the
+2. solves every element alone with :func:`edge.markers.pose.solve_square` (both IPPE solutions);
+3. solves the rig jointly, ``T_cam←MCS``, with :func:`edge.markers.pose.solve_rig` over the
    corners of every visible element of known pose, started from each element's two
    solutions mapped through ``T_element←MCS`` and from the previous frame's rig pose; the
    lowest reprojection error wins unless the choice is ambiguous, then the candidate
@@ -28,8 +28,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from edge import geometry, pose
-from edge.rig import Rig, RigElement
+from edge import geometry
+from edge.markers import pose
+from edge.markers.rig import Rig, RigElement
 from edge.types import Intrinsics, MarkerObservation, RigPose, Tracking
 
 # Hysteresis only holds a rotation that is still this close (deg) to the previous frame's:
@@ -273,7 +274,7 @@ class RigTracker:
         self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray, rms: float
     ) -> tuple[np.ndarray, np.ndarray, float]:
         """The joint pose with every element's quad grown by one common ``δ`` px (edge lines
-        moved outwards, :func:`edge.pose.offset_quad`), ``δ`` in ±``erosion_max_px``
+        moved outwards, :func:`edge.markers.pose.offset_quad`), ``δ`` in ±``erosion_max_px``
         chosen by the lowest reprojection error.
 
         Over-exposure (a clipped light surround) or a neighbouring dark edge shrinks every

@@ -15,8 +15,8 @@ from pathlib import Path
 import cv2
 
 from edge.errors import CameraError, ConfigError
-from edge.hookspecs import hookimpl
-from edge.registry import Registration
+from edge.host.hookspecs import hookimpl
+from edge.host.registry import Registration
 from edge.types import Frame, Intrinsics
 
 

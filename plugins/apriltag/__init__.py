@@ -9,8 +9,8 @@ means per family and :func:`plugins.apriltag.families.nested_rig` for nested rig
 
 from __future__ import annotations
 
-from edge.hookspecs import hookimpl
-from edge.registry import Registration
+from edge.host.hookspecs import hookimpl
+from edge.host.registry import Registration
 from plugins.apriltag.families import AprilTagFamily
 from plugins.apriltag.tracker import AprilTagTracker
 

@@ -48,7 +48,7 @@ import cv2
 import numpy as np
 
 from edge.errors import ConfigError
-from edge.rig import Rig, RigElement
+from edge.markers.rig import Rig, RigElement
 
 FAMILY_KEY = "apriltag"
 FAMILIES: tuple[str, ...] = (

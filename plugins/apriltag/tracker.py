@@ -2,7 +2,7 @@
 
 Per frame: detect every tag of the configured families with the process-wide detector
 (:mod:`plugins.apriltag.detector`, corners in upright TL, TR, BR, BL order, OpenCV pixel
-centres), then hand them to the tracker-neutral :class:`edge.tracking.RigTracker` (the
+centres), then hand them to the tracker-neutral :class:`edge.markers.tracking.RigTracker` (the
 same code every tracker uses): each tag's ``T_cam←element`` by IPPE-square + LM, the rig
 jointly from the corners of every visible rig element, flips resolved by error ratio and
 the previous frame. Reliabilities are the pose score times the decode score
@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from edge import pose
 from edge.errors import ConfigError, InputError
-from edge.rig import Rig
-from edge.tracking import Detection, RigTracker
+from edge.markers import pose
+from edge.markers.rig import Rig
+from edge.markers.tracking import Detection, RigTracker
 from edge.types import Frame, Intrinsics, Tracking
 from plugins.apriltag import families as fam_mod
 from plugins.apriltag.detector import (
@@ -100,7 +100,7 @@ class AprilTagTracker:
         more corrected bits are dropped (0–2; capped per family at ``(h − 1) // 2 − 1``
         for a family of minimum distance ``h``, so tag16h5 accepts at most 1, and at what the shared detector loaded, see
         :func:`plugins.apriltag.detector.bits_corrected`). ``corner_refinement``: ``none`` (AprilTag's
-        own edge-refined quad) or a method of :func:`edge.pose.refine_corners`.
+        own edge-refined quad) or a method of :func:`edge.markers.pose.refine_corners`.
         """
         fams = parse_families(families)
         if rig:
@@ -177,7 +177,7 @@ class AprilTagTracker:
     def track(self, frame: Frame) -> Tracking:
         """Observations of every tag seen, and the rig pose when rig elements are seen.
 
-        Poses come from :class:`edge.tracking.RigTracker` (shared by every tracker), fed
+        Poses come from :class:`edge.markers.tracking.RigTracker` (shared by every tracker), fed
         with a view of the rig whose AprilTag elements have the detected quad's side
         (:func:`plugins.apriltag.families.quad_size_m`) instead of the printed side. Each
         reliability is then multiplied by :func:`decode_reliability` of its tag(s).

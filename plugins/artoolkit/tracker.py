@@ -1,13 +1,13 @@
 """The ``artoolkit`` tracker: square pattern markers matched by ZNCC, posed by
-:mod:`edge.pose`.
+:mod:`edge.markers.pose`.
 
 Per frame: dark quads (:mod:`plugins.artoolkit.detect`) → interior sampled for every
 pattern ratio in use → best (pattern, orientation) by ZNCC (:mod:`plugins.artoolkit.pattern`)
 → kept if the confidence reaches ``min_confidence`` (one observation per pattern: the
 highest confidence wins) → per-element pose, joint rig pose ``T_cam←MCS`` and temporal
-flip handling by :class:`edge.tracking.RigTracker` (:mod:`edge.pose` underneath).
+flip handling by :class:`edge.markers.tracking.RigTracker` (:mod:`edge.markers.pose` underneath).
 
-``reliability`` of an observation = pose reliability (:func:`edge.pose.reliability_score`)
+``reliability`` of an observation = pose reliability (:func:`edge.markers.pose.reliability_score`)
 × ZNCC confidence; the rig's = its pose reliability × the mean confidence of its
 elements.
 """
@@ -21,10 +21,10 @@ import cv2
 import numpy as np
 
 from edge.errors import ConfigError, InputError
-from edge.pose import REFINE_METHODS, refine_corners, side_length_px
-from edge.registry import PluginContext
-from edge.rig import Rig, RigElement, square_corners
-from edge.tracking import Detection, RigTracker
+from edge.host.registry import PluginContext
+from edge.markers.pose import REFINE_METHODS, refine_corners, side_length_px
+from edge.markers.rig import Rig, RigElement, square_corners
+from edge.markers.tracking import Detection, RigTracker
 from edge.types import Frame, Intrinsics, Tracking
 from plugins.artoolkit.detect import detect_quads, parse_threshold
 from plugins.artoolkit.family import (
@@ -60,7 +60,7 @@ def shape_error(corners: np.ndarray, size_m: float, intr: Intrinsics) -> float:
     (px). Measured: true markers in synthetic views ≤ 0.010 (p95 0.003), the real Hiro
     photo (folded paper) 0.027, a threshold artefact that matched a pattern at 0.50 in a
     5 cm view 0.105. IPPE alone (no refinement) keeps it cheap; the pose itself is solved
-    by :class:`edge.tracking.RigTracker`."""
+    by :class:`edge.markers.tracking.RigTracker`."""
     n, _r, _t, errs = cv2.solvePnPGeneric(
         square_corners(size_m), corners, intr.K, intr.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE
     )
@@ -103,7 +103,7 @@ class ArtoolkitTracker:
     * ``threshold`` — ``"adaptive"``, ``"otsu"`` or a grey level 0–255;
     * ``mono`` — match grey instead of B, G, R (grey frames are always matched mono);
     * ``refine`` — corner refinement after the ``arGetLine`` fit: ``"lines"``, ``"subpix"``
-      or ``"none"`` (:func:`edge.pose.refine_corners`);
+      or ``"none"`` (:func:`edge.markers.pose.refine_corners`);
     * ``min_side_px`` — smallest quad side considered, pixels;
     * ``rig`` — rig file; default: the session's rig, else the ARToolKit Nestmarker;
     * ``marker_size_m`` — outer side of markers given through ``patterns``, metres;
@@ -259,7 +259,7 @@ class ArtoolkitTracker:
     def track(self, frame: Frame) -> Tracking:
         """Observations of every matched element and, if a known rig element is among
         them, the rig pose ``T_cam←MCS`` (joint solve and flip handling by
-        :class:`edge.tracking.RigTracker`). Reliabilities are scaled by the ZNCC
+        :class:`edge.markers.tracking.RigTracker`). Reliabilities are scaled by the ZNCC
         confidence: the observation's by its own, the rig's by its elements' mean."""
         intr = frame.intrinsics or self.intrinsics
         if intr is None:

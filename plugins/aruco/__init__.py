@@ -7,8 +7,8 @@ around a white centre holding the inner ArUco marker).
 
 from __future__ import annotations
 
-from edge.hookspecs import hookimpl
-from edge.registry import Registration
+from edge.host.hookspecs import hookimpl
+from edge.host.registry import Registration
 from plugins.aruco.families import ArucoFamily, NestedArucoFamily
 from plugins.aruco.tracker import ArucoTracker
 

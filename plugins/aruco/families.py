@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from edge.errors import ConfigError
-from edge.rig import RigElement
+from edge.markers.rig import RigElement
 
 OUTER_CELLS = 8
 # (row, col) of the 20 ring cells, clockwise from the top-left ring cell

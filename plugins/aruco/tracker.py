@@ -3,7 +3,7 @@
 Per frame: one ``ArucoDetector.detectMarkers`` call finds the inner-dictionary markers and
 returns every undecoded dark quad as a rejected candidate; the nested-aruco outer markers
 are decoded from those candidates (:mod:`plugins.aruco.nested`). Corners of both are
-refined with :func:`edge.pose.refine_corners` and handed to :class:`edge.tracking.RigTracker`
+refined with :func:`edge.markers.pose.refine_corners` and handed to :class:`edge.markers.tracking.RigTracker`
 (per-element IPPE pose, joint rig pose, temporal flip handling).
 """
 
@@ -15,11 +15,11 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from edge import pose
 from edge.errors import ConfigError, InputError
-from edge.registry import PluginContext
-from edge.rig import Rig, nestmarker
-from edge.tracking import Detection, RigTracker
+from edge.host.registry import PluginContext
+from edge.markers import pose
+from edge.markers.rig import Rig, nestmarker
+from edge.markers.tracking import Detection, RigTracker
 from edge.types import Frame, Intrinsics, Tracking
 from plugins.aruco import nested
 from plugins.aruco.families import get_dictionary
@@ -70,7 +70,7 @@ class ArucoTracker:
     Nestmarker ``nestmarker("aruco:<dictionary>", "nested-aruco:<dictionary>", marker_id)``
     (40 mm inner ArUco in a 100 mm nested-aruco outer marker). ``erosion_max_px``: the
     largest common edge shift (px) the joint solve may undo when both elements are seen
-    (:class:`edge.tracking.RigTracker`; 0 turns it off).
+    (:class:`edge.markers.tracking.RigTracker`; 0 turns it off).
     """
 
     def __init__(
@@ -124,7 +124,7 @@ class ArucoTracker:
         self.detector = cv2.aruco.ArucoDetector(self.dictionary, self.params)
         self.default_intrinsics = ctx.intrinsics if ctx is not None else None
         # nested-aruco pairs: the joint solve undoes the common inward shift that a clipped
-        # (over-exposed) white surround gives every edge (edge.tracking, erosion_max_px)
+        # (over-exposed) white surround gives every edge (edge.markers.tracking, erosion_max_px)
         self.rig_tracker = RigTracker(
             self.rig, "aruco", default_size_m=marker_size_m, erosion_max_px=erosion_max_px
         )

@@ -1,7 +1,7 @@
 """Built-in plugin ``dataset``: the sink that stores kept samples (images + 7-D poses).
 
 The on-disk format is described in ``docs/dataset.md`` and read back by
-:class:`edge.dataset.Dataset`.
+:class:`edge.dataset.format.Dataset`.
 """
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ from __future__ import annotations
 from typing import Literal
 
 from edge.errors import ConfigError
-from edge.hookspecs import hookimpl
-from edge.registry import PluginContext, Registration
+from edge.host.hookspecs import hookimpl
+from edge.host.registry import PluginContext, Registration
 from plugins.dataset.writer import DatasetSink
 
 __all__ = ["DatasetSink", "dataset"]

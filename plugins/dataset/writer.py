@@ -38,11 +38,11 @@ import cv2
 import numpy as np
 
 import edge
-from edge import dataset as fmt
+from edge.dataset import format as fmt
 from edge.errors import ConfigError, InputError, SessionAbort
 from edge.files import read_json
-from edge.rig import Rig
-from edge.session_info import SessionInfo, SessionSummary
+from edge.host.session_info import SessionInfo, SessionSummary
+from edge.markers.rig import Rig
 from edge.types import Alert, Frame, Intrinsics, Sample
 from plugins.dataset.journal import Journal, write_all
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from edge import geometry
 from edge.errors import CameraError, ConfigError
-from edge.rig import Rig, square_corners
+from edge.markers.rig import Rig, square_corners
 from edge.types import CameraPose, Frame, Intrinsics, NavigationHint
 from plugins.sim import effects
 from plugins.sim.render import Renderer, SceneModel

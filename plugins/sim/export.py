@@ -206,7 +206,7 @@ def write_dataset(
 
 
 def run(args: argparse.Namespace) -> int:
-    from edge.registry import PluginContext, PluginHost
+    from edge.host.registry import PluginContext, PluginHost
 
     options = options_from_args(args)
     host = PluginHost()

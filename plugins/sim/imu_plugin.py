@@ -46,15 +46,15 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 from edge.errors import CameraError, ConfigError
-from edge.hookspecs import hookimpl
-from edge.registry import PluginContext, Registration
+from edge.host.hookspecs import hookimpl
+from edge.host.registry import PluginContext, Registration
 from edge.types import ImuSample
 from plugins.sim.imu import ImuNoise, SimImu
 from plugins.sim.trajectory import TRAJECTORY_KINDS, Trajectory, make_trajectory
 
 
 class SimImuSource:
-    """:class:`edge.interfaces.MotionSource` over :class:`plugins.sim.imu.SimImu`."""
+    """:class:`edge.host.interfaces.MotionSource` over :class:`plugins.sim.imu.SimImu`."""
 
     def __init__(
         self,

@@ -48,7 +48,7 @@ import numpy as np
 
 from edge import geometry
 from edge.errors import ConfigError
-from edge.rig import RigElement
+from edge.markers.rig import RigElement
 from edge.types import Intrinsics
 from plugins.sim import textures
 from plugins.sim.scene import Part, RigPlacement, Scene

@@ -12,12 +12,12 @@ import sys
 
 from edge import __version__
 from edge.errors import ConfigError, WatchPoseError
-from edge.registry import PluginHost
+from edge.host.registry import PluginHost
 
-# Host sub-commands, one module each in edge/commands/.
+# Host sub-commands, one module each in edge/cli/.
 HOST_COMMANDS = (
-    "plugins_cmd",
-    "config_cmd",
+    "plugins",
+    "config_show",
     "collect",
     "coverage",
     "calibrate_object",
@@ -43,7 +43,7 @@ def build_parser(host: PluginHost | None = None) -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in HOST_COMMANDS:
-        importlib.import_module(f"edge.commands.{name}").register(sub)
+        importlib.import_module(f"edge.cli.{name}").register(sub)
     (host or PluginHost()).call_each("watchpose_register_commands", subparsers=sub)
     return parser
 
@@ -87,7 +87,3 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("watchpose: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())
