@@ -22,7 +22,7 @@ import numpy as np
 from bench.harness import Bench
 from edge import geometry
 from edge.host.registry import PluginContext
-from edge.markers import synth
+from edge.markers import refine, synth
 from edge.markers.rig import square_corners
 from edge.types import Frame, Intrinsics
 from plugins.apriltag import families as fams
@@ -132,14 +132,12 @@ def corner_refinement(frames: int) -> list[dict]:
     blurred (Gaussian σ 0.8 px) and noisy, side 20–200 px; with the cost per tag."""
     import time
 
-    from edge.markers import pose
-
     intr = Intrinsics.from_fov(1024, 768, HFOV_DEG)
     el_rig = fams.nested_rig((3,), families=("tag36h11",), size_m=0.08, names=("tag",))
     rng = np.random.default_rng(3)
     det = shared_detector()
-    errs: dict[str, list[float]] = {m: [] for m in pose.REFINE_METHODS}
-    cost: dict[str, list[float]] = {m: [] for m in pose.REFINE_METHODS}
+    errs: dict[str, list[float]] = {m: [] for m in refine.REFINE_METHODS}
+    cost: dict[str, list[float]] = {m: [] for m in refine.REFINE_METHODS}
     for _ in range(frames):
         dist = float(rng.uniform(0.3, 3.0))
         img, R, t = _scene(
@@ -152,9 +150,9 @@ def corner_refinement(frames: int) -> list[dict]:
         rvec, _ = cv2.Rodrigues(R)
         truth = cv2.projectPoints(square_corners(0.08), rvec, t, intr.K, intr.dist)[0]
         truth = truth.reshape(4, 2)
-        for m in pose.REFINE_METHODS:
+        for m in refine.REFINE_METHODS:
             t0 = time.perf_counter()
-            c = pose.refine_corners(img, found[0].corners, m)
+            c = refine.refine_corners(img, found[0].corners, m)
             cost[m].append(time.perf_counter() - t0)
             errs[m].extend(np.linalg.norm(c - truth, axis=1).tolist())
     return [
@@ -164,7 +162,7 @@ def corner_refinement(frames: int) -> list[dict]:
             "p95_px": float(np.percentile(errs[m], 95)),
             "cost_ms": 1e3 * float(np.median(cost[m])),
         }
-        for m in pose.REFINE_METHODS
+        for m in refine.REFINE_METHODS
     ]
 
 

@@ -34,6 +34,7 @@ import numpy as np
 from bench.harness import Bench
 from edge import geometry
 from edge.host.registry import PluginContext, PluginHost
+from edge.markers import refine
 from edge.markers.synth import add_noise, look_at_pose, render_elements
 from edge.types import Frame, Intrinsics
 
@@ -234,17 +235,16 @@ def bench_speed(s: Setup, rng, repeat: int = 40) -> list[dict]:
 
 
 def bench_refine(s: Setup, rng, views_n: int = 40) -> dict:
-    """Corner error (px) of each ``edge.markers.pose.refine_corners`` method vs the exact
+    """Corner error (px) of each ``edge.markers.refine.refine_corners`` method vs the exact
     projection, on the tracker's own unrefined detections (needs ``tracker.detect`` and a
     ``refine`` option), 40 random views 0.2–1.5 m, tilt 0–45°, blur σ 0.3–1.2 px, noise."""
-    from edge.markers import pose
 
     intr = Intrinsics.from_fov(1024, 768, HFOV)
     tr = s.host.create(
         "tracker", s.name, PluginContext(host=s.host), {**s.options, "refine": "none"}
     )
-    errs: dict[str, list[float]] = {m: [] for m in pose.REFINE_METHODS}
-    cpu = dict.fromkeys(pose.REFINE_METHODS, 0.0)
+    errs: dict[str, list[float]] = {m: [] for m in refine.REFINE_METHODS}
+    cpu = dict.fromkeys(refine.REFINE_METHODS, 0.0)
     quads = 0
     for _ in range(views_n):
         R, t = look_at_pose(
@@ -263,13 +263,13 @@ def bench_refine(s: Setup, rng, views_n: int = 40) -> dict:
                 0
             ].reshape(4, 2)
             quads += 1
-            for m in pose.REFINE_METHODS:
+            for m in refine.REFINE_METHODS:
                 t0 = time.process_time()
-                out = pose.refine_corners(img, det.corners, m)
+                out = refine.refine_corners(img, det.corners, m)
                 cpu[m] += time.process_time() - t0
                 errs[m] += list(np.linalg.norm(out - truth, axis=1))
     res = {}
-    for m in pose.REFINE_METHODS:
+    for m in refine.REFINE_METHODS:
         e = np.array(errs[m])
         res[m] = {
             "median_px": float(np.median(e)),

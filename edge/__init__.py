@@ -1,4 +1,82 @@
-"""WatchPose Edge host: hook specifications, plugin host, frame loop, data types, geometry,
-coverage, gates, the collection session and the CLI. It imports no concrete plugin."""
+"""WatchPose Edge: the public plugin API.
+
+What a plugin (camera, tracker, sink, estimator, motion source, command) may import from
+the host is listed in :data:`__all__` below, plus the wings a tracker or sink builds on:
+:mod:`edge.geometry` (rotations, poses), :mod:`edge.markers` (rigs, pose solving, corner
+refinement, rig tracking) and :mod:`edge.dataset` (the dataset format). These names are
+stable; every other ``edge.*`` module is internal and may change (a test walks the imports
+of the plugins, the examples and the firmware bridge and fails on any other).
+
+The wings of the package, in the order of the pipeline::
+
+    edge/host/        hook specifications, plugin host, config, frame loop (knows no wing)
+    edge/markers/     rigs, square and rig pose, corner refinement, rig tracking
+    edge/collection/  the paper's method: virtual balls, gates, blur, motion, navigation,
+                      AR overlay, object calibration, the per-frame collection processor
+    edge/dataset/     the on-disk dataset format and its reader
+    edge/cli/         the ``watchpose`` command line, which wires the wings together
+
+Conventions (frames, units, the 7-D pose) are in :mod:`edge.types`.
+"""
+
+from edge.errors import (
+    CameraError,
+    ConfigError,
+    InputError,
+    MotionSourceError,
+    PluginNotFound,
+    SessionAbort,
+    WatchPoseError,
+)
+from edge.files import read_json
+from edge.host.hookspecs import PluginContext, Registration, hookimpl
+from edge.host.interfaces import Camera, MarkerFamily, MotionSource, PoseEstimator, Sink, Tracker
+from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
+from edge.types import (
+    Alert,
+    CameraPose,
+    Frame,
+    ImuSample,
+    Intrinsics,
+    MarkerObservation,
+    NavigationHint,
+    RigPose,
+    Sample,
+    Tracking,
+)
 
 __version__ = "0.1.0"
+
+__all__ = [
+    "Alert",
+    "Camera",
+    "CameraError",
+    "CameraPose",
+    "ConfigError",
+    "Frame",
+    "FrameResult",
+    "ImuSample",
+    "InputError",
+    "Intrinsics",
+    "MarkerFamily",
+    "MarkerObservation",
+    "MotionSource",
+    "MotionSourceError",
+    "NavigationHint",
+    "PluginContext",
+    "PluginNotFound",
+    "PoseEstimator",
+    "Registration",
+    "RigPose",
+    "Sample",
+    "SessionAbort",
+    "SessionInfo",
+    "SessionSummary",
+    "Sink",
+    "Tracker",
+    "Tracking",
+    "WatchPoseError",
+    "__version__",
+    "hookimpl",
+    "read_json",
+]

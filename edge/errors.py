@@ -28,3 +28,9 @@ class SessionAbort(WatchPoseError):
 
 class InputError(WatchPoseError):
     """Bad input data (corrupt image, malformed file, wrong model inputs)."""
+
+
+class MotionSourceError(WatchPoseError):
+    """A motion source (IMU, gimbal) failed: unplugged port, device gone, bad protocol.
+
+    The session goes on without it (motion is then estimated from the tracked poses)."""

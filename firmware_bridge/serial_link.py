@@ -36,8 +36,7 @@ from collections.abc import Callable, Iterable, Iterator
 import numpy as np
 import serial
 
-from edge.errors import CameraError, ConfigError, InputError
-from edge.types import ImuSample
+from edge import CameraError, ConfigError, ImuSample, InputError
 from firmware_bridge.wt901 import Wt901Assembler, Wt901Decoder, Wt901Encoder
 
 BITS_PER_BYTE = 10  # 8N1 framing

@@ -45,8 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from edge.errors import ConfigError, InputError
-from edge.types import ImuSample
+from edge import ConfigError, ImuSample, InputError
 
 HEADER = 0x55
 PACKET_LEN = 11

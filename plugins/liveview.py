@@ -17,9 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edge.errors import ConfigError, SessionAbort
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import PluginContext, Registration
+from edge import ConfigError, PluginContext, Registration, SessionAbort, hookimpl
 
 log = logging.getLogger("watchpose.liveview")
 

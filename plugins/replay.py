@@ -24,10 +24,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from edge.errors import CameraError, ConfigError
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import PluginContext, Registration
-from edge.types import Frame, Intrinsics
+from edge import CameraError, ConfigError, Frame, Intrinsics, PluginContext, Registration, hookimpl
 
 log = logging.getLogger("watchpose.replay")
 

@@ -17,9 +17,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import PluginContext, Registration
-from edge.types import ImuSample
+from edge import ImuSample, PluginContext, Registration, hookimpl
 from firmware_bridge.serial_link import SerialImuReader
 from firmware_bridge.wt901 import DEFAULT_MOUNT, parse_mount
 

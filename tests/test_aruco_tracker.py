@@ -9,7 +9,7 @@ import pytest
 from edge import geometry
 from edge.errors import ConfigError
 from edge.host.registry import PluginContext, PluginHost
-from edge.markers import pose
+from edge.markers import pose, refine
 from edge.markers.rig import RigElement, nestmarker
 from edge.markers.synth import add_noise, look_at_pose, render_elements
 from edge.markers.tracking import Detection, RigTracker
@@ -229,10 +229,10 @@ def test_linear_erosion_estimate_matches_the_refit() -> None:
     obj, q0, dq = [], [], []
     for el in rig.elements:
         px = cv2.projectPoints(el.corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K, INTR.dist)
-        q = pose.offset_quad(px[0], -0.4)
+        q = refine.offset_quad(px[0], -0.4)
         obj.append(el.corners_mcs())
         q0.append(q)
-        dq.append(pose.offset_quad(q, 1.0) - q)
+        dq.append(refine.offset_quad(q, 1.0) - q)
     obj, q0, dq = np.vstack(obj), np.vstack(q0), np.vstack(dq)
     R0, t0, rms0 = pose.solve_rig(obj, q0, INTR, initial=(R, t))
     delta, predicted = _erosion_vertex(obj, q0, dq, R0, t0, INTR, 1.0)
@@ -321,7 +321,7 @@ def test_joint_solve_undoes_a_common_erosion_of_both_elements() -> None:
     dets = []
     for el in rig.elements:
         px = cv2.projectPoints(el.corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K, INTR.dist)
-        dets.append(Detection(el.family, el.marker_id, pose.offset_quad(px[0], -0.5)))
+        dets.append(Detection(el.family, el.marker_id, refine.offset_quad(px[0], -0.5)))
     plain = RigTracker(rig, "aruco", erosion_max_px=0.0).update(dets, INTR).rig_pose
     fixed = RigTracker(rig, "aruco", erosion_max_px=1.0).update(dets, INTR).rig_pose
     assert cam_pos_err_mm(plain.R, plain.t, R, t) > 5.0

@@ -8,7 +8,7 @@ import pytest
 
 from edge import geometry
 from edge.errors import InputError
-from edge.markers import pose
+from edge.markers import pose, refine
 from edge.markers.rig import square_corners
 from edge.markers.synth import artwork_homography, look_at_pose
 from edge.types import Intrinsics
@@ -126,13 +126,13 @@ def _warped_square(R, t, size_m, rng, blur: float, noise: float) -> tuple[np.nda
 
 def test_refine_corners_lines_beats_unrefined_and_keeps_order() -> None:
     rng = np.random.default_rng(3)
-    errs = {m: [] for m in pose.REFINE_METHODS}
+    errs = {m: [] for m in refine.REFINE_METHODS}
     for k in range(6):
         R, t = look_at_pose(0.35 + 0.05 * k, 30.0, azimuth_deg=60.0 * k, roll_deg=10.0 * k)
         img, truth = _warped_square(R, t, 0.04, rng, blur=1.0, noise=2.0)
         start = truth + rng.normal(0, 0.8, (4, 2))
-        for m in pose.REFINE_METHODS:
-            out = pose.refine_corners(img, start, m)
+        for m in refine.REFINE_METHODS:
+            out = refine.refine_corners(img, start, m)
             assert out.shape == (4, 2)
             errs[m].append(np.max(np.linalg.norm(out - truth, axis=1)))
     assert np.median(errs["lines"]) < 0.3
@@ -145,7 +145,7 @@ def test_bad_inputs_raise_input_error() -> None:
     with pytest.raises(InputError, match="positive"):
         pose.solve_square(np.zeros((4, 2)), 0.0, INTR)
     with pytest.raises(InputError, match="refinement"):
-        pose.refine_corners(np.zeros((10, 10), np.uint8), np.zeros((4, 2)), "magic")
+        refine.refine_corners(np.zeros((10, 10), np.uint8), np.zeros((4, 2)), "magic")
     with pytest.raises(InputError, match="at least 4"):
         pose.solve_rig(np.zeros((3, 3)), np.zeros((3, 2)), INTR)
 
@@ -159,7 +159,7 @@ def test_refine_lines_is_unbiased_on_blurred_edges() -> None:
         R, t = look_at_pose(0.5 + 0.1 * k, 35.0, azimuth_deg=55.0 * k, roll_deg=8.0 * k)
         img, truth = _warped_square(R, t, 0.06, rng, blur=1.2, noise=1.0)
         start = truth + rng.normal(0, 0.7, (4, 2))
-        errs.append(np.linalg.norm(pose.refine_corners(img, start, "lines") - truth, axis=1))
+        errs.append(np.linalg.norm(refine.refine_corners(img, start, "lines") - truth, axis=1))
     e = np.concatenate(errs)
     assert np.median(e) < 0.03, np.median(e)
     assert e.max() < 0.1, e.max()
@@ -167,13 +167,13 @@ def test_refine_lines_is_unbiased_on_blurred_edges() -> None:
 
 def test_offset_quad_moves_every_edge_line() -> None:
     sq = np.array([[10.0, 10.0], [30.0, 10.0], [30.0, 30.0], [10.0, 30.0]])
-    grown = pose.offset_quad(sq, 0.5)
+    grown = refine.offset_quad(sq, 0.5)
     assert np.allclose(grown, [[9.5, 9.5], [30.5, 9.5], [30.5, 30.5], [9.5, 30.5]])
     R, t = look_at_pose(0.6, 40.0, azimuth_deg=25.0)
     quad = project(square_corners(0.05), R, t)
-    assert np.allclose(pose.offset_quad(pose.offset_quad(quad, -0.7), 0.7), quad, atol=1e-9)
+    assert np.allclose(refine.offset_quad(refine.offset_quad(quad, -0.7), 0.7), quad, atol=1e-9)
     with pytest.raises(InputError, match="4×2"):
-        pose.offset_quad(np.zeros((3, 2)), 1.0)
+        refine.offset_quad(np.zeros((3, 2)), 1.0)
 
 
 def test_flip_margin_factor_needs_a_gap_of_two_noise_levels() -> None:

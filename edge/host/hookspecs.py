@@ -24,7 +24,10 @@ The objects that factories return follow the protocols in :mod:`edge.host.interf
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import pluggy
 
@@ -32,13 +35,36 @@ if TYPE_CHECKING:
     import argparse
 
     from edge.host.interfaces import MarkerFamily
-    from edge.host.registry import Registration
+    from edge.host.registry import PluginHost
     from edge.host.session_info import SessionInfo, SessionSummary
     from edge.types import Alert, Frame, NavigationHint, Sample, Tracking
 
 PROJECT = "watchpose"
 hookspec = pluggy.HookspecMarker(PROJECT)
 hookimpl = pluggy.HookimplMarker(PROJECT)
+
+
+@dataclass(frozen=True)
+class Registration:
+    """One thing a plugin provides: ``factory(ctx, **options)`` builds it."""
+
+    name: str
+    factory: Callable[..., Any]
+    summary: str = ""
+
+
+@dataclass
+class PluginContext:
+    """What a factory may use: the effective config, the rig, the output folder, the host;
+    ``camera`` is the session's camera object (set before the motion source is built, so
+    e.g. a simulated IMU can follow the simulated camera's trajectory; not opened yet)."""
+
+    host: PluginHost
+    config: dict[str, Any] = field(default_factory=dict)
+    rig: Any = None
+    out_dir: Path | None = None
+    intrinsics: Any = None
+    camera: Any = None
 
 
 # --- registration hooks -------------------------------------------------------------

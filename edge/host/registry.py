@@ -16,7 +16,7 @@ import threading
 import types
 import typing
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ import pluggy
 
 from edge.errors import ConfigError, PluginNotFound
 from edge.host import hookspecs
+from edge.host.hookspecs import PluginContext, Registration
 
 log = logging.getLogger("watchpose.plugins")
 
@@ -39,29 +40,6 @@ _KIND_HOOK = {
 }
 # An event hook that fails this many times in a row disables its plugin for the session.
 MAX_CONSECUTIVE_FAILURES = 3
-
-
-@dataclass(frozen=True)
-class Registration:
-    """One thing a plugin provides: ``factory(ctx, **options)`` builds it."""
-
-    name: str
-    factory: Callable[..., Any]
-    summary: str = ""
-
-
-@dataclass
-class PluginContext:
-    """What a factory may use: the effective config, the rig, the output folder, the host;
-    ``camera`` is the session's camera object (set before the motion source is built, so
-    e.g. a simulated IMU can follow the simulated camera's trajectory; not opened yet)."""
-
-    host: PluginHost
-    config: dict[str, Any] = field(default_factory=dict)
-    rig: Any = None
-    out_dir: Path | None = None
-    intrinsics: Any = None
-    camera: Any = None
 
 
 @dataclass(frozen=True)

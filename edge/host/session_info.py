@@ -5,12 +5,14 @@ from __future__ import annotations
 import collections
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from edge.markers.rig import Rig
 from edge.types import Alert, Intrinsics, NavigationHint, Sample, Tracking
+
+if TYPE_CHECKING:
+    from edge.markers.rig import Rig
 
 
 @dataclass

@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from edge import geometry
-from edge.markers import pose
+from edge.markers import pose, refine
 from edge.markers.rig import Rig, RigElement
 from edge.types import Intrinsics, MarkerObservation, RigPose, Tracking
 
@@ -274,7 +274,7 @@ class RigTracker:
         self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray, rms: float
     ) -> tuple[np.ndarray, np.ndarray, float]:
         """The joint pose with every element's quad grown by one common ``δ`` px (edge lines
-        moved outwards, :func:`edge.markers.pose.offset_quad`), ``δ`` in ±``erosion_max_px``
+        moved outwards, :func:`edge.markers.refine.offset_quad`), ``δ`` in ±``erosion_max_px``
         chosen by the lowest reprojection error.
 
         Over-exposure (a clipped light surround) or a neighbouring dark edge shrinks every
@@ -297,7 +297,7 @@ class RigTracker:
             q0 = np.vstack(
                 [np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known]
             )
-            dq = np.vstack([pose.offset_quad(s.det.corners, 1.0) for s in known]) - q0
+            dq = np.vstack([refine.offset_quad(s.det.corners, 1.0) for s in known]) - q0
             delta, predicted = _erosion_vertex(obj, q0, dq, R, t, intr, self.erosion_max_px)
             # the linear model is accurate to a few % here; refit only where it can pay
             if predicted > _EROSION_PREDICT_MARGIN * _EROSION_GAIN * rms:

@@ -14,10 +14,7 @@ from pathlib import Path
 
 import cv2
 
-from edge.errors import CameraError, ConfigError
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import Registration
-from edge.types import Frame, Intrinsics
+from edge import CameraError, ConfigError, Frame, Intrinsics, Registration, hookimpl
 
 
 class FolderCamera:

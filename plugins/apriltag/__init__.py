@@ -9,8 +9,7 @@ means per family and :func:`plugins.apriltag.families.nested_rig` for nested rig
 
 from __future__ import annotations
 
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import Registration
+from edge import Registration, hookimpl
 from plugins.apriltag.families import AprilTagFamily
 from plugins.apriltag.tracker import AprilTagTracker
 
@@ -72,7 +71,7 @@ def _run_rig_command(args) -> int:
     if args.png:
         img = render_rig(rig, px_per_m=args.dpi / 0.0254, margin_m=0.01)
         if not cv2.imwrite(args.png, img):
-            from edge.errors import InputError
+            from edge import InputError
 
             raise InputError(f"cannot write PNG {args.png}")
         print(f"wrote {args.png} ({img.shape[1]}×{img.shape[0]} px at {args.dpi:g} dpi)")

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edge.errors import InputError
+from edge import InputError
 from plugins.apriltag.families import check_family, layout
 
 # Index into the library's 4 corners for TL, TR, BR, BL of the upright (OpenCV) reading.

@@ -47,8 +47,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edge.errors import ConfigError
-from edge.markers.rig import Rig, RigElement
+from edge import ConfigError
+from edge.markers import Rig, RigElement
 
 FAMILY_KEY = "apriltag"
 FAMILIES: tuple[str, ...] = (

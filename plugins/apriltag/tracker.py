@@ -23,11 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from edge.errors import ConfigError, InputError
-from edge.markers import pose
-from edge.markers.rig import Rig
-from edge.markers.tracking import Detection, RigTracker
-from edge.types import Frame, Intrinsics, Tracking
+from edge import ConfigError, Frame, InputError, Intrinsics, Tracking
+from edge.markers import REFINE_METHODS, Detection, Rig, RigTracker, refine_corners
 from plugins.apriltag import families as fam_mod
 from plugins.apriltag.detector import (
     DetectorParams,
@@ -100,7 +97,7 @@ class AprilTagTracker:
         more corrected bits are dropped (0–2; capped per family at ``(h − 1) // 2 − 1``
         for a family of minimum distance ``h``, so tag16h5 accepts at most 1, and at what the shared detector loaded, see
         :func:`plugins.apriltag.detector.bits_corrected`). ``corner_refinement``: ``none`` (AprilTag's
-        own edge-refined quad) or a method of :func:`edge.markers.pose.refine_corners`.
+        own edge-refined quad) or a method of :func:`edge.markers.refine.refine_corners`.
         """
         fams = parse_families(families)
         if rig:
@@ -130,10 +127,10 @@ class AprilTagTracker:
             raise ConfigError(f"tracker.apriltag.quad_decimate must be ≥ 1, got {quad_decimate}")
         if not 0 <= max_hamming <= 2:
             raise ConfigError(f"tracker.apriltag.max_hamming must be 0, 1 or 2, got {max_hamming}")
-        if corner_refinement not in pose.REFINE_METHODS:
+        if corner_refinement not in REFINE_METHODS:
             raise ConfigError(
                 f"tracker.apriltag.corner_refinement: {corner_refinement!r} is not one of "
-                + ", ".join(pose.REFINE_METHODS)
+                + ", ".join(REFINE_METHODS)
             )
         self.tag_size_m = float(tag_size_m)
         self.params = DetectorParams(
@@ -198,7 +195,7 @@ class AprilTagTracker:
             family = f"{fam_mod.FAMILY_KEY}:{d.family}"
             corners = d.corners
             if self.corner_refinement != "none":
-                corners = pose.refine_corners(gray, corners, self.corner_refinement)
+                corners = refine_corners(gray, corners, self.corner_refinement)
             det = Detection(
                 family,
                 d.tag_id,

@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from edge.errors import ConfigError
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import Registration
+from edge import ConfigError, Registration, hookimpl
 from plugins.artoolkit.camparam import load_camera_param
 from plugins.artoolkit.family import ArtoolkitFamily, default_rig
 from plugins.artoolkit.pattern import DEFAULT_BORDER_RATIO

@@ -19,8 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from edge.errors import ConfigError
-from edge.types import Intrinsics
+from edge import ConfigError, Intrinsics
 
 _DIST_COUNT_TO_VERSION = {4: 1, 5: 2, 6: 3, 9: 4, 17: 5}
 

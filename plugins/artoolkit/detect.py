@@ -11,7 +11,7 @@
 4. Corners as ARToolKit's ``arGetLine`` makes them: a straight line fitted to the boundary
    pixels of each side (the 5 % at either end dropped), adjacent lines intersected.
 5. Optional sub-pixel refinement of those corners on the grey image
-   (:func:`edge.markers.pose.refine_corners`, default ``"lines"``: edge lines from intensity
+   (:func:`edge.markers.refine.refine_corners`, default ``"lines"``: edge lines from intensity
    profiles, which removes the half-pixel bias of boundary pixels).
 
 Corners are pixels in OpenCV's convention (pixel centres at integer coordinates), ordered
@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from edge.errors import ConfigError
-from edge.markers.pose import REFINE_METHODS, refine_corners
+from edge import ConfigError
+from edge.markers import REFINE_METHODS, refine_corners
 
 THRESHOLD_MODES = ("adaptive", "otsu")
 ARTOOLKIT_DEFAULT_THRESHOLD = 100

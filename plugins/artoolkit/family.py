@@ -24,8 +24,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edge.errors import ConfigError
-from edge.markers.rig import Rig, RigElement, nestmarker
+from edge import ConfigError
+from edge.markers import Rig, RigElement, nestmarker
 from plugins.artoolkit.patt import Pattern, dumps_patt, load_patt
 from plugins.artoolkit.pattern import DEFAULT_BORDER_RATIO, check_border_ratio
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from edge.errors import ConfigError
+from edge import ConfigError
 
 DEFAULT_PATTERN_SIZE = 16
 ORIENTATIONS = 4

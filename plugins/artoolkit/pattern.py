@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from edge.errors import ConfigError, InputError
+from edge import ConfigError, InputError
 from plugins.artoolkit.detect import Quad, detect_quads
 from plugins.artoolkit.patt import DEFAULT_PATTERN_SIZE, Pattern
 

@@ -20,12 +20,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edge.errors import ConfigError, InputError
-from edge.host.registry import PluginContext
-from edge.markers.pose import REFINE_METHODS, refine_corners, side_length_px
-from edge.markers.rig import Rig, RigElement, square_corners
-from edge.markers.tracking import Detection, RigTracker
-from edge.types import Frame, Intrinsics, Tracking
+from edge import ConfigError, Frame, InputError, Intrinsics, PluginContext, Tracking
+from edge.markers import (
+    REFINE_METHODS,
+    Detection,
+    Rig,
+    RigElement,
+    RigTracker,
+    refine_corners,
+    side_length_px,
+    square_corners,
+)
 from plugins.artoolkit.detect import detect_quads, parse_threshold
 from plugins.artoolkit.family import (
     FAMILY,
@@ -103,7 +108,7 @@ class ArtoolkitTracker:
     * ``threshold`` — ``"adaptive"``, ``"otsu"`` or a grey level 0–255;
     * ``mono`` — match grey instead of B, G, R (grey frames are always matched mono);
     * ``refine`` — corner refinement after the ``arGetLine`` fit: ``"lines"``, ``"subpix"``
-      or ``"none"`` (:func:`edge.markers.pose.refine_corners`);
+      or ``"none"`` (:func:`edge.markers.refine.refine_corners`);
     * ``min_side_px`` — smallest quad side considered, pixels;
     * ``rig`` — rig file; default: the session's rig, else the ARToolKit Nestmarker;
     * ``marker_size_m`` — outer side of markers given through ``patterns``, metres;

@@ -7,8 +7,7 @@ around a white centre holding the inner ArUco marker).
 
 from __future__ import annotations
 
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import Registration
+from edge import Registration, hookimpl
 from plugins.aruco.families import ArucoFamily, NestedArucoFamily
 from plugins.aruco.tracker import ArucoTracker
 

@@ -25,8 +25,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edge.errors import ConfigError
-from edge.markers.rig import RigElement
+from edge import ConfigError
+from edge.markers import RigElement
 
 OUTER_CELLS = 8
 # (row, col) of the 20 ring cells, clockwise from the top-left ring cell

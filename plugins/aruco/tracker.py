@@ -3,7 +3,7 @@
 Per frame: one ``ArucoDetector.detectMarkers`` call finds the inner-dictionary markers and
 returns every undecoded dark quad as a rejected candidate; the nested-aruco outer markers
 are decoded from those candidates (:mod:`plugins.aruco.nested`). Corners of both are
-refined with :func:`edge.markers.pose.refine_corners` and handed to :class:`edge.markers.tracking.RigTracker`
+refined with :func:`edge.markers.refine.refine_corners` and handed to :class:`edge.markers.tracking.RigTracker`
 (per-element IPPE pose, joint rig pose, temporal flip handling).
 """
 
@@ -15,12 +15,8 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from edge.errors import ConfigError, InputError
-from edge.host.registry import PluginContext
-from edge.markers import pose
-from edge.markers.rig import Rig, nestmarker
-from edge.markers.tracking import Detection, RigTracker
-from edge.types import Frame, Intrinsics, Tracking
+from edge import ConfigError, Frame, InputError, Intrinsics, PluginContext, Tracking
+from edge.markers import Detection, Rig, RigTracker, nestmarker, refine_corners, side_length_px
 from plugins.aruco import nested
 from plugins.aruco.families import get_dictionary
 
@@ -55,7 +51,7 @@ _CYCLIC_SHIFTS = np.array([[(i - k) % 4 for i in range(4)] for k in range(4)])
 def _same_quad(a: np.ndarray, b: np.ndarray) -> bool:
     """True if two 4×2 quads cover the same square (corner sets within 15 % of a side,
     in any cyclic order)."""
-    side = pose.side_length_px(a)
+    side = side_length_px(a)
     # all 4 cyclic shifts of b at once: shifted[k] = np.roll(b, k, axis=0)
     shifted = np.asarray(b, dtype=np.float64)[_CYCLIC_SHIFTS]  # 4×4×2
     d = shifted - np.asarray(a, dtype=np.float64)[None]
@@ -150,7 +146,7 @@ class ArucoTracker:
                 if any(_same_quad(c4, q) for q in quads):
                     continue
                 quads.append(c4)
-                q = pose.refine_corners(gray, c4, self.refine)
+                q = refine_corners(gray, c4, self.refine)
                 out.append(Detection(self.family, int(ids.ravel()[j]), q, {"level": "aruco"}))
         if self.want_nested:
             mode = self.outer_candidates
@@ -172,7 +168,7 @@ class ArucoTracker:
                 if any(_same_quad(od.corners, q) for q in quads):
                     continue  # an inner ArUco marker read as an outer grid: not an outer
 
-                q = pose.refine_corners(gray, od.corners, self.refine)
+                q = refine_corners(gray, od.corners, self.refine)
                 out.append(
                     Detection(
                         self.nested_family,

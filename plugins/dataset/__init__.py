@@ -8,9 +8,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from edge.errors import ConfigError
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import PluginContext, Registration
+from edge import ConfigError, PluginContext, Registration, hookimpl
 from plugins.dataset.writer import DatasetSink
 
 __all__ = ["DatasetSink", "dataset"]

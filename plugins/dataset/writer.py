@@ -38,12 +38,20 @@ import cv2
 import numpy as np
 
 import edge
-from edge.dataset import format as fmt
-from edge.errors import ConfigError, InputError, SessionAbort
-from edge.files import read_json
-from edge.host.session_info import SessionInfo, SessionSummary
-from edge.markers.rig import Rig
-from edge.types import Alert, Frame, Intrinsics, Sample
+from edge import (
+    Alert,
+    ConfigError,
+    Frame,
+    InputError,
+    Intrinsics,
+    Sample,
+    SessionAbort,
+    SessionInfo,
+    SessionSummary,
+    read_json,
+)
+from edge import dataset as fmt
+from edge.markers import Rig
 from plugins.dataset.journal import Journal, write_all
 
 log = logging.getLogger("watchpose.dataset")

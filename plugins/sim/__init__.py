@@ -8,8 +8,7 @@ operator (``watchpose_navigation_updated`` → every open sim camera).
 
 from __future__ import annotations
 
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import Registration
+from edge import Registration, hookimpl
 from plugins.sim.imu_plugin import watchpose_register_motion_sources  # noqa: F401
 
 

@@ -29,10 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from edge import geometry
-from edge.errors import CameraError, ConfigError
-from edge.markers.rig import Rig, square_corners
-from edge.types import CameraPose, Frame, Intrinsics, NavigationHint
+from edge import CameraError, CameraPose, ConfigError, Frame, Intrinsics, NavigationHint, geometry
+from edge.markers import Rig, square_corners
 from plugins.sim import effects
 from plugins.sim.render import Renderer, SceneModel
 from plugins.sim.scene import Scene, load_rig

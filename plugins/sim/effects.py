@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from edge.errors import ConfigError
+from edge import ConfigError
 
 
 @dataclass(frozen=True)

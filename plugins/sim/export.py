@@ -28,7 +28,7 @@ from typing import Any
 
 import cv2
 
-from edge.errors import WatchPoseError
+from edge import PluginContext, WatchPoseError
 from plugins.sim.camera import DEFAULT_HFOV_DEG, SimCamera, truth_to_json
 from plugins.sim.imu_plugin import register_imu_command
 
@@ -206,11 +206,8 @@ def write_dataset(
 
 
 def run(args: argparse.Namespace) -> int:
-    from edge.host.registry import PluginContext, PluginHost
-
     options = options_from_args(args)
-    host = PluginHost()
-    camera = SimCamera(PluginContext(host=host), **options)
+    camera = SimCamera(PluginContext(host=args.host), **options)
     n = write_dataset(camera, args.out, options, force=args.force)
     print(f"wrote {n} frames to {args.out}")
     return 0

@@ -33,8 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edge.errors import ConfigError
-from edge.types import ImuSample
+from edge import ConfigError, ImuSample
 from plugins.sim.trajectory import Trajectory, t_ns_of
 
 GRAVITY_MPS2 = 9.80665

@@ -45,10 +45,7 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from edge.errors import CameraError, ConfigError
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import PluginContext, Registration
-from edge.types import ImuSample
+from edge import CameraError, ConfigError, ImuSample, PluginContext, Registration, hookimpl
 from plugins.sim.imu import ImuNoise, SimImu
 from plugins.sim.trajectory import TRAJECTORY_KINDS, Trajectory, make_trajectory
 

@@ -46,10 +46,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from edge import geometry
-from edge.errors import ConfigError
-from edge.markers.rig import RigElement
-from edge.types import Intrinsics
+from edge import ConfigError, Intrinsics, geometry
+from edge.markers import RigElement
 from plugins.sim import textures
 from plugins.sim.scene import Part, RigPlacement, Scene
 

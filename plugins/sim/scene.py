@@ -65,9 +65,8 @@ from typing import Any
 
 import numpy as np
 
-from edge import geometry
-from edge.errors import ConfigError
-from edge.markers.rig import Rig, nestmarker
+from edge import ConfigError, geometry
+from edge.markers import Rig, nestmarker
 
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
 RIG_DIR = Path(__file__).resolve().parent / "rigs"

@@ -42,9 +42,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from edge import geometry
-from edge.errors import ConfigError
-from edge.types import NavigationHint
+from edge import ConfigError, NavigationHint, geometry
 
 TRAJECTORY_KINDS = ("traditional", "random", "guided", "scripted")
 

@@ -1,0 +1,46 @@
+"""Markers: what a rig is (:mod:`~.rig`), the pose of a square and of a whole rig
+(:mod:`~.pose`), sub-pixel corner refinement (:mod:`~.refine`), tracking a rig from a
+tracker's detections (:mod:`~.tracking`), measuring a rig's layout from views
+(:mod:`~.measure`) and exact synthetic marker views for tests and benchmarks
+(:mod:`~.synth`). Public: trackers build on the names exported here.
+
+May import the core (:mod:`edge.types`, :mod:`edge.errors`, :mod:`edge.geometry`,
+:mod:`edge.files`) only. Frames: poses are ``T_cam←element`` / ``T_cam←MCS`` (OpenCV camera
+axes, metres); corners are pixels, TL, TR, BR, BL.
+"""
+
+from edge.markers.measure import ElementEstimate, average_poses, measure_rig
+from edge.markers.pose import (
+    SquarePose,
+    reliability_score,
+    reprojection_rms,
+    side_length_px,
+    solve_rig,
+    solve_square,
+)
+from edge.markers.refine import DEFAULT_REFINE, REFINE_METHODS, offset_quad, refine_corners
+from edge.markers.rig import RIG_FORMAT, Rig, RigElement, nestmarker, square_corners
+from edge.markers.tracking import Detection, RigTracker
+
+__all__ = [
+    "DEFAULT_REFINE",
+    "REFINE_METHODS",
+    "RIG_FORMAT",
+    "Detection",
+    "ElementEstimate",
+    "Rig",
+    "RigElement",
+    "RigTracker",
+    "SquarePose",
+    "average_poses",
+    "measure_rig",
+    "nestmarker",
+    "offset_quad",
+    "refine_corners",
+    "reliability_score",
+    "reprojection_rms",
+    "side_length_px",
+    "solve_rig",
+    "solve_square",
+    "square_corners",
+]
