@@ -23,7 +23,7 @@ from bench.harness import Bench
 from edge import geometry
 from edge.host.registry import PluginContext
 from edge.markers import refine, synth
-from edge.markers.rig import square_corners
+from edge.rig import square_corners
 from edge.types import Frame, Intrinsics
 from plugins.apriltag import families as fams
 from plugins.apriltag.detector import DetectorParams, shared_detector

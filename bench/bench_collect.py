@@ -42,7 +42,7 @@ from edge.collection.balls import SphereGrid, nearest_brute_force
 from edge.collection.blur import BlurMeter, blur_effect
 from edge.collection.processor import CollectConfig, CollectionProcessor
 from edge.host.session_info import FrameResult
-from edge.markers.rig import nestmarker
+from edge.rig import nestmarker
 from edge.types import Frame, Intrinsics, RigPose, Tracking
 
 W, H = 1280, 720

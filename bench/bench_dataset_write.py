@@ -26,7 +26,7 @@ import numpy as np
 from bench.harness import Bench
 from edge.host.registry import PluginContext, PluginHost
 from edge.host.session_info import SessionInfo, SessionSummary
-from edge.markers.rig import nestmarker
+from edge.rig import nestmarker
 from edge.types import CameraPose, Frame, Intrinsics, Sample
 
 W, H = 1280, 720

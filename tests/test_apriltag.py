@@ -16,7 +16,7 @@ from edge import geometry
 from edge.errors import ConfigError
 from edge.host.registry import PluginContext, PluginHost
 from edge.markers import synth
-from edge.markers.rig import Rig, RigElement, square_corners
+from edge.rig import Rig, RigElement, square_corners
 from edge.types import Frame, Intrinsics
 from plugins.apriltag import families as fams
 from plugins.apriltag.detector import DetectorParams, bits_corrected, shared_detector

@@ -14,7 +14,7 @@ from edge import geometry
 from edge.errors import ConfigError, InputError
 from edge.host.registry import PluginContext, PluginHost
 from edge.markers import synth
-from edge.markers.rig import Rig, RigElement
+from edge.rig import Rig, RigElement
 from edge.types import Frame, Intrinsics
 from plugins.artoolkit.camparam import load_camera_param
 from plugins.artoolkit.detect import detect_quads

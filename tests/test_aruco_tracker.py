@@ -10,9 +10,9 @@ from edge import geometry
 from edge.errors import ConfigError
 from edge.host.registry import PluginContext, PluginHost
 from edge.markers import pose, refine
-from edge.markers.rig import RigElement, nestmarker
 from edge.markers.synth import add_noise, look_at_pose, render_elements
 from edge.markers.tracking import Detection, RigTracker
+from edge.rig import RigElement, nestmarker
 from edge.types import Frame, Intrinsics
 from plugins.aruco import families, nested
 from plugins.aruco.tracker import ArucoTracker

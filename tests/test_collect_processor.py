@@ -16,7 +16,7 @@ from edge.collection.processor import CollectConfig, CollectionProcessor, proces
 from edge.errors import ConfigError
 from edge.host import config as edge_config
 from edge.host.session_info import SessionInfo
-from edge.markers.rig import nestmarker
+from edge.rig import nestmarker
 from edge.types import CameraPose, Frame, Intrinsics, RigPose, Sample, Tracking
 
 INTR = Intrinsics.from_fov(640, 360, 70.0)

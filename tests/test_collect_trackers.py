@@ -35,7 +35,7 @@ import pytest
 from edge.dataset.format import Dataset
 from edge.errors import ConfigError
 from edge.host.registry import PluginContext, PluginHost
-from edge.markers.rig import Rig, RigElement
+from edge.rig import Rig, RigElement
 from plugins.sim.scene import Scene, builtin_rigs
 
 REPO = Path(__file__).resolve().parents[1]
@@ -78,7 +78,7 @@ def rotation_angle_deg(q1: np.ndarray, q2: np.ndarray) -> float:
 def test_builtin_sim_rigs_equal_the_trackers_defaults() -> None:
     """The rig files the sim ships (so it never imports a tracker) are the trackers' own
     default Nestmarkers."""
-    from edge.markers.rig import nestmarker
+    from edge.rig import nestmarker
     from plugins.apriltag.families import nested_rig
     from plugins.artoolkit.family import default_rig
 

@@ -32,7 +32,7 @@ from edge.errors import SessionAbort
 from edge.host.hookspecs import hookimpl
 from edge.host.registry import PluginContext, PluginHost
 from edge.host.session_info import SessionInfo, SessionSummary
-from edge.markers.rig import nestmarker
+from edge.rig import nestmarker
 from edge.types import CameraPose, Frame, Intrinsics, Sample
 from plugins.dataset.journal import write_all
 

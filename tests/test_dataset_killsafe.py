@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from edge import geometry
 from edge.host.registry import PluginContext, PluginHost
-from edge.markers.rig import nestmarker
+from edge.rig import nestmarker
 from edge.host.session_info import SessionInfo
 from edge.types import CameraPose, Frame, Intrinsics, Sample
 
@@ -158,7 +158,7 @@ def test_sigkill_at_random_moments_loses_nothing_durable(tmp_path):
     # the torn tail is cut, temp files removed, an orphan's index reused
     from edge.host.registry import PluginContext, PluginHost
     from edge.host.session_info import SessionInfo, SessionSummary
-    from edge.markers.rig import nestmarker
+    from edge.rig import nestmarker
     from edge.types import CameraPose, Frame, Intrinsics, Sample
 
     host = PluginHost(load=["dataset"])

@@ -26,7 +26,7 @@ from edge.dataset.format import (
 from edge.errors import ConfigError, InputError
 from edge.host.registry import PluginContext, PluginHost
 from edge.host.session_info import SessionInfo, SessionSummary
-from edge.markers.rig import nestmarker
+from edge.rig import nestmarker
 from edge.types import CameraPose, Frame, Intrinsics, Sample
 
 W, H = 160, 120

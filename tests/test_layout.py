@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CORE = {"edge", "edge.types", "edge.errors", "edge.geometry", "edge.files"}
+CORE = {"edge", "edge.types", "edge.rig", "edge.errors", "edge.geometry", "edge.files"}
 PUBLIC_PACKAGES = {"edge", "edge.geometry", "edge.markers", "edge.dataset"}
 # wing -> the wings it may import (besides the core and itself)
 WING_DEPENDS = {
@@ -134,7 +134,7 @@ def test_each_wing_imports_only_the_wings_below_it(wing: str) -> None:
 
 def test_core_modules_import_no_wing() -> None:
     bad = []
-    for name in ("types", "errors", "geometry", "files"):
+    for name in ("types", "rig", "errors", "geometry", "files"):
         path = ROOT / "edge" / f"{name}.py"
         for line, module, _ in runtime_imports(path):
             if module.startswith("edge.") and module not in CORE:

@@ -13,7 +13,7 @@ import pytest
 from edge.cli import marker, track
 from edge.errors import ConfigError, PluginNotFound
 from edge.host.registry import PluginHost
-from edge.markers.rig import Rig
+from edge.rig import Rig
 
 
 def parse(cmd, argv: list[str]) -> argparse.Namespace:

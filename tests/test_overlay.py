@@ -17,7 +17,7 @@ from edge.collection.overlay import (
     project_points,
 )
 from edge.host.session_info import FrameResult
-from edge.markers.rig import nestmarker
+from edge.rig import nestmarker
 from edge.types import Frame, Intrinsics, RigPose, Tracking
 
 INTR = Intrinsics(

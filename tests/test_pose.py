@@ -9,8 +9,8 @@ import pytest
 from edge import geometry
 from edge.errors import InputError
 from edge.markers import pose, refine
-from edge.markers.rig import square_corners
 from edge.markers.synth import artwork_homography, look_at_pose
+from edge.rig import square_corners
 from edge.types import Intrinsics
 
 INTR = Intrinsics.from_fov(1024, 768, 65.0)

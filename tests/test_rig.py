@@ -13,9 +13,9 @@ from edge import geometry
 from edge.errors import ConfigError, InputError
 from edge.host.registry import PluginContext, PluginHost
 from edge.markers.measure import average_poses, measure_rig
-from edge.markers.rig import Rig, RigElement, nestmarker
 from edge.markers.synth import add_noise, look_at_pose, render_elements
 from edge.markers.tracking import Detection, RigTracker
+from edge.rig import Rig, RigElement, nestmarker
 from edge.types import Frame, Intrinsics
 
 INTR = Intrinsics.from_fov(1024, 768, 65.0)

@@ -177,7 +177,7 @@ def test_sim_render_writes_a_dataset_that_reads_back(host, tmp_path):  # noqa: F
         R, t = np.array(el["R"]), np.array(el["t"])
         assert np.allclose(R @ R.T, np.eye(3), atol=1e-9)
         # the stored corners are the projection of the stored pose
-        from edge.markers.rig import square_corners
+        from edge.rig import square_corners
 
         uv, _ = cv2.projectPoints(
             square_corners(el["size_m"]), cv2.Rodrigues(R)[0], t, intr.K, intr.dist

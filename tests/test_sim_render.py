@@ -13,7 +13,7 @@ from edge import geometry
 from edge.errors import ConfigError, PluginNotFound
 from edge.host.hookspecs import hookimpl
 from edge.host.registry import PluginContext, PluginHost
-from edge.markers.rig import Rig, RigElement, square_corners
+from edge.rig import Rig, RigElement, square_corners
 from edge.types import Intrinsics
 from plugins.sim.camera import SimCamera
 from plugins.sim.render import Renderer, SceneModel

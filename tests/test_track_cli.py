@@ -12,8 +12,8 @@ import numpy as np
 from edge import geometry
 from edge.cli import track
 from edge.host.registry import PluginHost
-from edge.markers.rig import nestmarker
 from edge.markers.synth import look_at_pose, render_elements
+from edge.rig import nestmarker
 from edge.types import Intrinsics
 
 

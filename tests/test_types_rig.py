@@ -10,7 +10,7 @@ import pytest
 
 from edge import geometry
 from edge.errors import ConfigError
-from edge.markers.rig import Rig, nestmarker, square_corners
+from edge.rig import Rig, nestmarker, square_corners
 from edge.types import Intrinsics
 
 

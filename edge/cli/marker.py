@@ -28,7 +28,7 @@ import numpy as np
 
 from edge.errors import ConfigError
 from edge.host.registry import PluginHost
-from edge.markers.rig import Rig, RigElement, nestmarker
+from edge.rig import Rig, RigElement, nestmarker
 
 MARGIN_MM = 10.0
 BAR_MM = 50.0

@@ -22,7 +22,7 @@ import numpy as np
 
 from edge.errors import ConfigError, InputError, WatchPoseError
 from edge.host.registry import PluginContext, PluginHost
-from edge.markers.rig import Rig
+from edge.rig import Rig
 from edge.types import CameraPose, Frame, Intrinsics, Tracking
 
 DEFAULT_HFOV_DEG = 65.0

@@ -29,7 +29,7 @@ import numpy as np
 
 from edge.collection.balls import Ball, VirtualBalls
 from edge.host.session_info import FrameResult
-from edge.markers.rig import Rig
+from edge.rig import Rig
 from edge.types import Frame, Intrinsics
 
 BLUE = (255, 80, 0)

@@ -31,7 +31,7 @@ from edge.collection.overlay import OverlayRenderer
 from edge.errors import ConfigError
 from edge.host.config import register_section
 from edge.host.session_info import FrameResult, SessionInfo
-from edge.markers.rig import Rig
+from edge.rig import Rig
 from edge.types import Alert, Frame, Intrinsics, NavigationHint, Sample, Tracking
 
 log = logging.getLogger("watchpose.collect")

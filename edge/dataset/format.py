@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from edge.errors import InputError
-from edge.markers.rig import Rig
+from edge.rig import Rig
 from edge.types import CameraPose, Intrinsics, Sample
 
 log = logging.getLogger("watchpose.dataset")

@@ -11,7 +11,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
-    from edge.markers.rig import RigElement
+    from edge.rig import RigElement
     from edge.types import CameraPose, Frame, ImuSample, Intrinsics, Sample, Tracking
 
 

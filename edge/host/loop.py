@@ -45,7 +45,7 @@ from edge.errors import CameraError, ConfigError, SessionAbort
 from edge.host.config import Config
 from edge.host.registry import PluginContext, PluginHost, validate_options
 from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
-from edge.markers.rig import Rig
+from edge.rig import Rig
 from edge.types import Frame, Intrinsics, NavigationHint, Tracking
 
 log = logging.getLogger("watchpose.loop")

@@ -12,7 +12,7 @@ import numpy as np
 from edge.types import Alert, Intrinsics, NavigationHint, Sample, Tracking
 
 if TYPE_CHECKING:
-    from edge.markers.rig import Rig
+    from edge.rig import Rig
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""Markers: what a rig is (:mod:`~.rig`), the pose of a square and of a whole rig
+"""Markers: the rig (defined in the core, :mod:`edge.rig`, re-exported here), the pose of a square and of a whole rig
 (:mod:`~.pose`), sub-pixel corner refinement (:mod:`~.refine`), tracking a rig from a
 tracker's detections (:mod:`~.tracking`), measuring a rig's layout from views
 (:mod:`~.measure`) and exact synthetic marker views for tests and benchmarks
@@ -19,8 +19,8 @@ from edge.markers.pose import (
     solve_square,
 )
 from edge.markers.refine import DEFAULT_REFINE, REFINE_METHODS, offset_quad, refine_corners
-from edge.markers.rig import RIG_FORMAT, Rig, RigElement, nestmarker, square_corners
 from edge.markers.tracking import Detection, RigTracker
+from edge.rig import RIG_FORMAT, Rig, RigElement, nestmarker, square_corners
 
 __all__ = [
     "DEFAULT_REFINE",

@@ -9,7 +9,7 @@ rig pose ``T_cam←MCS`` is solved from the *known* elements, the unknown elemen
 mean, after iteratively discarding samples whose geodesic rotation distance or translation
 distance to the current estimate exceeds a MAD-scaled bound (flipped single-marker poses and
 misdetections are such outliers). :func:`measure_rig` returns the completed rig, which
-:meth:`edge.markers.rig.Rig.save` writes.
+:meth:`edge.rig.Rig.save` writes.
 
 Units: metres, degrees only in reported spreads; frames as in :mod:`edge.types`.
 """
@@ -23,7 +23,7 @@ import numpy as np
 
 from edge import geometry
 from edge.errors import InputError
-from edge.markers.rig import Rig
+from edge.rig import Rig
 from edge.types import Tracking
 
 

@@ -8,7 +8,7 @@ solve a whole rig jointly and score reliability. Corner refinement is
 Conventions (see :mod:`edge.types`):
 
 * corners are in pixels, shape 4×2, ordered TL, TR, BR, BL in the marker's upright
-  reading; the object points are :func:`edge.markers.rig.square_corners` (x right, y up, z out of
+  reading; the object points are :func:`edge.rig.square_corners` (x right, y up, z out of
   the face), exactly what ``SOLVEPNP_IPPE_SQUARE`` expects;
 * poses are ``T_cam←element`` (``X_cam = R @ X_element + t``), metres and radians;
 * reprojection errors are RMS over the points, in pixels.
@@ -24,7 +24,7 @@ import numpy as np
 
 from edge import geometry
 from edge.errors import InputError
-from edge.markers.rig import square_corners
+from edge.rig import square_corners
 from edge.types import Intrinsics
 
 # A pose pair whose error ratio err(best)/err(second) is above this is "ambiguous": the

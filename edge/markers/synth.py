@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable
 import cv2
 import numpy as np
 
-from edge.markers.rig import RigElement
+from edge.rig import RigElement
 from edge.types import Intrinsics
 
 

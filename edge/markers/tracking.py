@@ -30,7 +30,7 @@ import numpy as np
 
 from edge import geometry
 from edge.markers import pose, refine
-from edge.markers.rig import Rig, RigElement
+from edge.rig import Rig, RigElement
 from edge.types import Intrinsics, MarkerObservation, RigPose, Tracking
 
 # Hysteresis only holds a rotation that is still this close (deg) to the previous frame's:

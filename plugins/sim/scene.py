@@ -42,7 +42,7 @@ Scene file (TOML), every key documented in ``docs/simulator.md``::
     label = "P-101"                        # text of a "label" texture
     specular = 0.6                         # strength of the view-dependent highlight (0..1)
     [[rigs]]
-    kind = "nestmarker"                    # or file = "my-rig.json" (edge.markers.rig format)
+    kind = "nestmarker"                    # or file = "my-rig.json" (edge.rig format)
     family_small = "aruco:DICT_4X4_50"
     family_big = "nested-aruco:DICT_4X4_50"
     id = 0
