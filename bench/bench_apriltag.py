@@ -21,7 +21,7 @@ import numpy as np
 
 from bench.harness import Bench
 from edge import geometry
-from edge.host.registry import PluginContext
+from edge.host.hookspecs import PluginContext
 from edge.markers import refine, synth
 from edge.rig import square_corners
 from edge.types import Frame, Intrinsics

@@ -24,7 +24,7 @@ import numpy as np
 
 from bench.harness import Bench
 from edge import geometry
-from edge.host.registry import PluginContext
+from edge.host.hookspecs import PluginContext
 from edge.markers import synth
 from edge.types import Frame, Intrinsics
 from plugins.artoolkit.detect import dark_mask, detect_quads

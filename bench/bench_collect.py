@@ -41,6 +41,7 @@ from edge import geometry
 from edge.collection.balls import SphereGrid, nearest_brute_force
 from edge.collection.blur import BlurMeter, blur_effect
 from edge.collection.processor import CollectConfig, CollectionProcessor
+from edge.host.loop import TrackingOnly
 from edge.host.session_info import FrameResult
 from edge.rig import nestmarker
 from edge.types import Frame, Intrinsics, RigPose, Tracking
@@ -203,7 +204,7 @@ def make_pictures(out_dir: str, frames: int = 150) -> list[str]:
 
     from edge.collection.processor import processor_factory
     from edge.host import config as edge_config
-    from edge.host.loop import build_parts
+    from edge.host.parts import build_parts
     from edge.host.registry import PluginHost
     from edge.host.session_info import SessionInfo
 
@@ -223,7 +224,7 @@ def make_pictures(out_dir: str, frames: int = 150) -> list[str]:
     parts = build_parts(host, cfg)
     intr = parts.camera.open()
     info = SessionInfo("pictures", 0.0, "sim", "aruco", [], intr, parts.rig, None, cfg.to_dict())
-    proc = processor_factory(cfg, host)(info)
+    proc = processor_factory(cfg)(info)
     rig = parts.rig or getattr(parts.tracker, "rig", None)
     proc.rig = rig
     best = None
@@ -246,11 +247,12 @@ def make_pictures(out_dir: str, frames: int = 150) -> list[str]:
     return written
 
 
-class _CoverageRecorder:
+class _CoverageRecorder(TrackingOnly):
     """Wraps the collection processor to record mean coverage over the shells per frame."""
 
     def __init__(self, proc: CollectionProcessor) -> None:
         self.proc = proc
+        self.motion_monitor = proc.motion_monitor
         self.curve: list[tuple[int, float, int]] = []  # (frames seen, mean coverage, kept)
 
     def process(self, frame: Frame, tracking: Tracking) -> FrameResult:
@@ -259,8 +261,8 @@ class _CoverageRecorder:
         self.curve.append((self.proc.frames, sum(cov.values()) / len(cov), self.proc.kept))
         return r
 
-    def coverage(self) -> dict[str, float]:
-        return self.proc.coverage()
+    def status(self) -> str:
+        return self.proc.status()
 
     def summary_extra(self) -> dict:
         return self.proc.summary_extra()
@@ -284,7 +286,8 @@ def coverage_study(
     per run."""
     from edge.collection.processor import processor_factory
     from edge.host import config as edge_config
-    from edge.host.loop import Session, build_parts
+    from edge.host.loop import Session
+    from edge.host.parts import build_parts
     from edge.host.registry import PluginHost
 
     runs = []
@@ -310,7 +313,7 @@ def coverage_study(
                 },
             )
             parts = build_parts(host, cfg)
-            made = processor_factory(cfg, host)
+            made = processor_factory(cfg)
             holder: list[_CoverageRecorder] = []
 
             def factory(info, made=made, holder=holder) -> _CoverageRecorder:

@@ -24,7 +24,8 @@ import cv2
 import numpy as np
 
 from bench.harness import Bench
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.host.session_info import SessionInfo, SessionSummary
 from edge.rig import nestmarker
 from edge.types import CameraPose, Frame, Intrinsics, Sample

@@ -17,9 +17,10 @@ import time
 import numpy as np
 
 from edge.host import config as config_mod
-from edge.host.hookspecs import hookimpl
-from edge.host.loop import Session, build_parts
-from edge.host.registry import PluginHost, Registration
+from edge.host.hookspecs import Registration, hookimpl
+from edge.host.loop import Session
+from edge.host.parts import build_parts
+from edge.host.registry import PluginHost
 from edge.types import Frame, Intrinsics, Tracking
 
 W, H = 1280, 720

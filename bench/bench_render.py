@@ -29,7 +29,8 @@ import cv2
 import numpy as np
 
 from bench.harness import Bench
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from plugins.sim.camera import SimCamera
 
 

@@ -33,7 +33,8 @@ import numpy as np
 
 from bench.harness import Bench
 from edge import geometry
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.markers import refine
 from edge.markers.synth import add_noise, look_at_pose, render_elements
 from edge.types import Frame, Intrinsics

@@ -9,6 +9,7 @@ chains is clearer.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -161,7 +162,9 @@ def centre_shift_px(
     return focal_px * math.hypot(du, dv)
 
 
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
+def look_at(
+    eye: np.ndarray, target: np.ndarray, up: Sequence[float] | np.ndarray = (0.0, 0.0, 1.0)
+) -> np.ndarray:
     """``R_world←cam`` for an OpenCV camera at ``eye`` looking at ``target``.
 
     Camera z points at the target, x to the right, y down (image down is as close to

@@ -9,7 +9,7 @@
   a bounded queue (oldest dropped and counted when the consumer falls behind) and hands
   out :class:`edge.types.ImuSample` via :meth:`SerialImuReader.read`. A port that cannot be
   opened or that fails while reading (device unplugged) gives one
-  :class:`edge.errors.CameraError` naming the port; nothing blocks longer than the
+  :class:`edge.errors.MotionSourceError` naming the port; nothing blocks longer than the
   timeout asked for.
 
 Host timestamps: a chunk read at host time ``T`` (``time.monotonic_ns``) whose last byte
@@ -36,7 +36,7 @@ from collections.abc import Callable, Iterable, Iterator
 import numpy as np
 import serial
 
-from edge import CameraError, ConfigError, ImuSample, InputError
+from edge import ConfigError, ImuSample, InputError, MotionSourceError
 from firmware_bridge.wt901 import Wt901Assembler, Wt901Decoder, Wt901Encoder
 
 BITS_PER_BYTE = 10  # 8N1 framing
@@ -243,7 +243,9 @@ class SerialImuReader:
         try:
             self._ser = serial.Serial(self.port, self.baudrate, timeout=0.05)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise CameraError(f"WT901 on {self.port}: cannot open the serial port: {exc}") from None
+            raise MotionSourceError(
+                f"WT901 on {self.port}: cannot open the serial port: {exc}"
+            ) from None
         self._stop.clear()
         self._thread = threading.Thread(
             target=self._run, name=f"wt901-reader {self.port}", daemon=True
@@ -288,13 +290,13 @@ class SerialImuReader:
             self._error = exc
         except (serial.SerialException, OSError, TypeError) as exc:
             if not self._stop.is_set():
-                self._error = CameraError(
+                self._error = MotionSourceError(
                     f"WT901 on {self.port}: read failed, device unplugged? ({exc})"
                 )
 
     def read(self, timeout_s: float = 0.1) -> ImuSample | None:
         """Next sample, or None if none arrived within ``timeout_s``. Raises the reader's
-        :class:`CameraError` (or strict-mode :class:`InputError`) once the queue is drained
+        :class:`MotionSourceError` (or strict-mode :class:`InputError`) once the queue is drained
         after the device failed."""
         try:
             return (
@@ -304,7 +306,7 @@ class SerialImuReader:
             if self._error is not None:
                 raise self._error from None
             if self._thread is None:
-                raise CameraError(f"WT901 on {self.port}: read() before open()") from None
+                raise MotionSourceError(f"WT901 on {self.port}: read() before open()") from None
             return None
 
     def iter_samples(self, timeout_s: float = 0.5) -> Iterator[ImuSample]:

@@ -14,7 +14,8 @@ import pytest
 
 from edge import geometry
 from edge.errors import ConfigError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.markers import synth
 from edge.rig import Rig, RigElement, square_corners
 from edge.types import Frame, Intrinsics
@@ -295,7 +296,8 @@ def test_detector_survives_session_recreation_in_subprocess() -> None:
     script = textwrap.dedent(
         """
         import numpy as np
-        from edge.host.registry import PluginContext, PluginHost
+        from edge.host.hookspecs import PluginContext
+        from edge.host.registry import PluginHost
         from edge.types import Frame, Intrinsics
         from plugins.apriltag import families as fams
         from plugins.apriltag.detector import shared_detector

@@ -12,7 +12,8 @@ import pytest
 
 from edge import geometry
 from edge.errors import ConfigError, InputError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.markers import synth
 from edge.rig import Rig, RigElement
 from edge.types import Frame, Intrinsics

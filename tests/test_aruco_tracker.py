@@ -8,7 +8,8 @@ import pytest
 
 from edge import geometry
 from edge.errors import ConfigError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.markers import pose, refine
 from edge.markers.synth import add_noise, look_at_pose, render_elements
 from edge.markers.tracking import Detection, RigTracker

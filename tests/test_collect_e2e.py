@@ -21,7 +21,8 @@ from edge.cli import main
 from edge.collection.balls import shell_key
 from edge.collection.blur import BlurMeter
 from edge.dataset.format import Dataset
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 
 SIM = {"scene": "pump-room", "trajectory": "random", "seed": 3, "auto_exposure": False}
 LAMBDA = 0.2

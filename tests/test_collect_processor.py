@@ -182,7 +182,7 @@ def test_config_section_validation_and_factory(tmp_path) -> None:
         with pytest.raises(ConfigError, match=match):
             edge_config.from_dict({"collect": bad})
     info = SessionInfo("s1", 0.0, "sim", "aruco", [], INTR, RIG, tmp_path, cfg.to_dict())
-    proc = processor_factory(cfg, host=None, resume=True)(info)  # empty folder: no seeds
+    proc = processor_factory(cfg, resume=True)(info)  # empty folder: no seeds
     assert proc.seeded == 0 and list(proc.coverage()) == ["0.5m", "1.0m"]
     assert json.dumps(proc.describe())  # manifest-ready
 
@@ -208,7 +208,7 @@ def test_draw_overlay_returns_a_copy() -> None:
 
 def _write_dataset(root, samples_frames, config: dict) -> None:
     """Store samples with the real dataset sink (plugins/dataset), as a session would."""
-    from edge.host.registry import PluginContext
+    from edge.host.hookspecs import PluginContext
     from edge.host.session_info import SessionSummary
     from plugins.dataset import dataset as dataset_sink
 
@@ -224,7 +224,7 @@ def test_coverage_command_and_resume_from_a_written_dataset(tmp_path, capsys) ->
     from edge.cli import coverage as coverage_cmd
 
     cfg = edge_config.from_dict({"collect": {"lambdas": [0.3], "n_targets": 600, "blur_width": 0}})
-    proc = processor_factory(cfg, host=None)(
+    proc = processor_factory(cfg)(
         SessionInfo("s0", 0.0, "test", "test", [], INTR, RIG, None, cfg.to_dict())
     )
     positions = np.vstack([hemisphere_walk(80, 1.0, 6), hemisphere_walk(30, 2.0, 7)])
@@ -261,7 +261,7 @@ def test_coverage_command_and_resume_from_a_written_dataset(tmp_path, capsys) ->
 
     # --resume: a new processor re-seeds its balls from the dataset in --out
     info = SessionInfo("s2", 0.0, "test", "test", [], INTR, RIG, root, cfg.to_dict(), resume=True)
-    resumed = processor_factory(cfg, host=None, resume=True)(info)
+    resumed = processor_factory(cfg, resume=True)(info)
     assert resumed.seeded == len(kept)
     assert resumed.coverage() == pytest.approx(proc.coverage())
 

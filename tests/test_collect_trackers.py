@@ -34,7 +34,8 @@ import pytest
 
 from edge.dataset.format import Dataset
 from edge.errors import ConfigError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.rig import Rig, RigElement
 from plugins.sim.scene import Scene, builtin_rigs
 

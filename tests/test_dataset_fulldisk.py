@@ -13,6 +13,7 @@ import errno
 import json
 import os
 import subprocess
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -29,8 +30,9 @@ from edge.dataset.format import (
     read_journal,
 )
 from edge.errors import SessionAbort
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext, hookimpl
+from edge.host.loop import TrackingOnly
+from edge.host.registry import PluginHost
 from edge.host.session_info import SessionInfo, SessionSummary
 from edge.rig import nestmarker
 from edge.types import CameraPose, Frame, Intrinsics, Sample
@@ -156,13 +158,15 @@ def test_low_water_mark_stops_before_writing(tmp_path):
 class AlertCatcher:
     def __init__(self) -> None:
         self.alerts = []
+        self.threads = []
 
     @hookimpl
     def watchpose_warning_raised(self, alert):
         self.alerts.append(alert)
+        self.threads.append(threading.current_thread().name)
 
 
-def test_disk_low_alert_returned_and_fired_once(tmp_path):
+def test_disk_low_alert_is_returned_not_fired_by_the_sink(tmp_path):
     host = PluginHost(load=["dataset"])
     catcher = AlertCatcher()
     host.register(catcher, name="catcher")
@@ -170,10 +174,39 @@ def test_disk_low_alert_returned_and_fired_once(tmp_path):
     sink = open_sink(out, host=host, warn_free_mb=1e9)
     alerts = sink.on_sample(*sample_frame(0))
     assert [a.code for a in alerts] == ["disk_low"] and "disk nearly full" in alerts[0].message
-    assert catcher.alerts == alerts
+    assert catcher.alerts == []  # the sink hands alerts back; the loop fires them
     assert sink.on_sample(*sample_frame(1)) == []  # not repeated while it stays low
     sink.close(SessionSummary("s1"))
     assert_valid(out, 2)
+
+
+def test_the_loop_fires_a_sinks_alert_once_on_the_processing_thread(tmp_path):
+    """An alert a sink returns (on its own thread) reaches ``watchpose_warning_raised``
+    through the loop, fired on the processing thread as the hook specification says."""
+    from edge.host import config as config_mod
+    from edge.host.loop import Session
+    from edge.host.parts import build_parts
+
+    host = PluginHost(load=["dataset"])
+    host.register(NoiseCameraPlugin(), name="noise")
+    catcher = AlertCatcher()
+    host.register(catcher, name="catcher")
+    out = tmp_path / "ds"
+    cfg = config_mod.from_dict(
+        {
+            "session": {"camera": "noise", "sinks": ["dataset"], "out": str(out)},
+            "sink": {"dataset": {"min_free_mb": 0.0, "warn_free_mb": 1e9}},
+            "camera": {"noise": {"n": 5}},
+        }
+    )
+    session = Session(
+        host, cfg, build_parts(host, cfg), processor_factory=lambda info: KeepEveryFrame()
+    )
+    summary = session.run()
+    assert summary.accepted == 5
+    assert [a.code for a in catcher.alerts] == ["disk_low"]
+    assert catcher.threads == [threading.main_thread().name]
+    assert_valid(out, 5)
 
 
 @pytest.fixture
@@ -257,12 +290,12 @@ class NoiseCamera:
 class NoiseCameraPlugin:
     @hookimpl
     def watchpose_register_cameras(self):
-        from edge.host.registry import Registration
+        from edge.host.hookspecs import Registration
 
         return [Registration("noise", NoiseCamera, "noise frames (test)")]
 
 
-class KeepEveryFrame:
+class KeepEveryFrame(TrackingOnly):
     """A processor that keeps every frame as a sample (the gates are not under test)."""
 
     def process(self, frame, tracking):
@@ -275,7 +308,8 @@ def test_full_disk_through_the_frame_loop(tiny_tmpfs):
     """The real loop: the sink's SessionAbort ends the session with the disk-full message
     as its end reason, the sink is closed, and the dataset is valid."""
     from edge.host import config as config_mod
-    from edge.host.loop import Session, build_parts
+    from edge.host.loop import Session
+    from edge.host.parts import build_parts
 
     out = tiny_tmpfs / "ds"
     host = PluginHost(load=["dataset"])

@@ -28,7 +28,8 @@ import sys, time
 from pathlib import Path
 import numpy as np
 from edge import geometry
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.rig import nestmarker
 from edge.host.session_info import SessionInfo
 from edge.types import CameraPose, Frame, Intrinsics, Sample
@@ -156,7 +157,8 @@ def test_sigkill_at_random_moments_loses_nothing_durable(tmp_path):
 
     # a last, clean session (in this process) continues the dataset and leaves it tidy:
     # the torn tail is cut, temp files removed, an orphan's index reused
-    from edge.host.registry import PluginContext, PluginHost
+    from edge.host.hookspecs import PluginContext
+    from edge.host.registry import PluginHost
     from edge.host.session_info import SessionInfo, SessionSummary
     from edge.rig import nestmarker
     from edge.types import CameraPose, Frame, Intrinsics, Sample

@@ -12,6 +12,7 @@ from edge import geometry
 from edge.collection.balls import VirtualBalls
 from edge.collection.blur import BlurMeter
 from edge.collection.gates import REJECT_REASONS, Candidate, GateLimits, Gates
+from edge.collection.motion import MotionLimits
 from edge.types import Frame, Intrinsics, RigPose, Tracking
 
 INTR = Intrinsics.from_fov(640, 360, 70.0)
@@ -41,9 +42,14 @@ def frame(image=SHARP, t_ns: int = 0, index: int = 0, exposure_s: float | None =
     return Frame(image, t_ns, INTR, "test", index, exposure_s=exposure_s)
 
 
+MOTION_KEYS = {"max_angular_speed_rad_s", "max_accel_excess_mps2", "max_motion_blur_px"}
+
+
 def make_gates(monitor=None, **limits) -> Gates:
     balls = VirtualBalls(lambdas=(0.2,), n_targets=500)
-    return Gates(GateLimits(**limits), balls, BlurMeter(working_width=0), None, monitor)
+    motion = MotionLimits(**{k: limits.pop(k) for k in MOTION_KEYS & set(limits)})
+    lim = GateLimits(motion=motion, **limits)
+    return Gates(lim, balls, BlurMeter(working_width=0), None, monitor)
 
 
 @dataclass
@@ -61,7 +67,7 @@ class ScriptedMonitor:
         self.state = state
         self.asked: list[int] = []
 
-    def state_at(self, t_ns: int) -> State:
+    def state_at(self, t_ns: int, depth_m: float | None = None) -> State:
         self.asked.append(t_ns)
         return self.state
 

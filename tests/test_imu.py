@@ -11,7 +11,8 @@ from conftest import small_room
 
 from edge import geometry
 from edge.errors import ConfigError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from plugins.sim import imu_plugin
 from plugins.sim.imu import GRAVITY_MPS2, ImuNoise, SimImu
 from plugins.sim.trajectory import make_trajectory

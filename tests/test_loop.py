@@ -11,9 +11,11 @@ import pytest
 
 from edge.errors import CameraError, SessionAbort
 from edge.host import config as config_mod
-from edge.host.hookspecs import hookimpl
-from edge.host.loop import FrameQueue, Session, build_parts
-from edge.host.registry import PluginHost, Registration
+from edge.host.hookspecs import Registration, hookimpl
+from edge.host.loop import Session
+from edge.host.parts import build_parts
+from edge.host.queues import FrameQueue
+from edge.host.registry import PluginHost
 from edge.types import Frame, Intrinsics
 
 

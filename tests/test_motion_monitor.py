@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import small_room
 
-from edge.collection.motion import MotionMonitor, MotionThresholds
+from edge.collection.motion import MotionLimits, MotionMonitor
 from edge.errors import ConfigError
 from edge.types import ImuSample
 from plugins.sim.imu import ImuNoise, SimImu
@@ -127,7 +127,7 @@ def test_fast_translation_raises_motion_warning() -> None:
 
 
 def test_stale_imu_is_reported_not_rejected() -> None:
-    mon = MotionMonitor(FOCAL_PX, EXPOSURE_S, MotionThresholds(stale_after_s=0.1))
+    mon = MotionMonitor(FOCAL_PX, EXPOSURE_S, MotionLimits(stale_after_s=0.1))
     assert [a.code for a in mon.alerts(0)] == ["imu-stale"]
     for k in range(20):
         mon.push(ImuSample(k * 5_000_000, np.zeros(3), np.array([0, -9.80665, 0])))
@@ -187,33 +187,36 @@ def test_thread_safety_pushing_while_querying() -> None:
     assert st.blur_rot_px == pytest.approx(0.5 * EXPOSURE_S * FOCAL_PX, rel=1e-6)
 
 
-def _per_call_us(capacity: int, calls: int = 5000) -> float:
+def _monitor(capacity: int) -> tuple[MotionMonitor, np.ndarray]:
     mon = MotionMonitor(FOCAL_PX, EXPOSURE_S, capacity=capacity)
     rng = np.random.default_rng(1)
     n = capacity * 2
     for k in range(n):
         mon.push(ImuSample(k * 5_000_000, rng.normal(size=3), np.array([0, 0, 9.8])))
     t_lo = (n - capacity) * 5_000_000
-    queries = rng.integers(t_lo, n * 5_000_000, size=calls)
-    runs = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for q in queries:
-            mon.state_at(int(q))
-        runs.append((time.perf_counter() - t0) / calls * 1e6)
-    return float(np.median(runs))
+    return mon, rng.integers(t_lo, n * 5_000_000, size=2000)
+
+
+def _per_call_us(mon: MotionMonitor, queries: np.ndarray) -> float:
+    t0 = time.perf_counter()
+    for q in queries:
+        mon.state_at(int(q))
+    return (time.perf_counter() - t0) / len(queries) * 1e6
 
 
 def test_state_at_is_cheap_and_constant_time() -> None:
-    small = _per_call_us(64)
-    big = _per_call_us(16384)
-    print(f"state_at per call: {small:.2f} µs (ring 64), {big:.2f} µs (ring 16384)")
-    assert big < 100.0  # generous: a shared 2-core machine
-    assert big / small < 3.0  # O(1): no dependence on the ring size
+    """O(1): the cost does not grow with the ring size. Ratio of medians of alternating
+    runs in the same test (no absolute time: the machine is shared)."""
+    small, big = _monitor(64), _monitor(16384)
+    runs = [(_per_call_us(*small), _per_call_us(*big)) for _ in range(5)]
+    s = float(np.median([r[0] for r in runs]))
+    b = float(np.median([r[1] for r in runs]))
+    print(f"state_at per call: {s:.2f} µs (ring 64), {b:.2f} µs (ring 16384)")
+    assert b / s < 3.0
 
 
 def test_bad_configuration_is_one_clear_error() -> None:
     with pytest.raises(ConfigError, match="focal_px must be > 0"):
         MotionMonitor(0.0, 0.01)
-    with pytest.raises(ConfigError, match="max_blur_px must be > 0"):
-        MotionThresholds(max_blur_px=0.0)
+    with pytest.raises(ConfigError, match="max_motion_blur_px must be > 0"):
+        MotionLimits(max_motion_blur_px=0.0)

@@ -24,9 +24,10 @@ from edge.cli.collect import make_processor_factory
 from edge.dataset.format import Dataset
 from edge.errors import ConfigError, PluginNotFound
 from edge.host import config as edge_config
-from edge.host.hookspecs import hookimpl
-from edge.host.loop import Session, build_parts
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext, hookimpl
+from edge.host.loop import Session
+from edge.host.parts import build_parts
+from edge.host.registry import PluginHost
 from edge.types import Alert, ImuSample
 from firmware_bridge.serial_link import PtyPair, Wt901StreamWriter
 from firmware_bridge.wt901 import Wt901Encoder, parse_mount
@@ -120,7 +121,7 @@ def test_sim_collect_with_sim_imu(path_file: Path, tmp_path: Path) -> None:
     # the swing: IMU speed warnings and motion rejections, all inside the swing
     fast = [a for a in rec.alerts if a.code.startswith("too-fast-")]
     assert fast and all(in_swing(a.t_ns) for a in fast)
-    assert motion["alerts"].get("too-fast-rotation", 0) >= 1
+    assert summary["motion_alerts"].get("too-fast-rotation", 0) >= 1
     motion_rejects = {k: v for k, v in summary["rejected"].items() if k.startswith("motion_")}
     assert sum(motion_rejects.values()) >= 1
     rejected_t = sorted(set(rec.tracked_t) - set(rec.kept_t))
@@ -149,7 +150,7 @@ def test_sim_imu_pairs_with_the_sim_camera_trajectory(path_file: Path) -> None:
     cfg = edge_config.load(overrides=camera_sets(path_file), **{"session.motion_source": "sim-imu"})
     parts = build_parts(host, cfg)
     src = parts.motion_source
-    assert src.paired_camera is parts.camera and parts.motion_monitor is not None
+    assert src.paired_camera is parts.camera
     with pytest.raises(ConfigError, match="not open yet"):
         src.open()
     parts.camera.open()
@@ -201,9 +202,7 @@ def wt901_session(
             host,
             cfg,
             parts,
-            processor_factory=make_processor_factory(
-                cfg, host, False, motion_monitor=parts.motion_monitor
-            ),
+            processor_factory=make_processor_factory(cfg, False),
         )
         stop = threading.Event()
         writer = Wt901StreamWriter(
@@ -283,7 +282,7 @@ def test_missing_port_is_one_error_and_the_session_runs(
         **{"session.motion_source": "wt901", "session.tracker": "aruco"},
     )
     parts = build_parts(host, cfg)  # nothing is opened yet
-    factory = make_processor_factory(cfg, host, False, motion_monitor=parts.motion_monitor)
+    factory = make_processor_factory(cfg, False)
     summary = Session(host, cfg, parts, processor_factory=factory).run()
     assert summary.end_reason == "end of stream" and summary.processed == 4
     failed = [r.getMessage() for r in caplog.records if "motion source 'wt901'" in r.getMessage()]
@@ -317,7 +316,7 @@ def test_motion_gate_lets_a_centred_orbit_through_and_stops_swings(with_imu: boo
     from edge.collection.balls import VirtualBalls
     from edge.collection.blur import BlurMeter
     from edge.collection.gates import Candidate, GateLimits, Gates
-    from edge.collection.motion import MotionMonitor, MotionThresholds
+    from edge.collection.motion import MotionMonitor
     from edge.types import Frame, Intrinsics, RigPose, Tracking
     from plugins.sim.imu import ImuNoise, SimImu
     from plugins.sim.scene import Scene
@@ -328,7 +327,7 @@ def test_motion_gate_lets_a_centred_orbit_through_and_stops_swings(with_imu: boo
     intr = Intrinsics.from_fov(1024, 768, 65.0)
     exposure, t_end = 1.0 / 120.0, 13.0
     lim = GateLimits()
-    mon = MotionMonitor(intr.fx, exposure, MotionThresholds(max_blur_px=lim.max_motion_blur_px))
+    mon = MotionMonitor(intr.fx, exposure, lim.motion)
     samples = iter(SimImu(traj, rate_hz=200.0, noise=ImuNoise(), seed=1).samples(0.0, t_end))
     pending = next(samples)
     balls = VirtualBalls(
@@ -357,7 +356,7 @@ def test_motion_gate_lets_a_centred_orbit_through_and_stops_swings(with_imu: boo
             calm.append((reason, c.motion))
     rot_px = "blur_rot_px" if with_imu else "angular_speed_rad_s"
     scale = 1.0 if with_imu else exposure * intr.fx
-    smeared = sum(m[rot_px] * scale > lim.max_motion_blur_px for _, m in calm) / len(calm)
+    smeared = sum(m[rot_px] * scale > lim.motion.max_motion_blur_px for _, m in calm) / len(calm)
     rejected = sum(r is not None and r.startswith("motion_") for r, _ in calm) / len(calm)
     print(f"calm frames {len(calm)}: rotation alone > 3 px {smeared:.1%}, rejected {rejected:.1%}")
     assert smeared > 0.3  # a gate adding |ω|·e·f would reject these

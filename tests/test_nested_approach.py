@@ -26,7 +26,8 @@ import numpy as np
 import pytest
 
 from edge.collection.gates import GateLimits
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.types import CameraPose
 from plugins.sim.camera import SimCamera
 from plugins.sim.scene import Scene

@@ -10,7 +10,8 @@ import pytest
 from conftest import write_frames
 
 from edge.errors import CameraError, ConfigError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.types import Intrinsics
 
 

@@ -11,7 +11,8 @@ import pytest
 
 from edge import geometry
 from edge.errors import ConfigError, InputError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.markers.measure import average_poses, measure_rig
 from edge.markers.synth import add_noise, look_at_pose, render_elements
 from edge.markers.tracking import Detection, RigTracker

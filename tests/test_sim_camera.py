@@ -12,7 +12,8 @@ import pytest
 from test_sim_render import _FixturePlugin, host, make_scene  # noqa: F401  (fixture)
 
 from edge.errors import ConfigError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.types import Intrinsics, NavigationHint
 from plugins.sim import effects
 from plugins.sim.camera import SimCamera, open_cameras, truth_to_json

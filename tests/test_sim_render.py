@@ -11,8 +11,8 @@ import pytest
 
 from edge import geometry
 from edge.errors import ConfigError, PluginNotFound
-from edge.host.hookspecs import hookimpl
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext, hookimpl
+from edge.host.registry import PluginHost
 from edge.rig import Rig, RigElement, square_corners
 from edge.types import Intrinsics
 from plugins.sim.camera import SimCamera

@@ -12,8 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from edge import geometry
-from edge.errors import CameraError, ConfigError, InputError
-from edge.host.registry import PluginContext, PluginHost
+from edge.errors import ConfigError, InputError, MotionSourceError
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.types import ImuSample
 from firmware_bridge import wt901
 from firmware_bridge.serial_link import PtyPair, SerialImuReader, Wt901StreamWriter
@@ -256,7 +257,7 @@ def test_unplugged_device_gives_one_clear_error_and_nothing_hangs() -> None:
     pty.unplug()  # the cable is pulled
     writer.stop()
     t0 = time.monotonic()
-    with pytest.raises(CameraError, match=rf"WT901 on {pty.port}: read failed"):
+    with pytest.raises(MotionSourceError, match=rf"WT901 on {pty.port}: read failed"):
         while time.monotonic() - t0 < 5.0:
             reader.read(0.2)
     assert time.monotonic() - t0 < 3.0
@@ -267,7 +268,7 @@ def test_unplugged_device_gives_one_clear_error_and_nothing_hangs() -> None:
 
 def test_missing_port_names_the_port() -> None:
     reader = SerialImuReader("/dev/does-not-exist-wt901", baudrate=9600)
-    with pytest.raises(CameraError, match="WT901 on /dev/does-not-exist-wt901: cannot open"):
+    with pytest.raises(MotionSourceError, match="WT901 on /dev/does-not-exist-wt901: cannot open"):
         reader.open()
 
 
@@ -355,7 +356,7 @@ def test_sim_imu_pty_command_streams_what_a_reader_decodes(tmp_path) -> None:
     reader = SerialImuReader(ports[0], baudrate=115200, timestamps="device")
     reader.open()
     got = []
-    with pytest.raises(CameraError, match="device unplugged"):  # the stream ends: pty closes
+    with pytest.raises(MotionSourceError, match="device unplugged"):  # the stream ends: pty closes
         while True:
             s = reader.read(1.0)
             assert s is not None, "stream stalled"

@@ -87,7 +87,10 @@ def views_from_file(path: str | Path) -> list[CalibrationView]:
     for i, v in enumerate(data):
         where = f"views file {path}: view {i}"
         try:
-            intr = Intrinsics.from_dict(v.get("intrinsics") or common)
+            intr_dict = v.get("intrinsics") or common
+            if not isinstance(intr_dict, dict):
+                raise KeyError("intrinsics")
+            intr = Intrinsics.from_dict(intr_dict)
             pts = {str(k): (float(p[0]), float(p[1])) for k, p in v["points_px"].items()}
             R = np.asarray(v["R"], dtype=np.float64).reshape(3, 3)
             t = np.asarray(v["t"], dtype=np.float64).reshape(3)
@@ -124,11 +127,12 @@ def _marker_pose(frame: Frame, tracker: Any, rig_name: str | None):
 
 def sim_views(
     frames: Any, tracker: Any, n_views: int, noise_px: float, seed: int = 0
-) -> tuple[list[CalibrationView], np.ndarray, np.ndarray, str]:
+) -> tuple[list[CalibrationView], np.ndarray | None, np.ndarray | None, str]:
     """Pick ``n_views`` frames ≥ 25° apart (seen from the reference point) in which the
     marker pose is known and every :data:`SIM_POINTS` point projects into the image.
 
-    Returns the views, the true ``T_MCS←object`` (R, t) and the pose source.
+    Returns the views, the true ``T_MCS←object`` (R, t; None when the camera gives no
+    rig truth) and the pose source.
     """
     rng = np.random.default_rng(seed)
     views: list[CalibrationView] = []
@@ -255,7 +259,7 @@ def run(args: argparse.Namespace) -> int:
         views = views_from_file(args.views)
         source = "views file"
     else:
-        from edge.host.loop import build_parts
+        from edge.host.parts import build_parts
 
         extra: dict[str, Any] = {}
         if args.from_sim:

@@ -6,10 +6,15 @@ import argparse
 import json
 import logging
 import signal
+from collections.abc import Callable
 from pathlib import Path
 
 from edge.cli.common import add_session_arguments, host_for, load_config
-from edge.host.loop import Session, build_parts
+from edge.collection.processor import CollectionProcessor, processor_factory
+from edge.host.config import Config
+from edge.host.loop import Session
+from edge.host.parts import build_parts
+from edge.host.session_info import SessionInfo
 
 log = logging.getLogger("watchpose.collect")
 
@@ -81,14 +86,14 @@ def collection_flags(args: argparse.Namespace) -> dict:
     return flags
 
 
-def make_processor_factory(cfg, host, resume: bool, motion_monitor=None):
-    """The collection processor when a tracker runs; None (tracking only) otherwise.
-    ``motion_monitor`` (the session's, when ``--motion-source`` is set) feeds the gates."""
+def make_processor_factory(
+    cfg: Config, resume: bool
+) -> Callable[[SessionInfo], CollectionProcessor] | None:
+    """The collection processor when a tracker runs; None (tracking only) otherwise. With
+    ``--motion-source`` the processor builds the motion monitor the source feeds."""
     if not cfg.session.tracker:
         return None
-    from edge.collection.processor import processor_factory
-
-    return processor_factory(cfg, host, resume=resume, motion_monitor=motion_monitor)
+    return processor_factory(cfg, resume=resume)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -104,9 +109,7 @@ def run(args: argparse.Namespace) -> int:
         host,
         cfg,
         parts,
-        processor_factory=make_processor_factory(
-            cfg, host, args.resume, motion_monitor=parts.motion_monitor
-        ),
+        processor_factory=make_processor_factory(cfg, args.resume),
         resume=args.resume,
     )
 

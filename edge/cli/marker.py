@@ -156,7 +156,7 @@ def _runs(binary: np.ndarray) -> list[tuple[int, int, int, int]]:
                 rects.append([int(a), y, int(b - a), 1])
             now[key] = idx
         open_runs = now
-    return [tuple(r) for r in rects]
+    return [(r[0], r[1], r[2], r[3]) for r in rects]
 
 
 def write_svg(path: Path, rig: Rig, sheet: Sheet, raster: np.ndarray, px_per_mm: float) -> None:

@@ -21,7 +21,8 @@ import cv2
 import numpy as np
 
 from edge.errors import ConfigError, InputError, WatchPoseError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.rig import Rig
 from edge.types import CameraPose, Frame, Intrinsics, Tracking
 

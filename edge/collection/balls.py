@@ -27,7 +27,7 @@ import itertools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -111,11 +111,11 @@ class SphereGrid:
     def __len__(self) -> int:
         return len(self._points)
 
-    def _key(self, v: Sequence[float]) -> tuple[int, int, int]:
+    def _key(self, v: Sequence[float] | np.ndarray) -> tuple[int, int, int]:
         inv = self._inv
         return (math.floor(v[0] * inv), math.floor(v[1] * inv), math.floor(v[2] * inv))
 
-    def add(self, v: Sequence[float]) -> int:
+    def add(self, v: Sequence[float] | np.ndarray) -> int:
         """Store a unit vector; returns its index."""
         p = (float(v[0]), float(v[1]), float(v[2]))
         idx = len(self._points)
@@ -135,7 +135,7 @@ class SphereGrid:
         view.flags.writeable = False
         return view
 
-    def _candidates(self, v: Sequence[float]) -> Iterable[int]:
+    def _candidates(self, v: Sequence[float] | np.ndarray) -> Iterable[int]:
         kx, ky, kz = self._key(v)
         cells = self._cells
         for dx, dy, dz in _NEIGHBOURS:
@@ -143,7 +143,9 @@ class SphereGrid:
             if bucket:
                 yield from bucket
 
-    def nearest_within(self, v: Sequence[float], radius: float) -> tuple[int, float] | None:
+    def nearest_within(
+        self, v: Sequence[float] | np.ndarray, radius: float
+    ) -> tuple[int, float] | None:
         """The stored vector nearest to ``v`` if its chord distance is < ``radius``
         (``radius ≤ cell``), as ``(index, distance)``; otherwise None."""
         x, y, z = float(v[0]), float(v[1]), float(v[2])
@@ -157,7 +159,7 @@ class SphereGrid:
                 best, best_d2 = i, d2
         return None if best < 0 else (best, math.sqrt(best_d2))
 
-    def indices_within(self, v: Sequence[float], radius: float) -> list[int]:
+    def indices_within(self, v: Sequence[float] | np.ndarray, radius: float) -> list[int]:
         """Indices of stored vectors within chord ``radius`` (≤ ``cell``) of ``v``."""
         x, y, z = float(v[0]), float(v[1]), float(v[2])
         r2 = radius * radius
@@ -202,6 +204,10 @@ class Ball:
     _target_grid: SphereGrid = field(init=False)
 
     def __post_init__(self) -> None:
+        self._rebuild(np.empty((0, 3)))
+
+    def _rebuild(self, kept: np.ndarray) -> None:
+        """Fresh grids for the current λ, then ``kept`` (N×3) added again in order."""
         # the cell edge is the λ query radius: 27 cells hold every neighbour closer than λ
         self.viewpoints = SphereGrid(self.lam if self.lam > 0 else 0.1)
         self._target_grid = SphereGrid(max(self.reach, self.lam, 0.05))
@@ -209,6 +215,22 @@ class Ball:
             self._target_grid.add(t)
         self.covered = np.zeros(len(self.targets), dtype=bool)
         self.blocked = np.zeros(len(self.targets), dtype=bool)
+        self.n_covered = 0
+        for v in kept:
+            self.add(v)
+
+    def set_lambda(self, lam: float) -> None:
+        """Change λ (chord on the unit ball, [0, 2]) while collecting: the kept viewpoints
+        stay, the λ gate and the targets it blocks follow the new value."""
+        if not 0.0 <= lam <= 2.0:
+            raise ConfigError(f"λ is a chord on the unit ball in [0, 2], got {lam}")
+        kept = self.kept().copy()
+        self.lam = float(lam)
+        self._rebuild(kept)
+
+    def reset(self) -> None:
+        """Forget every kept viewpoint of this ball (coverage back to 0)."""
+        self._rebuild(np.empty((0, 3)))
 
     @property
     def n_kept(self) -> int:
@@ -371,7 +393,7 @@ class VirtualBalls:
     def add(self, shell: int, viewpoint: np.ndarray) -> int:
         return self.balls[shell].add(viewpoint)
 
-    def coverage(self) -> dict[str, dict[str, float]]:
+    def coverage(self) -> dict[str, dict[str, Any]]:
         """Per shell: coverage share, kept viewpoints, targets, λ and reach."""
         return {
             shell_key(b.radius_m): {

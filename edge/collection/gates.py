@@ -26,7 +26,6 @@ the blur of a frame an earlier gate rejected.
 
 from __future__ import annotations
 
-import inspect
 import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -36,9 +35,11 @@ import numpy as np
 from edge import geometry
 from edge.collection.balls import VirtualBalls
 from edge.collection.blur import BlurMeter
+from edge.collection.motion import MotionLimits
 from edge.types import CameraPose, Frame, Tracking
 
 REJECT_REASONS = {
+    "paused": "collection paused by the operator (the pause command)",
     "not_tracked": "no marker rig pose in the frame",
     "reprojection_error": "rig pose reprojection error above the maximum",
     "reliability": "rig pose reliability below the minimum",
@@ -56,18 +57,22 @@ class MotionStateLike(Protocol):
     """What ``MotionMonitor.state_at`` returns (``edge.collection.motion``): angular speed
     (rad/s), predicted blur (px), acceleration beyond gravity (m/s²), stale flag."""
 
-    angular_speed_rad_s: float
-    blur_px: float
-    accel_excess_mps2: float
-    stale: bool
+    @property
+    def angular_speed_rad_s(self) -> float: ...
+    @property
+    def blur_px(self) -> float: ...
+    @property
+    def accel_excess_mps2(self) -> float: ...
+    @property
+    def stale(self) -> bool: ...
 
 
 class MotionMonitorLike(Protocol):
-    """What the gates ask of a motion monitor. ``edge.collection.motion.MotionMonitor``
-    also takes ``depth_m`` and offers ``set_velocity(t_ns, v_cam_mps)``; both are used
-    when present."""
+    """What the gates ask of a motion monitor (``edge.collection.motion.MotionMonitor``):
+    the state at a frame time, with the marker depth (m) for the translational blur.
+    ``set_velocity(t_ns, v_cam_mps)`` is used when the monitor offers it."""
 
-    def state_at(self, t_ns: int) -> MotionStateLike: ...
+    def state_at(self, t_ns: int, depth_m: float | None = None) -> MotionStateLike: ...
 
 
 @dataclass
@@ -90,14 +95,13 @@ class Candidate:
 
 @dataclass(frozen=True)
 class GateLimits:
-    """Thresholds of the gates (units in the names)."""
+    """Thresholds of the gates (units in the names); ``motion`` is the one definition of
+    "too fast" (:class:`edge.collection.motion.MotionLimits`) the motion monitor shares."""
 
     max_reprojection_error_px: float = 2.0
     min_reliability: float = 0.5
     elements: tuple[str, ...] = ()
-    max_angular_speed_rad_s: float = 1.5
-    max_accel_excess_mps2: float = 4.0
-    max_motion_blur_px: float = 3.0
+    motion: MotionLimits = field(default_factory=MotionLimits)
     default_exposure_s: float = 0.01
     max_pose_gap_s: float = 0.25
     rho: float = 0.5
@@ -170,7 +174,6 @@ class Gates:
         self.blur_meter = blur_meter
         self.to_ball_frame = to_ball_frame  # CameraPose(MCS) -> CameraPose(ball frame)
         self.motion_monitor = motion_monitor
-        self._monitor_takes_depth = _accepts_depth(motion_monitor)
         self._set_velocity = getattr(motion_monitor, "set_velocity", None)
         self.pose_motion = PoseMotion(limits.max_pose_gap_s)
         self.counters = dict.fromkeys(self.ORDER, 0)
@@ -212,6 +215,7 @@ class Gates:
 
     def motion_gate(self, c: Candidate) -> str | None:
         lim = self.limits
+        mlim = lim.motion
         frame = c.frame
         omega: float | None = None
         source = "pose"
@@ -221,10 +225,8 @@ class Gates:
             if self._set_velocity is not None and v_cam is not None:
                 # the monitor combines it with the IMU rotation, signs and all
                 self._set_velocity(frame.t_ns, v_cam)
-            if self._monitor_takes_depth and math.isfinite(c.distance_m):
-                state = self.motion_monitor.state_at(frame.t_ns, depth_m=c.distance_m)
-            else:
-                state = self.motion_monitor.state_at(frame.t_ns)
+            depth = c.distance_m if math.isfinite(c.distance_m) else None
+            state = self.motion_monitor.state_at(frame.t_ns, depth_m=depth)
             self.imu_stale = bool(state.stale)
             if not state.stale:
                 source = "imu"
@@ -237,14 +239,14 @@ class Gates:
             c.motion["angular_speed_rad_s"] = omega
             accel = float(state.accel_excess_mps2)
             c.motion["accel_excess_mps2"] = accel
-            if omega > lim.max_angular_speed_rad_s:
+            if omega > mlim.max_angular_speed_rad_s:
                 return "motion_speed"
-            if accel > lim.max_accel_excess_mps2:
+            if accel > mlim.max_accel_excess_mps2:
                 return "motion_accel"
         elif self.pose_motion.angular_speed_rad_s is not None:
             omega = self.pose_motion.angular_speed_rad_s
             c.motion["angular_speed_rad_s"] = omega
-            if omega > lim.max_angular_speed_rad_s:
+            if omega > mlim.max_angular_speed_rad_s:
                 return "motion_speed"
         if omega is None:
             return None  # first tracked frame without an IMU: the blur gate still checks
@@ -276,7 +278,7 @@ class Gates:
                     rate += v / c.distance_m
                 blur_px = rate * exposure * f
         c.motion["motion_blur_px"] = blur_px
-        return "motion_blur" if blur_px > lim.max_motion_blur_px else None
+        return "motion_blur" if blur_px > mlim.max_motion_blur_px else None
 
     def blur_gate(self, c: Candidate) -> str | None:
         c.blur = self.blur_meter.measure(c.frame.gray)
@@ -320,22 +322,11 @@ class Gates:
             "max_reprojection_error_px": lim.max_reprojection_error_px,
             "min_reliability": lim.min_reliability,
             "elements": list(lim.elements),
-            "max_angular_speed_rad_s": lim.max_angular_speed_rad_s,
-            "max_accel_excess_mps2": lim.max_accel_excess_mps2,
-            "max_motion_blur_px": lim.max_motion_blur_px,
+            "max_angular_speed_rad_s": lim.motion.max_angular_speed_rad_s,
+            "max_accel_excess_mps2": lim.motion.max_accel_excess_mps2,
+            "max_motion_blur_px": lim.motion.max_motion_blur_px,
             "default_exposure_s": lim.default_exposure_s,
             "rho": lim.rho,
             "blur": self.blur_meter.describe(),
             "motion_monitor": self.motion_monitor is not None,
         }
-
-
-def _accepts_depth(monitor: Any) -> bool:
-    """Whether ``monitor.state_at`` takes the ``depth_m`` keyword (translational blur)."""
-    if monitor is None:
-        return False
-    try:
-        params = inspect.signature(monitor.state_at).parameters
-    except (TypeError, ValueError):
-        return False
-    return "depth_m" in params or any(p.kind is p.VAR_KEYWORD for p in params.values())

@@ -31,9 +31,9 @@ Figures at a frame time ``t`` (the middle of its exposure, ns on the IMU's clock
 * ``stale`` — no sample within ``stale_after_s`` before ``t`` (or none at all).
 
 Warnings (:class:`edge.types.Alert`): ``too-fast-rotation`` (``angular_speed`` above
-``max_angular_speed_rad_s``, or ``blur_px`` above ``max_blur_px`` with
+``max_angular_speed_rad_s``, or ``blur_px`` above ``max_motion_blur_px`` with
 ``blur_rot_px ≥ blur_trans_px``), ``too-fast-motion`` (``accel_excess`` above
-``max_accel_excess_mps2``, or ``blur_px`` above ``max_blur_px`` with translation the larger
+``max_accel_excess_mps2``, or ``blur_px`` above ``max_motion_blur_px`` with translation the larger
 term), ``imu-stale`` (then no other warning: nothing is known).
 """
 
@@ -53,24 +53,29 @@ GRAVITY_MPS2 = 9.80665
 
 
 @dataclass(frozen=True)
-class MotionThresholds:
-    """Warning limits. ``max_blur_px`` applies at the monitor's ``focal_px`` (the
-    resolution the focal length refers to)."""
+class MotionLimits:
+    """What "too fast" means — the one definition, shared by the monitor's warnings, the
+    collection's motion gate and the ``[collect]`` config keys of the same names.
+
+    ``max_angular_speed_rad_s`` (rad/s), ``max_accel_excess_mps2`` (m/s² beyond gravity),
+    ``max_motion_blur_px`` (predicted blur length in pixels at the resolution the focal
+    length refers to), ``stale_after_s`` (an IMU sample older than this is stale).
+    """
 
     max_angular_speed_rad_s: float = 1.5
-    max_blur_px: float = 2.0
     max_accel_excess_mps2: float = 4.0
+    max_motion_blur_px: float = 3.0
     stale_after_s: float = 0.1
 
     def __post_init__(self) -> None:
         for name in (
             "max_angular_speed_rad_s",
-            "max_blur_px",
             "max_accel_excess_mps2",
+            "max_motion_blur_px",
             "stale_after_s",
         ):
             if not getattr(self, name) > 0:
-                raise ConfigError(f"motion threshold {name} must be > 0, got {getattr(self, name)}")
+                raise ConfigError(f"motion limit {name} must be > 0, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -111,7 +116,7 @@ class MotionMonitor:
         self,
         focal_px: float,
         exposure_s: float,
-        thresholds: MotionThresholds | None = None,
+        limits: MotionLimits | None = None,
         lowpass_hz: float = 15.0,
         capacity: int = 4096,
         gravity_mps2: float = GRAVITY_MPS2,
@@ -125,7 +130,7 @@ class MotionMonitor:
             raise ConfigError("motion monitor: capacity must be ≥ 2 and lowpass_hz > 0")
         self.focal_px = float(focal_px)
         self.exposure_s = float(exposure_s)
-        self.thresholds = thresholds or MotionThresholds()
+        self.limits = limits or MotionLimits()
         self.lowpass_hz = float(lowpass_hz)
         self.gravity = float(gravity_mps2)
         self.capacity = int(capacity)
@@ -242,7 +247,7 @@ class MotionMonitor:
         ``depth_m`` (e.g. the tracked marker distance) enables the translational blur term.
         """
         t = int(t_ns)
-        th = self.thresholds
+        th = self.limits
         with self._lock:
             if self._n == 0:
                 return MotionState(t, 0.0, 0.0, 0.0, True)
@@ -290,7 +295,7 @@ class MotionMonitor:
             if t_ns is None:
                 raise ValueError("alerts() needs t_ns or state")
             state = self.state_at(t_ns)
-        th = self.thresholds
+        th = self.limits
         out: list[Alert] = []
         t = state.t_ns
         if state.stale:
@@ -301,7 +306,7 @@ class MotionMonitor:
             )
             out.append(Alert("imu-stale", msg, t))
             return out
-        blurred = state.blur_px > th.max_blur_px
+        blurred = state.blur_px > th.max_motion_blur_px
         rot_blur = blurred and state.blur_rot_px >= state.blur_trans_px
         if state.angular_speed_rad_s > th.max_angular_speed_rad_s or rot_blur:
             out.append(
@@ -309,7 +314,7 @@ class MotionMonitor:
                     "too-fast-rotation",
                     f"turning too fast: {state.angular_speed_rad_s:.2f} rad/s, predicted blur "
                     f"{state.blur_px:.1f} px (limits {th.max_angular_speed_rad_s:g} rad/s, "
-                    f"{th.max_blur_px:g} px)",
+                    f"{th.max_motion_blur_px:g} px)",
                     t,
                 )
             )
@@ -319,7 +324,7 @@ class MotionMonitor:
                     "too-fast-motion",
                     f"moving too fast: {state.accel_excess_mps2:.1f} m/s² beyond gravity, "
                     f"predicted blur {state.blur_px:.1f} px (limits "
-                    f"{th.max_accel_excess_mps2:g} m/s², {th.max_blur_px:g} px)",
+                    f"{th.max_accel_excess_mps2:g} m/s², {th.max_motion_blur_px:g} px)",
                     t,
                 )
             )

@@ -106,8 +106,8 @@ def _put_points(img: np.ndarray, uv: np.ndarray, colour: tuple[int, int, int], r
         return
     mask = np.zeros((h, w), np.uint8)
     mask[v[ok], u[ok]] = 255
-    mask = cv2.dilate(mask, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
-    img[mask > 0] = colour
+    grown = cv2.dilate(mask, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    img[grown > 0] = colour
 
 
 def draw_sphere(

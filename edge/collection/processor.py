@@ -14,6 +14,7 @@ poses are written (format, pose unit) is the dataset sink's ``[sink.dataset]`` t
 from __future__ import annotations
 
 import collections
+import dataclasses
 import logging
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -24,12 +25,14 @@ import numpy as np
 
 from edge.collection.balls import RegionSpec, VirtualBalls, shell_key
 from edge.collection.blur import BlurMeter
-from edge.collection.gates import REJECT_REASONS, Candidate, GateLimits, Gates, MotionMonitorLike
+from edge.collection.gates import REJECT_REASONS, Candidate, GateLimits, Gates
+from edge.collection.motion import MotionLimits, MotionMonitor
 from edge.collection.navigation import navigation_hint
 from edge.collection.object_calibration import ObjectCalibration
 from edge.collection.overlay import OverlayRenderer
 from edge.errors import ConfigError
-from edge.host.config import register_section
+from edge.host.config import Config, register_section
+from edge.host.control import Command, CommandRefused
 from edge.host.session_info import FrameResult, SessionInfo
 from edge.rig import Rig
 from edge.types import Alert, Frame, Intrinsics, NavigationHint, Sample, Tracking
@@ -91,9 +94,10 @@ class CollectConfig:
     max_reprojection_error_px: float = 2.0
     min_reliability: float = 0.5
     elements: list[str] = field(default_factory=list)
-    max_angular_speed_rad_s: float = 1.5
-    max_accel_excess_mps2: float = 4.0
-    max_motion_blur_px: float = 3.0
+    # the motion limits' defaults are MotionLimits' own (one definition)
+    max_angular_speed_rad_s: float = MotionLimits.max_angular_speed_rad_s
+    max_accel_excess_mps2: float = MotionLimits.max_accel_excess_mps2
+    max_motion_blur_px: float = MotionLimits.max_motion_blur_px
     default_exposure_s: float = 0.01
     max_pose_gap_s: float = 0.25
     overlay_inset_px: int = 220
@@ -140,7 +144,8 @@ class CollectConfig:
         self.build_balls()
 
     def region_spec(self) -> RegionSpec:
-        return RegionSpec(self.region, tuple(self.region_axis), self.region_half_angle_deg)
+        x, y, z = self.region_axis
+        return RegionSpec(self.region, (x, y, z), self.region_half_angle_deg)
 
     def build_balls(self, centre: Iterable[float] | None = None) -> VirtualBalls:
         return VirtualBalls(
@@ -154,14 +159,26 @@ class CollectConfig:
             intervals=self.shell_intervals_m or None,
         )
 
+    def motion_limits(self) -> MotionLimits:
+        return MotionLimits(
+            max_angular_speed_rad_s=self.max_angular_speed_rad_s,
+            max_accel_excess_mps2=self.max_accel_excess_mps2,
+            max_motion_blur_px=self.max_motion_blur_px,
+        )
+
+    def motion_monitor(self, intrinsics: Intrinsics | None) -> MotionMonitor:
+        """The monitor a session's motion source feeds: these limits (its warnings agree
+        with the motion gate), focal length (px) from the intrinsics until the frames'
+        own, exposure (s) ``default_exposure_s`` until frames carry ``exposure_s``."""
+        focal = float(intrinsics.fx) if intrinsics is not None else 1.0
+        return MotionMonitor(focal, self.default_exposure_s, self.motion_limits())
+
     def limits(self) -> GateLimits:
         return GateLimits(
             max_reprojection_error_px=self.max_reprojection_error_px,
             min_reliability=self.min_reliability,
             elements=tuple(self.elements),
-            max_angular_speed_rad_s=self.max_angular_speed_rad_s,
-            max_accel_excess_mps2=self.max_accel_excess_mps2,
-            max_motion_blur_px=self.max_motion_blur_px,
+            motion=self.motion_limits(),
             default_exposure_s=self.default_exposure_s,
             max_pose_gap_s=self.max_pose_gap_s,
             rho=self.rho,
@@ -172,10 +189,13 @@ class CollectionProcessor:
     """Per-frame collection logic (tracking excluded): gates, balls, hint, overlay.
 
     ``config_section`` is the :class:`CollectConfig`; ``rig`` the marker rig (for the
-    overlay's virtual box); ``intrinsics`` the camera's; ``host`` the plugin host (unused
-    by the gates, kept for plugins' marker artwork); ``motion_monitor`` anything with
-    ``state_at(t_ns)`` (``edge.collection.motion.MotionMonitor``); ``seed_samples`` the
-    samples already in a dataset (``--resume``): their viewpoints re-seed the balls.
+    overlay's virtual box); ``intrinsics`` the camera's; ``motion_monitor`` the session's
+    (:class:`edge.collection.motion.MotionMonitor`, fed by the loop from the motion source;
+    anything with ``state_at(t_ns)`` for the gates); ``seed_samples`` the samples already in
+    a dataset (``--resume``): their viewpoints re-seed the balls.
+
+    Commands (:mod:`edge.host.control`) it carries out between frames: ``pause``,
+    ``resume``, ``reset_shell``, ``set_lambda``, ``set_rho``.
     """
 
     def __init__(
@@ -183,14 +203,16 @@ class CollectionProcessor:
         config_section: CollectConfig,
         rig: Rig | None,
         intrinsics: Intrinsics | None,
-        host: Any = None,
-        motion_monitor: MotionMonitorLike | None = None,
+        motion_monitor: MotionMonitor | None = None,
         seed_samples: Iterable[Sample] = (),
     ) -> None:
         self.config = config_section
         self.rig = rig
         self.intrinsics = intrinsics
-        self.host = host
+        self.motion_monitor = motion_monitor
+        self.paused = False
+        self._motion_codes: frozenset[str] = frozenset()
+        self.motion_alert_counts: collections.Counter[str] = collections.Counter()
         self.calibration: ObjectCalibration | None = None
         if config_section.object_calibration:
             self.calibration = ObjectCalibration.load(config_section.object_calibration)
@@ -260,7 +282,7 @@ class CollectionProcessor:
         if frame.intrinsics is None:
             frame.intrinsics = self.intrinsics
         c = Candidate(frame=frame, tracking=tracking)
-        reason = self.gates.run(c)
+        reason = "paused" if self.paused else self.gates.run(c)
         self.last_candidate = c
         alerts: list[Alert] = []
         result = FrameResult(tracking=tracking, rejected=reason, alerts=alerts)
@@ -332,7 +354,68 @@ class CollectionProcessor:
             m[k] = v
         if self.current_shell is not None:
             m["coverage"] = self.balls.balls[self.current_shell].coverage
+        self._motion_alerts(frame, result)
         return result
+
+    def _motion_alerts(self, frame: Frame, result: FrameResult) -> None:
+        """The motion monitor's warnings, added to ``result.alerts`` when the set of codes
+        changes (a warning is raised once when it starts, not on every frame it lasts)."""
+        mon = self.motion_monitor
+        if not isinstance(mon, MotionMonitor):
+            return
+        state = mon.state_at(frame.t_ns, depth_m=result.metrics.get("distance_m"))
+        alerts = mon.alerts(state=state)
+        codes = frozenset(a.code for a in alerts)
+        new = [a for a in alerts if a.code not in self._motion_codes]
+        self._motion_codes = codes
+        result.alerts.extend(new)
+        for a in new:
+            self.motion_alert_counts[a.code] += 1
+
+    # -- commands (between frames, on the processing thread) ---------------------------
+
+    def apply(self, command: Command) -> str:
+        """Carry out one control command; raise :class:`CommandRefused` naming why not."""
+        name = command.name
+        if name == "pause":
+            self.paused = True
+            return "paused: frames are shown, none is kept"
+        if name == "resume":
+            self.paused = False
+            return "resumed: keeping frames again"
+        if name == "reset_shell":
+            ball = self._ball(command.number("shell_m"))
+            ball.reset()
+            return f"shell {ball.radius_m:g} m reset: its kept viewpoints are forgotten"
+        if name == "set_lambda":
+            value = command.number("value")
+            assert value is not None
+            shell = command.number("shell_m", required=False)
+            balls = [self._ball(shell)] if shell is not None else self.balls.balls
+            try:
+                for b in balls:
+                    b.set_lambda(value)
+            except ConfigError as exc:
+                raise CommandRefused(f"set_lambda: {exc}") from None
+            where = f"shell {balls[0].radius_m:g} m" if shell is not None else "every shell"
+            return f"λ = {value:g} on {where}"
+        if name == "set_rho":
+            value = command.number("value")
+            assert value is not None
+            if not 0.0 < value <= 1.0:
+                raise CommandRefused(f"set_rho: ρ is a blur value in (0, 1], got {value:g}")
+            self.gates.limits = dataclasses.replace(self.gates.limits, rho=value)
+            return f"ρ = {value:g}"
+        raise CommandRefused(f"{name}: not a collection command")
+
+    def _ball(self, shell_m: float | None) -> Any:
+        for b in self.balls.balls:
+            if shell_m is not None and abs(b.radius_m - shell_m) < 1e-9:
+                return b
+        raise CommandRefused(
+            f"no shell of {shell_m:g} m; shells: "
+            + ", ".join(f"{b.radius_m:g}" for b in self.balls.balls)
+        )
 
     def _navigation(self, viewpoint: np.ndarray, t_ns: int) -> NavigationHint | None:
         """The hint in the ball frame, giving up on a target that brought no new coverage
@@ -447,6 +530,11 @@ class CollectionProcessor:
         """Coverage share (0 … 1) per shell, keyed like ``"1.0m"``."""
         return {shell_key(b.radius_m): b.coverage for b in self.balls.balls}
 
+    def status(self) -> str:
+        """The status line's part: coverage per shell (``coverage 0.5m:80% …``)."""
+        text = "coverage " + " ".join(f"{k}:{v:.0%}" for k, v in self.coverage().items())
+        return text + (" (paused)" if self.paused else "")
+
     def summary_extra(self) -> dict[str, Any]:
         """What the session summary adds: coverage per shell and rejection shares."""
         total = max(1, self.frames)
@@ -457,6 +545,7 @@ class CollectionProcessor:
             "rejection_shares": {k: round(v / total, 4) for k, v in self.rejected.most_common()},
             "blur_evaluations": self.gates.counters["blur"],
             "pose_frame": self.pose_frame,
+            **({"motion_alerts": dict(self.motion_alert_counts)} if self.motion_monitor else {}),
         }
 
     def describe(self) -> dict[str, Any]:
@@ -479,21 +568,21 @@ def _seed_from_dataset(out_dir: Path | None) -> list[Sample]:
 
 
 def processor_factory(
-    cfg: Any, host: Any, resume: bool = False, motion_monitor: MotionMonitorLike | None = None
+    cfg: Config, resume: bool = False
 ) -> Callable[[SessionInfo], CollectionProcessor]:
     """What ``watchpose collect`` hands the loop: builds the processor once the session
-    knows its rig and intrinsics; with ``resume`` it re-seeds the balls from the dataset
-    already in ``--out``."""
+    knows its rig, intrinsics and motion source (then with a motion monitor the loop
+    feeds); with ``resume`` it re-seeds the balls from the dataset already in ``--out``."""
     section: CollectConfig = cfg.section("collect")
 
     def build(info: SessionInfo) -> CollectionProcessor:
         seeds = _seed_from_dataset(info.out_dir) if resume else []
+        monitor = section.motion_monitor(info.intrinsics) if info.motion_source else None
         proc = CollectionProcessor(
             section,
             info.rig,
             info.intrinsics,
-            host,
-            motion_monitor=motion_monitor,
+            motion_monitor=monitor,
             seed_samples=seeds,
         )
         if seeds:

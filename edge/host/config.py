@@ -21,20 +21,22 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, get_type_hints
+from typing import Any, TypeVar, get_type_hints
 
 from edge.errors import ConfigError
 from edge.host.registry import KINDS, coerce
 
 _SECTIONS: dict[str, type] = {}
+T = TypeVar("T")
 
 
-def register_section(name: str):
+def register_section(name: str) -> Callable[[type[T]], type[T]]:
     """Class decorator: make a dataclass the schema of config table ``[name]``."""
 
-    def deco(cls: type) -> type:
+    def deco(cls: type[T]) -> type[T]:
         _SECTIONS[name] = cls
         return cls
 
@@ -65,7 +67,6 @@ class SessionConfig:
     queue_size: int = 8
     sink_queue_size: int = 16
     status_interval_s: float = 2.0
-    log_level: str = "info"
 
 
 @register_section("plugins")
@@ -85,7 +86,8 @@ class Config:
 
     @property
     def session(self) -> SessionConfig:
-        return self.sections["session"]
+        section: SessionConfig = self.sections["session"]
+        return section
 
     def section(self, name: str) -> Any:
         return self.sections[name]
@@ -188,7 +190,9 @@ def set_path(raw: dict[str, Any], parts: list[str], value: Any) -> None:
     node[parts[-1]] = value
 
 
-def load(path: str | Path | None = None, overrides: list[str] | None = None, **session) -> Config:
+def load(
+    path: str | Path | None = None, overrides: list[str] | None = None, **session: Any
+) -> Config:
     """File (optional) ← ``--set`` overrides ← explicit session keys (CLI flags)."""
     raw: dict[str, Any] = read_file(path) if path else {}
     for text in overrides or []:

@@ -8,9 +8,9 @@ imports one of them by name.
 Two kinds of hook:
 
 * **Registration hooks** (``watchpose_register_*``) are called once when the plugin
-  manager starts. Each returns a list of :class:`edge.host.registry.Registration` (name,
+  manager starts. Each returns a list of :class:`Registration` (name,
   factory, summary). A factory is called as ``factory(ctx, **options)`` where ``ctx`` is
-  the :class:`edge.host.registry.PluginContext` of the session and ``options`` come from the
+  the :class:`PluginContext` of the session and ``options`` come from the
   ``[camera.NAME]`` / ``[tracker.NAME]`` / ``[sink.NAME]`` … table of the config; the
   factory's keyword parameters (with type annotations and defaults) *are* its config
   schema, so a wrong key or type is reported before the session starts.
@@ -34,10 +34,11 @@ import pluggy
 if TYPE_CHECKING:
     import argparse
 
-    from edge.host.interfaces import MarkerFamily
+    from edge.host.interfaces import Camera, MarkerFamily
     from edge.host.registry import PluginHost
     from edge.host.session_info import SessionInfo, SessionSummary
-    from edge.types import Alert, Frame, NavigationHint, Sample, Tracking
+    from edge.rig import Rig
+    from edge.types import Alert, Frame, Intrinsics, NavigationHint, Sample, Tracking
 
 PROJECT = "watchpose"
 hookspec = pluggy.HookspecMarker(PROJECT)
@@ -61,10 +62,10 @@ class PluginContext:
 
     host: PluginHost
     config: dict[str, Any] = field(default_factory=dict)
-    rig: Any = None
+    rig: Rig | None = None
     out_dir: Path | None = None
-    intrinsics: Any = None
-    camera: Any = None
+    intrinsics: Intrinsics | None = None
+    camera: Camera | None = None
 
 
 # --- registration hooks -------------------------------------------------------------
@@ -122,7 +123,9 @@ def watchpose_register_marker_families() -> list[MarkerFamily]:
 
 
 @hookspec
-def watchpose_register_commands(subparsers: argparse._SubParsersAction) -> None:
+def watchpose_register_commands(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
+) -> None:
     """Add sub-commands to the ``watchpose`` CLI (like datasette's ``register_commands``).
 
     Call ``subparsers.add_parser(...)`` and ``set_defaults(func=callable)``; the callable

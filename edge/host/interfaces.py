@@ -10,9 +10,10 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 if TYPE_CHECKING:
     import numpy as np
 
+    from edge.host.control import Command
     from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
     from edge.rig import RigElement
-    from edge.types import CameraPose, Frame, ImuSample, Intrinsics, Sample, Tracking
+    from edge.types import Alert, CameraPose, Frame, ImuSample, Intrinsics, Sample, Tracking
 
 
 @runtime_checkable
@@ -56,15 +57,19 @@ class Sink(Protocol):
     ``wants_frames`` (class attribute, default False) asks for every processed frame via
     :meth:`on_frame`; frames to a slow sink are dropped oldest-first and counted, while
     :meth:`on_sample` calls are never dropped (the loop waits instead).
+
+    ``on_frame`` and ``on_sample`` may return alerts (disk low …): the loop fires them as
+    ``watchpose_warning_raised`` on the processing thread, like every other event hook, so
+    a sink never fires hooks itself.
     """
 
     wants_frames: bool
 
     def open(self, info: SessionInfo) -> None: ...
 
-    def on_frame(self, frame: Frame, result: FrameResult) -> None: ...
+    def on_frame(self, frame: Frame, result: FrameResult) -> list[Alert] | None: ...
 
-    def on_sample(self, sample: Sample, frame: Frame) -> None: ...
+    def on_sample(self, sample: Sample, frame: Frame) -> list[Alert] | None: ...
 
     def close(self, summary: SessionSummary) -> None: ...
 
@@ -76,7 +81,11 @@ class PoseEstimator(Protocol):
 
 
 class MotionSource(Protocol):
-    """IMU or gimbal samples, camera frame, on a monotonic ns clock."""
+    """IMU or gimbal samples, camera frame, on a monotonic ns clock.
+
+    ``open`` and ``read`` raise :class:`edge.errors.MotionSourceError` when the device
+    fails (unplugged port, protocol gone); the session then carries on without it.
+    """
 
     def open(self) -> None: ...
 
@@ -84,6 +93,46 @@ class MotionSource(Protocol):
         """Next sample, or None if none arrived within ``timeout_s``."""
 
     def close(self) -> None: ...
+
+
+class MotionSink(Protocol):
+    """Where the loop's motion feed puts a motion source's samples (the collection's
+    motion monitor is one). ``focal_px`` (pixels) and ``exposure_s`` (seconds) follow the
+    frames: the loop sets them from each frame's intrinsics and exposure."""
+
+    focal_px: float
+    exposure_s: float
+
+    def push(self, sample: ImuSample) -> None:
+        """Add one sample (called from the feed's thread; must be thread-safe)."""
+
+
+class Processor(Protocol):
+    """Per-frame logic between tracking and the sinks (collection, localization).
+
+    The loop calls :meth:`process` for every frame, :meth:`draw_overlay` only when a sink
+    will take the frame, :meth:`apply` between frames for each command of the session's
+    control channel, :meth:`status` for the status line and :meth:`summary_extra` once at
+    the end. ``motion_monitor`` is where the session's motion source feeds (None: the
+    processor takes no IMU).
+    """
+
+    @property
+    def motion_monitor(self) -> MotionSink | None: ...
+
+    def process(self, frame: Frame, tracking: Tracking) -> FrameResult: ...
+
+    def draw_overlay(self, frame: Frame, result: FrameResult) -> np.ndarray | None: ...
+
+    def apply(self, command: Command) -> str:
+        """Carry out a command (pause, set λ …); return what was done, in words, or raise
+        :class:`edge.host.control.CommandRefused` naming why not."""
+
+    def status(self) -> str:
+        """The processor's part of the status line (coverage per shell …), cheap."""
+
+    def summary_extra(self) -> dict[str, object]:
+        """What the session summary adds under ``extra``."""
 
 
 class MarkerFamily(Protocol):

@@ -143,7 +143,9 @@ def coerce(value: Any, annotation: Any, where: str) -> Any:
     return value
 
 
-def validate_options(kind: str, name: str, factory: Callable[..., Any], options: dict) -> dict:
+def validate_options(
+    kind: str, name: str, factory: Callable[..., Any], options: dict[str, Any]
+) -> dict[str, Any]:
     """Options checked against the factory's signature; one clear error for the first wrong
     key or value."""
     known = {o.name: o for o in factory_options(factory)}
@@ -241,7 +243,9 @@ class PluginHost:
             raise PluginNotFound(f"no {kind} plugin named '{name}'; installed: {valid}{hint}")
         return found[name].registration
 
-    def create(self, kind: str, name: str, ctx: PluginContext, options: dict | None = None):
+    def create(
+        self, kind: str, name: str, ctx: PluginContext, options: dict[str, Any] | None = None
+    ) -> Any:
         """Build the named camera/tracker/sink/… with validated options."""
         reg = self.registration(kind, name)
         opts = validate_options(kind, name, reg.factory, options or {})
@@ -339,14 +343,14 @@ class PluginHost:
                 continue
             dist, version = self.dist_of.get(name, ("?", "?"))
             hooks = sorted(h.name for h in self.pm.get_hookcallers(plugin) or [])
-            items = provided.get(name, [])
+            provides = provided.get(name, [])
             out.append(
                 {
                     "name": name,
                     "distribution": dist,
                     "version": version,
-                    "kinds": sorted({i["kind"] for i in items}),
-                    "provides": items,
+                    "kinds": sorted({i["kind"] for i in provides}),
+                    "provides": provides,
                     "hooks": hooks,
                 }
             )

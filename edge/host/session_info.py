@@ -29,6 +29,7 @@ class SessionInfo:
     out_dir: Path | None
     config: dict[str, Any]
     resume: bool = False
+    motion_source: str | None = None
 
 
 @dataclass
@@ -59,7 +60,7 @@ class SessionSummary:
     dropped: int = 0
     tracked: int = 0
     accepted: int = 0
-    rejected: collections.Counter = field(default_factory=collections.Counter)
+    rejected: collections.Counter[str] = field(default_factory=collections.Counter)
     sink_frames_dropped: dict[str, int] = field(default_factory=dict)
     plugin_errors: dict[str, int] = field(default_factory=dict)
     duration_s: float = 0.0

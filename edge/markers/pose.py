@@ -110,11 +110,11 @@ def _refine_lm(
     obj: np.ndarray, img: np.ndarray, intr: Intrinsics, R: np.ndarray, t: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """``(R, t, rms px)`` after ``solvePnPRefineLM`` from ``(R, t)`` (object → camera, m)."""
-    rvec, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64))
-    tvec = np.asarray(t, dtype=np.float64).reshape(3, 1).copy()
-    rvec, tvec = cv2.solvePnPRefineLM(obj, img, intr.K, intr.dist, rvec, tvec, _LM_CRITERIA)
-    R2, _ = cv2.Rodrigues(rvec)
-    return R2, tvec.reshape(3), _rms(obj, img, rvec, tvec, intr)
+    rvec0, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64))
+    tvec0 = np.asarray(t, dtype=np.float64).reshape(3, 1).copy()
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img, intr.K, intr.dist, rvec0, tvec0, _LM_CRITERIA)
+    R2 = np.asarray(cv2.Rodrigues(rvec)[0], dtype=np.float64)
+    return R2, np.asarray(tvec).reshape(3), _rms(obj, img, rvec, tvec, intr)
 
 
 def _clip01(x: float, lo: float = 0.0) -> float:

@@ -52,8 +52,19 @@ class Detection:
 
 @dataclass
 class _Solved:
+    """A detection matched to its rig element, with its square pose."""
+
     det: Detection
-    element: RigElement | None
+    element: RigElement
+    square: pose.SquarePose
+
+
+@dataclass
+class _Loose:
+    """A detection of no rig element (reported, not used for the rig pose)."""
+
+    det: Detection
+    element: None
     square: pose.SquarePose
 
 
@@ -166,7 +177,7 @@ class RigTracker:
         """Turn one frame's detections into observations and the joint rig pose."""
         prev = self._history(t_ns)
         solved: dict[str, _Solved] = {}
-        loose: list[_Solved] = []
+        loose: list[_Loose] = []
         for det in detections:
             el = self.rig.find(det.family, det.marker_id) if self.rig is not None else None
             size = el.size_m if el is not None else self.default_size_m
@@ -180,11 +191,10 @@ class RigTracker:
                 sq = pose.solve_square(det.corners, size, intrinsics, previous_R=prev_R)
             except Exception:  # degenerate quad: not a usable observation
                 continue
-            s = _Solved(det, el, sq)
             if el is None:
-                loose.append(s)
+                loose.append(_Loose(det, None, sq))
             elif el.name not in solved or sq.reliability > solved[el.name].square.reliability:
-                solved[el.name] = s  # the same id twice: keep the more reliable one
+                solved[el.name] = _Solved(det, el, sq)  # the same id twice: keep the more reliable
 
         rig_pose = self._solve_rig(list(solved.values()), intrinsics, prev)
         observations = []
@@ -205,7 +215,9 @@ class RigTracker:
             self._prev_t_ns = t_ns
         return Tracking(observations=observations, rig_pose=rig_pose)
 
-    def _observation(self, s: _Solved, R, t, err) -> MarkerObservation:
+    def _observation(
+        self, s: _Solved | _Loose, R: np.ndarray, t: np.ndarray, err: float
+    ) -> MarkerObservation:
         rel = pose.reliability_score(err, s.square.ambiguity, s.square.side_px)
         return MarkerObservation(
             marker_id=s.det.marker_id,

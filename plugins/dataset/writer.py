@@ -427,7 +427,8 @@ class DatasetSink:
         """Write ``frame.image`` and its journal line; sets ``sample.index``.
 
         Returns the alerts raised (free space below ``warn_free_mb``), which are also
-        logged and fired as ``watchpose_warning_raised``. Raises :class:`SessionAbort`
+        logged; the loop fires them as ``watchpose_warning_raised`` on its processing
+        thread. Raises :class:`SessionAbort`
         on a full disk (or below ``min_free_mb``) and on any write error.
         """
         if self.abort_message is not None:
@@ -508,9 +509,6 @@ class DatasetSink:
                 severity="warning",
             )
             log.warning("%s", alert.message)
-            host = getattr(self.ctx, "host", None)
-            if host is not None:
-                host.fire("watchpose_warning_raised", alert=alert)
             return [alert]
         self._low_warned = False
         return []

@@ -45,7 +45,7 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from edge import CameraError, ConfigError, ImuSample, PluginContext, Registration, hookimpl
+from edge import ConfigError, ImuSample, MotionSourceError, PluginContext, Registration, hookimpl
 from plugins.sim.imu import ImuNoise, SimImu
 from plugins.sim.trajectory import TRAJECTORY_KINDS, Trajectory, make_trajectory
 
@@ -262,7 +262,7 @@ def stream_to_pty(
             writer.stop()
             source.close()
         if writer.error is not None:
-            raise CameraError(f"simulated WT901 on {pty.port}: {writer.error}")
+            raise MotionSourceError(f"simulated WT901 on {pty.port}: {writer.error}")
         return writer.samples_written
 
 

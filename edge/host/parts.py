@@ -1,0 +1,96 @@
+"""Building a session's parts from the config: every plugin name and option is checked
+before any device opens, so a typo fails at once with one line."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from edge.errors import ConfigError
+from edge.host.config import Config
+from edge.host.hookspecs import PluginContext
+from edge.host.interfaces import Camera, MotionSource, Sink, Tracker
+from edge.host.registry import PluginHost, validate_options
+from edge.rig import Rig
+from edge.types import Intrinsics
+
+
+@dataclass
+class SessionParts:
+    """Everything a session runs, built and validated before any device opens.
+
+    ``rig`` is the ``session.rig`` file when one is given (else the tracker's own);
+    ``ctx.intrinsics`` the ``session.intrinsics`` file (else the camera's).
+    """
+
+    camera_name: str
+    camera: Camera
+    tracker_name: str
+    tracker: Tracker | None
+    sinks: dict[str, Sink]
+    rig: Rig | None
+    ctx: PluginContext
+    motion_source_name: str = ""
+    motion_source: MotionSource | None = None
+
+
+def check_names(host: PluginHost, config: Config) -> None:
+    """Every plugin the session names exists and its options fit its factory; every
+    plugin table in the config belongs to an installed plugin."""
+    s = config.session
+    names = [("camera", s.camera)]
+    if s.tracker:
+        names.append(("tracker", s.tracker))
+    names += [("sink", n) for n in s.sinks]
+    if s.motion_source:
+        names.append(("motion_source", s.motion_source))
+    for kind, name in names:  # fail fast, one clear line for the first problem
+        validate_options(
+            kind, name, host.registration(kind, name).factory, config.options(kind, name)
+        )
+    for kind, tables in config.plugin_options.items():
+        for name in tables:
+            if (kind, name) not in names and name not in host.available(kind):
+                raise ConfigError(
+                    f"config has options for {kind} '{name}', which is not installed; "
+                    f"installed {kind}s: " + (", ".join(sorted(host.available(kind))) or "(none)")
+                )
+
+
+def build_parts(host: PluginHost, config: Config) -> SessionParts:
+    """Resolve and construct the camera, tracker, sinks and motion source named in the
+    config (nothing is opened yet)."""
+    check_names(host, config)
+    s = config.session
+    rig = Rig.load(s.rig) if s.rig else None
+    intrinsics = Intrinsics.load(s.intrinsics) if s.intrinsics else None
+    out_dir = Path(s.out) if s.out else None
+    ctx = PluginContext(
+        host=host, config=config.to_dict(), rig=rig, out_dir=out_dir, intrinsics=intrinsics
+    )
+    camera: Camera = host.create("camera", s.camera, ctx, config.options("camera", s.camera))
+    tracker: Tracker | None = (
+        host.create("tracker", s.tracker, ctx, config.options("tracker", s.tracker))
+        if s.tracker
+        else None
+    )
+    sinks: dict[str, Sink] = {
+        n: host.create("sink", n, ctx, config.options("sink", n)) for n in s.sinks
+    }
+    motion_source: MotionSource | None = None
+    if s.motion_source:
+        ctx.camera = camera  # e.g. sim-imu follows the sim camera's own trajectory
+        motion_source = host.create(
+            "motion_source", s.motion_source, ctx, config.options("motion_source", s.motion_source)
+        )
+    return SessionParts(
+        s.camera,
+        camera,
+        s.tracker,
+        tracker,
+        sinks,
+        rig,
+        ctx,
+        motion_source_name=s.motion_source,
+        motion_source=motion_source,
+    )
