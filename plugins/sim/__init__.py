@@ -3,7 +3,8 @@
 Provides the ``sim`` camera (:class:`plugins.sim.camera.SimCamera`), the ``sim-imu``
 motion source (:mod:`plugins.sim.imu_plugin`), the ``watchpose sim render`` command
 (:mod:`plugins.sim.export`) and follows the collection's navigation hints with the guided
-operator (``watchpose_navigation_updated`` → every open sim camera).
+operator (``watchpose_navigation_updated`` → every open sim camera), paced by the session's
+frames (:mod:`plugins.sim.hint_pacing`) so that a run is reproducible.
 """
 
 from __future__ import annotations
@@ -38,3 +39,29 @@ def watchpose_navigation_updated(hint) -> None:
     from plugins.sim.camera import forward_hint
 
     forward_hint(hint)
+
+
+@hookimpl
+def watchpose_session_started(info) -> None:
+    """A session paces the open sim cameras' hints by its frames (reproducible runs)."""
+    from plugins.sim.camera import open_cameras
+
+    for cam in open_cameras():
+        cam.hints.start()
+
+
+@hookimpl
+def watchpose_frame_tracked(frame, tracking) -> None:
+    """The processing thread reached ``frame``: hints of earlier frames are all out."""
+    from plugins.sim.camera import open_cameras
+
+    for cam in open_cameras():
+        cam.hints.frame_tracked(frame.index)
+
+
+@hookimpl
+def watchpose_session_stopped(summary) -> None:
+    from plugins.sim.camera import open_cameras
+
+    for cam in open_cameras():
+        cam.hints.stop()

@@ -32,6 +32,7 @@ import numpy as np
 from edge import CameraError, CameraPose, ConfigError, Frame, Intrinsics, NavigationHint, geometry
 from edge.markers import Rig, square_corners
 from plugins.sim import effects
+from plugins.sim.hint_pacing import HintPacer
 from plugins.sim.render import Renderer, SceneModel
 from plugins.sim.scene import Scene, load_rig
 
@@ -43,8 +44,7 @@ _open_cameras: weakref.WeakSet[SimCamera] = weakref.WeakSet()
 
 def forward_hint(hint: NavigationHint) -> int:
     """Give ``hint`` (MCS coordinates) to every open sim camera; returns how many got it."""
-    with _open_lock:
-        cams = list(_open_cameras)
+    cams = open_cameras()
     for cam in cams:
         cam.set_hint(hint)
     return len(cams)
@@ -113,11 +113,17 @@ class SimCamera:
         render_clean: bool = False,
         speed_mps: float = 0.0,
         rig: str = "",
+        hint_lag_frames: int = 3,
     ) -> None:
         if width < 16 or height < 16:
             raise ConfigError(f"sim camera: width and height must be ≥ 16 px, got {width}×{height}")
         if not 10.0 <= hfov_deg <= 150.0:
             raise ConfigError(f"sim camera: hfov_deg must be within 10–150°, got {hfov_deg}")
+        if hint_lag_frames == 1 or hint_lag_frames < 0:
+            raise ConfigError(
+                "sim camera: hint_lag_frames must be 0 (the latest hint) or ≥ 2 (frames "
+                f"between the frame a hint comes from and the one it acts on), got {hint_lag_frames}"
+            )
         if frames < 0:
             raise ConfigError(
                 f"sim camera: frames must be ≥ 0 (0 = whole trajectory), got {frames}"
@@ -149,9 +155,9 @@ class SimCamera:
         self.trajectory: Any = None
         self.model: SceneModel | None = None
         self.renderer: Renderer | None = None
-        self._hint: NavigationHint | None = None
-        self._hint_lock = threading.Lock()
+        self.hints = HintPacer(hint_lag_frames)
         self._index = 0
+        self._rendering = 0  # index of the frame read() is drawing
         self._times: np.ndarray | None = None
         self._ae: effects.AutoExposure | None = None
         self._opened = False
@@ -173,13 +179,15 @@ class SimCamera:
     # -- hints (guided operator) --------------------------------------------------------
 
     def set_hint(self, hint: NavigationHint | None) -> None:
-        """Latest navigation hint (MCS); thread-safe (hooks fire on another thread)."""
-        with self._hint_lock:
-            self._hint = hint
+        """A navigation hint (MCS) from the frame being processed; thread-safe (hooks fire
+        on the processing thread)."""
+        self.hints.publish(hint)
 
     def current_hint(self) -> NavigationHint | None:
-        with self._hint_lock:
-            return self._hint
+        """The hint the guided operator acts on while the current frame is rendered: with
+        ``hint_lag_frames`` ≥ 2 in a session, the newest one from ``hint_lag_frames``
+        frames before (:mod:`plugins.sim.hint_pacing`); else the latest."""
+        return self.hints.hint_for(self._rendering)
 
     # -- Camera protocol ---------------------------------------------------------------
 
@@ -240,6 +248,7 @@ class SimCamera:
     def read(self) -> Frame | None:
         if not self._opened:
             raise CameraError("sim camera: read() before open()")
+        self._rendering = self._index
         t = self._time(self._index)
         if t is None:
             return None
@@ -263,6 +272,7 @@ class SimCamera:
         )
 
     def close(self) -> None:
+        self.hints.stop()
         with _open_lock:
             _open_cameras.discard(self)
         self._opened = False
