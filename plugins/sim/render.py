@@ -499,6 +499,51 @@ class RenderOutput:
     canvas_offset: tuple[int, int]
 
 
+@dataclass
+class _ViewFaces:
+    """Every face of the model in the camera frame for one view (see
+    :meth:`Renderer._view_faces`). Per vertex: ``Vc`` (camera frame, m), ``uv`` and
+    ``pts16`` (canvas px, and in 1/16 px for ``cv2.fillConvexPoly``). Per face: the canvas
+    box ``umin``…``vmax`` (px), ``needs_clip`` (crosses the near plane), camera-frame
+    ``normals``, ``origins``, texture axes ``eus``/``evs`` and ``centroids``,
+    ``depth_planes`` (a, b, c with 1/z = a·u + b·v + c) and ``glints``. ``todo`` are the faces
+    to draw in drawing order; ``H``/``tex`` their homographies and pyramid levels."""
+
+    Vc: np.ndarray
+    uv: np.ndarray
+    pts16: np.ndarray
+    umin: np.ndarray
+    umax: np.ndarray
+    vmin: np.ndarray
+    vmax: np.ndarray
+    needs_clip: np.ndarray
+    todo: np.ndarray
+    normals: np.ndarray
+    origins: np.ndarray
+    eus: np.ndarray
+    evs: np.ndarray
+    centroids: np.ndarray
+    depth_planes: np.ndarray
+    glints: np.ndarray
+    H: np.ndarray
+    tex: list[np.ndarray]
+
+
+@dataclass
+class _FaceWindow:
+    """Where one face lands on the canvas: the box ``x0, y0, width, height`` (px), the
+    polygon's vertices relative to it in 1/16 px, its centroid (camera frame, m) and
+    whether it was clipped against the near plane."""
+
+    x0: int
+    y0: int
+    width: int
+    height: int
+    pts16: np.ndarray
+    centroid: np.ndarray
+    clipped: bool
+
+
 class Renderer:
     """Renders a :class:`SceneModel` for one :class:`Intrinsics`.
 
@@ -608,18 +653,36 @@ class Renderer:
         self, R_world_cam: np.ndarray, position: np.ndarray, *, clean: bool = False
     ) -> RenderOutput:
         """Render the view from camera pose ``R_world←cam``, ``position`` (world, m).
-        ``clean`` draws the marker sheets without their printed markers."""
+        ``clean`` draws the marker sheets without their printed markers.
+
+        The steps: every face in the camera frame at once, culled and sorted front to back
+        (:meth:`_view_faces`); each face drawn into the canvas and its depth buffer
+        (:meth:`_draw_face`); the canvas remapped through the lens distortion
+        (:meth:`_distort`)."""
         if not hasattr(self, "_verts"):
             self._pack()
         cw, ch = self.canvas_size
         img = self._background.copy()  # (``img[:] = colour`` broadcasts slowly: 7 ms)
         zbuf = np.zeros((ch, cw), np.float32)
+        vf = self._view_faces(R_world_cam, position, clean)
+        first = True  # nothing drawn yet: the first face needs no depth test
+        for k_face, index in enumerate(vf.todo):
+            if self._draw_face(img, zbuf, vf, k_face, index, first, clean):
+                first = False
+        return RenderOutput(self._distort(img), zbuf, self.canvas_K, self.canvas_offset)
+
+    def _view_faces(self, R_world_cam: np.ndarray, position: np.ndarray, clean: bool) -> _ViewFaces:
+        """Every face in the camera frame for one view, vectorised over all faces: the
+        culling pre-pass (back faces, faces behind the camera, faces off the canvas), the
+        drawing order, the depth planes, the glints and each face's pyramid level and
+        homography (canvas px ← padded texels) from the texel footprint at its centroid
+        (clipped faces: redone on the clipped polygon when drawn)."""
+        cw, ch = self.canvas_size
         R_cw, t_cw = self.view(R_world_cam, position)
         C = np.asarray(position, dtype=np.float64).reshape(3)
         Kc = self.canvas_K
         fx, fy, cx, cy = Kc[0, 0], Kc[1, 1], Kc[0, 2], Kc[1, 2]
         near = self.near_m
-        # Vectorised pre-pass: back faces, faces behind the camera, faces off the canvas.
         front = np.einsum("ij,ij->i", C - self._origins, self._normals) > 1e-9
         Vc = self._verts @ R_cw.T + t_cw
         z = Vc[:, 2]
@@ -646,7 +709,31 @@ class Renderer:
         uv_all = np.stack([u, v], axis=1)
         d_all = np.einsum("ij,ij->i", nc_all, oc_all)
         abc_all = (nc_all @ self.Kinv) / d_all[:, None]  # 1/z = a·u + b·v + c per face
-        # view-dependent Blinn-Phong glint per face (0..255 added)
+        H_all, tex_all = self._homographies(todo, centroids, nc_all, oc_all, eu_all, ev_all, clean)
+        return _ViewFaces(
+            Vc=Vc,
+            uv=uv_all,
+            pts16=np.round(uv_all * 16.0).astype(np.int32),
+            umin=umin,
+            umax=umax,
+            vmin=vmin,
+            vmax=vmax,
+            needs_clip=needs_clip,
+            todo=todo,
+            normals=nc_all,
+            origins=oc_all,
+            eus=eu_all,
+            evs=ev_all,
+            centroids=centroids,
+            depth_planes=abc_all,
+            glints=self._glints(C),
+            H=H_all,
+            tex=tex_all,
+        )
+
+    def _glints(self, C: np.ndarray) -> np.ndarray:
+        """The view-dependent Blinn-Phong glint of every face (0..255 added) seen from the
+        camera centre ``C`` (world, m)."""
         glints = np.zeros(len(self.model.faces))
         shiny = np.nonzero(self._specular > 0)[0]
         if len(shiny):
@@ -659,108 +746,133 @@ class Renderer:
                 cosang = np.einsum("ij,ij->i", self._normals[shiny], hv)
                 spec += li.intensity * np.maximum(cosang, 0.0) ** SHININESS
             glints[shiny] = 255.0 * self._specular[shiny] * spec
-        # Pyramid level and homography (canvas px ← padded texels) of every face to draw,
-        # from the texel footprint at its centroid (clipped faces: redone on the clipped
-        # polygon in the loop).
-        H_all, tex_all = self._homographies(todo, centroids, nc_all, oc_all, eu_all, ev_all, clean)
-        pts16_all = np.round(uv_all * 16.0).astype(np.int32)
-        first = True  # nothing drawn yet: the first face needs no depth test
-        for k_face, index in enumerate(todo):
-            face = self.model.faces[index]
-            s0, cnt = st[index], self._counts[index]
-            if needs_clip[index]:
-                poly = clip_near(Vc[s0 : s0 + cnt], near)
-                if len(poly) < 3:
-                    continue
-                uvw = poly @ Kc.T
-                uv = uvw[:, :2] / uvw[:, 2:3]
-                x0 = max(0, math.floor(uv[:, 0].min()))
-                x1 = min(cw, math.floor(uv[:, 0].max()) + 2)
-                y0 = max(0, math.floor(uv[:, 1].min()))
-                y1 = min(ch, math.floor(uv[:, 1].max()) + 2)
-                centroid = poly.mean(axis=0)
-            else:
-                uv = uv_all[s0 : s0 + cnt]
-                x0 = max(0, math.floor(umin[index]))
-                x1 = min(cw, math.floor(umax[index]) + 2)
-                y0 = max(0, math.floor(vmin[index]))
-                y1 = min(ch, math.floor(vmax[index]) + 2)
-                centroid = centroids[index]
-            if x0 >= x1 or y0 >= y1:
-                continue
-            # Coverage first; then, rectangle by rectangle (row bands of a large face, each
-            # cut to the polygon's extent in it), the depth test, the warp and the writes:
-            # a hidden part of a face costs no warp and no depth write.
-            ww, hh = x1 - x0, y1 - y0
-            mask = np.zeros((hh, ww), np.uint8)
-            if needs_clip[index]:
-                pts = np.round((uv - (x0, y0)) * 16.0).astype(np.int32)
-            else:
-                pts = pts16_all[s0 : s0 + cnt] - np.array([16 * x0, 16 * y0], np.int32)
-            cv2.fillConvexPoly(mask, pts, 255, cv2.LINE_8, 4)
-            if ww * hh > BAND_MIN_AREA:
-                rects = []
-                for by in range(0, hh, BAND):
-                    bx, sy, bw, bh = cv2.boundingRect(mask[by : by + BAND])
-                    if bw:
-                        rects.append((bx, by + sy, bw, bh))
-            else:
-                rects = [(0, 0, ww, hh)]
-            a, b, c = (float(v) for v in abc_all[index])
-            H = None
-            glint = glints[index]
-            drawn = False
-            for rx, ry, rw, rh in rects:
-                ax, ay = x0 + rx, y0 + ry
-                m = mask[ry : ry + rh, rx : rx + rw]
-                invz = cv2.addWeighted(
-                    self._U[ay : ay + rh, ax : ax + rw],
-                    a,
-                    self._V[ay : ay + rh, ax : ax + rw],
-                    b,
-                    c,
-                )
-                zroi = zbuf[ay : ay + rh, ax : ax + rw]
-                if not first:
-                    closer = cv2.compare(invz, zroi, cv2.CMP_GT)
-                    cv2.bitwise_and(closer, m, dst=m)
-                vx, vy, vw, vh = cv2.boundingRect(m)
-                if vw == 0:
-                    continue
-                if H is None:
-                    if needs_clip[index]:
-                        H, tex = self._face_homography(
-                            index,
-                            face,
-                            centroid,
-                            nc_all[index],
-                            oc_all[index],
-                            eu_all[index],
-                            ev_all[index],
-                            clean,
-                        )
-                    else:
-                        H, tex = H_all[k_face], tex_all[k_face]
-                sub = m[vy : vy + vh, vx : vx + vw]
-                ox, oy = ax + vx, ay + vy
-                Hs = np.array(((1.0, 0.0, -ox), (0.0, 1.0, -oy), (0.0, 0.0, 1.0))) @ H
-                warped = cv2.warpPerspective(
-                    tex, Hs, (vw, vh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
-                )
-                if glint >= 1.0:
-                    cv2.convertScaleAbs(warped, dst=warped, alpha=1.0, beta=glint)
-                cv2.copyTo(warped, sub, img[oy : oy + vh, ox : ox + vw])
-                cv2.copyTo(invz, m, zroi)
-                drawn = True
-            if drawn:
-                first = False
-        if self._maps is not None:
-            out = cv2.remap(
-                img, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-            )
+        return glints
+
+    def _face_window(self, vf: _ViewFaces, index: int) -> _FaceWindow | None:
+        """Where face ``index`` lands on the canvas: its polygon's pixels (clipped against
+        the near plane first if it crosses it), their bounding box and the polygon's
+        centroid (camera frame); None if nothing of it is on the canvas."""
+        cw, ch = self.canvas_size
+        s0, cnt = self._starts[index], self._counts[index]
+        clipped = bool(vf.needs_clip[index])
+        if clipped:
+            poly = clip_near(vf.Vc[s0 : s0 + cnt], self.near_m)
+            if len(poly) < 3:
+                return None
+            uvw = poly @ self.canvas_K.T
+            uv = uvw[:, :2] / uvw[:, 2:3]
+            x0 = max(0, math.floor(uv[:, 0].min()))
+            x1 = min(cw, math.floor(uv[:, 0].max()) + 2)
+            y0 = max(0, math.floor(uv[:, 1].min()))
+            y1 = min(ch, math.floor(uv[:, 1].max()) + 2)
+            centroid = poly.mean(axis=0)
         else:
-            out = img
-        return RenderOutput(out, zbuf, Kc, self.canvas_offset)
+            uv = vf.uv[s0 : s0 + cnt]
+            x0 = max(0, math.floor(vf.umin[index]))
+            x1 = min(cw, math.floor(vf.umax[index]) + 2)
+            y0 = max(0, math.floor(vf.vmin[index]))
+            y1 = min(ch, math.floor(vf.vmax[index]) + 2)
+            centroid = vf.centroids[index]
+        if x0 >= x1 or y0 >= y1:
+            return None
+        if clipped:
+            pts = np.round((uv - (x0, y0)) * 16.0).astype(np.int32)
+        else:
+            pts = vf.pts16[s0 : s0 + cnt] - np.array([16 * x0, 16 * y0], np.int32)
+        return _FaceWindow(x0, y0, x1 - x0, y1 - y0, pts, centroid, clipped)
+
+    @staticmethod
+    def _coverage(win: _FaceWindow) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
+        """The face's coverage mask in its window and the rectangles to draw it by: the
+        whole window, or for a large face one per row band, cut to the polygon's extent in
+        it (so a hidden part of a face costs no warp and no depth write)."""
+        ww, hh = win.width, win.height
+        mask = np.zeros((hh, ww), np.uint8)
+        cv2.fillConvexPoly(mask, win.pts16, 255, cv2.LINE_8, 4)
+        if ww * hh > BAND_MIN_AREA:
+            rects = []
+            for by in range(0, hh, BAND):
+                bx, sy, bw, bh = cv2.boundingRect(mask[by : by + BAND])
+                if bw:
+                    rects.append((bx, by + sy, bw, bh))
+        else:
+            rects = [(0, 0, ww, hh)]
+        return mask, rects
+
+    def _draw_face(
+        self,
+        img: np.ndarray,
+        zbuf: np.ndarray,
+        vf: _ViewFaces,
+        k_face: int,
+        index: int,
+        first: bool,
+        clean: bool,
+    ) -> bool:
+        """Draw face ``index`` (the ``k_face``-th in drawing order) into the canvas ``img``
+        and the inverse-depth buffer ``zbuf``, rectangle by rectangle: the depth test
+        (skipped for the ``first`` face drawn), the warp of its texture and the writes.
+        Returns True if any pixel of it was drawn."""
+        win = self._face_window(vf, index)
+        if win is None:
+            return False
+        mask, rects = self._coverage(win)
+        a, b, c = (float(v) for v in vf.depth_planes[index])
+        H = None
+        glint = vf.glints[index]
+        drawn = False
+        for rx, ry, rw, rh in rects:
+            ax, ay = win.x0 + rx, win.y0 + ry
+            m = mask[ry : ry + rh, rx : rx + rw]
+            invz = cv2.addWeighted(
+                self._U[ay : ay + rh, ax : ax + rw],
+                a,
+                self._V[ay : ay + rh, ax : ax + rw],
+                b,
+                c,
+            )
+            zroi = zbuf[ay : ay + rh, ax : ax + rw]
+            if not first:
+                closer = cv2.compare(invz, zroi, cv2.CMP_GT)
+                cv2.bitwise_and(closer, m, dst=m)
+            vx, vy, vw, vh = cv2.boundingRect(m)
+            if vw == 0:
+                continue
+            if H is None:
+                if win.clipped:
+                    H, tex = self._face_homography(
+                        index,
+                        self.model.faces[index],
+                        win.centroid,
+                        vf.normals[index],
+                        vf.origins[index],
+                        vf.eus[index],
+                        vf.evs[index],
+                        clean,
+                    )
+                else:
+                    H, tex = vf.H[k_face], vf.tex[k_face]
+            sub = m[vy : vy + vh, vx : vx + vw]
+            ox, oy = ax + vx, ay + vy
+            Hs = np.array(((1.0, 0.0, -ox), (0.0, 1.0, -oy), (0.0, 0.0, 1.0))) @ H
+            warped = cv2.warpPerspective(
+                tex, Hs, (vw, vh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+            )
+            if glint >= 1.0:
+                cv2.convertScaleAbs(warped, dst=warped, alpha=1.0, beta=glint)
+            cv2.copyTo(warped, sub, img[oy : oy + vh, ox : ox + vw])
+            cv2.copyTo(invz, m, zroi)
+            drawn = True
+        return drawn
+
+    def _distort(self, img: np.ndarray) -> np.ndarray:
+        """The undistorted canvas remapped to the camera's distorted image (the canvas
+        itself without distortion)."""
+        if self._maps is None:
+            return img
+        return cv2.remap(
+            img, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
 
     def _homographies(
         self,
