@@ -191,15 +191,43 @@ class DatasetSink:
         self._lock_fd = fd
 
     def _open_locked(self, root: Path, info: SessionInfo) -> None:
-        exists = (root / fmt.MANIFEST_NAME).exists()
+        """Open the dataset in ``root`` (its lock held), step by step: what the dataset
+        records (intrinsics, rig, object calibration), the folder's state against
+        ``--resume``, the manifest (continued or new), this session's record in it, and
+        the files (manifest written, journal opened)."""
+        intrinsics, rig, calibration = self._session_inputs(info)
+        self._check_folder_state(root, info)
+        if info.resume:
+            manifest, truncate_to = self._continued_manifest(root, intrinsics, rig, calibration)
+        else:
+            manifest, truncate_to = self._new_manifest(intrinsics, rig, calibration), None
+        self._record_session(manifest, info)
+        self._open_files(root, manifest, truncate_to)
+        log.info(
+            "dataset %s: %s at sample index %d (%s, poses in %s)",
+            root,
+            "resumed" if info.resume else "created",
+            self.next_index,
+            self.image_format,
+            self.pose_unit,
+        )
+
+    def _session_inputs(
+        self, info: SessionInfo
+    ) -> tuple[Intrinsics | None, Rig | None, dict[str, Any] | None]:
+        """The intrinsics and rig of the session (else of the plugin context) and the
+        object calibration (option, else ``[collect].object_calibration``)."""
         intrinsics = (
             info.intrinsics
             if info.intrinsics is not None
             else getattr(self.ctx, "intrinsics", None)
         )
         rig = info.rig if info.rig is not None else getattr(self.ctx, "rig", None)
-        calibration = self._object_calibration(info)
-        truncate_to: int | None = None
+        return intrinsics, rig, self._object_calibration(info)
+
+    def _check_folder_state(self, root: Path, info: SessionInfo) -> None:
+        """A new dataset needs a folder without one; ``--resume`` needs one."""
+        exists = (root / fmt.MANIFEST_NAME).exists()
         if exists and not info.resume:
             n = len(fmt.read_journal(root / fmt.JOURNAL_NAME).objects)
             raise ConfigError(
@@ -208,25 +236,37 @@ class DatasetSink:
             )
         if info.resume and not exists:
             raise ConfigError(f"--resume: {root} holds no dataset (no {fmt.MANIFEST_NAME})")
-        if info.resume:
-            try:
-                manifest = fmt.read_manifest(root)
-            except InputError as exc:
-                raise ConfigError(f"--resume: {exc}") from exc
-            self._check_compatible(root, manifest, intrinsics, rig, calibration)
-            scan = fmt.read_journal(root / fmt.JOURNAL_NAME)
-            truncate_to = scan.good_bytes
-            indices = [o["index"] for o in scan.objects if isinstance(o.get("index"), int)]
-            self.next_index = max(indices) + 1 if indices else 0
-            self._remove_temp_files(root)
-            if intrinsics is not None and manifest.get("intrinsics") is None:
-                manifest["intrinsics"] = intrinsics.to_dict()
-            if rig is not None and manifest.get("rig") is None:
-                manifest["rig"] = rig.to_dict()
-            if calibration is not None:
-                manifest["object_calibration"] = calibration
-        else:
-            manifest = self._new_manifest(intrinsics, rig, calibration)
+
+    def _continued_manifest(
+        self,
+        root: Path,
+        intrinsics: Intrinsics | None,
+        rig: Rig | None,
+        calibration: dict[str, Any] | None,
+    ) -> tuple[dict[str, Any], int]:
+        """The manifest of the dataset being resumed, checked against this session's
+        settings, and the journal's length of complete lines (bytes) to keep. Sets
+        :attr:`next_index` after the last sample and removes unfinished temp files."""
+        try:
+            manifest = fmt.read_manifest(root)
+        except InputError as exc:
+            raise ConfigError(f"--resume: {exc}") from exc
+        self._check_compatible(root, manifest, intrinsics, rig, calibration)
+        scan = fmt.read_journal(root / fmt.JOURNAL_NAME)
+        indices = [o["index"] for o in scan.objects if isinstance(o.get("index"), int)]
+        self.next_index = max(indices) + 1 if indices else 0
+        self._remove_temp_files(root)
+        if intrinsics is not None and manifest.get("intrinsics") is None:
+            manifest["intrinsics"] = intrinsics.to_dict()
+        if rig is not None and manifest.get("rig") is None:
+            manifest["rig"] = rig.to_dict()
+        if calibration is not None:
+            manifest["object_calibration"] = calibration
+        return manifest, scan.good_bytes
+
+    def _record_session(self, manifest: dict[str, Any], info: SessionInfo) -> None:
+        """This session's gates, image settings and durability in ``manifest``, and its
+        entry in ``manifest["sessions"]`` (kept as :attr:`_session`, closed by :meth:`close`)."""
         gates = _json_roundtrip(info.config.get("collect", {})) if info.config else {}
         manifest["gates"] = gates
         manifest["image"] = self._image_settings()
@@ -251,6 +291,10 @@ class DatasetSink:
         }
         manifest.setdefault("sessions", []).append(self._session)
         manifest["software"] = {"name": "watchpose", "version": edge.__version__}
+
+    def _open_files(self, root: Path, manifest: dict[str, Any], truncate_to: int | None) -> None:
+        """Open the folders, write ``manifest`` and open the journal (cut to
+        ``truncate_to`` bytes when resuming). A failed manifest write aborts the session."""
         self.root = root
         self.manifest = manifest
         self._root_fd = os.open(root, os.O_RDONLY | os.O_DIRECTORY)
@@ -268,14 +312,6 @@ class DatasetSink:
         )
         if self.fsync:
             _fsync_dir(self._root_fd)  # the journal's (and images/'s) folder entries
-        log.info(
-            "dataset %s: %s at sample index %d (%s, poses in %s)",
-            root,
-            "resumed" if info.resume else "created",
-            self.next_index,
-            self.image_format,
-            self.pose_unit,
-        )
 
     def _image_settings(self) -> dict[str, Any]:
         if self.image_format == "png":
