@@ -9,6 +9,7 @@ import argparse
 import importlib
 import logging
 import sys
+from collections.abc import Iterator
 
 from edge import __version__
 from edge.errors import ConfigError, WatchPoseError
@@ -42,10 +43,40 @@ def build_parser(host: PluginHost | None = None) -> argparse.ArgumentParser:
         help="how much to log (default: info)",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    host = host or PluginHost()
+    parser.set_defaults(host=host)
     for name in HOST_COMMANDS:
         importlib.import_module(f"edge.cli.{name}").register(sub)
-    (host or PluginHost()).call_each("watchpose_register_commands", subparsers=sub)
+    host.call_each("watchpose_register_commands", subparsers=sub)
+    add_plugin_arguments(parser, host)
     return parser
+
+
+def subcommands(
+    parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()
+) -> Iterator[tuple[str, argparse.ArgumentParser]]:
+    """Every sub-command under ``parser`` (nested ones too) as ``(name as typed, parser)``,
+    e.g. ``("config show", …)``; an alias yields its parser once."""
+    for action in parser._actions:
+        if not isinstance(action, argparse._SubParsersAction):
+            continue
+        seen: set[int] = set()
+        for name, sub in action.choices.items():
+            if id(sub) in seen:
+                continue
+            seen.add(id(sub))
+            path = (*prefix, name)
+            yield " ".join(path), sub
+            yield from subcommands(sub, path)
+
+
+def add_plugin_arguments(parser: argparse.ArgumentParser, host: PluginHost) -> None:
+    """Let plugins add their flags to every sub-command (``watchpose_add_arguments``) and
+    record the sub-command's name in ``args.command_name``, which
+    :func:`edge.cli.common.load_config` hands to ``watchpose_config_overrides``."""
+    for name, sub in list(subcommands(parser)):
+        sub.set_defaults(command_name=name)
+        host.call_each("watchpose_add_arguments", command=name, parser=sub)
 
 
 def setup_logging(level: str) -> None:

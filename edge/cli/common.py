@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import edge.collection.processor  # noqa: F401  (registers the [collect] config table)
+from edge.errors import ConfigError
 from edge.host import config as config_mod
 from edge.host.registry import PluginHost, factory_options
 
@@ -21,7 +23,8 @@ def add_session_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override any config key, e.g. --set camera.sim.scene=cramped-corner (repeatable)",
+        help="override any config key, e.g. --set session.max_frames=100 or "
+        "--set camera.NAME.KEY=VALUE (repeatable)",
     )
     g.add_argument("--camera", metavar="NAME", help="camera plugin (see `watchpose plugins`)")
     g.add_argument(
@@ -57,9 +60,39 @@ def session_flags(args: argparse.Namespace) -> dict:
     }
 
 
+def plugin_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The config keys plugins set from the flags they added to this sub-command
+    (``watchpose_config_overrides``; see :func:`edge.cli.app.add_plugin_arguments`).
+
+    Empty when the parser was not built with a plugin host (``args.host``) or knows no
+    sub-command name; two plugins setting one key to different values is a ConfigError.
+    """
+    host = getattr(args, "host", None)
+    command = getattr(args, "command_name", None)
+    if host is None or command is None:
+        return {}
+    out: dict[str, Any] = {}
+    owner: dict[str, str] = {}
+    for plugin, result in host.call_each("watchpose_config_overrides", command=command, args=args):
+        for key, value in (result or {}).items():
+            if value is None:
+                continue
+            if key in out and out[key] != value:
+                raise ConfigError(
+                    f"{key}: plugin {owner[key]!r} sets {out[key]!r}, plugin {plugin!r} "
+                    f"sets {value!r}; give one of their flags"
+                )
+            out[key] = value
+            owner[key] = plugin
+    return out
+
+
 def load_config(args: argparse.Namespace, extra: dict | None = None) -> config_mod.Config:
+    """The config file, then ``--set``, then the flags: the session's, the command's own
+    (``extra``) and those plugins added (:func:`plugin_overrides`), in that order."""
     flags = session_flags(args)
     flags.update(extra or {})
+    flags.update(plugin_overrides(args))
     return config_mod.load(args.config, args.overrides, **flags)
 
 

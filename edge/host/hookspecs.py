@@ -167,3 +167,34 @@ def watchpose_navigation_updated(hint: NavigationHint) -> None:
 @hookspec
 def watchpose_session_stopped(summary: SessionSummary) -> None:
     """The session has ended (end of stream, limit reached, Ctrl-C or error)."""
+
+
+# --- command-line hooks: a plugin's flags on an existing sub-command --------------------
+
+
+@hookspec
+def watchpose_add_arguments(command: str, parser: argparse.ArgumentParser) -> None:
+    """Add this plugin's flags to an existing sub-command (its options belong to it, not to
+    the host).
+
+    Called once for every sub-command of the ``watchpose`` CLI — the host's and those
+    plugins register — after all are built. ``command`` is the sub-command as typed
+    (``"collect"``, ``"calibrate-object"``, ``"config show"``, ``"sim render"`` …);
+    ``parser`` its :class:`argparse.ArgumentParser`. Put the flags in an argument group
+    named after the plugin, give them ``default=None`` (so that "not given" can be told
+    apart) and turn them into config keys in :func:`watchpose_config_overrides`. A flag
+    that collides with one the command already has makes argparse raise; the host logs
+    that as this plugin's failure and the command goes on without the flag.
+    """
+
+
+@hookspec
+def watchpose_config_overrides(command: str, args: argparse.Namespace) -> dict[str, Any]:
+    """Config overrides from the flags this plugin added to ``command``.
+
+    ``args`` is the parsed command line. Return dotted config keys and their values for
+    the flags that were given, e.g. ``{"camera.sim.scene": "narrow-bay"}`` (``None``
+    values are skipped; return ``{}`` for another command). They apply like the
+    command's own flags: over the config file and ``--set``. Two plugins giving one key
+    different values is a :class:`edge.errors.ConfigError` naming both.
+    """
