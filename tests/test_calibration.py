@@ -110,13 +110,11 @@ def test_bad_input_is_one_clear_error() -> None:
 
 
 def _command(argv: list[str]) -> int:
-    import argparse
+    """``watchpose calibrate-object ARGV`` in-process, with every installed plugin's flags
+    (``--from-sim`` is the sim plugin's)."""
+    from edge.cli.app import build_parser
 
-    from edge.cli import calibrate_object
-
-    parser = argparse.ArgumentParser()
-    calibrate_object.register(parser.add_subparsers())
-    args = parser.parse_args(["calibrate-object", *argv])
+    args = build_parser().parse_args(["calibrate-object", *argv])
     return args.func(args)
 
 
@@ -200,3 +198,92 @@ def test_interactive_prompts_build_views(tmp_path) -> None:
     assert "not 'NAME U V'" in out.getvalue()
     for p in triangulate_points(views):
         assert np.allclose(p.position_m, TRUTH[p.name], atol=1e-6)
+
+
+class ClickingCamera:
+    """A camera that is no simulator and clicks the reference points itself
+    (``edge.host.interfaces.ReferencePointSource``): blank frames from known views of
+    :data:`TRUTH`. Frame 1 has no marker pose, frame 2 is passed over."""
+
+    live = False
+    object_frame_points = ("base_left", "base_right", "top_back")
+    truth_name = "the fixture's truth"
+
+    def __init__(self, ctx, clicks: bool = True) -> None:
+        eyes = [(1, -0.5, 0.8), (0.2, -1, 0.9), (-0.4, -1, 1), (0.9, 0.7, 1.0), (-0.2, 0.8, 0.7)]
+        rng = np.random.default_rng(5)
+        self.views = [view_from(e, 0.1, rng) for e in eyes]
+        self.clicks_reference_points = clicks
+        self.k = 0
+        self.asked: list[int] = []
+
+    def open(self) -> Intrinsics:
+        return INTR
+
+    def read(self):
+        from edge.types import Frame
+
+        if self.k >= len(self.views):
+            return None
+        self.k += 1
+        return Frame(np.zeros((720, 1280, 3), np.uint8), self.k, INTR, "clicker", self.k - 1)
+
+    def close(self) -> None:
+        pass
+
+    def marker_pose_truth(self, frame):
+        v = self.views[frame.index]
+        return None if frame.index == 1 else (v.R, v.t)
+
+    def click_reference_points(self, frame):
+        self.asked.append(frame.index)
+        return None if frame.index == 2 else dict(self.views[frame.index].points_px)
+
+    def object_frame_truth(self):
+        R, t, _ = object_frame(TRUTH, *self.object_frame_points)
+        return R, t
+
+
+def test_scripted_calibration_uses_any_clicking_camera(tmp_path, capsys) -> None:
+    """calibrate-object knows no simulator: a camera following ReferencePointSource (an
+    in-process plugin) drives the scripted run, names the object frame and the truth."""
+    import json
+
+    from edge.cli.app import build_parser
+    from edge.errors import ConfigError
+    from edge.host.hookspecs import hookimpl
+    from edge.host.interfaces import ReferencePointSource
+    from edge.host.registry import PluginHost, Registration
+
+    cams: list[ClickingCamera] = []
+
+    class Plugin:
+        @hookimpl
+        def watchpose_register_cameras(self):
+            def make(ctx, clicks: bool = True) -> ClickingCamera:
+                cams.append(ClickingCamera(ctx, clicks))
+                return cams[-1]
+
+            return [Registration("clicker", make, "clicks reference points")]
+
+    host = PluginHost(entry_points=False)
+    host.register(Plugin(), "clicker-fixture")
+    out = tmp_path / "object.json"
+    args = build_parser(host).parse_args(
+        ["calibrate-object", "--camera", "clicker", "-o", str(out)]
+    )
+    assert args.func(args) == 0
+    assert isinstance(cams[0], ReferencePointSource)
+    assert cams[0].asked == [0, 2, 3, 4]  # frame 1 had no marker pose; 3 views: done
+    printed = capsys.readouterr().out
+    assert "from 3 views (marker poses: ground truth)" in printed
+    assert "against the fixture's truth: origin" in printed
+    check = json.loads(out.with_suffix(".check.json").read_text())
+    assert check["origin_error_mm"] < 1.0 and check["axes_error_deg"] < 0.2
+    assert np.allclose(ObjectCalibration.load(out).t_mcs_object, TRUTH["base_left"], atol=1e-3)
+    # not asked to click: the interactive mode, which needs a tracker
+    args = build_parser(host).parse_args(
+        ["calibrate-object", "--camera", "clicker", "--set", "camera.clicker.clicks=false"]
+    )
+    with pytest.raises(ConfigError, match="needs --tracker"):
+        args.func(args)

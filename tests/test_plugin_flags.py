@@ -99,3 +99,29 @@ def test_a_flag_that_collides_with_the_hosts_is_that_plugins_failure(caplog) -> 
     assert args.rho == 0.4  # the host's flag (type=float) is untouched
     assert "plugin 'clash' raised in watchpose_add_arguments" in caplog.text
 
+
+def test_the_simulator_owns_its_flags(monkeypatch) -> None:
+    host = PluginHost()
+    if "sim" not in host.available("camera"):
+        pytest.skip("sim plugin not installed")
+    args = _parse(host, "collect", "--scene", "narrow-bay", "--trajectory", "random")
+    assert load_config(args).options("camera", "sim") == {
+        "scene": "narrow-bay",
+        "trajectory": "random",
+    }
+    args = _parse(host, "calibrate-object", "--from-sim", "pump-room", "--click-noise-px", "0.5")
+    cfg = load_config(args)
+    assert cfg.session.camera == "sim"
+    assert cfg.options("camera", "sim") == {
+        "scene": "pump-room",
+        "reference_clicks": True,
+        "click_noise_px": 0.5,
+    }
+    assert "--scene" in _help(host, "collect") and "--from-sim" in _help(host, "calibrate-object")
+    # excluded by the allow-list: the flags are gone
+    monkeypatch.setenv("WATCHPOSE_LOAD_PLUGINS", "replay,aruco")
+    without = PluginHost()
+    for command, flag in (("collect", "--scene"), ("calibrate-object", "--from-sim")):
+        assert flag not in _help(without, command)
+    with pytest.raises(SystemExit):
+        _parse(without, "collect", "--scene", "narrow-bay")

@@ -11,11 +11,11 @@ Three ways in:
   ``--every``-th tracked frame is saved (with the virtual box drawn) to ``--work DIR`` and
   the prompt asks whether to use it and, if so, for lines ``NAME U V`` (pixel position of
   a reference point in that image; empty line ends the view, ``q`` ends the session);
-* ``--from-sim SCENE`` — scripted on the simulator: the scene's ground truth gives the
-  pixel positions of reference points of the object frame (as a user would click them,
-  with ``--click-noise-px`` of noise) in views where the marker is seen; the marker pose
-  comes from ``--tracker`` if given, else from the ground truth. The result is compared
-  with the true object frame and the errors printed.
+* scripted — a camera that knows where the reference points are in its own frames
+  (:class:`edge.host.interfaces.ReferencePointSource`; the simulator plugin adds the flag
+  that asks it to) clicks them itself, with the marker pose from ``--tracker`` if given,
+  else from the camera's truth. The result is compared with the true object frame and
+  the errors printed.
 """
 
 from __future__ import annotations
@@ -34,16 +34,12 @@ from edge.cli.common import add_session_arguments, host_for, load_config
 from edge.collection.object_calibration import CalibrationView, calibrate
 from edge.errors import ConfigError, InputError
 from edge.files import read_json
+from edge.host.interfaces import ReferencePointSource
 from edge.types import Frame, Intrinsics
 
-# Reference points used by --from-sim, in the object frame (metres): the reference point
-# (ball centre) and points along the object's x and y axes.
-SIM_POINTS = {
-    "reference": (0.0, 0.0, 0.0),
-    "x_axis": (0.25, 0.0, 0.0),
-    "y_axis": (0.0, 0.25, 0.0),
-    "top": (0.0, 0.0, 0.25),
-}
+# Frames a scripted run (a camera that clicks the reference points) reads at most when
+# neither the config nor --max-frames limits them.
+SCRIPTED_MAX_FRAMES = 600
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -56,7 +52,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_session_arguments(p)
     g = p.add_argument_group("object calibration")
     g.add_argument("--views", metavar="FILE", help="views with marker poses and point pixels")
-    g.add_argument("--from-sim", metavar="SCENE", help="scripted run on a simulator scene")
     g.add_argument("--n-views", type=int, default=3, help="views to use (default 3, ≥ 2)")
     g.add_argument("--every", type=int, default=10, help="offer every N-th tracked frame")
     g.add_argument("--work", metavar="DIR", help="where offered frames are saved (interactive)")
@@ -64,7 +59,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--x-point", help="reference point the object x axis points at")
     g.add_argument("--plane-point", help="third point fixing the object's xy plane")
     g.add_argument("--ball-centre", help="reference point that is the ball centre (default origin)")
-    g.add_argument("--click-noise-px", type=float, default=0.3, help="--from-sim click noise")
     g.add_argument("--output", "-o", metavar="FILE", default="object-calibration.json",
                    help="result JSON (default object-calibration.json)")  # fmt: skip
     p.set_defaults(func=run)
@@ -105,85 +99,47 @@ def views_from_file(path: str | Path) -> list[CalibrationView]:
 # -- views from a camera (interactive or scripted) -----------------------------------------
 
 
-def _far_enough(centre: np.ndarray, chosen: list[np.ndarray], min_deg: float) -> bool:
-    return all(
-        np.degrees(np.arccos(np.clip(np.dot(centre, c), -1.0, 1.0))) >= min_deg for c in chosen
-    )
-
-
-def _marker_pose(frame: Frame, tracker: Any, rig_name: str | None):
-    """``(R, t, source)`` of ``T_cam←MCS``: from the tracker, else the sim's ground truth."""
+def _marker_pose(frame: Frame, tracker: Any, source: ReferencePointSource):
+    """``(R, t, label)`` of ``T_cam←MCS``: from the tracker, else the source's truth."""
     if tracker is not None:
         tr = tracker.track(frame)
         if tr.rig_pose is None:
             return None
         return tr.rig_pose.R, tr.rig_pose.t, "tracker"
-    rigs = (frame.truth or {}).get("rigs") or {}
-    if not rigs:
+    pose = source.marker_pose_truth(frame)
+    if pose is None:
         return None
-    name = rig_name if rig_name in rigs else next(iter(rigs))
-    return np.asarray(rigs[name]["R"]), np.asarray(rigs[name]["t"]), "ground truth"
+    return np.asarray(pose[0]), np.asarray(pose[1]), "ground truth"
 
 
-def sim_views(
-    frames: Any, tracker: Any, n_views: int, noise_px: float, seed: int = 0
-) -> tuple[list[CalibrationView], np.ndarray | None, np.ndarray | None, str]:
-    """Pick ``n_views`` frames ≥ 25° apart (seen from the reference point) in which the
-    marker pose is known and every :data:`SIM_POINTS` point projects into the image.
-
-    Returns the views, the true ``T_MCS←object`` (R, t; None when the camera gives no
-    rig truth) and the pose source.
-    """
-    rng = np.random.default_rng(seed)
+def scripted_views(
+    frames: Any, tracker: Any, source: ReferencePointSource, n_views: int
+) -> tuple[list[CalibrationView], str]:
+    """Views from a camera that clicks the reference points itself: every frame with a
+    marker pose (tracker, else the source's truth) that the source clicks, until
+    ``n_views``. Returns the views and where their marker poses came from."""
     views: list[CalibrationView] = []
-    dirs: list[np.ndarray] = []
-    truth_R = truth_t = None
-    source = ""
-    X_obj = np.asarray(list(SIM_POINTS.values()), dtype=np.float64)
+    pose_source = ""
     for frame in frames:
-        truth = frame.truth or {}
-        if "T_cam_object" not in truth or frame.intrinsics is None:
-            raise InputError("--from-sim: the camera gives no object ground truth")
-        pose = _marker_pose(frame, tracker, None)
+        pose = _marker_pose(frame, tracker, source)
         if pose is None:
             continue
-        R, t, source = pose
-        Ro = np.asarray(truth["T_cam_object"]["R"])
-        to = np.asarray(truth["T_cam_object"]["t"]).reshape(3)
-        cam_obj = X_obj @ Ro.T + to
-        if np.any(cam_obj[:, 2] <= 0.05):
+        R, t, pose_source = pose
+        if frame.intrinsics is None:
+            raise InputError("scripted object calibration: the camera gives no intrinsics")
+        points = source.click_reference_points(frame)
+        if points is None:
             continue
-        rvec, _ = cv2.Rodrigues(Ro)
-        intr = frame.intrinsics
-        px, _ = cv2.projectPoints(X_obj.reshape(-1, 1, 3), rvec, to.reshape(3, 1), intr.K,
-                                  intr.dist)  # fmt: skip
-        px = px.reshape(-1, 2)
-        w, h = intr.size
-        if np.any(px < 0) or np.any(px[:, 0] > w - 1) or np.any(px[:, 1] > h - 1):
-            continue
-        centre_dir = -Ro.T @ to
-        centre_dir /= np.linalg.norm(centre_dir)
-        if not _far_enough(centre_dir, dirs, 25.0):
-            continue
-        px = px + rng.normal(0.0, noise_px, px.shape)
-        points = {name: (float(u), float(v)) for name, (u, v) in zip(SIM_POINTS, px)}
-        views.append(CalibrationView(R=R, t=t, intrinsics=intr, points_px=points,
+        views.append(CalibrationView(R=R, t=t, intrinsics=frame.intrinsics, points_px=points,
                                      label=f"frame {frame.index}"))  # fmt: skip
-        dirs.append(centre_dir)
-        # truth: T_MCS←object = T_MCS←cam · T_cam←object (from the ground-truth rig pose)
-        rigs = truth.get("rigs") or {}
-        if rigs and truth_R is None:
-            g = next(iter(rigs.values()))
-            Rm, tm = geometry.invert(np.asarray(g["R"]), np.asarray(g["t"]))
-            truth_R, truth_t = geometry.compose(Rm, tm, Ro, to)
         if len(views) >= n_views:
             break
     if len(views) < 2:
         raise InputError(
-            f"--from-sim: found {len(views)} usable view(s) (marker tracked, reference "
-            "points in the image, views 25° apart); give a longer trajectory (--max-frames)"
+            f"scripted object calibration: found {len(views)} usable view(s) (marker tracked, "
+            "reference points clicked by the camera); give a longer run (--max-frames)"
         )
-    return views, truth_R, truth_t, source
+    return views, pose_source
 
 
 def interactive_views(
@@ -255,31 +211,34 @@ def run(args: argparse.Namespace) -> int:
     if args.n_views < 2:
         raise ConfigError(f"--n-views must be at least 2, got {args.n_views}")
     truth = None
+    frame_points: tuple[str | None, str | None, str | None] = (None, None, None)
+    truth_name = ""
     if args.views:
         views = views_from_file(args.views)
         source = "views file"
     else:
         from edge.host.parts import build_parts
 
-        extra: dict[str, Any] = {}
-        if args.from_sim:
-            extra = {"session.camera": "sim", "camera.sim.scene": args.from_sim}
-        cfg = load_config(args, extra)
+        cfg = load_config(args)
         host = host_for(cfg, args)
         parts = build_parts(host, cfg)
         intrinsics = parts.camera.open()
         intrinsics = parts.ctx.intrinsics or intrinsics
-        limit = cfg.session.max_frames or (600 if args.from_sim else 0)
+        clicker = parts.camera if _clicks(parts.camera) else None
+        limit = cfg.session.max_frames or (SCRIPTED_MAX_FRAMES if clicker else 0)
         try:
             frames = _frames(parts.camera, intrinsics, limit)
-            if args.from_sim:
-                views, tR, tt, source = sim_views(
-                    frames, parts.tracker, args.n_views, args.click_noise_px
-                )
-                truth = (tR, tt)
+            if clicker is not None:
+                views, source = scripted_views(frames, parts.tracker, clicker, args.n_views)
+                truth = clicker.object_frame_truth()
+                frame_points = clicker.object_frame_points
+                truth_name = clicker.truth_name
             else:
                 if parts.tracker is None:
-                    raise ConfigError("calibrate-object needs --tracker (or --views / --from-sim)")
+                    raise ConfigError(
+                        "calibrate-object needs --tracker (or --views, or a camera that clicks "
+                        "the reference points itself)"
+                    )
                 work = Path(args.work or "calibrate-object-views")
                 views = interactive_views(frames, parts.tracker, args.n_views, args.every, work,
                                           sys.stdin, sys.stdout)  # fmt: skip
@@ -290,18 +249,23 @@ def run(args: argparse.Namespace) -> int:
                 parts.tracker.close()
     if len(views) < 2:
         raise InputError(f"object calibration needs at least two views, got {len(views)}")
-    origin = args.origin or ("reference" if args.from_sim else None)
-    x_point = args.x_point or ("x_axis" if args.from_sim else None)
-    plane_point = args.plane_point or ("y_axis" if args.from_sim else None)
+    origin = args.origin or frame_points[0]
+    x_point = args.x_point or frame_points[1]
+    plane_point = args.plane_point or frame_points[2]
     calib = calibrate(views, origin, x_point, plane_point, args.ball_centre)
     calib.save(args.output)
     print(f"object calibration from {len(views)} views (marker poses: {source}) → {args.output}")
     for name, p in calib.points.items():
         print(f"  {name:>12}: MCS {np.round(p * 1000, 1)} mm, rms {calib.rms_px[name]:.2f} px")
-    if truth is not None and truth[0] is not None:
+    if truth is not None:
         err_mm = 1000 * float(np.linalg.norm(calib.t_mcs_object - truth[1]))
         err_deg = geometry.rotation_error_deg_matrices(calib.R_mcs_object, truth[0])
-        print(f"  against the simulator's truth: origin {err_mm:.2f} mm, axes {err_deg:.3f} deg")
+        print(f"  against {truth_name}: origin {err_mm:.2f} mm, axes {err_deg:.3f} deg")
         summary = {"origin_error_mm": err_mm, "axes_error_deg": err_deg}
         Path(args.output).with_suffix(".check.json").write_text(json.dumps(summary, indent=2))
     return 0
+
+
+def _clicks(camera: Any) -> bool:
+    """True if ``camera`` clicks the reference points itself (and was asked to)."""
+    return isinstance(camera, ReferencePointSource) and bool(camera.clicks_reference_points)

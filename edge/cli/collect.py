@@ -57,10 +57,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="record the AR live view (sink 'live-view': DIR/live_view.avi + live_view.jpg)",
     )
-    g.add_argument("--scene", metavar="NAME", help="shortcut for --set camera.sim.scene=NAME")
-    g.add_argument(
-        "--trajectory", metavar="KIND", help="shortcut for --set camera.sim.trajectory=KIND"
-    )
     p.add_argument("--summary-json", metavar="FILE", help="also write the session summary as JSON")
     p.set_defaults(func=run)
 
@@ -72,6 +68,7 @@ def _floats(text: str | None) -> list[float] | None:
 
 
 def collection_flags(args: argparse.Namespace) -> dict:
+    """The collection flags as dotted config keys (plugins map their own flags)."""
     flags: dict = {}
     if args.shells is not None:
         flags["collect.shells"] = _floats(args.shells)
@@ -79,10 +76,6 @@ def collection_flags(args: argparse.Namespace) -> dict:
         flags["collect.lambdas"] = _floats(args.lam)
     if args.rho is not None:
         flags["collect.rho"] = args.rho
-    if args.scene is not None:
-        flags["camera.sim.scene"] = args.scene
-    if args.trajectory is not None:
-        flags["camera.sim.trajectory"] = args.trajectory
     return flags
 
 

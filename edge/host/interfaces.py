@@ -144,3 +144,38 @@ class MarkerFamily(Protocol):
     def artwork(self, element: RigElement, px_per_m: float) -> np.ndarray:
         """The element's printed square, uint8 grey, ``round(size_m · px_per_m)`` pixels
         on a side, edge to edge (no quiet zone). Nested children are drawn separately."""
+
+
+@runtime_checkable
+class ReferencePointSource(Protocol):
+    """A camera that plays the person of ``watchpose calibrate-object``: it knows where the
+    object's reference points appear in its own frames (a simulator's ground truth) and
+    clicks them itself, so that the object calibration runs unattended and can be checked
+    against the truth.
+
+    ``calibrate-object`` uses it when ``clicks_reference_points`` is True (the simulator
+    sets it through its own flag); otherwise a person types the clicks. For every frame it
+    first takes the marker pose (the tracker's, else :meth:`marker_pose_truth`), then asks
+    :meth:`click_reference_points`; a frame that gets clicks becomes a view, until enough
+    views are found. Poses are ``T_a←b`` as ``(R 3×3, t (3,))`` with ``X_a = R·X_b + t``
+    (metres); pixels are distorted, as seen, in OpenCV's convention.
+    """
+
+    clicks_reference_points: bool
+    #: the reference points that fix the object frame: (origin, x-axis point, plane point),
+    #: the defaults of ``--origin``, ``--x-point`` and ``--plane-point``
+    object_frame_points: tuple[str, str, str]
+    #: how reports name the truth the result is checked against, e.g. "the simulator's truth"
+    truth_name: str
+
+    def marker_pose_truth(self, frame: Frame) -> tuple[np.ndarray, np.ndarray] | None:
+        """``T_cam←MCS`` of the marker in ``frame`` as the source knows it (used without a
+        tracker); None if unknown."""
+
+    def click_reference_points(self, frame: Frame) -> dict[str, tuple[float, float]] | None:
+        """The pixel ``(u, v)`` of every reference point a person would click in ``frame``
+        (by name), or None to pass the frame over. The source may keep state: a clicked
+        frame is used as a view, so it can keep views apart."""
+
+    def object_frame_truth(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The true ``T_MCS←object`` to check the calibration against; None if unknown."""

@@ -2,7 +2,9 @@
 
 Provides the ``sim`` camera (:class:`plugins.sim.camera.SimCamera`), the ``sim-imu``
 motion source (:mod:`plugins.sim.imu_plugin`), the ``watchpose sim render`` command
-(:mod:`plugins.sim.export`) and follows the collection's navigation hints with the guided
+(:mod:`plugins.sim.export`), its own flags on host commands (``--scene``,
+``--trajectory`` on ``collect``; ``--from-sim SCENE`` on ``calibrate-object``:
+:mod:`plugins.sim.flags`) and follows the collection's navigation hints with the guided
 operator (``watchpose_navigation_updated`` → every open sim camera), paced by the session's
 frames (:mod:`plugins.sim.hint_pacing`) so that a run is reproducible.
 """
@@ -10,6 +12,7 @@ frames (:mod:`plugins.sim.hint_pacing`) so that a run is reproducible.
 from __future__ import annotations
 
 from edge import Registration, hookimpl
+from plugins.sim.flags import watchpose_add_arguments, watchpose_config_overrides  # noqa: F401
 from plugins.sim.imu_plugin import watchpose_register_motion_sources  # noqa: F401
 
 

@@ -33,6 +33,7 @@ from edge import CameraError, CameraPose, ConfigError, Frame, Intrinsics, Naviga
 from edge.markers import Rig, square_corners
 from plugins.sim import effects
 from plugins.sim.hint_pacing import HintPacer
+from plugins.sim.reference_points import SIM_FRAME_POINTS, ReferenceClicker
 from plugins.sim.render import Renderer, SceneModel
 from plugins.sim.scene import Scene, load_rig
 
@@ -86,9 +87,15 @@ class SimCamera:
     file or a built-in name ``aruco`` | ``apriltag`` | ``artoolkit`` (that tracker family's
     default Nestmarker, :func:`plugins.sim.scene.builtin_rigs`); empty = the session's rig
     (``ctx.rig``, from ``watchpose collect --rig FILE``) if it has one, else the scene's own.
+    ``reference_clicks`` makes the camera click the object's reference points itself in
+    ``watchpose calibrate-object`` (set by ``--from-sim``; the
+    :class:`edge.host.interfaces.ReferencePointSource` methods below), with
+    ``click_noise_px`` of Gaussian noise per axis (:mod:`plugins.sim.reference_points`).
     """
 
     live = False
+    object_frame_points = SIM_FRAME_POINTS
+    truth_name = "the simulator's truth"
 
     def __init__(
         self,
@@ -114,6 +121,8 @@ class SimCamera:
         speed_mps: float = 0.0,
         rig: str = "",
         hint_lag_frames: int = 3,
+        reference_clicks: bool = False,
+        click_noise_px: float = 0.3,
     ) -> None:
         if width < 16 or height < 16:
             raise ConfigError(f"sim camera: width and height must be ≥ 16 px, got {width}×{height}")
@@ -140,6 +149,10 @@ class SimCamera:
         self.render_clean = bool(render_clean)
         self.speed_mps = float(speed_mps)
         self.print_rig: Rig | None = load_rig(rig) if rig.strip() else getattr(ctx, "rig", None)
+        if click_noise_px < 0:
+            raise ConfigError(f"sim camera: click_noise_px must be ≥ 0, got {click_noise_px}")
+        self.clicks_reference_points = bool(reference_clicks)
+        self._clicker = ReferenceClicker(click_noise_px, seed=self.seed)
         self.settings = effects.EffectSettings(
             motion_blur=motion_blur,
             exposure_s=float(exposure_s),
@@ -276,6 +289,21 @@ class SimCamera:
         with _open_lock:
             _open_cameras.discard(self)
         self._opened = False
+
+    # -- ReferencePointSource (calibrate-object --from-sim) -------------------------------
+
+    def marker_pose_truth(self, frame: Frame) -> tuple[np.ndarray, np.ndarray] | None:
+        """The true ``T_cam←MCS`` of the scene's first rig in ``frame`` (metres)."""
+        return self._clicker.marker_pose(frame)
+
+    def click_reference_points(self, frame: Frame) -> dict[str, tuple[float, float]] | None:
+        """The reference points a person would click in ``frame`` (pixels by name), or
+        None to pass it over; see :class:`plugins.sim.reference_points.ReferenceClicker`."""
+        return self._clicker.click(frame)
+
+    def object_frame_truth(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The true ``T_MCS←object`` (metres), known once a frame was clicked."""
+        return self._clicker.object_frame()
 
     # -- rendering ---------------------------------------------------------------------
 
