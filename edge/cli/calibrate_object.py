@@ -224,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
         parts = build_parts(host, cfg)
         intrinsics = parts.camera.open()
         intrinsics = parts.ctx.intrinsics or intrinsics
-        clicker = parts.camera if _clicks(parts.camera) else None
+        clicker = _clicker(parts.camera)
         limit = cfg.session.max_frames or (SCRIPTED_MAX_FRAMES if clicker else 0)
         try:
             frames = _frames(parts.camera, intrinsics, limit)
@@ -266,6 +266,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _clicks(camera: Any) -> bool:
-    """True if ``camera`` clicks the reference points itself (and was asked to)."""
-    return isinstance(camera, ReferencePointSource) and bool(camera.clicks_reference_points)
+def _clicker(camera: object) -> ReferencePointSource | None:
+    """``camera`` if it clicks the reference points itself and was asked to, else None."""
+    if isinstance(camera, ReferencePointSource) and camera.clicks_reference_points:
+        return camera
+    return None
