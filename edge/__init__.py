@@ -30,7 +30,15 @@ from edge.errors import (
 )
 from edge.files import read_json
 from edge.host.hookspecs import PluginContext, Registration, hookimpl
-from edge.host.interfaces import Camera, MarkerFamily, MotionSource, PoseEstimator, Sink, Tracker
+from edge.host.interfaces import (
+    Camera,
+    MarkerFamily,
+    MotionSource,
+    PoseEstimator,
+    ReferencePointSource,
+    Sink,
+    Tracker,
+)
 from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
 from edge.types import (
     Alert,
@@ -66,6 +74,7 @@ __all__ = [
     "PluginContext",
     "PluginNotFound",
     "PoseEstimator",
+    "ReferencePointSource",
     "Registration",
     "RigPose",
     "Sample",
