@@ -37,7 +37,6 @@ flat on top of the camera, x pointing where the camera looks).
 
 from __future__ import annotations
 
-import collections
 import datetime as _dt
 import math
 import struct
@@ -46,6 +45,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from edge import ConfigError, ImuSample, InputError
+from firmware_bridge.codec import DEFAULT_MOUNT, Reject, StreamCodec
+from firmware_bridge.codec import parse_mount as _parse_mount
+from firmware_bridge.reader import ImuReader
+from firmware_bridge.transport import transport_for_url
 
 HEADER = 0x55
 PACKET_LEN = 11
@@ -68,7 +71,6 @@ ACCEL_FULL_SCALE = 16.0 * G_WT901  # m/s² at raw 32768
 GYRO_FULL_SCALE = math.radians(2000.0)  # rad/s at raw 32768
 ANGLE_FULL_SCALE = math.pi  # rad at raw 32768
 DEVICE_EPOCH = _dt.datetime(2000, 1, 1)  # YY counts years from 2000
-DEFAULT_MOUNT = "z,-x,-y"
 
 
 def checksum(first10: bytes | bytearray) -> int:
@@ -100,27 +102,8 @@ def _to_int16(values: np.ndarray, full_scale: float) -> tuple[list[int], bool]:
 
 
 def parse_mount(spec: str) -> np.ndarray:
-    """``R_cam_dev`` from a mount string: for device x, y, z (in that order) the camera axis
-    it points along, e.g. ``"z,-x,-y"``. Must be a proper rotation."""
-    parts = [p.strip().lower() for p in str(spec).split(",")]
-    axes = {"x": 0, "y": 1, "z": 2}
-    R = np.zeros((3, 3))
-    try:
-        if len(parts) != 3:
-            raise ValueError
-        for col, p in enumerate(parts):
-            sign = -1.0 if p.startswith("-") else 1.0
-            R[axes[p.lstrip("+-")], col] = sign
-    except (KeyError, ValueError):
-        raise ConfigError(
-            f"WT901 mount {spec!r}: expected three signed camera axes for device x, y, z, "
-            "like 'z,-x,-y'"
-        ) from None
-    if not np.allclose(R @ R.T, np.eye(3)) or np.linalg.det(R) < 0.5:
-        raise ConfigError(
-            f"WT901 mount {spec!r} is not a proper rotation (axes repeated or mirrored)"
-        )
-    return R
+    """``R_cam_dev`` of a WT901 from a mount string (:func:`firmware_bridge.codec.parse_mount`)."""
+    return _parse_mount(spec, "WT901")
 
 
 def matrix_from_euler_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -283,100 +266,34 @@ class Wt901Packet:
         return int(secs) * 1_000_000_000 + int(ms) * 1_000_000
 
 
-@dataclass(frozen=True)
-class Wt901Problem:
-    """Something wrong in the stream: byte ``offset``, ``kind`` (garbage | checksum |
-    unknown-type) and a one-line ``message``."""
+class Wt901Decoder(StreamCodec):
+    """Incremental WT901 decoder under the shared interface (:mod:`firmware_bridge.codec`):
+    :meth:`feed` any chunks of bytes, get whole :class:`Wt901Packet` back.
 
-    offset: int
-    kind: str
-    message: str
-
-
-class Wt901Decoder:
-    """Incremental decoder: :meth:`feed` any chunks of bytes, get whole packets back.
-
-    Resynchronises on the next 0x55 after garbage or a bad checksum (it retries from the
-    byte after a rejected header, so a real packet hidden behind a false 0x55 is found).
-    Lenient by default: problems are counted (``checksum_errors``, ``unknown_types``,
-    ``skipped_bytes``) and the last ``max_problems`` kept in ``problems``; it never raises.
-    With ``strict=True`` the first problem raises one :class:`edge.errors.InputError`
-    naming the byte offset and what is wrong.
+    A candidate 0x55 whose checksum fails, or whose type byte is none of WitMotion's
+    (0x50–0x5A), is rejected and the search goes on from the next byte, so a real packet
+    hidden behind a false 0x55 is still found. Lenient by default (counts, never raises);
+    with ``strict=True`` the first problem raises one :class:`edge.InputError` naming the
+    byte offset and what is wrong.
     """
 
-    def __init__(self, strict: bool = False, max_problems: int = 100) -> None:
-        self.strict = strict
-        self._buf = bytearray()
-        self._base = 0  # stream offset of _buf[0]
-        self.packets = 0
-        self.checksum_errors = 0
-        self.unknown_types = 0
-        self.skipped_bytes = 0
-        self.by_kind: collections.Counter[int] = collections.Counter()
-        self.problems: collections.deque[Wt901Problem] = collections.deque(maxlen=max_problems)
+    name = "WT901"
+    sync = bytes((HEADER,))
 
-    @property
-    def bytes_in(self) -> int:
-        return self._base + len(self._buf)
-
-    def _problem(self, offset: int, kind: str, message: str) -> None:
-        prob = Wt901Problem(offset, kind, message)
-        if self.strict:
-            raise InputError(f"WT901 stream, byte {offset}: {message}")
-        self.problems.append(prob)
-
-    def feed(self, data: bytes | bytearray | memoryview) -> list[Wt901Packet]:
-        """Decode what ``data`` completes; keep an incomplete tail for the next call."""
-        buf = self._buf
-        buf += data
-        out: list[Wt901Packet] = []
-        i = 0
-        n = len(buf)
-        while i < n:
-            if buf[i] != HEADER:
-                j = buf.find(HEADER, i)
-                j = n if j < 0 else j
-                self.skipped_bytes += j - i
-                self._problem(self._base + i, "garbage", f"{j - i} byte(s) outside any packet")
-                i = j
-                continue
-            if n - i < PACKET_LEN:
-                break
-            if checksum(buf[i : i + 10]) != buf[i + 10]:
-                self.checksum_errors += 1
-                self.skipped_bytes += 1
-                self._problem(
-                    self._base + i,
-                    "checksum",
-                    f"checksum mismatch (packet type 0x{buf[i + 1]:02x}: sum 0x"
-                    f"{checksum(buf[i : i + 10]):02x}, byte says 0x{buf[i + 10]:02x})",
-                )
-                i += 1
-                continue
-            kind = buf[i + 1]
-            if kind not in KNOWN_TYPES:
-                self.unknown_types += 1
-                self._problem(self._base + i, "unknown-type", f"unknown packet type 0x{kind:02x}")
-                i += PACKET_LEN
-                continue
-            out.append(Wt901Packet(kind, bytes(buf[i + 2 : i + 10]), self._base + i))
-            self.packets += 1
-            self.by_kind[kind] += 1
-            i += PACKET_LEN
-        del buf[:i]
-        self._base += i
-        return out
-
-    def stats(self) -> dict[str, int]:
-        """Counters as a dict (bytes_in, packets, checksum_errors, unknown_types,
-        skipped_bytes)."""
-        return {
-            "bytes_in": self.bytes_in,
-            "packets": self.packets,
-            "checksum_errors": self.checksum_errors,
-            "unknown_types": self.unknown_types,
-            "skipped_bytes": self.skipped_bytes,
-        }
+    def parse_at(self, buf: bytearray, i: int) -> tuple[int, Wt901Packet | None]:
+        if len(buf) - i < PACKET_LEN:
+            return 0, None
+        total = checksum(buf[i : i + 10])
+        if total != buf[i + 10]:
+            raise Reject(
+                "checksum",
+                f"checksum mismatch (packet type 0x{buf[i + 1]:02x}: sum 0x{total:02x}, "
+                f"byte says 0x{buf[i + 10]:02x})",
+            )
+        kind = buf[i + 1]
+        if kind not in KNOWN_TYPES:
+            raise Reject("unknown", f"unknown packet type 0x{kind:02x}")
+        return PACKET_LEN, Wt901Packet(kind, bytes(buf[i + 2 : i + 10]), self._base + i)
 
 
 class Wt901Assembler:
@@ -434,3 +351,23 @@ class Wt901Assembler:
         self._accel = self._gyro = None
         self._dev_t = None
         return sample
+
+
+def wt901_reader(
+    port: str,
+    baudrate: int = 9600,
+    R_cam_dev: np.ndarray | None = None,
+    timestamps: str = "host",
+    strict: bool = False,
+    queue_size: int = 2048,
+    reconnect_s: float = 0.0,
+    source: str = "wt901",
+) -> ImuReader:
+    """A (not yet opened) reader of a WT901 on ``port`` (a serial path or pyserial URL)."""
+    return ImuReader(
+        transport_for_url(port, baudrate=baudrate, label="WT901"),
+        Wt901Decoder(strict=strict),
+        Wt901Assembler(R_cam_dev, timestamps=timestamps, source=source),
+        queue_size=queue_size,
+        reconnect_s=reconnect_s,
+    )

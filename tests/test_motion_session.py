@@ -29,7 +29,7 @@ from edge.host.loop import Session
 from edge.host.parts import build_parts
 from edge.host.registry import PluginHost
 from edge.types import Alert, ImuSample
-from firmware_bridge.serial_link import PtyPair, Wt901StreamWriter
+from firmware_bridge.pty_pair import PtyPair, Wt901StreamWriter
 from firmware_bridge.wt901 import Wt901Encoder, parse_mount
 from plugins.sim.imu_plugin import SimImuSource
 
@@ -189,6 +189,9 @@ def wt901_session(
                 f"motion_source.wt901.port={pty.port}",
                 "motion_source.wt901.baudrate=230400",
                 "motion_source.wt901.timestamps=device",
+                # an unplugged port fails at once here (reconnecting is tested in
+                # tests/test_serial_reconnect.py)
+                f"motion_source.wt901.reconnect_s={0.0 if unplug_at_s is not None else 10.0}",
             ],
             **{
                 "session.motion_source": "wt901",

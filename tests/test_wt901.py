@@ -17,7 +17,7 @@ from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
 from edge.types import ImuSample
 from firmware_bridge import wt901
-from firmware_bridge.serial_link import PtyPair, SerialImuReader, Wt901StreamWriter
+from firmware_bridge.pty_pair import PtyPair, Wt901StreamWriter
 from firmware_bridge.wt901 import (
     ACCEL_FULL_SCALE,
     GYRO_FULL_SCALE,
@@ -25,6 +25,7 @@ from firmware_bridge.wt901 import (
     Wt901Decoder,
     Wt901Encoder,
     parse_mount,
+    wt901_reader,
 )
 from plugins import wt901 as wt901_plugin
 from plugins.sim.imu import ImuNoise, SimImu
@@ -63,7 +64,7 @@ def test_encoder_decoder_round_trip_with_mount_and_angles() -> None:
         assert np.allclose(out.accel, accel, atol=ACCEL_FULL_SCALE / 32768)
         assert asm.R_ref_cam is not None
         assert geometry.rotation_error_deg_matrices(asm.R_ref_cam, R) < 0.02
-    assert dec.stats()["packets"] == 800 and dec.checksum_errors == 0
+    assert dec.stats()["frames"] == 800 and dec.checksum_errors == 0
     assert asm.version == enc.version and asm.temperature_c == 25.0
 
 
@@ -140,15 +141,15 @@ def test_decoder_resynchronises_and_counts_problems() -> None:
     dec = Wt901Decoder()
     got = dec.feed(stream)
     assert [p.payload for p in got] == [b[2:10] for b in pkts[:3] + pkts[4:]]
-    assert dec.checksum_errors >= 1 and dec.unknown_types == 1
+    assert dec.checksum_errors >= 1 and dec.unknown == 1
     kinds = {p.kind for p in dec.problems}
-    assert kinds == {"garbage", "checksum", "unknown-type"}
-    assert dec.skipped_bytes + 11 * (dec.packets + dec.unknown_types) == len(stream)
+    assert kinds == {"garbage", "checksum", "unknown"}
+    assert dec.bad_bytes + 11 * dec.frames == dec.bad_bytes + dec.frame_bytes == len(stream)
     # strict mode: one clear error naming the byte offset
     offset = 33  # the fourth packet of a stream fed from its first packet
     with pytest.raises(InputError, match=rf"byte {offset}: checksum mismatch"):
         Wt901Decoder(strict=True).feed(stream[len(garbage) :][: 33 + 11])
-    with pytest.raises(InputError, match=r"byte 0: 1 byte\(s\) outside any packet"):
+    with pytest.raises(InputError, match=r"byte 0: 1 byte\(s\) outside any frame"):
         Wt901Decoder(strict=True).feed(stream)
 
 
@@ -163,9 +164,8 @@ def test_decoder_never_raises_on_any_bytes(junk: bytes, cuts: list[int]) -> None
         dec.feed(stream[i : i + c])
         i += c
     dec.feed(stream[i:])
-    pending = dec.bytes_in - dec._base
-    assert dec.skipped_bytes + 11 * (dec.packets + dec.unknown_types) + pending == len(stream)
-    assert pending < 11
+    assert dec.bad_bytes + 11 * dec.frames + dec.pending == len(stream)
+    assert dec.pending < 11
 
 
 def _sim_samples(seconds: float, rate: float = 200.0):
@@ -178,7 +178,7 @@ def test_sim_imu_over_a_real_pty_read_with_pyserial() -> None:
     traj, sent = _sim_samples(2.0)
     mount = parse_mount("z,-x,-y")
     with PtyPair() as pty:
-        reader = SerialImuReader(pty.port, baudrate=230400, R_cam_dev=mount, timestamps="device")
+        reader = wt901_reader(pty.port, baudrate=230400, R_cam_dev=mount, timestamps="device")
         reader.open()
         pty.release_slave()
         writer = Wt901StreamWriter(
@@ -199,8 +199,8 @@ def test_sim_imu_over_a_real_pty_read_with_pyserial() -> None:
         assert writer.join(5.0) and writer.error is None
         reader.close()
     assert len(got) == len(sent) == 400
-    assert reader.decoder.checksum_errors == 0 and reader.decoder.skipped_bytes == 0
-    assert reader.decoder.stats()["bytes_in"] == 400 * 44
+    assert reader.codec.checksum_errors == 0 and reader.codec.bad_bytes == 0
+    assert reader.codec.stats()["bytes_in"] == 400 * 44
     for a, b in zip(sent, got):
         assert b.t_ns == a.t_ns
         assert np.allclose(b.gyro, a.gyro, atol=GYRO_FULL_SCALE / 32768)
@@ -210,7 +210,7 @@ def test_sim_imu_over_a_real_pty_read_with_pyserial() -> None:
 def test_realtime_stream_rate_and_host_timestamps() -> None:
     _, sent = _sim_samples(0.6)
     with PtyPair() as pty:
-        reader = SerialImuReader(pty.port, baudrate=115200, R_cam_dev=np.eye(3))
+        reader = wt901_reader(pty.port, baudrate=115200, R_cam_dev=np.eye(3))
         reader.open()
         writer = Wt901StreamWriter(
             pty,
@@ -249,7 +249,7 @@ def test_writer_refuses_a_rate_the_baud_rate_cannot_carry() -> None:
 def test_unplugged_device_gives_one_clear_error_and_nothing_hangs() -> None:
     _, sent = _sim_samples(5.0)
     pty = PtyPair()
-    reader = SerialImuReader(pty.port, baudrate=230400)
+    reader = wt901_reader(pty.port, baudrate=230400)
     reader.open()
     pty.release_slave()
     writer = Wt901StreamWriter(pty, sent, rate_hz=200.0, baudrate=230400, realtime=True).start()
@@ -267,7 +267,7 @@ def test_unplugged_device_gives_one_clear_error_and_nothing_hangs() -> None:
 
 
 def test_missing_port_names_the_port() -> None:
-    reader = SerialImuReader("/dev/does-not-exist-wt901", baudrate=9600)
+    reader = wt901_reader("/dev/does-not-exist-wt901", baudrate=9600)
     with pytest.raises(MotionSourceError, match="WT901 on /dev/does-not-exist-wt901: cannot open"):
         reader.open()
 
@@ -275,7 +275,7 @@ def test_missing_port_names_the_port() -> None:
 def test_bounded_queue_drops_oldest_and_counts() -> None:
     _, sent = _sim_samples(0.5)
     with PtyPair() as pty:
-        reader = SerialImuReader(pty.port, baudrate=230400, queue_size=10, R_cam_dev=np.eye(3))
+        reader = wt901_reader(pty.port, baudrate=230400, queue_size=10, R_cam_dev=np.eye(3))
         reader.open()
         writer = Wt901StreamWriter(
             pty, sent, rate_hz=200.0, encoder=Wt901Encoder(np.eye(3)), realtime=False
@@ -311,6 +311,7 @@ def test_wt901_plugin_reads_a_pty_through_the_host() -> None:
         stats = src.stats()
         src.close()
     assert len(got) == 50 and stats["samples"] == 50 and stats["checksum_errors"] == 0
+    assert stats["disconnects"] == 0 and stats["state"] == "streaming"
     assert np.allclose(got[0].accel, sent[0].accel, atol=ACCEL_FULL_SCALE / 32768)
     with pytest.raises(ConfigError, match="expected a string"):
         host.create("motion_source", "wt901", ctx, {"port": 3})
@@ -353,7 +354,7 @@ def test_sim_imu_pty_command_streams_what_a_reader_decodes(tmp_path) -> None:
     )
     th.start()
     assert ready.wait(5.0)
-    reader = SerialImuReader(ports[0], baudrate=115200, timestamps="device")
+    reader = wt901_reader(ports[0], baudrate=115200, timestamps="device")
     reader.open()
     got = []
     with pytest.raises(MotionSourceError, match="device unplugged"):  # the stream ends: pty closes

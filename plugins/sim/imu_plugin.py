@@ -233,7 +233,7 @@ def stream_to_pty(
     real time (``speed`` × wall clock). ``on_port`` is told the device path (what a reader
     opens, e.g. ``[motion_source.wt901] port``). Returns the number of samples written;
     ends with the trajectory (``duration_s``) or when ``stop`` is set."""
-    from firmware_bridge.serial_link import PtyPair, Wt901StreamWriter
+    from firmware_bridge.pty_pair import PtyPair, Wt901StreamWriter
     from firmware_bridge.wt901 import Wt901Encoder, parse_mount
 
     source.open()
