@@ -144,7 +144,7 @@ class Mpu6050Model:
 
     def _check(self, addr: int) -> None:
         if addr != self.ADDR:
-            raise OSError(errno.ENODEV, "no I2C device at 0x%02x" % addr)
+            raise OSError(errno.ENODEV, f"no I2C device at 0x{addr:02x}")
 
     def writeto_mem(self, addr: int, reg: int, buf: bytes) -> None:
         self._check(addr)

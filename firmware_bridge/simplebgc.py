@@ -73,15 +73,27 @@ ANGLE_UNIT = math.radians(0.02197265625)  # rad per count
 IMU_ANGLE_OFFSET = 32  # byte of IMU_ANGLE[3] in REALTIME_DATA_3/4
 
 
+def _tables() -> tuple[list[int], list[int]]:
+    """Feeding a byte LSB first into a left-shifting register is the plain MSB-first CRC
+    of the bit-reversed byte: a byte-reversal table plus the usual 256-entry table."""
+    rev = [int(f"{b:08b}"[::-1], 2) for b in range(256)]
+    table = []
+    for b in range(256):
+        c = b << 8
+        for _ in range(8):
+            c = ((c << 1) ^ 0x8005) if c & 0x8000 else (c << 1)
+        table.append(c & 0xFFFF)
+    return rev, table
+
+
+_REV, _TABLE = _tables()
+
+
 def crc16(data: bytes | bytearray) -> int:
     """The V2 payload checksum (see the module docstring)."""
     reg = 0
     for byte in data:
-        for bit in range(8):
-            if ((byte >> bit) & 1) != (reg >> 15):
-                reg = ((reg << 1) ^ 0x8005) & 0xFFFF
-            else:
-                reg = (reg << 1) & 0xFFFF
+        reg = ((reg << 8) & 0xFFFF) ^ _TABLE[(reg >> 8) ^ _REV[byte]]
     return reg
 
 

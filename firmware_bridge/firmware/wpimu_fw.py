@@ -98,7 +98,7 @@ class Mpu6050:
     def setup(self, rate_hz=200, fs_sel=3, afs_sel=2, dlpf_cfg=2):
         who = self.who_am_i()
         if who != WHO_AM_I_MPU6050:
-            raise OSError("no MPU-6050 at 0x%02x (WHO_AM_I 0x%02x)" % (self.addr, who))
+            raise OSError(f"no MPU-6050 at 0x{self.addr:02x} (WHO_AM_I 0x{who:02x})")
         self._w(R_PWR_MGMT_1, 0x01)  # wake, clock from the X gyro PLL
         self._w(R_CONFIG, dlpf_cfg)  # DLPF on: gyro output rate 1 kHz
         div = max(0, min(255, 1000 // rate_hz - 1))
