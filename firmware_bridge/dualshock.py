@@ -158,15 +158,16 @@ class Calibration:
         :class:`ConfigError` naming what is wrong with a malformed one."""
         r = bytes(report)
         want_id, want_len = (0x05, 41) if (bluetooth or model == "dualsense") else (0x02, 37)
-        if len(r) < want_len - (4 if want_id == 0x05 else 0) or r[0] != want_id:
+        need = want_len if bluetooth else 35  # the CRC-32 is only sent over Bluetooth
+        if len(r) < need or r[0] != want_id:
             raise ConfigError(
                 f"{model} calibration report: expected id 0x{want_id:02x} of {want_len} bytes, "
                 f"got id 0x{r[0] if r else 0:02x} of {len(r)} bytes"
             )
-        if model == "ds4" and bluetooth and len(r) >= 41:
+        if bluetooth:
             (got,) = struct.unpack_from("<I", r, 37)
             if bt_crc32(0xA3, r[:37]) != got:
-                raise ConfigError("DualShock 4 calibration report: CRC-32 mismatch")
+                raise ConfigError(f"{model} calibration report: CRC-32 mismatch")
         v = struct.unpack_from("<17h", r, 1)
         bias = np.array(v[0:3], float)
         if model == "ds4" and bluetooth:

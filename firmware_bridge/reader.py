@@ -182,7 +182,7 @@ class ImuReader:
                 continue
             self.reconnects += 1
             self.state = "streaming"
-            log.warning("%s: back after %d attempt(s)", self.label, self.reconnects)
+            log.warning("%s: reconnected", self.label)
             self._alerts.append(
                 Alert("motion-source-back", f"{self.label}: reconnected", self.clock())
             )
