@@ -25,6 +25,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -237,6 +238,10 @@ class WpImuBoard:
         except Exception as exc:
             self.error = exc
 
+    @property
+    def samples_written(self) -> int:
+        return int(self.fw.samples)
+
     def start(self) -> WpImuBoard:
         self._thread.start()
         return self
@@ -334,3 +339,69 @@ class SimpleBgcEmulator:
     def join(self, timeout_s: float | None = None) -> bool:
         self._thread.join(timeout_s)
         return not self._thread.is_alive()
+
+
+PROTOCOLS = ("wt901", "simplebgc", "wpimu")
+
+
+def device_on_pty(
+    protocol: str,
+    pty: PtyPair,
+    samples: Iterable[ImuSample],
+    *,
+    rate_hz: float = 200.0,
+    mount: str = DEFAULT_MOUNT,
+    attitude: Callable[[int], np.ndarray] | None = None,
+    baudrate: int = 230400,
+    realtime: bool = True,
+    speed: float = 1.0,
+    gate: Callable[[int], bool] | None = None,
+    with_time: bool = True,
+) -> Any:
+    """A simulated device of ``protocol`` writing ``samples`` (camera frame) to ``pty``
+    (not started): a WT901 (``attitude(t_ns)`` = ``R_world←cam`` for its angle packets),
+    a SimpleBGC controller (answers the stream request) or the wpimu board (the real
+    firmware on the register model). ``gate(t_ns)`` holds the device until it is True
+    (pace it to a session's frames); ``realtime`` paces it to the wall clock."""
+    from firmware_bridge.pty_pair import Wt901StreamWriter
+    from firmware_bridge.wt901 import Wt901Encoder
+
+    R = parse_mount(mount, protocol)
+    if protocol == "wt901":
+        it = iter(samples)
+        if gate is not None:
+            it = _gated(it, gate)
+        return Wt901StreamWriter(
+            pty,
+            it,
+            rate_hz=rate_hz,
+            encoder=Wt901Encoder(R_cam_dev=R, with_time=with_time),
+            attitude=attitude,
+            baudrate=baudrate,
+            realtime=realtime,
+            speed=speed,
+        )
+    clock = SimClock(realtime=realtime, speed=speed, gate=gate)
+    if protocol == "simplebgc":
+        euler = None
+        if attitude is not None:
+            from firmware_bridge.wt901 import euler_zyx_from_matrix
+
+            def euler(t_ns: int) -> tuple[float, float, float]:
+                return euler_zyx_from_matrix(np.asarray(attitude(t_ns)) @ R)
+
+        return SimpleBgcEmulator(
+            pty, samples, R, attitude=euler, clock=clock, command_timeout_s=3600.0
+        )
+    if protocol == "wpimu":
+        return WpImuBoard(pty, samples, clock=clock, R_cam_dev=R, rate_hz=round(rate_hz))
+    raise ValueError(
+        f"no simulated device for protocol {protocol!r}; known: {', '.join(PROTOCOLS)}"
+    )
+
+
+def _gated(it: Iterator[ImuSample], gate: Callable[[int], bool]) -> Iterator[ImuSample]:
+    for s in it:
+        while not gate(s.t_ns):
+            time.sleep(0.002)
+        yield s

@@ -222,6 +222,7 @@ def _sim_camera_of(ctx: PluginContext | None) -> Any:
 def stream_to_pty(
     source: SimImuSource,
     *,
+    protocol: str = "wt901",
     baudrate: int = 230400,
     mount: str = "z,-x,-y",
     with_time: bool = True,
@@ -229,58 +230,72 @@ def stream_to_pty(
     on_port: Callable[[str], None] = print,
     stop: threading.Event | None = None,
 ) -> int:
-    """Play ``source``'s simulated IMU as a WT901 byte stream on a new pseudo-terminal, in
-    real time (``speed`` × wall clock). ``on_port`` is told the device path (what a reader
-    opens, e.g. ``[motion_source.wt901] port``). Returns the number of samples written;
-    ends with the trajectory (``duration_s``) or when ``stop`` is set."""
-    from firmware_bridge.pty_pair import PtyPair, Wt901StreamWriter
-    from firmware_bridge.wt901 import Wt901Encoder, parse_mount
+    """Play ``source``'s simulated IMU as a device of ``protocol`` (``wt901``,
+    ``simplebgc`` or ``wpimu``: :func:`firmware_bridge.emulators.device_on_pty`) on a new
+    pseudo-terminal, in real time (``speed`` × wall clock). ``on_port`` is told the
+    device path (what a reader opens, e.g. ``[motion_source.wt901] port``). Returns the
+    number of samples written; ends with the trajectory (``duration_s``) or when ``stop``
+    is set."""
+    from firmware_bridge.emulators import device_on_pty
+    from firmware_bridge.pty_pair import PtyPair
 
     source.open()
     assert source.trajectory is not None and source._it is not None
     traj = source.trajectory
     stop = stop or threading.Event()
     with PtyPair() as pty:
-        writer = Wt901StreamWriter(
+        device = device_on_pty(
+            protocol,
             pty,
             source._it,
             rate_hz=source.rate_hz,
-            encoder=Wt901Encoder(R_cam_dev=parse_mount(mount), with_time=with_time),
+            mount=mount,
             attitude=lambda t_ns: traj.pose(t_ns * 1e-9)[0],
             baudrate=baudrate,
             realtime=True,
             speed=speed,
+            with_time=with_time,
         )
         on_port(pty.port)
-        writer.start()
+        device.start()
         try:
-            while not writer.join(0.1):
+            while not device.join(0.1):
                 if stop.is_set():
                     break
             pty.drain(1.0)  # let a connected reader take the last bytes before closing
         finally:
-            writer.stop()
+            device.stop()
             source.close()
-        if writer.error is not None:
-            raise MotionSourceError(f"simulated WT901 on {pty.port}: {writer.error}")
-        return writer.samples_written
+        if device.error is not None:
+            raise MotionSourceError(f"simulated {protocol} on {pty.port}: {device.error}")
+        return device.samples_written
 
 
 def register_imu_command(sim_subparsers: argparse._SubParsersAction) -> None:
     """Add ``watchpose sim imu-pty`` to the ``sim`` command's sub-parsers."""
     p = sim_subparsers.add_parser(
         "imu-pty",
-        help="play the simulated IMU as a WitMotion WT901 serial stream on a pseudo-terminal",
+        help="play the simulated IMU as a serial device (WT901, SimpleBGC, wpimu) on a pty",
         description="Creates a pseudo-terminal, prints its device path and streams the "
-        "simulated IMU of SCENE + TRAJECTORY on it in real time as WT901 packets (0x50 time, "
-        "0x51 acceleration, 0x52 angular rate, 0x53 angle). Read it with "
-        "'--motion-source wt901' and port = the printed path.",
+        "simulated IMU of SCENE + TRAJECTORY on it in real time as the chosen device would: "
+        "WT901 packets (0x50 time, 0x51 acceleration, 0x52 angular rate, 0x53 angle), a "
+        "SimpleBGC controller's real-time data once the reader asks for the stream, or the "
+        "wpimu firmware's frames. Read it with '--motion-source wt901|simplebgc|wpimu' and "
+        "port = the printed path.",
     )
     p.add_argument("--scene", default="pump-room", help="built-in scene or TOML path")
     p.add_argument("--trajectory", default="traditional", help=" | ".join(TRAJECTORY_KINDS))
     p.add_argument("--path", default="", help="waypoint file for --trajectory scripted")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=float, default=200.0, help="samples per second (200)")
+    p.add_argument(
+        "--protocol",
+        default="wt901",
+        choices=["wt901", "simplebgc", "wpimu"],
+        help="the device to play: WitMotion WT901, a SimpleBGC gimbal controller (waits for "
+        "the reader's stream request) or the project's wpimu board (its firmware on a "
+        "simulated MPU-6050)",
+    )
     p.add_argument("--baud", type=int, default=230400, help="nominal baud rate (230400)")
     p.add_argument("--mount", default="z,-x,-y", help="camera axis of device x,y,z")
     p.add_argument("--duration", type=float, default=0.0, help="seconds (0 = trajectory's)")
@@ -305,7 +320,9 @@ def _run_imu_pty(args: argparse.Namespace) -> int:
         print(port, flush=True)
 
     try:
-        n = stream_to_pty(src, baudrate=args.baud, mount=args.mount, on_port=announce)
+        n = stream_to_pty(
+            src, protocol=args.protocol, baudrate=args.baud, mount=args.mount, on_port=announce
+        )
     except KeyboardInterrupt:
         return 130
     print(f"wrote {n} samples", file=sys.stderr)
