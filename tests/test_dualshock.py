@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from edge.errors import ConfigError, MotionSourceError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from firmware_bridge import dualshock as ds
 from firmware_bridge.recorded import RecordedHidDevice, read_recording, write_recording
 from firmware_bridge.transport import hid_device

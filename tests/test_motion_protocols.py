@@ -15,7 +15,8 @@ from test_motion_session import CALM_END_S, FRAMES, Recorder, camera_sets, in_sw
 
 from edge.cli.collect import make_processor_factory
 from edge.host import config as edge_config
-from edge.host.loop import Session, build_parts
+from edge.host.loop import Session
+from edge.host.parts import build_parts
 from edge.host.registry import PluginHost
 from firmware_bridge.emulators import device_on_pty
 from firmware_bridge.pty_pair import PtyPair
@@ -45,9 +46,7 @@ def test_collect_over_a_pty_in_each_serial_protocol(protocol: str, path_file: Pa
             host,
             cfg,
             parts,
-            processor_factory=make_processor_factory(
-                cfg, host, False, motion_monitor=parts.motion_monitor
-            ),
+            processor_factory=make_processor_factory(cfg, False),
         )
         imu = SimImuSource(None, scene="pump-room", trajectory="scripted", path=str(path_file))
         imu.open()

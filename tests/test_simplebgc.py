@@ -12,7 +12,8 @@ import pytest
 from conftest import small_room
 
 from edge.errors import ConfigError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from firmware_bridge import simplebgc as bgc
 from firmware_bridge.emulators import SimClock, SimpleBgcEmulator
 from firmware_bridge.pty_pair import PtyPair

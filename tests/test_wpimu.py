@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from conftest import small_room
 
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from firmware_bridge import wpimu as wp
 from firmware_bridge.emulators import Mpu6050Model, SimClock, WpImuBoard, load_firmware
 from firmware_bridge.firmware import FIRMWARE_DIR, SOURCES
