@@ -19,6 +19,7 @@ The wings of the package, in the order of the pipeline::
 Conventions (frames, units, the 7-D pose) are in :mod:`edge.types`.
 """
 
+from edge.camera_store import load_camera_intrinsics, save_camera_intrinsics
 from edge.errors import (
     CameraError,
     ConfigError,
@@ -87,5 +88,7 @@ __all__ = [
     "WatchPoseError",
     "__version__",
     "hookimpl",
+    "load_camera_intrinsics",
     "read_json",
+    "save_camera_intrinsics",
 ]

@@ -17,7 +17,15 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CORE = {"edge", "edge.types", "edge.rig", "edge.errors", "edge.geometry", "edge.files"}
+CORE = {
+    "edge",
+    "edge.types",
+    "edge.rig",
+    "edge.errors",
+    "edge.geometry",
+    "edge.files",
+    "edge.camera_store",
+}
 PUBLIC_PACKAGES = {"edge", "edge.geometry", "edge.markers", "edge.dataset"}
 # wing -> the wings it may import (besides the core and itself)
 WING_DEPENDS = {
