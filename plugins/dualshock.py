@@ -22,13 +22,32 @@ from typing import Literal
 
 from edge import ConfigError, PluginContext, Registration, hookimpl
 from firmware_bridge.codec import parse_mount
-from firmware_bridge.dualshock import DEFAULT_MOUNT, SONY, controller_reader
+from firmware_bridge.dualshock import DEFAULT_MOUNT, SONY, controller_reader, model_of
 from firmware_bridge.recorded import RecordedHidDevice, read_recording
 from firmware_bridge.source import ReaderSource
+from firmware_bridge.transport.hid_device import enumerate_devices
 
 
 class DualShockSource(ReaderSource):
     """:class:`edge.MotionSource` of a DualShock 4 / DualSense."""
+
+    probe_missing = "no DualShock 4 / DualSense found by hidapi"
+    probe_fix = (
+        "plug the controller in by USB (or pair it); a udev rule giving this user "
+        "/dev/hidraw* access; pip install 'watchpose[hid]'"
+    )
+
+    @staticmethod
+    def probe() -> list[dict]:
+        found = []
+        for d in enumerate_devices(SONY, 0):
+            model = model_of(int(d.get("product_id", 0)))
+            if model:
+                url = f"hid://{SONY:04x}:{int(d['product_id']):04x}"
+                found.append(
+                    {"device": url, "detail": f"{d.get('product_string', '')}, {model}", "key": ""}
+                )
+        return found
 
     def __init__(
         self,

@@ -24,6 +24,8 @@ HOST_COMMANDS = (
     "calibrate_object",
     "track",
     "marker",
+    "calibrate_camera",
+    "doctor",
 )
 
 log = logging.getLogger("watchpose")

@@ -53,6 +53,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     m.add_argument("--dpi", type=float, default=300.0, help="PNG/PDF raster resolution")
     m.add_argument("--format", default="svg,pdf,png", help="comma list of svg, pdf, png")
     m.add_argument("--name", help="file name stem (default: the rig name)")
+    m.add_argument(
+        "--charuco",
+        metavar="COLSxROWS",
+        help="a ChArUco calibration board instead of a rig (e.g. 7x5 squares), with its "
+        "board file for `watchpose calibrate-camera --board`",
+    )
+    m.add_argument("--square-mm", type=float, default=30.0, help="ChArUco square side (mm)")
+    m.add_argument("--marker-mm", type=float, default=22.0, help="ChArUco marker side (mm)")
+    m.add_argument("--dict", default="DICT_5X5_100", help="ChArUco marker dictionary")
     m.set_defaults(func=run)
 
 
@@ -131,7 +140,11 @@ def _depth(rig: Rig, e: RigElement) -> int:
     return d
 
 
-def caption_text(rig: Rig) -> str:
+def caption_text(rig: Rig | str) -> str:
+    """The sheet's caption: the rig's elements, or ``rig`` itself when it is a string (a
+    ChArUco board's description)."""
+    if isinstance(rig, str):
+        return rig
     parts = [f"{e.name} {e.family} #{e.marker_id} {e.size_m * 1000:g} mm" for e in rig.elements]
     return f"rig '{rig.name}': " + " | ".join(parts) + " | print at 100 %"
 
@@ -159,7 +172,9 @@ def _runs(binary: np.ndarray) -> list[tuple[int, int, int, int]]:
     return [(r[0], r[1], r[2], r[3]) for r in rects]
 
 
-def write_svg(path: Path, rig: Rig, sheet: Sheet, raster: np.ndarray, px_per_mm: float) -> None:
+def write_svg(
+    path: Path, rig: Rig | str, sheet: Sheet, raster: np.ndarray, px_per_mm: float
+) -> None:
     W, Hmm = sheet.width_mm, sheet.height_mm
     out = [
         '<?xml version="1.0" encoding="UTF-8"?>',
@@ -208,7 +223,7 @@ def _xml(s: str) -> str:
     return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
 
-def render_png(rig: Rig, sheet: Sheet, raster: np.ndarray, px_per_mm: float) -> np.ndarray:
+def render_png(rig: Rig | str, sheet: Sheet, raster: np.ndarray, px_per_mm: float) -> np.ndarray:
     """Whole sheet (marker, scale bar, caption) as grey uint8."""
     W = raster.shape[1]
     H = round(sheet.height_mm * px_per_mm)
@@ -250,7 +265,9 @@ def write_png(path: Path, img: np.ndarray, dpi: float) -> None:
     path.write_bytes(data[:ihdr_end] + chunk + data[ihdr_end:])
 
 
-def write_pdf(path: Path, rig: Rig, sheet: Sheet, raster: np.ndarray, px_per_mm: float) -> None:
+def write_pdf(
+    path: Path, rig: Rig | str, sheet: Sheet, raster: np.ndarray, px_per_mm: float
+) -> None:
     """A one-page PDF: the marker raster as an image XObject at exact size (mm → pt),
     the scale bar as filled rectangles, the caption in Helvetica."""
     pt = 72.0 / 25.4
@@ -369,6 +386,10 @@ def make(
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "charuco", None):
+        from edge.cli.charuco_sheet import make_charuco
+
+        return make_charuco(args)
     host: PluginHost = getattr(args, "host", None) or PluginHost()
     rig = resolve_rig(args)
     formats = [f.strip().lower() for f in args.format.split(",") if f.strip()]

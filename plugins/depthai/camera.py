@@ -63,8 +63,32 @@ def open_device_pipeline(dai: Any, device: str) -> Any:
         ) from None
 
 
+def probe_oaks() -> list[dict[str, Any]]:
+    """The OAKs DepthAI sees (``Device.getAllAvailableDevices``), for ``watchpose doctor``."""
+    dai = dai_module()
+    return [
+        {
+            "device": d.getDeviceId(),
+            "detail": f"{d.name}, {d.state.name}",
+            "key": f"oak-{d.getDeviceId()}",
+            "select": f"--set camera.depthai.device={d.getDeviceId()}",
+        }
+        for d in dai.Device.getAllAvailableDevices()
+    ]
+
+
 class DepthAiCamera:
     """An OAK camera (see the module docstring)."""
+
+    probe_missing = "no OAK device found by DepthAI"
+    probe_fix = (
+        "plug the OAK into a USB3 port (udev rule for vendor 03e7) or give a PoE OAK's IP "
+        "as camera.depthai.device; pip install 'watchpose[depthai]'"
+    )
+
+    @staticmethod
+    def probe() -> list[dict[str, Any]]:
+        return probe_oaks()
 
     def __init__(
         self,
@@ -108,6 +132,11 @@ class DepthAiCamera:
         self._dai: Any = None
         self._imu: Any = None
         self._index = 0
+
+    @property
+    def camera_key(self) -> str:
+        """The key its intrinsics are stored under (``oak-<device id>``)."""
+        return self.key
 
     def attach_imu(self, source: Any) -> None:
         """A ``depthai-imu`` source asks to run on this camera's pipeline (before open)."""

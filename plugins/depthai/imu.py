@@ -35,6 +35,15 @@ from plugins.depthai.convert import dai_module, imu_rotation, samples_from_imu
 class DepthAiImuSource:
     """:class:`edge.MotionSource` of an OAK's IMU (see the module docstring)."""
 
+    probe_missing = "no OAK device found (its IMU is the motion source)"
+    probe_fix = "plug in the OAK; pip install 'watchpose[depthai]'"
+
+    @staticmethod
+    def probe() -> list[dict[str, Any]]:
+        from plugins.depthai.camera import probe_oaks
+
+        return [{**d, "key": ""} for d in probe_oaks()]
+
     def __init__(
         self,
         ctx: PluginContext | None,

@@ -67,6 +67,16 @@ class V4l2Camera:
     """A V4L2 camera (see the module docstring)."""
 
     live = True
+    probe_missing = "no V4L2 capture device (no /dev/video* with a capture node)"
+    probe_fix = (
+        "plug in a USB (UVC) camera; check `ls /dev/video*` and that this user is in the "
+        "'video' group"
+    )
+
+    @staticmethod
+    def probe() -> list[dict[str, Any]]:
+        """What ``watchpose doctor`` lists: :func:`probe_devices`."""
+        return probe_devices()
 
     def __init__(
         self,
@@ -113,6 +123,11 @@ class V4l2Camera:
         self._index = 0
         self.disconnects = 0
         self.reconnects = 0
+
+    @property
+    def camera_key(self) -> str:
+        """The key its intrinsics are stored under (:mod:`edge.camera_store`)."""
+        return self.device.key if self.device is not None else ""
 
     # -- opening ------------------------------------------------------------------------
 
@@ -281,3 +296,24 @@ class V4l2Camera:
         if self._cap is not None:
             self._cap.release()
             self._cap = None
+
+
+def probe_devices(sysfs: str | Path = SYSFS) -> list[dict[str, Any]]:
+    """The capture nodes on this machine, for ``watchpose doctor``: device, name, key,
+    formats (``VIDIOC_ENUM_FMT``, when the node can be opened)."""
+    from plugins.v4l2.formats import list_formats
+
+    out = []
+    for d in list_devices(sysfs):
+        if not d.capture:
+            continue
+        fmts = ", ".join(f for f, _ in list_formats(d.path)) or "formats: node not readable"
+        out.append(
+            {
+                "device": d.path,
+                "detail": f"{d.name}, {d.key}, {fmts}",
+                "key": d.key,
+                "select": f"--set camera.v4l2.device={d.node[5:]}",
+            }
+        )
+    return out

@@ -1,0 +1,262 @@
+"""``watchpose doctor``: checks what a session needs and says what is wrong and how to fix it.
+
+* **cameras** — every camera plugin that can look for its devices (a ``probe()`` on its
+  factory: the ``v4l2`` plugin lists /dev/video* from sysfs with names and formats, the
+  ``depthai`` plugin lists OAKs), each with whether intrinsics are stored for it;
+* **motion sources** — likewise (serial ports for the serial IMUs and gimbals, Sony
+  controllers over HID, the OAK's IMU); with ``--motion-source NAME`` the source is
+  opened and read for ``--listen`` seconds to see that it answers;
+* **disk** — free space where the session writes (``--out``, default the current folder);
+* **models** — the ONNX pose models in the registry (``--models``, default ``models/``)
+  and the estimator plugins that run them;
+* **extras** — OpenCV's V4L2 backend, DepthAI, hidapi.
+
+Each line is ``ok``, ``warn`` or ``FAIL`` with the fix. Exit code 0 when nothing failed,
+1 otherwise (a missing device fails: on the device there should be one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from edge.camera_store import camera_store_dir, load_camera_intrinsics
+from edge.errors import ConfigError, WatchPoseError
+from edge.host import config as config_mod
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
+
+
+@dataclass
+class Check:
+    """One finding: ``level`` ok | warn | fail, ``what`` it is about, ``message``, ``fix``."""
+
+    level: str
+    what: str
+    message: str
+    fix: str = ""
+
+    def line(self) -> str:
+        tag = {"ok": "ok  ", "warn": "warn", "fail": "FAIL"}[self.level]
+        out = f"[{tag}] {self.what}: {self.message}"
+        return out + (f"\n       fix: {self.fix}" if self.fix else "")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "doctor",
+        help="check cameras, intrinsics, motion sources, disk and models; say how to fix",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--camera", action="append", metavar="NAME", help="only these camera plugins (repeatable)"
+    )
+    p.add_argument(
+        "--motion-source", metavar="NAME", help="open this motion source and listen to it"
+    )
+    p.add_argument("--listen", type=float, default=2.0, metavar="S", help="seconds to listen (2)")
+    p.add_argument("--config", "-c", metavar="FILE", help="TOML config (plugin options)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--out", default=".", metavar="DIR", help="where sessions are written (.)")
+    p.add_argument(
+        "--min-free-gb", type=float, default=2.0, help="free space a session needs (2 GB)"
+    )
+    p.add_argument(
+        "--models", default="models", metavar="DIR", help="the ONNX model registry (models/)"
+    )
+    p.set_defaults(func=run)
+
+
+def _probe(kind: str, name: str, factory: Any) -> list[Check]:
+    probe = getattr(factory, "probe", None)
+    if not callable(probe):
+        return []
+    try:
+        found = list(probe())
+    except WatchPoseError as exc:
+        return [Check("fail", f"{kind} {name}", str(exc), getattr(factory, "probe_fix", ""))]
+    except Exception as exc:  # a probe must never end the doctor
+        return [Check("fail", f"{kind} {name}", f"probe raised {type(exc).__name__}: {exc}")]
+    if not found:
+        return [
+            Check(
+                "fail",
+                f"{kind} {name}",
+                getattr(factory, "probe_missing", "no device found"),
+                getattr(factory, "probe_fix", ""),
+            )
+        ]
+    out = []
+    for dev in found:
+        detail = dev.get("detail", "")
+        out.append(
+            Check("ok", f"{kind} {name}", f"{dev['device']}" + (f" ({detail})" if detail else ""))
+        )
+        key = dev.get("key")
+        if kind == "camera" and key:
+            if load_camera_intrinsics(key) is not None:
+                out.append(Check("ok", f"intrinsics {key}", f"stored in {camera_store_dir()}"))
+            else:
+                out.append(
+                    Check(
+                        "fail",
+                        f"intrinsics {key}",
+                        "this camera was never calibrated",
+                        f"watchpose marker make --charuco 7x5, print it, then watchpose calibrate-camera "
+                        f"--board charuco-7x5-30mm-dict_5x5_100.charuco.json --camera {name} "
+                        f"{dev.get('select', '')}".strip(),
+                    )
+                )
+    return out
+
+
+def check_devices(host: PluginHost, cameras: list[str] | None) -> list[Check]:
+    out: list[Check] = []
+    for kind in ("camera", "motion_source"):
+        for reg in (p.registration for p in host.available(kind).values()):
+            if kind == "camera" and cameras and reg.name not in cameras:
+                continue
+            out += _probe(kind.replace("_", " "), reg.name, reg.factory)
+    return out
+
+
+def check_listen(host: PluginHost, args: argparse.Namespace) -> list[Check]:
+    name = args.motion_source
+    cfg = config_mod.load(args.config, args.overrides, **{"session.motion_source": name})
+    ctx = PluginContext(host=host, config=cfg.to_dict())
+    what = f"motion source {name}"
+    try:
+        src = host.create("motion_source", name, ctx, cfg.options("motion_source", name))
+        src.open()
+    except ConfigError:
+        raise
+    except WatchPoseError as exc:
+        return [Check("fail", what, str(exc), "check the port / device and its options")]
+    n = 0
+    t0 = time.monotonic()
+    first = last = None
+    try:
+        while time.monotonic() - t0 < args.listen:
+            s = src.read(0.2)
+            if s is not None:
+                n += 1
+                first = s.t_ns if first is None else first
+                last = s.t_ns
+    except WatchPoseError as exc:
+        return [Check("fail", what, f"failed after {n} samples: {exc}")]
+    finally:
+        src.close()
+    if n < 2 or first is None or last is None:
+        return [
+            Check(
+                "fail",
+                what,
+                f"opened, but {n} sample(s) in {args.listen:g} s",
+                "is the device streaming? baud rate?",
+            )
+        ]
+    rate = (n - 1) / max(1e-9, (last - first) * 1e-9)
+    return [Check("ok", what, f"{n} samples in {args.listen:g} s ({rate:.0f} Hz on its clock)")]
+
+
+def check_disk(out: str, min_free_gb: float) -> Check:
+    p = Path(out)
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    free = shutil.disk_usage(p).free / 1e9
+    if free < min_free_gb:
+        return Check(
+            "fail",
+            f"disk {p}",
+            f"{free:.1f} GB free, a session needs {min_free_gb:g} GB",
+            "free space or --out elsewhere",
+        )
+    return Check("ok", f"disk {p}", f"{free:.1f} GB free")
+
+
+def check_models(host: PluginHost, folder: str) -> list[Check]:
+    out = []
+    estimators = sorted(host.available("estimator"))
+    models = sorted(Path(folder).rglob("*.onnx")) if Path(folder).is_dir() else []
+    objects = []
+    for m in models:
+        try:
+            import onnxruntime as ort
+
+            meta = ort.InferenceSession(str(m), providers=["CPUExecutionProvider"]).get_modelmeta()
+            objects.append(meta.custom_metadata_map.get("watchpose.object", m.stem))
+        except Exception as exc:
+            out.append(Check("fail", f"model {m}", f"cannot load: {exc}"))
+    if models:
+        out.append(
+            Check("ok", "models", f"{len(models)} ONNX model(s) in {folder}: {', '.join(objects)}")
+        )
+    else:
+        out.append(
+            Check(
+                "warn",
+                "models",
+                f"no ONNX pose model in {folder}/ (collection works without one)",
+                "train and export one (models/, issue on training)",
+            )
+        )
+    if not estimators:
+        out.append(
+            Check(
+                "warn", "estimators", "no pose-estimator plugin installed (live localisation off)"
+            )
+        )
+    else:
+        out.append(Check("ok", "estimators", ", ".join(estimators)))
+    return out
+
+
+def check_extras() -> list[Check]:
+    import cv2
+
+    out = []
+    v4l2 = cv2.videoio_registry.hasBackend(cv2.CAP_V4L2)
+    out.append(
+        Check("ok", "OpenCV V4L2", "backend available")
+        if v4l2
+        else Check(
+            "fail",
+            "OpenCV V4L2",
+            "this OpenCV build has no V4L2 backend",
+            "pip install opencv-python-headless (Linux wheels have it)",
+        )
+    )
+    for mod, extra in (("depthai", "depthai"), ("hid", "hid")):
+        if importlib.util.find_spec(mod) is None:
+            out.append(
+                Check(
+                    "warn",
+                    mod,
+                    "not installed",
+                    f"pip install 'watchpose[{extra}]' (needed for {'OAK cameras' if mod == 'depthai' else 'HID controllers'})",
+                )
+            )
+        else:
+            out.append(Check("ok", mod, "installed"))
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    host: PluginHost = getattr(args, "host", None) or PluginHost()
+    checks = check_extras()
+    checks += check_devices(host, args.camera)
+    if args.motion_source:
+        checks += check_listen(host, args)
+    checks.append(check_disk(args.out, args.min_free_gb))
+    checks += check_models(host, args.models)
+    for c in checks:
+        print(c.line())
+    failed = [c for c in checks if c.level == "fail"]
+    print(f"{len(checks) - len(failed)} ok or warnings, {len(failed)} to fix")
+    return 1 if failed else 0
