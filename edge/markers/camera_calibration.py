@@ -100,7 +100,9 @@ def _solve(views: list[BoardView], size: tuple[int, int], flags: int) -> tuple[A
     obj = [v.object_points.astype(np.float32) for v in views]
     img = [v.image_points.astype(np.float32) for v in views]
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
-    return cv2.calibrateCameraExtended(obj, img, size, None, None, flags=flags, criteria=crit)
+    K0 = np.eye(3)
+    d0 = np.zeros(14 if flags & cv2.CALIB_RATIONAL_MODEL else 5)
+    return cv2.calibrateCameraExtended(obj, img, size, K0, d0, flags=flags, criteria=crit)
 
 
 def calibrate(
