@@ -39,12 +39,14 @@ term), ``imu-stale`` (then no other warning: nothing is known).
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 from dataclasses import dataclass
 
 import numpy as np
 
+from edge.collection.clock_sync import ClockSync
 from edge.errors import ConfigError
 from edge.geometry import centre_shift_px
 from edge.types import Alert, ImuSample
@@ -120,6 +122,7 @@ class MotionMonitor:
         lowpass_hz: float = 15.0,
         capacity: int = 4096,
         gravity_mps2: float = GRAVITY_MPS2,
+        clock_sync: ClockSync | None = None,
     ) -> None:
         if not focal_px > 0 or not exposure_s >= 0:
             raise ConfigError(
@@ -148,11 +151,16 @@ class MotionMonitor:
         self.out_of_order = 0
         self._vel: tuple[int, np.ndarray] | None = None
         self._lock = threading.Lock()
+        self.clock_sync = clock_sync
+        self._notes: collections.deque[Alert] = collections.deque(maxlen=64)
+        self._offset_announced = False
 
     # -- input --------------------------------------------------------------------------
 
     def push(self, sample: ImuSample) -> None:
-        """Add one sample (thread-safe; cheap)."""
+        """Add one sample (thread-safe; cheap). ``sample.t_ns`` is on the IMU's clock."""
+        if self.clock_sync is not None:
+            self.clock_sync.push_imu(sample)
         g = sample.gyro
         a = sample.accel
         wx, wy, wz = float(g[0]), float(g[1]), float(g[2])
@@ -187,6 +195,39 @@ class MotionMonitor:
             self._wx[i] = wx
             self._wy[i] = wy
             self._n = n + 1
+
+    def observe_camera(self, t_ns: int, R_world_cam: np.ndarray) -> None:
+        """A tracked frame's orientation (camera clock): what the clock offset between the
+        IMU and the camera is estimated from (:mod:`edge.collection.clock_sync`). The first
+        estimate is announced once as an ``imu-clock-offset`` info alert."""
+        cs = self.clock_sync
+        if cs is None:
+            return
+        cs.push_camera(t_ns, R_world_cam)
+        if cs.estimated and not self._offset_announced:
+            self._offset_announced = True
+            off = cs.offset_ns(t_ns) * 1e-6
+            self.note(
+                Alert(
+                    "imu-clock-offset",
+                    f"IMU clock {abs(off):.1f} ms {'ahead of' if off >= 0 else 'behind'} the "
+                    "camera's; samples aligned to the frames",
+                    int(t_ns),
+                    "info",
+                )
+            )
+
+    def note(self, alert: Alert) -> None:
+        """Queue an alert about the source itself (connection lost / back, clock offset)
+        for the session to raise (thread-safe)."""
+        self._notes.append(alert)
+
+    def take_notes(self) -> list[Alert]:
+        """The queued source alerts since the last call."""
+        out = []
+        while self._notes:
+            out.append(self._notes.popleft())
+        return out
 
     def set_velocity(self, t_ns: int, velocity_cam_mps: np.ndarray) -> None:
         """A translational velocity estimate (camera frame, m/s) valid at ``t_ns``."""
@@ -245,20 +286,23 @@ class MotionMonitor:
         """The figures for a frame whose exposure is centred at ``t_ns`` (thread-safe, O(1)).
 
         ``depth_m`` (e.g. the tracked marker distance) enables the translational blur term.
+        ``t_ns`` is on the camera's clock; with a clock sync it is mapped onto the IMU's
+        (``t_imu = t + offset(t)``) before the lookup, and the state keeps ``t_ns``.
         """
         t = int(t_ns)
+        tq = self.clock_sync.to_source(t) if self.clock_sync is not None else t
         th = self.limits
         with self._lock:
             if self._n == 0:
                 return MotionState(t, 0.0, 0.0, 0.0, True)
-            k = self._index_at(t)
+            k = self._index_at(tq)
             if k is None:
                 return MotionState(t, 0.0, 0.0, 0.0, True)
             i = k % self.capacity
-            age = (t - (self._t[i])) * 1e-9
+            age = (tq - (self._t[i])) * 1e-9
             half = round(self.exposure_s * 0.5e9)
-            lo = t - half
-            hi = t + half
+            lo = tq - half
+            hi = tq + half
             a_hi = self._cum_at(hi, self._index_at(hi))
             a_lo = self._cum_at(lo, self._index_at(lo))
             speed = float(self._speed[i])

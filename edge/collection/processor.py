@@ -25,6 +25,7 @@ import numpy as np
 
 from edge.collection.balls import RegionSpec, VirtualBalls, shell_key
 from edge.collection.blur import BlurMeter
+from edge.collection.clock_sync import ClockSync
 from edge.collection.gates import REJECT_REASONS, Candidate, GateLimits, Gates
 from edge.collection.motion import MotionLimits, MotionMonitor
 from edge.collection.navigation import navigation_hint
@@ -171,7 +172,9 @@ class CollectConfig:
         with the motion gate), focal length (px) from the intrinsics until the frames'
         own, exposure (s) ``default_exposure_s`` until frames carry ``exposure_s``."""
         focal = float(intrinsics.fx) if intrinsics is not None else 1.0
-        return MotionMonitor(focal, self.default_exposure_s, self.motion_limits())
+        return MotionMonitor(
+            focal, self.default_exposure_s, self.motion_limits(), clock_sync=ClockSync()
+        )
 
     def limits(self) -> GateLimits:
         return GateLimits(
@@ -363,6 +366,13 @@ class CollectionProcessor:
         mon = self.motion_monitor
         if not isinstance(mon, MotionMonitor):
             return
+        pose = result.tracking.rig_pose
+        if pose is not None:  # T_cam←MCS: the camera's orientation for the clock offset
+            mon.observe_camera(frame.t_ns, np.asarray(pose.R).T)
+        notes = mon.take_notes()  # the source's own alerts (lost, back, clock offset)
+        result.alerts.extend(notes)
+        for a in notes:
+            self.motion_alert_counts[a.code] += 1
         state = mon.state_at(frame.t_ns, depth_m=result.metrics.get("distance_m"))
         alerts = mon.alerts(state=state)
         codes = frozenset(a.code for a in alerts)

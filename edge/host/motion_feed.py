@@ -65,9 +65,14 @@ class MotionFeed:
 
     def _run(self) -> None:
         monitor = self.monitor
+        take_alerts = getattr(self.source, "take_alerts", None)  # connection lost / back
+        note = getattr(monitor, "note", None)
         try:
             while not self._stop.is_set():
                 sample = self.source.read(0.1)
+                if callable(take_alerts) and callable(note):
+                    for alert in take_alerts():
+                        note(alert)
                 if sample is None:
                     continue
                 monitor.push(sample)
