@@ -126,3 +126,30 @@ def test_loop_url_through_pyserial() -> None:
     assert r.codec.checksum_errors == 0 and r.codec.bad_bytes == 0
     with pytest.raises(MotionSourceError, match="cannot open the serial port"):
         reader_for_url("wt901:/dev/no-such-imu").open()
+
+
+def test_connection_alerts_reach_the_session_through_the_motion_feed(tmp_path: Path) -> None:
+    """The loop's motion feed hands the reader's lost / back alerts to the motion monitor,
+    from which the collection processor raises them through the event hooks."""
+    from edge.collection.motion import MotionMonitor
+    from edge.host.motion_feed import MotionFeed
+    from plugins.wt901 import Wt901Source
+
+    link = tmp_path / "imu"
+    first = PtyPair()
+    os.symlink(first.port, link)
+    src = Wt901Source(None, port=str(link), baudrate=230400, reconnect_s=5.0)
+    mon = MotionMonitor(800.0, 0.01)
+    feed = MotionFeed("wt901", src, mon)
+    assert feed.start()
+    first.unplug()
+    assert _wait(lambda: src.reader.state == "reconnecting")
+    second = PtyPair()
+    link.unlink()
+    os.symlink(second.port, link)
+    assert _wait(lambda: src.reader.state == "streaming")
+    assert _wait(lambda: len(mon._notes) >= 2)
+    feed.stop()
+    first.close()
+    second.close()
+    assert [a.code for a in mon.take_notes()] == ["motion-source-lost", "motion-source-back"]
