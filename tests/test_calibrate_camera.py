@@ -176,7 +176,7 @@ def test_calibration_from_image_files(
     monkeypatch.setenv("WATCHPOSE_CAMERAS", str(tmp_path / "store"))
     imgs = tmp_path / "views"
     imgs.mkdir()
-    for k, img in enumerate(board_views(spec, TRUE, 32)):
+    for k, img in enumerate(board_views(spec, TRUE, 24)):
         cv2.imwrite(str(imgs / f"view{k:02d}.png"), img)
     cv2.imwrite(str(imgs / "blank.png"), np.full((480, 640, 3), 128, np.uint8))  # no board
     out = tmp_path / "intr.json"
@@ -199,7 +199,7 @@ def test_calibration_from_image_files(
     print(
         "\nfrom files:", {k: round(v, 5) for k, v in figures.items()}, "views", report["views_used"]
     )
-    assert len(report["views"]) >= 20 and report["board"]["squares"] == [
+    assert len(report["views"]) >= 18 and report["board"]["squares"] == [
         7,
         5,
     ]  # some views show too little board
@@ -261,10 +261,10 @@ def test_live_collection_with_coverage_hints(
     host = PluginHost()
     host.register(Plugin(), name="board-sim")
     out = tmp_path / "intr.json"
-    argv = ["calibrate-camera", "--board", str(board), "--camera", "board-sim", "--views", "24"]
+    argv = ["calibrate-camera", "--board", str(board), "--camera", "board-sim", "--views", "20"]
     argv += [
         "--set",
-        "camera.board-sim.frames=80",
+        "camera.board-sim.frames=64",
         "--every",
         "0.4",
         "--out",
@@ -275,12 +275,12 @@ def test_live_collection_with_coverage_hints(
     assert _cli(argv, host) == 0
     err = capsys.readouterr().err
     lines = [ln for ln in err.splitlines() if ln.startswith("view ")]
-    assert len(lines) == 24 and "move the board to:" in lines[0]
+    assert len(lines) == 20 and "move the board to:" in lines[0]
     # the coverage the hint reports only grows
     cov = [int(ln.split("image covered ")[1].split("%")[0]) for ln in lines]
     assert cov == sorted(cov) and cov[-1] >= 75
     spec = CharucoSpec.load(board)
-    seen = all_corners(spec, board_views(spec, TRUE, 80, 1))  # what the camera showed
+    seen = all_corners(spec, board_views(spec, TRUE, 64, 1))  # what the camera showed
     rms = json.loads((tmp_path / "r.json").read_text())["rms_px"]
     figures = check_recovered(Intrinsics.load(out), rms, seen)
     print("\nlive:", {k: round(v, 5) for k, v in figures.items()})

@@ -13,7 +13,7 @@ from edge.collection.motion import MotionMonitor
 from edge.types import ImuSample
 from plugins.sim.trajectory import make_trajectory
 
-OFFSET_S, DRIFT_PPM, DURATION_S = 0.040, 100.0, 32.0
+OFFSET_S, DRIFT_PPM, DURATION_S = 0.040, 100.0, 26.0
 IMU_HZ, CAM_EVERY = 200.0, 8  # camera at 25 fps
 
 

@@ -8,6 +8,7 @@ warnings and the motion gate must reject its frames, as with the WT901."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -27,7 +28,22 @@ __all__ = ["path_file"]  # the fixture, shared with test_motion_session
 LEAD_NS = 50_000_000
 
 
-@pytest.mark.parametrize("protocol", ["simplebgc", "wpimu"])
+# The SimpleBGC session repeats the WT901 one's path with another codec (its codec, stream
+# request and pty path have their own tests in test_simplebgc.py); it runs when
+# WATCHPOSE_HARDWARE_SESSIONS=1 to keep the default run within its budget (docs/hardware.md).
+FULL = os.environ.get("WATCHPOSE_HARDWARE_SESSIONS") == "1"
+
+
+@pytest.mark.parametrize(
+    "protocol",
+    [
+        pytest.param(
+            "simplebgc",
+            marks=pytest.mark.skipif(not FULL, reason="WATCHPOSE_HARDWARE_SESSIONS=1 runs it"),
+        ),
+        "wpimu",
+    ],
+)
 def test_collect_over_a_pty_in_each_serial_protocol(protocol: str, path_file: Path) -> None:
     host = PluginHost()
     rec = Recorder()

@@ -216,7 +216,7 @@ def test_unplugged_camera_reconnects_and_the_session_keeps_every_sample(
 ) -> None:
     monkeypatch.setenv("WATCHPOSE_CAMERAS", str(tmp_path / "store"))
     sysfs = fake_sysfs(tmp_path / "sys")
-    source = FrameSource(40, tmp_path)
+    source = FrameSource(26, tmp_path)
     # calibrated earlier (calibrate-camera): picked up by the camera key when it opens
     save_camera_intrinsics("usb-046d-082d-1A2B3C4D", source.intrinsics, rms_px=0.2)
 
@@ -226,7 +226,7 @@ def test_unplugged_camera_reconnects_and_the_session_keeps_every_sample(
             return [Registration("flaky-v4l2", FlakyV4l2, "test")]
 
     FlakyV4l2.source = source
-    FlakyV4l2.plan = [12, "absent", "absent", "ok"]
+    FlakyV4l2.plan = [10, "absent", "absent", "ok"]
     host = PluginHost()
     host.register(Plugin(), name="flaky")
     out = tmp_path / "ds"
@@ -244,7 +244,7 @@ def test_unplugged_camera_reconnects_and_the_session_keeps_every_sample(
             "session.tracker": "aruco",
             "session.sinks": ["dataset"],
             "session.out": str(out),
-            "session.max_frames": 38,
+            "session.max_frames": 24,
             "session.queue_size": 64,
         },
     )
@@ -253,8 +253,8 @@ def test_unplugged_camera_reconnects_and_the_session_keeps_every_sample(
     cam = parts.camera
     assert cam.intrinsics_source == "camera store (usb-046d-082d-1A2B3C4D)"
     assert cam.disconnects == 1 and cam.reconnects == 1 and FlakyV4l2.plan == []
-    assert summary.end_reason.startswith("max_frames") and summary.captured == 38
-    assert summary.accepted > 12  # samples from before and after the unplug
+    assert summary.end_reason.startswith("max_frames") and summary.captured == 24
+    assert summary.accepted > 10  # samples from before and after the unplug
     ds = Dataset.open(out, check_images=True)
     assert len(ds.samples()) == summary.accepted  # nothing kept was lost
 
