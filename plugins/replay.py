@@ -9,6 +9,11 @@ picks up, if present:
 * ``timestamps.txt`` — one integer per line, the frame's monotonic time in ns (lines
   starting with ``#`` are comments); or ``timestamps = "FILE"``.
 
+A **DepthAI recording** plays too: a video with the ``.mcap`` of ``ImgFrame`` metadata
+DepthAI's ``RecordVideo`` writes beside it gives the recorded (host-synced) timestamps, and
+a holistic recording's ``.tar`` is unpacked and its stream ``stream`` (a file stem, "" =
+the first) played; both need the ``depthai`` extra (:mod:`plugins.depthai.recording`).
+
 Without timestamps, frame *i* is stamped ``i / fps`` seconds. ``realtime = true`` paces
 playback at the timestamps and makes the source *live* (the loop may then drop frames,
 like with a real camera); otherwise playback runs as fast as the loop consumes.
@@ -17,9 +22,10 @@ like with a real camera); otherwise playback runs as fast as the loop consumes.
 from __future__ import annotations
 
 import logging
+import tempfile
 import time
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -67,6 +73,7 @@ class ReplayCamera:
         realtime: bool = False,
         loop: bool = False,
         on_corrupt: Literal["stop", "skip"] = "stop",
+        stream: str = "",
     ) -> None:
         if not path:
             raise ConfigError("camera.replay.path is required: a video file or a folder of images")
@@ -88,6 +95,8 @@ class ReplayCamera:
         self._intrinsics: Intrinsics | None = None
         self._t_start: float | None = None
         self.skipped = 0
+        self.stream = stream
+        self._unpacked: Any = None
 
     def open(self) -> Intrinsics | None:
         if self.path.is_dir():
@@ -97,10 +106,21 @@ class ReplayCamera:
             base = self._images[0].parent
             folder = self.path
         else:
-            self._video = cv2.VideoCapture(str(self.path))
+            video = self.path
+            if video.suffix.lower() == ".tar":  # a DepthAI holistic recording
+                from plugins.depthai.recording import unpack_holistic
+
+                self._unpacked = tempfile.TemporaryDirectory(prefix="watchpose-replay-")
+                video = unpack_holistic(video, self._unpacked.name, self.stream)
+            self._video = cv2.VideoCapture(str(video))
             if not self._video.isOpened():
-                raise CameraError(f"replay: cannot open video {self.path}")
+                raise CameraError(f"replay: cannot open video {video}")
             base = folder = self.path.parent
+            meta = video.with_suffix(".mcap")
+            if self._timestamps_path is None and meta.exists():
+                from plugins.depthai.recording import recording_timestamps
+
+                self._timestamps = recording_timestamps(meta)
         ipath = self._intrinsics_path
         if ipath is None:
             for cand in (folder / "intrinsics.json", base / "intrinsics.json"):
@@ -110,7 +130,7 @@ class ReplayCamera:
         if ipath is not None:
             self._intrinsics = Intrinsics.load(ipath)
         tpath = self._timestamps_path
-        if tpath is None and (folder / "timestamps.txt").exists():
+        if tpath is None and not self._timestamps and (folder / "timestamps.txt").exists():
             tpath = folder / "timestamps.txt"
         if tpath is not None:
             self._timestamps = read_timestamps(tpath)
@@ -177,6 +197,9 @@ class ReplayCamera:
         if self._video is not None:
             self._video.release()
             self._video = None
+        if self._unpacked is not None:
+            self._unpacked.cleanup()
+            self._unpacked = None
 
 
 @hookimpl

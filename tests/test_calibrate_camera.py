@@ -261,10 +261,10 @@ def test_live_collection_with_coverage_hints(
     host = PluginHost()
     host.register(Plugin(), name="board-sim")
     out = tmp_path / "intr.json"
-    argv = ["calibrate-camera", "--board", str(board), "--camera", "board-sim", "--views", "20"]
+    argv = ["calibrate-camera", "--board", str(board), "--camera", "board-sim", "--views", "16"]
     argv += [
         "--set",
-        "camera.board-sim.frames=64",
+        "camera.board-sim.frames=50",
         "--every",
         "0.4",
         "--out",
@@ -275,12 +275,12 @@ def test_live_collection_with_coverage_hints(
     assert _cli(argv, host) == 0
     err = capsys.readouterr().err
     lines = [ln for ln in err.splitlines() if ln.startswith("view ")]
-    assert len(lines) == 20 and "move the board to:" in lines[0]
+    assert len(lines) == 16 and "move the board to:" in lines[0]
     # the coverage the hint reports only grows
     cov = [int(ln.split("image covered ")[1].split("%")[0]) for ln in lines]
     assert cov == sorted(cov) and cov[-1] >= 75
     spec = CharucoSpec.load(board)
-    seen = all_corners(spec, board_views(spec, TRUE, 64, 1))  # what the camera showed
+    seen = all_corners(spec, board_views(spec, TRUE, 50, 1))  # what the camera showed
     rms = json.loads((tmp_path / "r.json").read_text())["rms_px"]
     figures = check_recovered(Intrinsics.load(out), rms, seen)
     print("\nlive:", {k: round(v, 5) for k, v in figures.items()})

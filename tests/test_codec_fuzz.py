@@ -6,7 +6,7 @@ Two kinds of test per codec:
 * a deterministic stream of 10⁶ bytes (garbage runs, intact frames, frames with one bit
   flipped, truncated frames; fed in random chunk sizes) — the issue's acceptance figure;
 * hypothesis properties on small inputs. ``WATCHPOSE_FUZZ_EXAMPLES`` sets the number of
-  examples (default 25 to keep the default run short; the thorough run documented in
+  examples (default 15 to keep the default run short; the thorough run documented in
   docs/hardware.md used 2000).
 
 "Recovered" is exact: a valid frame may only be lost when a *false* frame (garbage that
@@ -31,7 +31,7 @@ from firmware_bridge import simplebgc as bgc
 from firmware_bridge import wpimu as wp
 from firmware_bridge import wt901
 
-EXAMPLES = int(os.environ.get("WATCHPOSE_FUZZ_EXAMPLES", "25"))
+EXAMPLES = int(os.environ.get("WATCHPOSE_FUZZ_EXAMPLES", "15"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 

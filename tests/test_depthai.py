@@ -177,3 +177,30 @@ def test_no_oak_here_is_one_clear_error() -> None:
     with pytest.raises(CameraError, match="no OAK device found"):
         cam.open()
     assert time.monotonic() - t0 < 3.0  # not DepthAI's 10 s device search
+
+
+def test_the_replay_camera_plays_depthai_recordings(tmp_path: Path) -> None:
+    """A RecordVideo recording (video + .mcap) and the same as a holistic .tar."""
+    import tarfile
+
+    from plugins import replay
+
+    images = [np.full((120, 160, 3), 20 * k, np.uint8) for k in range(6)]
+    rec = tmp_path / "rec"
+    rec.mkdir()
+    video = record_video(rec, images, t0_s=7.0, fps=10.0)
+    tar = tmp_path / "holistic.tar"
+    with tarfile.open(tar, "w") as t:
+        t.add(video, arcname="CAM_A/cam.avi")
+        t.add(video.with_suffix(".mcap"), arcname="CAM_A/cam.mcap")
+    host = PluginHost(entry_points=False)
+    host.register(replay, name="replay-under-test")
+    for path, opts in ((video, {}), (tar, {"stream": "cam"})):
+        cam = host.create("camera", "replay", PluginContext(host=host), {"path": str(path), **opts})
+        cam.open()
+        frames = []
+        while (f := cam.read()) is not None:
+            frames.append(f)
+        cam.close()
+        # the recorded timestamps from the .mcap, not frame index / fps
+        assert [f.t_ns for f in frames] == [round((7.0 + k / 10.0) * 1e9) for k in range(6)]

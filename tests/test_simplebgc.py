@@ -143,7 +143,9 @@ def test_realtime_data_4_stream_and_host_stamps() -> None:
     assert emu.commands[0].payload[0] == bgc.CMD_REALTIME_DATA_4
     # REALTIME_DATA_4 carries no device time: the host's receive time (less the wire
     # time of the bytes after the frame) is used, monotonic, spanning the 0.3 s stream
-    assert len(got) == 60 and got[0].t_ns >= t0 - 5_000_000
+    # (a pty delivers in bursts: a frame followed by k more in the same read is stamped
+    # k · 132 bytes · 87 µs earlier, as on a 115200-baud wire; so allow a burst's worth)
+    assert len(got) == 60 and got[0].t_ns >= t0 - 200_000_000
     assert np.all(np.diff([s.t_ns for s in got]) >= 0)
     assert 0.2 < (got[-1].t_ns - got[0].t_ns) * 1e-9 < 2.0
 
