@@ -28,22 +28,16 @@ __all__ = ["path_file"]  # the fixture, shared with test_motion_session
 LEAD_NS = 50_000_000
 
 
-# The SimpleBGC session repeats the WT901 one's path with another codec (its codec, stream
-# request and pty path have their own tests in test_simplebgc.py); it runs when
-# WATCHPOSE_HARDWARE_SESSIONS=1 to keep the default run within its budget (docs/hardware.md).
+# These sessions repeat the WT901 session's path (tests/test_motion_session.py, in the
+# default run) with the other codecs, whose codec, device start and pty path have their
+# own fast tests (test_simplebgc.py, test_wpimu.py). They run with
+# WATCHPOSE_HARDWARE_SESSIONS=1, to keep the default run within its budget
+# (docs/hardware.md has the run).
 FULL = os.environ.get("WATCHPOSE_HARDWARE_SESSIONS") == "1"
 
 
-@pytest.mark.parametrize(
-    "protocol",
-    [
-        pytest.param(
-            "simplebgc",
-            marks=pytest.mark.skipif(not FULL, reason="WATCHPOSE_HARDWARE_SESSIONS=1 runs it"),
-        ),
-        "wpimu",
-    ],
-)
+@pytest.mark.skipif(not FULL, reason="WATCHPOSE_HARDWARE_SESSIONS=1 runs it")
+@pytest.mark.parametrize("protocol", ["simplebgc", "wpimu"])
 def test_collect_over_a_pty_in_each_serial_protocol(protocol: str, path_file: Path) -> None:
     host = PluginHost()
     rec = Recorder()
