@@ -29,6 +29,7 @@ from edge.errors import (
     WatchPoseError,
 )
 from edge.files import read_json
+from edge.host.control import COMMANDS, Ack, Command, CommandRefused
 from edge.host.hookspecs import PluginContext, Registration, hookimpl
 from edge.host.interfaces import (
     Camera,
@@ -56,10 +57,14 @@ from edge.types import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "COMMANDS",
+    "Ack",
     "Alert",
     "Camera",
     "CameraError",
     "CameraPose",
+    "Command",
+    "CommandRefused",
     "ConfigError",
     "Frame",
     "FrameResult",

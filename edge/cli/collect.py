@@ -14,6 +14,7 @@ from edge.collection.processor import CollectionProcessor, processor_factory
 from edge.host.config import Config
 from edge.host.loop import Session
 from edge.host.parts import build_parts
+from edge.host.registry import PluginHost
 from edge.host.session_info import SessionInfo
 
 log = logging.getLogger("watchpose.collect")
@@ -55,7 +56,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--live-view",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="record the AR live view (sink 'live-view': DIR/live_view.avi + live_view.jpg)",
+        help="add the live view (sink 'live-view'): the web page at http://127.0.0.1:8321/ "
+        "(address, token: [sink.live-view]) with the AR view, balls, coverage and controls; "
+        "also DIR/live_view.avi + live_view.jpg (sink.live-view.video=false turns them off)",
     )
     p.add_argument("--summary-json", metavar="FILE", help="also write the session summary as JSON")
     p.set_defaults(func=run)
@@ -89,22 +92,32 @@ def make_processor_factory(
     return processor_factory(cfg, resume=resume)
 
 
-def run(args: argparse.Namespace) -> int:
-    cfg = load_config(args, collection_flags(args))
+def set_live_view(cfg: Config, on: bool | None) -> None:
+    """``--live-view`` / ``--no-live-view``: add or remove the ``live-view`` sink."""
     sinks = cfg.session.sinks
-    if args.live_view and "live-view" not in sinks:
+    if on and "live-view" not in sinks:
         sinks.append("live-view")
-    elif args.live_view is False and "live-view" in sinks:
+    elif on is False and "live-view" in sinks:
         sinks.remove("live-view")
-    host = host_for(cfg, args)
+
+
+def build_session(host: PluginHost, cfg: Config, resume: bool = False) -> Session:
+    """A collection session from a checked config (nothing opened yet). Its command channel
+    is put on the plugin context (``ctx.control``) so a sink — the live view — can pause,
+    stop or retune the running session. ``watchpose serve`` builds its runs with this."""
     parts = build_parts(host, cfg)
     session = Session(
-        host,
-        cfg,
-        parts,
-        processor_factory=make_processor_factory(cfg, args.resume),
-        resume=args.resume,
+        host, cfg, parts, processor_factory=make_processor_factory(cfg, resume), resume=resume
     )
+    parts.ctx.control = session.control
+    return session
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args, collection_flags(args))
+    set_live_view(cfg, args.live_view)
+    host = host_for(cfg, args)
+    session = build_session(host, cfg, args.resume)
 
     def on_term(signum, _frame):  # SIGTERM ends the session like Ctrl-C
         raise KeyboardInterrupt

@@ -244,6 +244,10 @@ class CollectionProcessor:
         self._hint_key: tuple[int, int] | None = None
         self._hint_since_ns = 0
         self._hint_covered = 0
+        # bumped whenever a ball's kept viewpoints change (keep, reset, λ, seed): views
+        # re-read the balls' picture only then (view_state)
+        self.balls_rev = 0
+        self._picture: tuple[int, list[dict[str, Any]]] | None = None
         self.seed(seed_samples)
 
     # -- seeding (resume) --------------------------------------------------------------
@@ -265,6 +269,7 @@ class CollectionProcessor:
             self.balls.add(shell, viewpoint)
             n += 1
         self.seeded += n
+        self.balls_rev += 1
         return n
 
     # -- per frame ---------------------------------------------------------------------
@@ -319,6 +324,7 @@ class CollectionProcessor:
             assert c.pose is not None and c.shell is not None and c.viewpoint is not None
             ball = self.balls.balls[c.shell]
             ball.add(c.viewpoint)
+            self.balls_rev += 1
             rp = tracking.rig_pose
             assert rp is not None
             result.sample = Sample(
@@ -386,6 +392,7 @@ class CollectionProcessor:
         if name == "reset_shell":
             ball = self._ball(command.number("shell_m"))
             ball.reset()
+            self.balls_rev += 1
             return f"shell {ball.radius_m:g} m reset: its kept viewpoints are forgotten"
         if name == "set_lambda":
             value = command.number("value")
@@ -397,6 +404,8 @@ class CollectionProcessor:
                     b.set_lambda(value)
             except ConfigError as exc:
                 raise CommandRefused(f"set_lambda: {exc}") from None
+            finally:
+                self.balls_rev += 1
             where = f"shell {balls[0].radius_m:g} m" if shell is not None else "every shell"
             return f"λ = {value:g} on {where}"
         if name == "set_rho":
@@ -500,6 +509,11 @@ class CollectionProcessor:
                 angle_rad=hint_ball.angle_rad,
                 coverage=hint_ball.coverage,
             )
+        result.state = self.view_state(
+            shell,
+            None if candidate is None else candidate.viewpoint,
+            None if hint_ball is None else hint_ball.direction,
+        )
         return self.renderer.draw(
             frame,
             result,
@@ -511,6 +525,52 @@ class CollectionProcessor:
             hint=hint_ball,
             status=self.status_text(result),
         )
+
+    @staticmethod
+    def _shell_state(b: Any) -> dict[str, Any]:
+        return {"radius_m": b.radius_m, "lambda": b.lam, "coverage": b.coverage,
+                "kept": b.n_kept, "covered_targets": b.n_covered, "targets": len(b.targets)}  # fmt: skip
+
+    def view_state(
+        self,
+        shell: int | None,
+        viewpoint: np.ndarray | None = None,
+        hint_direction: np.ndarray | None = None,
+    ) -> dict[str, Any]:
+        """The session state a live view shows (:attr:`FrameResult.state`): counts,
+        rejections by reason, paused, ρ, the current shell (m), per shell its radius (m),
+        λ, coverage (0 … 1) and kept count, the current viewpoint and the hint target on
+        the ball (unit vectors, ball frame), and ``balls``: per shell the coverage targets,
+        which are covered and the kept viewpoints (read-only arrays, rebuilt only when
+        :attr:`balls_rev` changes, so the state is cheap per frame and safe to read on
+        another thread)."""
+        balls = self.balls.balls
+        if self._picture is None or self._picture[0] != self.balls_rev:
+            picture = []
+            for b in balls:
+                covered = b.covered.copy()
+                kept = b.kept().copy()
+                covered.setflags(write=False)
+                kept.setflags(write=False)
+                picture.append({"radius_m": b.radius_m, "targets": b.targets,
+                                "covered": covered, "kept": kept})  # fmt: skip
+            self._picture = (self.balls_rev, picture)
+        axis = np.asarray(self.balls.region.axis, dtype=np.float64)
+        return {
+            "mode": "collect",
+            "frames": self.frames,
+            "kept": self.kept,
+            "rejected": dict(self.rejected),
+            "paused": self.paused,
+            "rho": float(self.gates.limits.rho),
+            "shell_m": None if shell is None else balls[shell].radius_m,
+            "shells": [self._shell_state(b) for b in balls],
+            "viewpoint": None if viewpoint is None else [float(x) for x in viewpoint],
+            "hint": None if hint_direction is None else [float(x) for x in hint_direction],
+            "region_axis": [float(x) for x in axis / np.linalg.norm(axis)],
+            "balls_rev": self.balls_rev,
+            "balls": self._picture[1],
+        }
 
     def status_text(self, result: FrameResult) -> list[str]:
         """The overlay's status lines: shell, coverage per shell, counts, main reason."""

@@ -34,6 +34,7 @@ import pluggy
 if TYPE_CHECKING:
     import argparse
 
+    from edge.host.control import ControlChannel
     from edge.host.interfaces import Camera, MarkerFamily
     from edge.host.registry import PluginHost
     from edge.host.session_info import SessionInfo, SessionSummary
@@ -58,7 +59,11 @@ class Registration:
 class PluginContext:
     """What a factory may use: the effective config, the rig, the output folder, the host;
     ``camera`` is the session's camera object (set before the motion source is built, so
-    e.g. a simulated IMU can follow the simulated camera's trajectory; not opened yet)."""
+    e.g. a simulated IMU can follow the simulated camera's trajectory; not opened yet);
+    ``control`` is the running session's command channel
+    (:class:`edge.host.control.ControlChannel`: pause, stop, set λ …), set by the command
+    that runs the session once the session exists and before its sinks open — a live view
+    or a remote control submits commands through it; None outside a session."""
 
     host: PluginHost
     config: dict[str, Any] = field(default_factory=dict)
@@ -66,6 +71,7 @@ class PluginContext:
     out_dir: Path | None = None
     intrinsics: Intrinsics | None = None
     camera: Camera | None = None
+    control: ControlChannel | None = None
 
 
 # --- registration hooks -------------------------------------------------------------

@@ -61,6 +61,10 @@ class Sink(Protocol):
     ``on_frame`` and ``on_sample`` may return alerts (disk low …): the loop fires them as
     ``watchpose_warning_raised`` on the processing thread, like every other event hook, so
     a sink never fires hooks itself.
+
+    Optional: a sink with ``on_imu(sample)`` receives every IMU sample of the session's
+    motion source (:class:`edge.host.motion_feed.MotionTap`), on the motion feed's thread —
+    a recorder stores them; keep it cheap and thread-safe.
     """
 
     wants_frames: bool

@@ -1,5 +1,6 @@
 """The motion feed: reads a motion source (IMU, gimbal) on its own thread into the
-processor's motion monitor."""
+processor's motion monitor; :class:`MotionTap` also hands the samples to sinks that take
+them (``on_imu``, e.g. a recorder)."""
 
 from __future__ import annotations
 
@@ -7,11 +8,64 @@ import contextlib
 import logging
 import threading
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from edge.host.interfaces import MotionSink, MotionSource
 
+if TYPE_CHECKING:
+    from edge.types import ImuSample
+
 log = logging.getLogger("watchpose.loop")
+
+# A listener (a sink's on_imu) that raises this many samples in a row is dropped.
+MAX_TAP_FAILURES = 3
+
+
+class MotionTap:
+    """A motion source that also hands every sample it delivers to listeners.
+
+    :func:`edge.host.parts.build_parts` wraps the session's motion source in one when a
+    sink has ``on_imu(sample)``: the sink then sees every IMU sample the processor's
+    monitor gets, in order, on the motion feed's thread (keep it cheap and thread-safe).
+    A listener that raises is logged and, after :data:`MAX_TAP_FAILURES` in a row,
+    dropped; the feed goes on. Every other attribute (``follow``, ``stats`` …) is the
+    wrapped source's, so the loop treats the tap as the source itself.
+    """
+
+    def __init__(
+        self, source: MotionSource, listeners: list[tuple[str, Callable[[ImuSample], Any]]]
+    ) -> None:
+        self.source = source
+        self.listeners = list(listeners)
+        self._failures = dict.fromkeys((n for n, _ in self.listeners), 0)
+
+    def open(self) -> None:
+        self.source.open()
+
+    def read(self, timeout_s: float = 0.1) -> ImuSample | None:
+        sample = self.source.read(timeout_s)
+        if sample is not None:
+            for name, listener in list(self.listeners):
+                try:
+                    listener(sample)
+                    self._failures[name] = 0
+                except Exception as exc:
+                    self._failures[name] += 1
+                    log.exception("sink %r raised in on_imu: %s", name, exc)
+                    if self._failures[name] >= MAX_TAP_FAILURES:
+                        log.error("sink %r: on_imu failed %d times in a row; no more IMU "
+                                  "samples for it", name, self._failures[name])  # fmt: skip
+                        self.listeners = [(n, f) for n, f in self.listeners if n != name]
+        return sample
+
+    def close(self) -> None:
+        self.source.close()
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "source":  # not set yet (copy, unpickling): no recursion
+            raise AttributeError(name)
+        return getattr(self.source, name)
 
 
 class MotionFeed:

@@ -3,16 +3,19 @@ before any device opens, so a typo fails at once with one line."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from edge.errors import ConfigError
 from edge.host.config import Config
 from edge.host.hookspecs import PluginContext
 from edge.host.interfaces import Camera, MotionSource, Sink, Tracker
+from edge.host.motion_feed import MotionTap
 from edge.host.registry import PluginHost, validate_options
 from edge.rig import Rig
-from edge.types import Intrinsics
+from edge.types import ImuSample, Intrinsics
 
 
 @dataclass
@@ -59,7 +62,8 @@ def check_names(host: PluginHost, config: Config) -> None:
 
 def build_parts(host: PluginHost, config: Config) -> SessionParts:
     """Resolve and construct the camera, tracker, sinks and motion source named in the
-    config (nothing is opened yet)."""
+    config (nothing is opened yet). When a sink has ``on_imu``, the motion source is
+    wrapped in a :class:`edge.host.motion_feed.MotionTap` that hands it every sample."""
     check_names(host, config)
     s = config.session
     rig = Rig.load(s.rig) if s.rig else None
@@ -83,6 +87,13 @@ def build_parts(host: PluginHost, config: Config) -> SessionParts:
         motion_source = host.create(
             "motion_source", s.motion_source, ctx, config.options("motion_source", s.motion_source)
         )
+        taps: list[tuple[str, Callable[[ImuSample], Any]]] = []
+        for n, sink in sinks.items():
+            on_imu = getattr(sink, "on_imu", None)
+            if callable(on_imu):
+                taps.append((n, on_imu))
+        if taps:  # sinks that record IMU samples (a recorder) see what the monitor sees
+            motion_source = MotionTap(motion_source, taps)
     return SessionParts(
         s.camera,
         camera,

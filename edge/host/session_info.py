@@ -37,7 +37,11 @@ class FrameResult:
     """What the processor made of one frame; sinks with ``wants_frames`` receive it.
 
     ``rejected`` names the first gate that refused the frame (None when kept or when no
-    collection logic runs); ``overlay`` is the AR view drawn on the frame, if any.
+    collection logic runs); ``overlay`` is the AR view drawn on the frame, if any;
+    ``state`` is the processor's session state for views, drawn with the overlay (only when
+    a sink takes the frame): plain JSON-able values and read-only numpy arrays that later
+    frames do not change (the collection's: counts, coverage per shell, λ, ρ, paused, the
+    balls' targets and kept viewpoints; see ``CollectionProcessor.view_state``).
     """
 
     tracking: Tracking
@@ -47,6 +51,7 @@ class FrameResult:
     hint: NavigationHint | None = None
     alerts: list[Alert] = field(default_factory=list)
     metrics: dict[str, float] = field(default_factory=dict)
+    state: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
