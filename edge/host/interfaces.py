@@ -62,7 +62,9 @@ class Sink(Protocol):
     ``watchpose_warning_raised`` on the processing thread, like every other event hook, so
     a sink never fires hooks itself.
 
-    Optional: a sink with ``on_imu(sample)`` receives every IMU sample of the session's
+    Optional: ``drop_frames = False`` gives the sink every frame (the loop waits when its
+    queue is full: a lossless recorder); ``wants_overlay = False`` says it does not use
+    ``result.overlay`` (the loop then draws none for it). A sink with ``on_imu(sample)`` receives every IMU sample of the session's
     motion source (:class:`edge.host.motion_feed.MotionTap`), on the motion feed's thread —
     a recorder stores them; keep it cheap and thread-safe.
     """

@@ -1,5 +1,15 @@
 """Sinks on their own threads: a bounded queue per sink, frames dropped oldest-first,
-kept samples never dropped, alerts handed back to the processing thread."""
+kept samples never dropped, alerts handed back to the processing thread.
+
+Two optional sink attributes change how frames reach it:
+
+* ``drop_frames = False`` — the sink must see every frame (a lossless recorder): when its
+  queue is full the loop waits instead of dropping the oldest frame (back-pressure; a
+  live camera then drops frames at capture, which the sink sees as a gap in
+  ``frame.index``).
+* ``wants_overlay = False`` — the sink does not use ``result.overlay``: it never makes the
+  loop draw the AR overlay (skippable work) for a frame.
+"""
 
 from __future__ import annotations
 
@@ -33,6 +43,8 @@ class SinkRunner:
         self.name = name
         self.sink = sink
         self.wants_frames = bool(getattr(sink, "wants_frames", False))
+        self.drop_frames = bool(getattr(sink, "drop_frames", True))
+        self.wants_overlay = bool(getattr(sink, "wants_overlay", True))
         self.maxsize = max(1, maxsize)
         self._items: collections.deque[tuple[Any, ...]] = collections.deque()
         self._cond = threading.Condition()
@@ -49,13 +61,22 @@ class SinkRunner:
         self._thread.start()
 
     def can_take_frame(self) -> bool:
-        """True when a frame offered now would not push out an older one."""
-        return self.wants_frames and not self.disabled and len(self._items) < self.maxsize
+        """True when the sink uses the overlay and a frame offered now would not push out
+        an older one (the loop draws the overlay only then)."""
+        return (
+            self.wants_frames
+            and self.wants_overlay
+            and not self.disabled
+            and len(self._items) < self.maxsize
+        )
 
     def offer_frame(self, frame: Frame, result: FrameResult) -> None:
         if not self.wants_frames or self.disabled:
             return
         with self._cond:
+            if not self.drop_frames:
+                while len(self._items) >= self.maxsize and not self.disabled:
+                    self._cond.wait(0.1)
             if len(self._items) >= self.maxsize:
                 # drop the oldest *frame*; samples in the queue are never dropped
                 for i, item in enumerate(self._items):

@@ -9,22 +9,36 @@ picks up, if present:
 * ``timestamps.txt`` — one integer per line, the frame's monotonic time in ns (lines
   starting with ``#`` are comments); or ``timestamps = "FILE"``.
 
-Without timestamps, frame *i* is stamped ``i / fps`` seconds. ``realtime = true`` paces
-playback at the timestamps and makes the source *live* (the loop may then drop frames,
-like with a real camera); otherwise playback runs as fast as the loop consumes.
+Without timestamps, frame *i* is stamped ``i / fps`` seconds.
+
+A ``*.mcap`` path is a recording of the ``mcap`` sink (:mod:`plugins.replay.mcap_source`):
+its frames come back with their own stamps, indices, exposure and intrinsics (a lossless
+recording replays a session exactly; pair ``--motion-source replay-imu`` for its IMU). A
+recording cut short plays up to the cut, and the camera logs where it ended
+(:attr:`ReplayCamera.end`).
+
+``realtime = true`` paces playback at the timestamps (the original timing) and makes the
+source *live* (the loop may then drop frames, like with a real camera); otherwise
+playback runs as fast as the loop consumes.
+
+``read`` and ``close`` exclude each other (a lock): the loop closes the camera while its
+capture thread may be inside ``read``; a decoder released under a running read crashed
+the process (OpenCV's ``VideoCapture``). After ``close``, ``read`` returns None.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
 
-from edge import CameraError, ConfigError, Frame, Intrinsics, PluginContext, Registration, hookimpl
+from edge import CameraError, ConfigError, Frame, Intrinsics, PluginContext
+from plugins.replay.mcap_source import ImuBuffer, McapFrames
 
 log = logging.getLogger("watchpose.replay")
 
@@ -88,8 +102,35 @@ class ReplayCamera:
         self._intrinsics: Intrinsics | None = None
         self._t_start: float | None = None
         self.skipped = 0
+        self.mcap: McapFrames | None = None
+        self._lock = threading.Lock()  # read() and close() exclude each other
+        self._closed = False
+        self.is_recording = self.path.suffix.lower() == ".mcap"
+        if self.is_recording and loop:
+            raise ConfigError("camera.replay.loop is not supported for an MCAP recording")
+
+    @property
+    def end(self) -> dict[str, Any] | None:
+        """Where an MCAP recording ended once it has (``truncated``, ``end_offset`` in
+        bytes, ``size``, ``frames``, ``last_index``, ``last_t_ns``, ``gaps``); else None."""
+        return None if self.mcap is None else self.mcap.end
+
+    def imu_buffer(self) -> ImuBuffer | None:
+        """The recording's IMU samples (``replay-imu``); None for videos and folders."""
+        return None if self.mcap is None else self.mcap.imu
+
+    def t_start(self) -> float | None:
+        """Monotonic time (s) at which ``t_ns = 0`` is due when ``realtime`` (else None)."""
+        return self._t_start
 
     def open(self) -> Intrinsics | None:
+        if self.is_recording:
+            self.mcap = McapFrames(self.path)
+            intr = self.mcap.open()
+            self._intrinsics = (
+                Intrinsics.load(self._intrinsics_path) if self._intrinsics_path else intr
+            )
+            return self._intrinsics
         if self.path.is_dir():
             self._images = list_images(self.path)
             if not self._images:
@@ -143,42 +184,67 @@ class ReplayCamera:
                 img = cv2.convertScaleAbs(img, alpha=255.0 / max(1, int(img.max())))
             return img, p.name
 
-    def read(self) -> Frame | None:
-        if self._images is not None:
-            got = self._next_image()
+    def _read_locked(self) -> Frame | None:
+        exposure: float | None = None
+        intr = self._intrinsics
+        if self.mcap is not None:
+            got = self.mcap.read()
             if got is None:
                 return None
-            img, name = got
-        elif self._video is not None:
-            ok, img = self._video.read()
-            if not ok and self.loop:
-                self._video.set(cv2.CAP_PROP_POS_FRAMES, 0)
-                ok, img = self._video.read()
-            if not ok:
-                return None
-            name = f"{self.path.name}#{self._index}"
+            img, info, rec_intr = got
+            if rec_intr is not None and self._intrinsics_path is None:
+                intr = rec_intr
+            i, t_ns = int(info["index"]), int(info["t_ns"])
+            exposure = info.get("exposure_s")
+            name = f"{self.path.name}#{i}"
         else:
-            raise CameraError("replay: read() before open()")
-        i = self._index
+            if self._images is not None:
+                got_img = self._next_image()
+                if got_img is None:
+                    return None
+                img, name = got_img
+            elif self._video is not None:
+                ok, img = self._video.read()
+                if not ok and self.loop:
+                    self._video.set(cv2.CAP_PROP_POS_FRAMES, 0)
+                    ok, img = self._video.read()
+                if not ok:
+                    return None
+                name = f"{self.path.name}#{self._index}"
+            else:
+                raise CameraError("replay: read() before open()")
+            i = self._index
+            t_ns = self._timestamp(i)
         self._index += 1
-        t_ns = self._timestamp(i)
-        if self.live:
-            if self._t_start is None:
-                self._t_start = time.monotonic() - t_ns / 1e9
-            delay = self._t_start + t_ns / 1e9 - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-        intr = self._intrinsics
         if intr is not None and (img.shape[1], img.shape[0]) != intr.size:
             intr = intr.scaled(img.shape[1], img.shape[0])
-        return Frame(image=img, t_ns=t_ns, intrinsics=intr, source=f"replay:{name}", index=i)
+        return Frame(
+            image=img,
+            t_ns=t_ns,
+            intrinsics=intr,
+            source=f"replay:{name}",
+            index=i,
+            exposure_s=None if exposure is None else float(exposure),
+        )
+
+    def read(self) -> Frame | None:
+        with self._lock:
+            if self._closed:
+                return None
+            frame = self._read_locked()
+        if frame is not None and self.live:  # pacing outside the lock: close() never waits on it
+            if self._t_start is None:
+                self._t_start = time.monotonic() - frame.t_ns / 1e9
+            delay = self._t_start + frame.t_ns / 1e9 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        return frame
 
     def close(self) -> None:
-        if self._video is not None:
-            self._video.release()
-            self._video = None
-
-
-@hookimpl
-def watchpose_register_cameras() -> list[Registration]:
-    return [Registration("replay", ReplayCamera, "plays a video file or a folder of images")]
+        with self._lock:
+            self._closed = True
+            if self._video is not None:
+                self._video.release()
+                self._video = None
+            if self.mcap is not None:
+                self.mcap.close()
