@@ -20,6 +20,7 @@ HOST_COMMANDS = (
     "plugins",
     "config_show",
     "collect",
+    "serve",
     "coverage",
     "calibrate_object",
     "track",

@@ -123,6 +123,7 @@ class LiveViewSink:
         if station is None:
             station = Station(**self.options)
         station.launcher = launcher
+        launcher.on_change = station.launcher_status
         station.start()
         station_mod.set_shared(station)
         self.station = station

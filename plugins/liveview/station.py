@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any, Protocol
 
@@ -37,7 +38,10 @@ class Controls(Protocol):
 
 
 class Launcher(Protocol):
-    """What ``watchpose serve`` gives the station: runs started and stopped from the page."""
+    """What ``watchpose serve`` gives the station: runs started and stopped from the page;
+    the station sets ``on_change`` and the launcher calls it when a run ends."""
+
+    on_change: Callable[[], None] | None
 
     def modes(self) -> list[str]: ...
 
