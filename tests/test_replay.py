@@ -73,3 +73,50 @@ def test_missing_path_and_skip_corrupt(tmp_path):
     cam.read()
     with pytest.raises(CameraError, match=r"000001.png \(corrupt or not an image\)"):
         cam.read()
+
+
+RACE = r"""
+import random, sys, threading, time
+import cv2, numpy as np
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
+path = sys.argv[1]
+host = PluginHost(load=["replay"])
+errors = []
+for k in range(30):
+    cam = host.create("camera", "replay", PluginContext(host), {"path": path})
+    cam.open()
+    def reader():
+        try:
+            while cam.read() is not None:
+                pass
+        except Exception as exc:
+            errors.append(repr(exc))
+    t = threading.Thread(target=reader)
+    t.start()
+    time.sleep(random.random() * 0.01)
+    cam.close()  # what the loop does while the capture thread may be inside read()
+    t.join(5)
+    assert not t.is_alive()
+    assert cam.read() is None
+print("ok", len(errors), errors[:1])
+"""
+
+
+def test_close_while_reading_a_video_is_safe(tmp_path):
+    """The loop closes the camera while the capture thread may be in read(); releasing
+    the VideoCapture under a running read crashed the process. Run in a subprocess so a
+    crash is a failure, not the end of the test run."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "v.avi"
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30, (160, 120))
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        vw.write(rng.integers(0, 255, (120, 160, 3), dtype=np.uint8))
+    vw.release()
+    r = subprocess.run([sys.executable, "-c", RACE, str(path)], capture_output=True, text=True,
+                       timeout=120)  # fmt: skip
+    assert r.returncode == 0, f"rc {r.returncode}: {r.stderr[-800:]}"
+    assert r.stdout.startswith("ok 0"), r.stdout

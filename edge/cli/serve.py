@@ -179,7 +179,9 @@ def run(args: argparse.Namespace) -> int:
     def on_signal(signum, _frame):  # Ctrl-C / SIGTERM: end the run cleanly, then the page
         stop.set()
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {}
+    if threading.current_thread() is threading.main_thread():  # signals reach only main
+        previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         if args.start:
             launcher.start(args.start)
