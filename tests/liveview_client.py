@@ -36,9 +36,15 @@ class WsClient:
     def __init__(self, port: int, path: str = "/ws", headers: dict[str, str] | None = None):
         self.sock = socket.create_connection(("127.0.0.1", port), timeout=10)
         key = base64.b64encode(os.urandom(16)).decode()
-        hdrs = {"Host": f"127.0.0.1:{port}", "Upgrade": "websocket", "Connection": "Upgrade",
-                "Sec-WebSocket-Key": key, "Sec-WebSocket-Version": "13",
-                "Origin": f"http://127.0.0.1:{port}", **(headers or {})}  # fmt: skip
+        hdrs = {
+            "Host": f"127.0.0.1:{port}",
+            "Upgrade": "websocket",
+            "Connection": "Upgrade",
+            "Sec-WebSocket-Key": key,
+            "Sec-WebSocket-Version": "13",
+            "Origin": f"http://127.0.0.1:{port}",
+            **(headers or {}),
+        }
         hdrs = {k: v for k, v in hdrs.items() if v is not None}
         req = f"GET {path} HTTP/1.1\r\n" + "".join(f"{k}: {v}\r\n" for k, v in hdrs.items())
         self.sock.sendall((req + "\r\n").encode())

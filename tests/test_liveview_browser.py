@@ -18,8 +18,12 @@ from edge.host import config as config_mod
 from edge.host.registry import PluginHost
 
 DOCS_IMG = Path(__file__).resolve().parents[1] / "docs" / "img" / "liveview-phone.jpg"
-PHONE = {"viewport": {"width": 390, "height": 844}, "device_scale_factor": 1,
-         "is_mobile": True, "has_touch": True}  # fmt: skip
+PHONE = {
+    "viewport": {"width": 390, "height": 844},
+    "device_scale_factor": 1,
+    "is_mobile": True,
+    "has_touch": True,
+}
 
 
 def start_session(tmp_path):
@@ -35,9 +39,13 @@ def start_session(tmp_path):
             "sink.live-view.port=0",
             "sink.live-view.video=false",
         ],
-        **{"session.camera": "sim", "session.tracker": "aruco", "session.sinks": ["live-view"],
-           "session.max_frames": 2000},
-    )  # fmt: skip
+        **{
+            "session.camera": "sim",
+            "session.tracker": "aruco",
+            "session.sinks": ["live-view"],
+            "session.max_frames": 2000,
+        },
+    )
     session = build_session(host, cfg)
     sink = session.parts.sinks["live-view"]
     out: dict = {}

@@ -127,8 +127,14 @@ def test_commands_go_through_the_command_channel(station):
     assert applied and applied[0].name == "set_rho" and applied[0].args == {"value": 0.3}
     assert applied[0].source.startswith("web ")
     kind, ack = ws.recv()
-    assert ack == {"type": "ack", "id": 5, "name": "set_rho", "ok": True, "message": "ρ = 0.3",
-                   "frame": 7}  # fmt: skip
+    assert ack == {
+        "type": "ack",
+        "id": 5,
+        "name": "set_rho",
+        "ok": True,
+        "message": "ρ = 0.3",
+        "frame": 7,
+    }
     ws.send({"type": "command", "name": "format_disk", "id": 6})
     assert ws.recv()[1]["ok"] is False  # unknown commands are refused by the channel
     st.detach({"end_reason": "test"})

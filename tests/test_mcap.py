@@ -23,24 +23,48 @@ from edge.types import Frame, Intrinsics, Tracking
 from plugins.mcap_recorder import topics as T
 
 SIM = [
-    "--set", "camera.sim.trajectory=random", "--set", "camera.sim.seed=3",
-    "--set", "camera.sim.width=480", "--set", "camera.sim.height=360",
-    "--set", "camera.sim.auto_exposure=false", "--set", "collect.lambdas=[0.05]",
-]  # fmt: skip
+    "--set",
+    "camera.sim.trajectory=random",
+    "--set",
+    "camera.sim.seed=3",
+    "--set",
+    "camera.sim.width=480",
+    "--set",
+    "camera.sim.height=360",
+    "--set",
+    "camera.sim.auto_exposure=false",
+    "--set",
+    "collect.lambdas=[0.05]",
+]
 
 
 def collect(*args: str) -> int:
-    return main(["--log-level", "warning", "collect", "--tracker", "aruco", "--sink", "dataset",
-                 *args])  # fmt: skip
+    return main(
+        ["--log-level", "warning", "collect", "--tracker", "aruco", "--sink", "dataset", *args]
+    )
 
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     root = tmp_path_factory.mktemp("mcap")
     out = root / "orig"
-    rc = collect("--camera", "sim", "--motion-source", "sim-imu", "--sink", "mcap",
-                 "--set", "sink.mcap.image_format=png", "--out", str(out), "--max-frames", "40",
-                 "--summary-json", str(root / "orig.json"), *SIM)  # fmt: skip
+    rc = collect(
+        "--camera",
+        "sim",
+        "--motion-source",
+        "sim-imu",
+        "--sink",
+        "mcap",
+        "--set",
+        "sink.mcap.image_format=png",
+        "--out",
+        str(out),
+        "--max-frames",
+        "40",
+        "--summary-json",
+        str(root / "orig.json"),
+        *SIM,
+    )
     assert rc == 0
     return root, out / "session.mcap", json.loads((root / "orig.json").read_text())
 
@@ -48,9 +72,19 @@ def recorded(tmp_path_factory):
 def test_lossless_recording_replays_the_dataset_exactly(recorded):
     root, rec, orig_summary = recorded
     out = root / "replay"
-    rc = collect("--camera", "replay", "--set", f"camera.replay.path={json.dumps(str(rec))}",
-                 "--motion-source", "replay-imu", "--out", str(out),
-                 "--summary-json", str(root / "replay.json"), *SIM[-2:])  # fmt: skip
+    rc = collect(
+        "--camera",
+        "replay",
+        "--set",
+        f"camera.replay.path={json.dumps(str(rec))}",
+        "--motion-source",
+        "replay-imu",
+        "--out",
+        str(out),
+        "--summary-json",
+        str(root / "replay.json"),
+        *SIM[-2:],
+    )
     assert rc == 0
     replay_summary = json.loads((root / "replay.json").read_text())
     a, b = Dataset.open(root / "orig"), Dataset.open(out)
@@ -77,12 +111,16 @@ def test_recording_holds_the_foxglove_topics(recorded):
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary is not None  # finished: indexed, with statistics
-        chans = {c.topic: (c.message_encoding, summary.schemas[c.schema_id].name)
-                 for c in summary.channels.values()}  # fmt: skip
-        counts = {summary.channels[k].topic: v
-                  for k, v in summary.statistics.channel_message_counts.items()}  # fmt: skip
+        chans = {
+            c.topic: (c.message_encoding, summary.schemas[c.schema_id].name)
+            for c in summary.channels.values()
+        }
+        counts = {
+            summary.channels[k].topic: v
+            for k, v in summary.statistics.channel_message_counts.items()
+        }
         last = None
-        for _, channel, message in reader.iter_messages(topics=[T.SUMMARY]):
+        for _, _ch, message in reader.iter_messages(topics=[T.SUMMARY]):
             last = json.loads(message.data)
     assert chans[T.IMAGE] == ("protobuf", "foxglove.CompressedImage")
     assert chans[T.CALIBRATION] == ("protobuf", "foxglove.CameraCalibration")

@@ -116,7 +116,8 @@ def test_close_while_reading_a_video_is_safe(tmp_path):
     for _ in range(300):
         vw.write(rng.integers(0, 255, (120, 160, 3), dtype=np.uint8))
     vw.release()
-    r = subprocess.run([sys.executable, "-c", RACE, str(path)], capture_output=True, text=True,
-                       timeout=120)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-c", RACE, str(path)], capture_output=True, text=True, timeout=120
+    )
     assert r.returncode == 0, f"rc {r.returncode}: {r.stderr[-800:]}"
     assert r.stdout.startswith("ok 0"), r.stdout

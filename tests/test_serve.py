@@ -11,9 +11,20 @@ from liveview_client import WsClient, http_get
 
 from edge.cli import main
 
-SMALL = ["--camera", "sim", "--tracker", "aruco", "--sink", "dataset",
-         "--set", "camera.sim.width=320", "--set", "camera.sim.height=240",
-         "--set", "sink.live-view.video=false"]  # fmt: skip
+SMALL = [
+    "--camera",
+    "sim",
+    "--tracker",
+    "aruco",
+    "--sink",
+    "dataset",
+    "--set",
+    "camera.sim.width=320",
+    "--set",
+    "camera.sim.height=240",
+    "--set",
+    "sink.live-view.video=false",
+]
 
 
 def free_port() -> int:
@@ -25,9 +36,23 @@ def free_port() -> int:
 def test_serve_starts_and_stops_a_run_from_the_page(tmp_path):
     port = free_port()
     rc: list[int] = []
-    t = threading.Thread(target=lambda: rc.append(main(
-        ["--log-level", "warning", "serve", *SMALL, "--port", str(port), "--runs",
-         str(tmp_path), "--once"])))  # fmt: skip
+    t = threading.Thread(
+        target=lambda: rc.append(
+            main(
+                [
+                    "--log-level",
+                    "warning",
+                    "serve",
+                    *SMALL,
+                    "--port",
+                    str(port),
+                    "--runs",
+                    str(tmp_path),
+                    "--once",
+                ]
+            )
+        )
+    )
     t.start()
     try:
         for _ in range(100):  # the page is up before any run
