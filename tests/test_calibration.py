@@ -75,10 +75,8 @@ def test_object_frame_and_round_trip(tmp_path) -> None:
     back = ObjectCalibration.load(path)
     assert np.allclose(back.R_mcs_object, R) and set(back.points) == set(TRUTH)
     # a camera pose moves into the object frame consistently
-    pose = CameraPose(
-        np.array([0.5, -0.7, 0.9]),
-        geometry.quat_from_matrix(geometry.look_at(np.array([0.5, -0.7, 0.9]), np.zeros(3))),
-    )
+    pose = CameraPose(np.array([0.5, -0.7, 0.9]), geometry.quat_from_matrix(geometry.look_at(
+        np.array([0.5, -0.7, 0.9]), np.zeros(3))))  # fmt: skip
     obj = back.to_object(pose)
     assert np.allclose(R @ obj.position + back.t_mcs_object, pose.position)
     assert np.allclose(R @ obj.rotation_world_cam(), pose.rotation_world_cam())
@@ -128,14 +126,11 @@ def test_command_with_a_views_file(tmp_path) -> None:
     doc = {
         "intrinsics": INTR.to_dict(),
         "views": [
-            {
-                "R": v.R.tolist(),
-                "t": v.t.tolist(),
-                "points_px": {k: list(p) for k, p in v.points_px.items()},
-            }
+            {"R": v.R.tolist(), "t": v.t.tolist(), "points_px": {k: list(p) for k, p in
+                                                                   v.points_px.items()}}
             for v in views
         ],
-    }
+    }  # fmt: skip
     path = tmp_path / "views.json"
     path.write_text(json.dumps(doc))
     out = tmp_path / "object.json"
@@ -161,18 +156,8 @@ def test_command_from_sim_end_to_end(tmp_path) -> None:
     except Exception as exc:  # the sim plugin is another part of the project
         pytest.skip(f"plugin host unavailable: {exc}")
     out = tmp_path / "object.json"
-    argv = [
-        "--from-sim",
-        "pump-room",
-        "--set",
-        "camera.sim.width=480",
-        "--set",
-        "camera.sim.height=360",
-        "--set",
-        "camera.sim.frames=400",
-        "-o",
-        str(out),
-    ]
+    argv = ["--from-sim", "pump-room", "--set", "camera.sim.width=480",
+            "--set", "camera.sim.height=360", "--set", "camera.sim.frames=400", "-o", str(out)]  # fmt: skip
     assert _command(argv) == 0
     check = json.loads(out.with_suffix(".check.json").read_text())
     assert check["origin_error_mm"] < 2.0 and check["axes_error_deg"] < 0.5
@@ -204,9 +189,8 @@ def test_interactive_prompts_build_views(tmp_path) -> None:
         return "".join(f"{n} {u} {w}\n" for n, (u, w) in v.points_px.items()) + "\n"
 
     # frame 0: use; frame 1: not tracked (never offered); frame 2: skip; frame 3: use
-    stdin = io.StringIO(
-        "y\n" + typed(truth_views[0]) + "n\n" + "y\nbad line\n" + typed(truth_views[2])
-    )
+    stdin = io.StringIO("y\n" + typed(truth_views[0]) + "n\n" + "y\nbad line\n" + typed(
+        truth_views[2]))  # fmt: skip
     out = io.StringIO()
     views = interactive_views(iter(frames), PoseSource(), 2, 1, tmp_path, stdin, out)
     assert [v.label for v in views] == ["frame 0", "frame 3"]  # then two views: done

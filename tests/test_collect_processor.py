@@ -144,11 +144,8 @@ def test_resume_reseeds_the_balls() -> None:
 
 def test_object_calibration_switches_the_ball_frame(tmp_path) -> None:
     R = geometry.rodrigues(np.array([0.0, 0.0, math.pi / 2]))
-    calib = ObjectCalibration(
-        R_mcs_object=R,
-        t_mcs_object=np.array([0.3, 0.0, 0.1]),
-        ball_centre_mcs=np.array([0.3, 0.0, 0.1]),
-    )
+    calib = ObjectCalibration(R_mcs_object=R, t_mcs_object=np.array([0.3, 0.0, 0.1]),
+                              ball_centre_mcs=np.array([0.3, 0.0, 0.1]))  # fmt: skip
     path = tmp_path / "object.json"
     calib.save(path)
     proc = make_processor(object_calibration=str(path))
@@ -256,18 +253,8 @@ def test_coverage_command_and_resume_from_a_written_dataset(tmp_path, capsys) ->
     red = (picture[:, :, 2] > 200) & (picture[:, :, 1] < 60) & (picture[:, :, 0] < 60)
     assert red.sum() > 50  # kept viewpoints drawn as red dots
     # a coarser reach can only cover more
-    args = parser.parse_args(
-        [
-            "coverage",
-            str(root),
-            "--reach",
-            "0.5",
-            "--json",
-            str(tmp_path / "c.json"),
-            "--out",
-            str(tmp_path / "c.png"),
-        ]
-    )
+    args = parser.parse_args(["coverage", str(root), "--reach", "0.5", "--json",
+                              str(tmp_path / "c.json"), "--out", str(tmp_path / "c.png")])  # fmt: skip
     assert args.func(args) == 0
     coarse = json.loads((tmp_path / "c.json").read_text())["coverage"]
     assert all(coarse[k] >= figures["coverage"][k] for k in coarse)

@@ -133,16 +133,8 @@ def test_stop_ends_the_session_and_bad_commands_are_refused(scripted_run) -> Non
     assert 45 <= m.processed < FRAMES and m.captured == m.processed + m.dropped
     assert m.end_reason == "stopped by command from test"
     logged = [c["command"] for c in m.extra["commands"]]
-    assert logged == [
-        "set_rho",
-        "reset_shell",
-        "set_lambda",
-        "fly",
-        "set_lambda",
-        "pause",
-        "resume",
-        "stop",
-    ]
+    assert logged == ["set_rho", "reset_shell", "set_lambda", "fly", "set_lambda", "pause",
+                      "resume", "stop"]  # fmt: skip
 
 
 def test_commands_from_another_thread_are_applied_between_frames() -> None:

@@ -79,17 +79,9 @@ def run(g: Gates, fr: Frame, tr: Tracking) -> tuple[str | None, Candidate]:
 
 def test_every_reason_is_documented() -> None:
     assert set(REJECT_REASONS) >= {
-        "not_tracked",
-        "reprojection_error",
-        "reliability",
-        "element",
-        "out_of_shell",
-        "lambda",
-        "motion_speed",
-        "motion_accel",
-        "motion_blur",
-        "blur",
-    }
+        "not_tracked", "reprojection_error", "reliability", "element", "out_of_shell",
+        "lambda", "motion_speed", "motion_accel", "motion_blur", "blur",
+    }  # fmt: skip
 
 
 def test_tracking_gate_reasons_and_no_blur_work() -> None:
