@@ -39,7 +39,7 @@ def test_plugins_json_lists_builtins():
     entries = {e["name"]: e for e in json.loads(r.stdout)}
     replay = entries["replay"]
     assert replay["distribution"] == "watchpose"
-    assert replay["kinds"] == ["camera"]
+    assert replay["kinds"] == ["camera", "motion_source"]  # replay-imu
     assert "watchpose_register_cameras" in replay["hooks"]
 
 
