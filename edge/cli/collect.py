@@ -102,15 +102,13 @@ def set_live_view(cfg: Config, on: bool | None) -> None:
 
 
 def build_session(host: PluginHost, cfg: Config, resume: bool = False) -> Session:
-    """A collection session from a checked config (nothing opened yet). Its command channel
-    is put on the plugin context (``ctx.control``) so a sink — the live view — can pause,
-    stop or retune the running session. ``watchpose serve`` builds its runs with this."""
+    """A collection session from a checked config (nothing opened yet). The session puts its
+    command channel on the plugin context (``ctx.control``) so a sink — the live view — can
+    pause, stop or retune it. ``watchpose serve`` builds its runs with this."""
     parts = build_parts(host, cfg)
-    session = Session(
+    return Session(
         host, cfg, parts, processor_factory=make_processor_factory(cfg, resume), resume=resume
     )
-    parts.ctx.control = session.control
-    return session
 
 
 def run(args: argparse.Namespace) -> int:

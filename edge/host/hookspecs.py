@@ -61,9 +61,9 @@ class PluginContext:
     ``camera`` is the session's camera object (set before the motion source is built, so
     e.g. a simulated IMU can follow the simulated camera's trajectory; not opened yet);
     ``control`` is the running session's command channel
-    (:class:`edge.host.control.ControlChannel`: pause, stop, set λ …), set by the command
-    that runs the session once the session exists and before its sinks open — a live view
-    or a remote control submits commands through it; None outside a session."""
+    (:class:`edge.host.control.ControlChannel`: pause, stop, set λ …), set by the
+    :class:`edge.host.loop.Session` built on these parts, before its sinks open — a live
+    view or a remote control submits commands through it; None outside a session."""
 
     host: PluginHost
     config: dict[str, Any] = field(default_factory=dict)

@@ -109,6 +109,7 @@ class Session:
             session_id=time.strftime("%Y%m%d-%H%M%S-") + uuid.uuid4().hex[:6]
         )
         self.control = ControlChannel()
+        parts.ctx.control = self.control  # sinks (the live view) send commands through it
         self.processor: Processor = TrackingOnly()
         self.info: SessionInfo | None = None
         self._stop = threading.Event()
