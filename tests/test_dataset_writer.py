@@ -334,23 +334,36 @@ def test_torn_line_orphan_and_temp_file_tolerated_then_repaired(host, tmp_path, 
     np.testing.assert_array_equal(ds.load_image(3), frame.image)
 
 
-def test_posenet_txt_export(host, tmp_path):
+def test_pose_txt_exports_cambridge_and_own_convention(host, tmp_path):
     out = tmp_path / "ds"
     write_session(host, out, 4)
     ds = Dataset.open(out)
-    txt = ds.to_posenet_txt()
+    txt = ds.to_cambridge_txt()
     assert txt == out / "dataset_train.txt"
     lines = txt.read_text().splitlines()
+    assert "world-to-camera" in lines[0] and "in m" in lines[0]
     assert lines[1] == "ImageFile, Camera Position [X Y Z W P Q R]" and lines[2] == ""
     names, poses = read_posenet_txt(txt)
     assert names == [f"images/{i:06d}.png" for i in range(4)]
-    np.testing.assert_allclose(poses, ds.poses("mm"), rtol=1e-8, atol=1e-8)
-    # written elsewhere, image paths stay valid relative to the text file
+    ours = ds.poses("m")
+    np.testing.assert_allclose(poses[:, :3], ours[:, :3], rtol=1e-8, atol=1e-11)
+    # Cambridge W P Q R is the world->camera rotation: the conjugate of our q
+    np.testing.assert_allclose(poses[:, 3], ours[:, 3], atol=1e-9)
+    np.testing.assert_allclose(poses[:, 4:], -ours[:, 4:], atol=1e-9)
+    for row, rec in zip(poses, ds):
+        R_cw = geometry.matrix_from_quat(row[3:])
+        R_true, _ = rec.sample.pose.as_cam_marker()
+        np.testing.assert_allclose(R_cw, R_true, atol=1e-8)
+    # the old name now writes the Cambridge convention too
+    np.testing.assert_allclose(read_posenet_txt(ds.to_posenet_txt())[1], poses, atol=1e-12)
+    # our own convention under its own name, elsewhere: paths stay valid relative to it
     other = tmp_path / "export" / "train.txt"
     other.parent.mkdir()
-    names, poses_m = read_posenet_txt(ds.to_posenet_txt(other, unit="m"))
+    first = ds.to_watchpose_txt(other, unit="mm").read_text().splitlines()[0]
+    assert "camera-to-world" in first and "NOT Cambridge" in first
+    names, own = read_posenet_txt(other)
     assert all((other.parent / n).is_file() for n in names)
-    np.testing.assert_allclose(poses_m[:, :3], ds.poses("m")[:, :3], rtol=1e-8, atol=1e-11)
+    np.testing.assert_allclose(own, ds.poses("mm"), rtol=1e-8, atol=1e-8)
 
 
 def test_object_calibration_and_late_intrinsics(host, tmp_path):

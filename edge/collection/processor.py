@@ -60,6 +60,9 @@ class CollectConfig:
       ``n_targets`` — Fibonacci targets on the full sphere before the region cut;
       ``region`` — ``"upper"`` (hemisphere around ``region_axis``, default MCS +z),
       ``"full"`` or ``"cone"`` (``region_half_angle_deg`` around ``region_axis``);
+    * ``object_id`` — the object the dataset is for (recorded in its manifest, the models'
+      registry keys on it; empty: the calibration's or scene's name, see
+      :mod:`edge.dataset.identity`);
     * ``ball_centre_m`` — the ball centre in the MCS when there is no object calibration;
       ``object_calibration`` — JSON from ``watchpose calibrate-object``: poses and balls
       are then in the object frame, centred on its ball centre;
@@ -88,6 +91,7 @@ class CollectConfig:
     region_axis: list[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])
     region_half_angle_deg: float = 90.0
     ball_centre_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    object_id: str = ""
     object_calibration: str = ""
     rho: float = 0.5
     blur_width: int = 1024

@@ -1,7 +1,10 @@
 """The dataset a collection session writes: a folder of images, an append-only journal of
 samples (``samples.jsonl``) and a manifest. :mod:`~edge.dataset.format` fixes the format
 (names, record encoding, units) and reads it back (:class:`Dataset`); the writer is the
-``dataset`` sink plugin. Public: plugins may import this package.
+``dataset`` sink plugin. :mod:`~edge.dataset.identity` resolves the object id and the
+frames poses are in, :mod:`~edge.dataset.posetxt` writes pose lists (Cambridge
+convention and ours), :mod:`~edge.dataset.tools` checks, edits, merges and packs
+datasets. Public: plugins may import this package.
 
 May import the core and :mod:`edge.markers`.
 """
@@ -30,6 +33,14 @@ from edge.dataset.format import (
     read_manifest,
     read_posenet_txt,
 )
+from edge.dataset.identity import (
+    UNNAMED,
+    ball_centre,
+    check_object_id,
+    frame_to_mcs,
+    resolve_object_id,
+)
+from edge.dataset.posetxt import quat_conjugate, write_pose_txt
 
 __all__ = [
     "FORMAT",
@@ -44,14 +55,21 @@ __all__ = [
     "POSE_VECTOR",
     "TEMP_PREFIX",
     "UNITS",
+    "UNNAMED",
     "Dataset",
     "DatasetRecord",
     "JournalScan",
     "LoadReport",
+    "ball_centre",
+    "check_object_id",
     "decode_record",
     "encode_record",
+    "frame_to_mcs",
     "image_name",
+    "quat_conjugate",
     "read_journal",
     "read_manifest",
     "read_posenet_txt",
+    "resolve_object_id",
+    "write_pose_txt",
 ]

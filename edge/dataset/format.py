@@ -149,6 +149,10 @@ class DatasetRecord:
     sample: Sample
     nbytes: int
     crc32: int
+    # Only in post-processed datasets: intrinsics of this image when they differ from the
+    # manifest's (focal-scaled zoom), and what was done to make it from its source sample.
+    intrinsics: Intrinsics | None = None
+    derived: dict[str, Any] | None = None
 
 
 def decode_record(obj: dict[str, Any], pose_unit: str) -> DatasetRecord:
@@ -175,6 +179,8 @@ def decode_record(obj: dict[str, Any], pose_unit: str) -> DatasetRecord:
             motion={k: (nan if v is None else float(v)) for k, v in obj.get("motion", {}).items()},
             index=int(obj["index"]),
         )
+        own_k = obj.get("intrinsics")
+        derived = obj.get("derived")
         return DatasetRecord(
             index=int(obj["index"]),
             image=str(obj["image"]),
@@ -182,6 +188,8 @@ def decode_record(obj: dict[str, Any], pose_unit: str) -> DatasetRecord:
             sample=sample,
             nbytes=int(obj.get("bytes", -1)),
             crc32=int(obj.get("crc32", -1)),
+            intrinsics=None if own_k is None else Intrinsics.from_dict(own_k),
+            derived=dict(derived) if isinstance(derived, dict) else None,
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"malformed journal record: {type(exc).__name__}: {exc}") from exc
@@ -316,7 +324,8 @@ class Dataset:
 
     Use :meth:`open`; ``len(ds)``, ``ds[i]`` (a :class:`DatasetRecord`), iteration,
     :meth:`samples` (``edge.types.Sample`` in metres, for re-seeding the virtual balls),
-    :meth:`poses`, :meth:`load_image` and :meth:`to_posenet_txt`.
+    :meth:`poses`, :meth:`load_image`, :meth:`to_cambridge_txt` and
+    :meth:`to_watchpose_txt`.
     """
 
     def __init__(
@@ -406,6 +415,19 @@ class Dataset:
     def gates(self) -> dict[str, Any]:
         return dict(self.manifest.get("gates", {}))
 
+    @property
+    def object_id(self) -> str | None:
+        """The id of the object the dataset was collected around (the models' registry
+        keys on it); ``None`` for datasets written before it was recorded."""
+        value = self.manifest.get("object_id")
+        return None if value in (None, "") else str(value)
+
+    def record_intrinsics(self, i: int) -> Intrinsics | None:
+        """Intrinsics of the ``i``-th record's image: its own (focal-scaled zoom in a
+        post-processed dataset) or the manifest's."""
+        own = self.records[i].intrinsics
+        return own if own is not None else self.intrinsics
+
     # -- samples -------------------------------------------------------------------
 
     def __len__(self) -> int:
@@ -464,27 +486,36 @@ class Dataset:
 
     # -- export --------------------------------------------------------------------
 
-    def to_posenet_txt(self, path: str | Path | None = None, unit: str = "mm") -> Path:
-        """Write a PoseNet / Cambridge Landmarks style ``dataset_train.txt``.
+    def to_cambridge_txt(self, path: str | Path | None = None, unit: str = "m") -> Path:
+        """Write a Cambridge Landmarks ``dataset_train.txt`` (the PoseNet / MapNet input).
 
-        Three header lines, then one line per sample: the image path (relative to the
-        text file's folder) and the seven numbers ``x y z qw qx qy qz`` (position in
-        ``unit``). Default path: ``DATASET/dataset_train.txt``. Returns the path written.
+        Three header lines, then ``ImageFile X Y Z W P Q R`` per sample: the image path
+        (relative to the text file's folder), the camera centre in ``unit`` (metres by
+        default, as PoseNet-style code expects) and the **world→camera** rotation
+        quaternion ``W P Q R`` (scalar first), as the NVM models behind that dataset store
+        it — the conjugate of this dataset's camera→world ``q``. Default path:
+        ``DATASET/dataset_train.txt``. Returns the path written.
+        See :mod:`edge.dataset.posetxt` for both conventions.
         """
+        from edge.dataset.posetxt import write_pose_txt
+
         out = Path(path) if path is not None else self.root / "dataset_train.txt"
-        poses = self.poses(unit)
-        base = out.resolve().parent
-        lines = [
-            f"WatchPose dataset {self.root.name} (format {FORMAT}; position in {unit}, "
-            "quaternion w-first, camera-to-world)",
-            "ImageFile, Camera Position [X Y Z W P Q R]",
-            "",
-        ]
-        for rec, p in zip(self.records, poses):
-            rel = os.path.relpath((self.root / rec.image).resolve(), base)
-            lines.append(rel.replace(os.sep, "/") + " " + " ".join(f"{v:.9g}" for v in p))
-        out.write_text("\n".join(lines) + "\n")
-        return out
+        return write_pose_txt(out, self.root, self.records, unit, "cambridge", self.root.name)
+
+    def to_watchpose_txt(self, path: str | Path | None = None, unit: str = "mm") -> Path:
+        """The same text layout with this dataset's own convention: camera centre and the
+        **camera→world** quaternion (the journal's ``pose``), position in ``unit``.
+        Default path ``DATASET/poses_watchpose.txt``; not for Cambridge-style code."""
+        from edge.dataset.posetxt import write_pose_txt
+
+        out = Path(path) if path is not None else self.root / "poses_watchpose.txt"
+        return write_pose_txt(out, self.root, self.records, unit, "watchpose", self.root.name)
+
+    def to_posenet_txt(self, path: str | Path | None = None, unit: str = "m") -> Path:
+        """Alias of :meth:`to_cambridge_txt` (kept for callers of the old name, which
+        wrote the camera→world quaternion under the Cambridge layout — rotations inverted
+        for PoseNet code; that convention is now :meth:`to_watchpose_txt`)."""
+        return self.to_cambridge_txt(path, unit)
 
 
 def read_posenet_txt(path: str | Path) -> tuple[list[str], np.ndarray]:

@@ -269,6 +269,15 @@ class DatasetSink:
         entry in ``manifest["sessions"]`` (kept as :attr:`_session`, closed by :meth:`close`)."""
         gates = _json_roundtrip(info.config.get("collect", {})) if info.config else {}
         manifest["gates"] = gates
+        object_id = fmt.resolve_object_id(
+            info.config, manifest.get("object_calibration"), info.camera
+        )
+        if manifest.get("object_id") not in (None, object_id):
+            raise ConfigError(
+                f"--resume: {root} holds object {manifest['object_id']!r}, this session is for "
+                f"{object_id!r} (collect.object_id); choose another --out folder"
+            )
+        manifest["object_id"] = object_id
         manifest["image"] = self._image_settings()
         manifest["durability"] = {
             "atomic_images": True,
