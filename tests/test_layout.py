@@ -33,7 +33,8 @@ WING_DEPENDS = {
     "markers": set(),
     "dataset": {"markers"},
     "collection": {"host", "markers", "dataset"},
-    "cli": {"host", "markers", "dataset", "collection"},
+    "postprocess": {"markers", "dataset"},
+    "cli": {"host", "markers", "dataset", "collection", "postprocess"},
 }
 
 

@@ -89,6 +89,13 @@ UNITS = {
 }
 
 
+def decode_image(data: bytes) -> np.ndarray | None:
+    """PNG/JPEG bytes → uint8 image as stored (BGR or grey); ``None`` if they do not decode."""
+    import cv2
+
+    return cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+
+
 def image_name(index: int, image_format: str) -> str:
     """The image path of sample ``index`` relative to the dataset root."""
     return f"{IMAGES_DIR}/{index:0{INDEX_DIGITS}d}{IMAGE_EXTENSIONS[image_format]}"
@@ -456,14 +463,10 @@ class Dataset:
         """Absolute path of the image of the ``i``-th record (position, not sample index)."""
         return self.root / self.records[i].image
 
-    def load_image(self, i: int, *, verify: bool = True) -> np.ndarray:
-        """Decode the image of the ``i``-th record (BGR or grey uint8 as it was written).
-
-        ``verify`` compares the file's size and CRC-32 with the journal first. A missing,
-        truncated or corrupt file raises one :class:`InputError` naming it.
-        """
-        import cv2
-
+    def read_image_bytes(self, i: int, *, verify: bool = True) -> bytes:
+        """The encoded image file of the ``i``-th record; ``verify`` compares its size and
+        CRC-32 with the journal. A missing, truncated or corrupt file raises one
+        :class:`InputError` naming it."""
         rec = self.records[i]
         path = self.root / rec.image
         try:
@@ -479,9 +482,21 @@ class Dataset:
             )
         if verify and rec.crc32 >= 0 and zlib.crc32(data) != rec.crc32:
             raise InputError(f"{path}: image of sample {rec.index} fails its CRC-32 (corrupt)")
-        image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+        return data
+
+    def load_image(self, i: int, *, verify: bool = True) -> np.ndarray:
+        """Decode the image of the ``i``-th record (BGR or grey uint8 as it was written).
+
+        ``verify`` compares the file's size and CRC-32 with the journal first. A missing,
+        truncated or corrupt file raises one :class:`InputError` naming it.
+        """
+        data = self.read_image_bytes(i, verify=verify)
+        image = decode_image(data)
         if image is None:
-            raise InputError(f"{path}: image of sample {rec.index} does not decode (corrupt)")
+            rec = self.records[i]
+            raise InputError(
+                f"{self.root / rec.image}: image of sample {rec.index} does not decode (corrupt)"
+            )
         return image
 
     # -- export --------------------------------------------------------------------
