@@ -144,7 +144,7 @@ def make_dataset(
     )
     if truth_dir is not None:
         (truth_dir / "clean").mkdir(parents=True, exist_ok=True)
-        truth_fh = open(truth_dir / "truth.jsonl", "w")
+    truth_lines: list[str] = []
     n = 0
     try:
         while True:
@@ -176,7 +176,7 @@ def make_dataset(
                     str(truth_dir / "clean" / f"{sample.index:06d}.png"), frame.truth["clean_image"]
                 )
                 rp = next(iter(frame.truth["rigs"].values()))
-                truth_fh.write(
+                truth_lines.append(
                     json.dumps(
                         {
                             "index": sample.index,
@@ -193,5 +193,5 @@ def make_dataset(
         trk.close()
         cam.close()
         if truth_dir is not None:
-            truth_fh.close()
+            (truth_dir / "truth.jsonl").write_text("".join(truth_lines))
     return n
