@@ -27,6 +27,9 @@ HOST_COMMANDS = (
     "marker",
     "calibrate_camera",
     "doctor",
+    "postprocess",
+    "export",
+    "dataset",
 )
 
 log = logging.getLogger("watchpose")

@@ -1,0 +1,41 @@
+"""``watchpose export DATASET --format F --out DIR``: a dataset (raw or post-processed)
+in the format training or reconstruction code reads: Cambridge Landmarks, 7-Scenes,
+COLMAP text, nerfstudio, kapture 1.1; each in its own conventions (docs/postprocess.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from edge.cli.postprocess import open_dataset
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from edge.postprocess.exports import FORMATS
+    from edge.postprocess.split import RULES
+
+    p = subparsers.add_parser(
+        "export",
+        help="export a dataset to Cambridge / 7-Scenes / COLMAP / nerfstudio / kapture",
+        description="Write the dataset's images and poses in another format's own "
+        "conventions (pose direction, axes, pixel centres, units), with a train/test split.",
+    )
+    p.add_argument("dataset", help="dataset folder")
+    p.add_argument("--format", required=True, help=" | ".join(FORMATS))
+    p.add_argument("--out", required=True, help="output folder (new or empty)")
+    p.add_argument(
+        "--split",
+        default="random:0.2",
+        help=f"train/test rule: {', '.join(RULES)} — e.g. random:0.2[:SEED], shell:1.0, "
+        "time:0.2, viewpoints:0.2[:SEED] (default random:0.2)",
+    )
+    p.add_argument("--unit", default="m", help="length unit of the poses: m (default) | mm")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from edge.postprocess.exports import export
+
+    ds = open_dataset(args.dataset)
+    print(export(ds, args.out, args.format, args.split, args.unit).line())
+    return 0

@@ -1,0 +1,243 @@
+"""Dataset tools a user expects before training: check, flag, remove, merge.
+
+* :func:`check` — every problem as one line: unreadable journal lines, missing,
+  truncated, corrupt or undecodable images (size, CRC-32, decode), non-unit quaternions,
+  poses outside every shell (with a ``locate`` callback from the caller, who knows the
+  shells), duplicate samples (an index journalled twice, identical images), leftovers of
+  a killed writer, no object id.
+* :func:`flag` — mark samples (``manifest["flags"]``: index → reason); kept, shown red by
+  ``dataset review``, dropped by ``remove --flagged``.
+* :func:`remove` — drop samples: the journal is rewritten without them (temp file,
+  fsync, rename), their images deleted, the removal recorded in ``manifest["removed"]``.
+  Indices are ids: the others keep theirs (gaps are allowed).
+* :func:`merge` — sessions of the same object into one new dataset, renumbered 0…N−1 in
+  the order given; same object id, pose unit, intrinsics, rig and object calibration
+  required.
+
+Edits take the dataset's ``.lock`` (the writer's flock), so they never race a session.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import os
+import time
+import zlib
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edge.dataset.format import (
+    IMAGES_DIR,
+    JOURNAL_NAME,
+    LOCK_NAME,
+    MANIFEST_NAME,
+    TEMP_PREFIX,
+    Dataset,
+    decode_image,
+    read_journal,
+    read_manifest,
+)
+from edge.errors import ConfigError, InputError
+
+Locate = Callable[[Any], bool]  # sample -> True when inside some shell
+
+
+@contextlib.contextmanager
+def locked(root: Path) -> Iterator[None]:
+    """Hold the dataset's writer lock; :class:`ConfigError` if a session holds it."""
+    fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as exc:
+            raise ConfigError(f"{root} is being written by a session; try again after it") from exc
+        yield
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """``path`` ← ``data`` through a temp file in the same folder, fsync, rename."""
+    tmp = path.with_name(f"{TEMP_PREFIX}{path.name}")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def write_manifest(root: Path, manifest: dict[str, Any]) -> None:
+    write_atomic(
+        root / MANIFEST_NAME, (json.dumps(manifest, indent=2, allow_nan=False) + "\n").encode()
+    )
+
+
+def check(root: str | Path, locate: Locate | None = None, decode: bool = True) -> list[str]:
+    """Every problem of the dataset at ``root``, one line each (empty: clean)."""
+    root = Path(root)
+    ds = Dataset.open(root)
+    problems = list(ds.report.lines())
+    if not ds.object_id:
+        problems.append("manifest: no object_id (set collect.object_id when collecting)")
+    seen: dict[tuple[int, int], int] = {}
+    for i, rec in enumerate(ds):
+        where = f"sample {rec.index} ({rec.image})"
+        try:
+            data = ds.read_image_bytes(i)
+        except InputError as exc:
+            problems.append(f"{where}: {str(exc).split(': ', 1)[-1]}")
+            continue
+        if decode and decode_image(data) is None:
+            problems.append(f"{where}: image does not decode")
+        key = (zlib.crc32(data), len(data))
+        if key in seen:
+            problems.append(f"{where}: the same image as sample {seen[key]} (duplicate)")
+        else:
+            seen[key] = rec.index
+        q = np.asarray(rec.sample.pose.quaternion, dtype=np.float64)
+        if not np.all(np.isfinite(q)) or abs(float(np.linalg.norm(q)) - 1.0) > 1e-6:
+            problems.append(f"{where}: quaternion {q.tolist()} is not a unit quaternion")
+        if not np.all(np.isfinite(rec.sample.pose.position)):
+            problems.append(f"{where}: position is not finite")
+        elif locate is not None and not locate(rec.sample):
+            d = rec.sample.pose.position
+            problems.append(
+                f"{where}: pose outside every shell (position {np.round(d, 3).tolist()} m)"
+            )
+    return problems
+
+
+def flag(root: str | Path, indices: Sequence[int], reason: str = "flagged") -> int:
+    """Flag samples by index; returns how many are flagged now."""
+    root = Path(root)
+    with locked(root):
+        manifest = read_manifest(root)
+        known = {r.index for r in Dataset.open(root, check_images=False)}
+        bad = sorted(set(indices) - known)
+        if bad:
+            raise InputError(f"{root}: no sample with index {bad[0]} (have {len(known)} samples)")
+        flags = dict(manifest.get("flags") or {})
+        for i in indices:
+            flags[str(int(i))] = reason
+        manifest["flags"] = dict(sorted(flags.items(), key=lambda kv: int(kv[0])))
+        write_manifest(root, manifest)
+        return len(flags)
+
+
+def unflag(root: str | Path, indices: Sequence[int]) -> int:
+    root = Path(root)
+    with locked(root):
+        manifest = read_manifest(root)
+        flags = {
+            k: v for k, v in (manifest.get("flags") or {}).items() if int(k) not in set(indices)
+        }
+        manifest["flags"] = flags
+        write_manifest(root, manifest)
+        return len(flags)
+
+
+def remove(root: str | Path, indices: Sequence[int], reason: str = "removed") -> int:
+    """Drop samples by index (journal rewritten atomically, images deleted); returns how
+    many were removed."""
+    root = Path(root)
+    drop = {int(i) for i in indices}
+    with locked(root):
+        manifest = read_manifest(root)
+        journal = root / manifest.get("journal", JOURNAL_NAME)
+        scan = read_journal(journal)
+        have = {o.get("index") for o in scan.objects}
+        missing = sorted(drop - have)
+        if missing:
+            raise InputError(f"{root}: no sample with index {missing[0]}")
+        keep = [o for o in scan.objects if o.get("index") not in drop]
+        gone = [o for o in scan.objects if o.get("index") in drop]
+        write_atomic(journal, "".join(json.dumps(o, allow_nan=False) + "\n" for o in keep).encode())
+        for o in gone:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(root / o["image"])
+        flags = manifest.get("flags") or {}
+        manifest["flags"] = {k: v for k, v in flags.items() if int(k) not in drop}
+        manifest.setdefault("removed", []).append(
+            {"indices": sorted(drop), "reason": reason, "unix_s": time.time()}
+        )
+        write_manifest(root, manifest)
+        return len(gone)
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def merge(sources: Sequence[str | Path], out: str | Path) -> int:
+    """Merge datasets of the same object into a new dataset ``out``; returns its size."""
+    if len(sources) < 2:
+        raise ConfigError("dataset merge needs at least two datasets")
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise ConfigError(f"--out {out} is not empty; choose a new folder")
+    sets = [Dataset.open(s) for s in sources]
+    first = sets[0]
+    for ds in sets[1:]:
+        for what, a, b in (
+            ("object id", first.object_id, ds.object_id),
+            ("pose unit", first.pose_unit, ds.pose_unit),
+            ("intrinsics", first.manifest.get("intrinsics"), ds.manifest.get("intrinsics")),
+            ("rig", first.manifest.get("rig"), ds.manifest.get("rig")),
+            ("object calibration", first.object_calibration, ds.object_calibration),
+        ):
+            if a != b:
+                raise ConfigError(
+                    f"cannot merge {ds.root} into {first.root}: different {what} "
+                    f"({_short(a)} vs {_short(b)})"
+                )
+    from edge.dataset.format import image_name
+
+    (out / IMAGES_DIR).mkdir(parents=True)
+    lines = []
+    sessions: list[dict[str, Any]] = []
+    n = 0
+    for ds in sets:
+        scan = read_journal(ds.root / ds.manifest.get("journal", JOURNAL_NAME))
+        by_index = {o.get("index"): o for o in scan.objects}
+        for rec in ds:
+            obj = dict(by_index[rec.index])
+            ext = Path(rec.image).suffix
+            fmt = "png" if ext == ".png" else "jpeg"
+            name = image_name(n, fmt)
+            src = ds.root / rec.image
+            try:
+                os.link(src, out / name)
+            except OSError:
+                (out / name).write_bytes(src.read_bytes())
+            obj["merged_from"] = {"dataset": str(ds.root.resolve()), "index": rec.index}
+            obj["index"] = n
+            obj["image"] = name
+            lines.append(json.dumps(obj, allow_nan=False) + "\n")
+            n += 1
+        for s in ds.sessions:
+            sessions.append({**s, "merged_from": str(ds.root.resolve())})
+    manifest = json.loads(json.dumps(first.manifest))
+    manifest["sessions"] = sessions
+    manifest["flags"] = {}
+    manifest["merged_from"] = [
+        {
+            "dataset": str(ds.root.resolve()),
+            "samples": len(ds),
+            "journal_sha256": _sha256(ds.root / JOURNAL_NAME),
+        }
+        for ds in sets
+    ]
+    write_atomic(out / JOURNAL_NAME, "".join(lines).encode())
+    write_manifest(out, manifest)
+    return n
+
+
+def _short(v: Any) -> str:
+    text = json.dumps(v) if not isinstance(v, str) else repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
