@@ -94,6 +94,7 @@ def make_dataset(
     truth_dir: Path | None = None,
     host: PluginHost | None = None,
     object_id: str = "pump-room",
+    noise: bool = True,
 ) -> int:
     """Render, track and write a dataset to ``out``; returns the number of samples."""
     from plugins.sim.camera import SimCamera
@@ -112,6 +113,7 @@ def make_dataset(
         height=height,
         render_clean=truth_dir is not None,
         auto_exposure=False,
+        noise=noise,
         seed=seed,
     )
     intr = cam.open()

@@ -70,7 +70,7 @@ def resample(
     if border not in BORDERS:
         raise InputError(f"augment border must be one of {sorted(BORDERS)}, got {border!r}")
     w, h = out.size
-    flags = cv2.INTER_LINEAR
+    flags = cv2.INTER_CUBIC
     mode = BORDERS[border]
     if not np.any(src.dist) and not np.any(out.dist):
         H = src.K @ ray_out_to_src @ np.linalg.inv(out.K)  # output pixel -> source pixel
