@@ -56,3 +56,16 @@ def small_room():
         bounds_max=np.array([2.8, 2.8, 2.4]),
         obstacles=[(np.array([-0.2, -0.2, 0.0]), np.array([0.2, 0.2, 0.75]))],
     )
+
+
+@pytest.fixture(scope="session")
+def pp_raw(tmp_path_factory):
+    """A small simulated *collected* dataset (pump-room, aruco Nestmarker, 640×480, about
+    six tracked views at 0.5 / 1 / 2 m) with the marker-free twins in ``truth/``:
+    ``(dataset folder, truth folder)``. Shared by the post-processing tests."""
+    from bench.simdata import make_dataset
+
+    base = tmp_path_factory.mktemp("pp")
+    n = make_dataset(base / "raw", [0.5, 1.0, 2.0], 2, truth_dir=base / "truth", seed=1)
+    assert n >= 4
+    return base / "raw", base / "truth"

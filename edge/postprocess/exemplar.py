@@ -35,12 +35,15 @@ class ExemplarSettings:
     the hole's extent at the work scale (in the image: larger holes are filled at a
     scale that brings them to this size; in the plane: always this many texels);
     ``search`` the margin of the search window around the hole in units of the hole's
-    extent; ``batch`` border patches filled per step."""
+    extent; ``batch`` border patches filled per step; ``texture_sigma`` (texels) the
+    Gaussian that splits the plane's texture from its shading (the plane fill copies
+    the texture, Telea supplies the shading)."""
 
     patch: int = 5
     max_hole_px: int = 48
     search: float = 0.5
     batch: int = 4
+    texture_sigma: float = 2.0
 
     def __post_init__(self) -> None:
         if self.patch < 3 or self.patch % 2 == 0:
@@ -91,11 +94,14 @@ def inpaint_exemplar_plane(
     t_cm: np.ndarray,
     settings: ExemplarSettings = ExemplarSettings(),
 ) -> np.ndarray:
-    """Exemplar fill in the marker's plane seen face-on (:mod:`edge.postprocess.rectify`):
-    the image around the hole is resampled onto the MCS plane at a scale that makes the
-    hole ``max_hole_px`` texels across, filled there, and the hole's pixels are read back
-    through the same geometry. Patches are then metric (a 5-texel patch is the same piece
-    of sheet at 0.5 m and at 2 m) and the sheet around the marker is as wide as it is.
+    """Structure + texture fill in the marker's plane seen face-on
+    (:mod:`edge.postprocess.rectify`), after Bertalmio et al. (2003): the image around
+    the hole is resampled onto the MCS plane at a scale that makes the hole
+    ``max_hole_px`` texels across; its texture (the image minus its local mean) is
+    filled there patch by patch and read back through the same geometry, and added to
+    the shading that Telea's diffusion gives the hole. Patches are metric (a 5-texel
+    patch is the same piece of sheet at 0.5 m and at 2 m), and a sheet border too thin to
+    hold a patch still gives its colour (a pure exemplar fill copies the floor into it).
     Falls back to :func:`inpaint_exemplar` when the hole is not on the plane."""
     hole = np.asarray(mask) > 0
     if not hole.any():
@@ -114,26 +120,53 @@ def inpaint_exemplar_plane(
     tex_hole = (
         cv2.dilate((hole[iy, ix] & rect.valid).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     )
-    filled = _fill(tex, tex_hole, settings.patch, settings.batch, valid=rect.valid)
+    residual = _residual(tex, tex_hole | ~rect.valid, settings.texture_sigma)
+    filled = _fill(residual, tex_hole, settings.patch, settings.batch, rect.valid, as_float=True)
     tc = rect.texel_of(xy).astype(np.float32)
-    out = image.copy()
-    xs, ys = pix[:, 0].astype(np.int64), pix[:, 1].astype(np.int64)
     # cv2.remap takes maps of < 32767 columns: read the hole back in rows of 4096
     cols = 4096
-    n = len(xs)
+    n = len(tc)
     padded = np.zeros(((n + cols - 1) // cols * cols, 2), np.float32)
     padded[:n] = tc
-    mx = padded[:, 0].reshape(-1, cols)
-    my = padded[:, 1].reshape(-1, cols)
-    values = cv2.remap(filled, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    values = values.reshape((-1, *image.shape[2:]))[:n]
-    out[ys, xs] = values
-
+    texture = cv2.remap(
+        filled,
+        padded[:, 0].reshape(-1, cols),
+        padded[:, 1].reshape(-1, cols),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    texture = texture.reshape((-1, *image.shape[2:]))[:n]
+    structure = cv2.inpaint(image, hole.astype(np.uint8) * 255, 5, cv2.INPAINT_TELEA)
+    out = image.copy()
+    xs, ys = pix[:, 0].astype(np.int64), pix[:, 1].astype(np.int64)
+    out[ys, xs] = np.clip(structure[ys, xs].astype(np.float32) + texture + 0.5, 0, 255).astype(
+        np.uint8
+    )
     return out
 
 
+def _residual(image: np.ndarray, unknown: np.ndarray, sigma: float) -> np.ndarray:
+    """``image`` minus its local mean over the known pixels (normalised Gaussian blur):
+    the texture, zero-mean, without the shading and colour the structure fill supplies."""
+    img = image.astype(np.float32)
+    if img.ndim == 2:
+        img = img[..., None]
+    known = (~unknown).astype(np.float32)
+    num = cv2.GaussianBlur(img * known[..., None], (0, 0), sigma)
+    if num.ndim == 2:
+        num = num[..., None]
+    den = cv2.GaussianBlur(known, (0, 0), sigma)[..., None]
+    res = (img - num / np.maximum(den, 1e-6)) * known[..., None]
+    return res[..., 0] if image.ndim == 2 else res
+
+
 def _fill(
-    image: np.ndarray, hole: np.ndarray, patch: int, batch: int, valid: np.ndarray | None = None
+    image: np.ndarray,
+    hole: np.ndarray,
+    patch: int,
+    batch: int,
+    valid: np.ndarray | None = None,
+    as_float: bool = False,
 ) -> np.ndarray:
     """Criminisi fill of ``hole`` in ``image`` (the whole array is the search window;
     pixels outside ``valid`` are neither filled nor copied from).
@@ -158,7 +191,7 @@ def _fill(
     source_ok = cv2.erode((~unknown & inside).astype(np.uint8), kernel, borderValue=0) > 0
     sy, sx = np.nonzero(source_ok)
     if len(sy) == 0:
-        return image.copy()
+        return image.astype(np.float32) if as_float else image.copy()
     offs = np.arange(-r, r + 1)
     dy, dx = np.meshgrid(offs, offs, indexing="ij")
     # S: one row per source patch, patch pixels × channels (float32)
@@ -195,7 +228,11 @@ def _fill(
         usable = known & inside
         M = np.repeat(usable[cy[:, None] + dy.ravel(), cx[:, None] + dx.ravel()], ch, axis=1)
         M = M.reshape(len(chosen), -1).astype(np.float32)
-        ssd = S2 @ M.T - 2.0 * (S @ (M * T).T)  # + Σm·t², constant per target
+        # + Σm·t², constant per target. cv2.gemm, not numpy's BLAS: these products are
+        # small, and a multi-threaded BLAS on a busy machine made them 5x slower here.
+        ssd = cv2.gemm(S2, M, 1.0, None, 0.0, flags=cv2.GEMM_2_T) - 2.0 * cv2.gemm(
+            S, M * T, 1.0, None, 0.0, flags=cv2.GEMM_2_T
+        )
         best = np.argmin(ssd, axis=0)
         for j, (py, px) in enumerate(zip(cy.tolist(), cx.tolist())):
             sl = (slice(py - r, py + r + 1), slice(px - r, px + r + 1))
@@ -205,5 +242,7 @@ def _fill(
             grey[sl][fill] = src[fill].mean(axis=1)
             confidence[sl][fill] = conf[py, px]
             unknown[sl][fill] = False
-    out = np.clip(img[r:-r, r:-r] + 0.5, 0, 255).astype(np.uint8)
+    out = img[r:-r, r:-r]
+    if not as_float:
+        out = np.clip(out + 0.5, 0, 255).astype(np.uint8)
     return out[..., 0] if image.ndim == 2 else out
