@@ -40,7 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--rotations",
         default="-10,-5,5,10",
-        help="in-plane rotations in degrees, comma-separated ('' = none; + = counter-clockwise)",
+        help="in-plane rotations in degrees, comma-separated, as --rotations=-10,-5,5,10 "
+        "(the default; '' = none; + = counter-clockwise on screen)",
     )
     g.add_argument("--zooms", type=int, default=4, help="zoom steps per shell interval (0 = none)")
     g.add_argument("--zoom-mode", default="pose", help="pose (camera moved forward) | focal")

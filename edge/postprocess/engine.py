@@ -186,17 +186,20 @@ class Output:
         self.progress = root / PROGRESS_DIR / PROGRESS_NAME
         self.bytes_written = 0
 
-    def write_atomic(self, rel: str, data: bytes) -> None:
+    def write_atomic(self, rel: str, data: bytes, count: bool = True) -> None:
+        """``rel`` ← ``data`` (temp file + rename); ``count`` adds it to the bytes written."""
         path = self.root / rel
         tmp = path.with_name(f"{TEMP_PREFIX}{path.name}")
         with open(tmp, "wb") as fh:
             fh.write(data)
         os.replace(tmp, path)
-        self.bytes_written += len(data)
+        if count:
+            self.bytes_written += len(data)
 
     def write_manifest(self) -> None:
+        """The manifest (a few kB, not counted in the bytes written: images and journals are)."""
         data = (json.dumps(self.manifest, indent=2, allow_nan=False) + "\n").encode()
-        self.write_atomic(MANIFEST_NAME, data)
+        self.write_atomic(MANIFEST_NAME, data, count=False)
 
     def done(self) -> dict[int, list[dict[str, Any]]]:
         """Finished source positions → their journal objects; cuts a torn last line."""
