@@ -169,3 +169,23 @@ def test_ray_gives_the_same_bytes(pp_raw, straight, tmp_path):
         ray.shutdown()
     assert report.engine == "ray" and report.done_now == len(Dataset.open(raw))
     assert files_of(tmp_path / "ray") == files_of(straight)
+
+
+def test_focal_zoom_records_carry_their_intrinsics(pp_raw, tmp_path):
+    raw, _ = pp_raw
+    from dataclasses import replace
+
+    settings = replace(_settings(raw), zoom_mode="focal", rotations_deg=())
+    postprocess(raw, tmp_path / "f", settings, workers=1, progress=False, limit=None)
+    ds = Dataset.open(tmp_path / "f")
+    zoomed = [i for i, r in enumerate(ds) if r.derived["zoom"] != 1.0]
+    assert zoomed
+    for i in zoomed:
+        rec, src_k = ds[i], ds.intrinsics
+        k = ds.record_intrinsics(i)
+        assert rec.intrinsics is not None and k is rec.intrinsics
+        np.testing.assert_allclose(k.fx, src_k.fx * rec.derived["zoom"])
+        np.testing.assert_allclose(k.K[:2, 2], src_k.K[:2, 2])
+        src = Dataset.open(raw)
+        s = next(r for r in src if r.index == rec.derived["source_index"])
+        np.testing.assert_allclose(rec.sample.pose.position, s.sample.pose.position, atol=1e-9)
