@@ -19,6 +19,8 @@ Sections:
   with the original intrinsics (``SOLVEPNP_IPPE_SQUARE``, what an error-free tracker
   reports), against the moved label: rotation (°), position (mm, % of distance); and the
   largest per-corner image gap (px) of the label, for zooms 1.11–1.67.
+* ``retrack`` — rotation labels against tracking the rotated image, per distance
+  (median and 90th percentile of the rotation and position disagreement).
 * ``throughput`` — a simulated dataset of ``--images`` raw images (640×480 PNG;
   ``--unique`` distinct views repeated, so that rendering does not dominate the setup),
   post-processed with the CLI defaults (Telea, 4 rotations × 4 zooms, JPEG q90) serially
@@ -232,6 +234,52 @@ def bench_zoom(args, work: Path, host: PluginHost) -> dict:
     return {"zoom": out}
 
 
+def bench_retrack(args, work: Path, host: PluginHost) -> dict:
+    """Rotation labels against re-tracking, per distance (the tracker's repeatability on a
+    resampled image is what limits the agreement at 1-2 m)."""
+    ds, truth = views_dataset(work, args.views, host)
+    dist = {
+        o["index"]: o["distance_m"]
+        for o in map(json.loads, (truth / "truth.jsonl").read_text().splitlines())
+    }
+    trk = host.create(
+        "tracker", "aruco", PluginContext(host=host, rig=ds.rig, intrinsics=ds.intrinsics), {}
+    )
+    by_d: dict[float, dict[str, list]] = {}
+    for i, rec in enumerate(ds):
+        view = View(ds.load_image(i), ds.intrinsics, rec.sample.pose)
+        for angle in (-10.0, -5.0, 5.0, 10.0):
+            out = augment(view, angle)
+            trk.rig_tracker.reset()
+            tk = trk.track(Frame(out.image, 0, out.intrinsics, "bench", 0))
+            r = by_d.setdefault(dist[rec.index], {"rot": [], "pos": [], "lost": []})
+            if tk.rig_pose is None:
+                r["lost"].append(1)
+                continue
+            got = tk.rig_pose.camera_pose()
+            r["rot"].append(geometry.rotation_error_deg(got.quaternion, out.pose.quaternion))
+            r["pos"].append(
+                100
+                * geometry.translation_error(got.position, out.pose.position)
+                / float(np.linalg.norm(out.pose.position))
+            )
+    trk.close()
+    print("\n== rotation labels vs re-tracking the rotated image (aruco; ±5°, ±10°)")
+    print(
+        f"{'dist m':>7}{'images':>7}{'rot° med':>9}{'rot° p90':>9}{'pos % med':>10}{'pos % p90':>10}{'lost':>6}"
+    )
+    rows = []
+    for d, r in sorted(by_d.items()):
+        rot, pos = sorted(r["rot"]), sorted(r["pos"])
+        p90 = lambda v: v[min(len(v) - 1, int(0.9 * len(v)))]  # noqa: E731
+        row = {"distance_m": d, "images": len(rot), "rotation_deg_median": statistics.median(rot), "rotation_deg_p90": p90(rot),
+               "position_pct_median": statistics.median(pos), "position_pct_p90": p90(pos), "lost": len(r["lost"])}  # fmt: skip
+        rows.append(row)
+        print(f"{d:>7g}{len(rot):>7}{row['rotation_deg_median']:>9.3f}{row['rotation_deg_p90']:>9.3f}"
+              f"{row['position_pct_median']:>10.3f}{row['position_pct_p90']:>10.3f}{row['lost']:>6}")  # fmt: skip
+    return {"retrack": rows}
+
+
 def throughput_dataset(work: Path, n: int, unique: int, host: PluginHost) -> Path:
     """``n`` raw samples made of ``unique`` rendered views repeated (poses and images)."""
     base = work / f"raw-{unique}"
@@ -322,7 +370,12 @@ def bench_throughput(args, work: Path, host: PluginHost) -> dict:
     }
 
 
-SECTIONS = {"inpaint": bench_inpaint, "zoom": bench_zoom, "throughput": bench_throughput}
+SECTIONS = {
+    "inpaint": bench_inpaint,
+    "zoom": bench_zoom,
+    "retrack": bench_retrack,
+    "throughput": bench_throughput,
+}
 
 
 def main() -> None:
