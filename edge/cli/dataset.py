@@ -10,7 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from edge.cli.postprocess import open_dataset
+from edge.collection.balls import VirtualBalls
 from edge.errors import ConfigError
+from edge.types import Sample
 
 
 def _indices(text: str) -> list[int]:
@@ -94,10 +96,10 @@ def shell_locator(manifest: dict):
 
     ns = argparse.Namespace(shells=None, reach=None, region=None, dataset="dataset")
     cfg = collect_settings(manifest, ns)
-    balls = {f: None for f in ("mcs", "object")}
+    balls: dict[str, VirtualBalls] = {}
 
-    def locate(sample) -> bool:
-        if balls.get(sample.pose_frame) is None:
+    def locate(sample: Sample) -> bool:
+        if sample.pose_frame not in balls:
             balls[sample.pose_frame] = cfg.build_balls(ball_centre(manifest, sample.pose_frame))
         shell, _, _ = balls[sample.pose_frame].locate(np.asarray(sample.pose.position))
         return shell is not None

@@ -66,7 +66,7 @@ def frame_to_mcs(manifest: dict[str, Any], pose_frame: str) -> tuple[np.ndarray,
         return np.eye(3), np.zeros(3)
     if pose_frame != "object":
         raise InputError(f"unknown pose_frame {pose_frame!r} (expected 'mcs' or 'object')")
-    cal = manifest.get("object_calibration")
+    cal: Any = manifest.get("object_calibration")
     try:
         R = np.asarray(cal["R_mcs_object"], dtype=np.float64).reshape(3, 3)
         t = np.asarray(cal["t_mcs_object"], dtype=np.float64).reshape(3)

@@ -21,6 +21,7 @@ search), which keeps batch results identical across engines.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -230,8 +231,9 @@ def _fill(
         M = M.reshape(len(chosen), -1).astype(np.float32)
         # + Σm·t², constant per target. cv2.gemm, not numpy's BLAS: these products are
         # small, and a multi-threaded BLAS on a busy machine made them 5x slower here.
-        ssd = cv2.gemm(S2, M, 1.0, None, 0.0, flags=cv2.GEMM_2_T) - 2.0 * cv2.gemm(
-            S, M * T, 1.0, None, 0.0, flags=cv2.GEMM_2_T
+        none: Any = None  # OpenCV's stubs want an array for the unused src3
+        ssd = np.asarray(cv2.gemm(S2, M, 1.0, none, 0.0, flags=cv2.GEMM_2_T)) - 2.0 * np.asarray(
+            cv2.gemm(S, M * T, 1.0, none, 0.0, flags=cv2.GEMM_2_T)
         )
         best = np.argmin(ssd, axis=0)
         for j, (py, px) in enumerate(zip(cy.tolist(), cx.tolist())):

@@ -140,7 +140,10 @@ def export(
 
 
 def _intrinsics(ds: Dataset, rec: DatasetRecord) -> Intrinsics:
-    return rec.intrinsics if rec.intrinsics is not None else ds.intrinsics
+    k = rec.intrinsics if rec.intrinsics is not None else ds.intrinsics
+    if k is None:
+        raise InputError(f"{ds.root}: the manifest has no intrinsics")
+    return k
 
 
 def _cambridge(ds, out, train, test, unit, scale) -> None:

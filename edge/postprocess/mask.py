@@ -88,7 +88,7 @@ def marker_mask(
     ``T_cam←MCS = (R_cm, t_cm)``; ``extra_px`` widens the dilation (reprojection error,
     motion blur of the sample)."""
     w, h = intrinsics.size
-    mask = np.zeros((h, w), np.uint8)
+    mask: np.ndarray = np.zeros((h, w), np.uint8)
     rvec = np.zeros(3)
     tvec = np.zeros(3)
     for element in rig.elements:
@@ -107,7 +107,7 @@ def marker_mask(
     grow = settings.margin_px + math.ceil(max(0.0, extra_px))
     if grow > 0 and mask.any():
         k = 2 * grow + 1
-        mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        mask = np.asarray(cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))))
     return mask
 
 

@@ -33,6 +33,10 @@ def source_key(rec: DatasetRecord) -> int:
     return rec.index
 
 
+def _on_shell(shell_m: float | None, radius: float) -> bool:
+    return shell_m is not None and abs(shell_m - radius) < 1e-9
+
+
 def _fraction(text: str, rule: str) -> float:
     try:
         f = float(text)
@@ -66,11 +70,7 @@ def split(records: Sequence[DatasetRecord], rule: str) -> list[bool]:
             radius = float(args[0])
         except ValueError:
             raise ConfigError(f"--split shell: {args[0]!r} is not a radius in metres") from None
-        test = {
-            k
-            for k in sources
-            if first[k].sample.shell_m is not None and abs(first[k].sample.shell_m - radius) < 1e-9
-        }
+        test = {k for k in sources if _on_shell(first[k].sample.shell_m, radius)}
         if not test:
             shells = sorted(
                 {r.sample.shell_m for r in first.values() if r.sample.shell_m is not None}

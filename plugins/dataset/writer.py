@@ -274,7 +274,7 @@ class DatasetSink:
         )
         if manifest.get("object_id") not in (None, object_id):
             raise ConfigError(
-                f"--resume: {root} holds object {manifest['object_id']!r}, this session is for "
+                f"--resume: {info.out_dir} holds object {manifest['object_id']!r}, this session is for "
                 f"{object_id!r} (collect.object_id); choose another --out folder"
             )
         manifest["object_id"] = object_id
