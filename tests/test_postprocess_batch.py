@@ -189,3 +189,36 @@ def test_focal_zoom_records_carry_their_intrinsics(pp_raw, tmp_path):
         src = Dataset.open(raw)
         s = next(r for r in src if r.index == rec.derived["source_index"])
         np.testing.assert_allclose(rec.sample.pose.position, s.sample.pose.position, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("not a dataset", "not a WatchPose dataset"),
+        ("out holds a dataset", "holds another dataset"),
+        ("bad method", "postprocess.inpaint must be one of"),
+        ("bad engine", "--engine must be one of"),
+        ("out not empty", "not empty and holds no dataset"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(pp_raw, tmp_path, capsys, case, message):
+    raw, truth = pp_raw
+    src, out, extra = str(raw), str(tmp_path / "out"), []
+    if case == "not a dataset":
+        src = str(truth)
+    elif case == "out holds a dataset":
+        out = str(raw.parent / "raw")  # another dataset's folder (here: a raw one)
+        src = str(tmp_path / "copy")
+        import shutil
+
+        shutil.copytree(raw, src)
+    elif case == "bad method":
+        extra = ["--inpaint", "csh"]
+    elif case == "bad engine":
+        extra = ["--engine", "spark"]
+    else:
+        (tmp_path / "out").mkdir()
+        (tmp_path / "out" / "notes.txt").write_text("mine")
+    assert main(["postprocess", src, "--out", out, "--no-progress", *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err

@@ -11,7 +11,6 @@ view (texel centre → MCS point → pixel through the camera, lens distortion i
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2
@@ -112,13 +111,3 @@ def plane_rect(
         valid.reshape(shape),
     )
     return rect, xy, pix
-
-
-def texel_scale(rect: PlaneRect) -> float:
-    """Image pixels per texel near the rect's centre (how much the plane was stretched)."""
-    cy, cx = (s // 2 for s in rect.map_x.shape)
-    dx = math.hypot(
-        float(rect.map_x[cy, cx + 1] - rect.map_x[cy, cx]),
-        float(rect.map_y[cy, cx + 1] - rect.map_y[cy, cx]),
-    )
-    return dx
