@@ -19,6 +19,7 @@ Sections:
   with the original intrinsics (``SOLVEPNP_IPPE_SQUARE``, what an error-free tracker
   reports), against the moved label: rotation (°), position (mm, % of distance); and the
   largest per-corner image gap (px) of the label, for zooms 1.11–1.67.
+* ``pictures`` — only the sample pictures of ``inpaint`` (``--pictures DIR``).
 * ``retrack`` — rotation labels against tracking the rotated image, per distance
   (median and 90th percentile of the rotation and position disagreement).
 * ``throughput`` — a simulated dataset of ``--images`` raw images (640×480 PNG;
@@ -150,6 +151,42 @@ def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
     return {"inpaint": table}
 
 
+def bench_pictures(args, work: Path, host: PluginHost) -> dict:
+    """Only the sample pictures of ``inpaint`` (the first view at each distance)."""
+    ds, truth = views_dataset(work, args.views, host)
+    dist = {
+        o["index"]: o["distance_m"]
+        for o in map(json.loads, (truth / "truth.jsonl").read_text().splitlines())
+    }
+    pictures: dict[str, list] = {}
+    for i, rec in enumerate(ds):
+        key = f"{dist[rec.index]:g}"
+        if key in pictures:
+            continue
+        img = ds.load_image(i)
+        R_cm, t_cm = cam_from_mcs(
+            rec.sample.pose, *frame_to_mcs(ds.manifest, rec.sample.pose_frame)
+        )
+        mask = marker_mask(
+            ds.intrinsics, ds.rig, R_cm, t_cm, extra_px=rec.sample.reprojection_error
+        )
+        items = [("raw", img, mask)]
+        for method in METHODS:
+            items.append(
+                (
+                    method,
+                    inpaint(img, mask, InpaintSettings(method=method), ds.intrinsics, (R_cm, t_cm)),
+                    mask,
+                )
+            )
+        items.append(
+            ("clean render", cv2.imread(str(truth / "clean" / f"{rec.index:06d}.png")), mask)
+        )
+        pictures[key] = items
+    write_pictures(Path(args.pictures or "docs/img"), pictures)
+    return {}
+
+
 def write_pictures(folder: Path, pictures: dict[str, list]) -> None:
     """One strip per distance: raw, each method, clean render (crops around the marker)."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -157,7 +194,7 @@ def write_pictures(folder: Path, pictures: dict[str, list]) -> None:
         mask = items[0][2]
         ys, xs = np.nonzero(mask)
         cy, cx = int(ys.mean()), int(xs.mean())
-        half = int(max(ys.ptp(), xs.ptp()) * 0.9) + 20
+        half = int(max(np.ptp(ys), np.ptp(xs)) * 0.9) + 20
         crops = []
         for label, img, _ in items:
             h, w = img.shape[:2]
@@ -372,6 +409,7 @@ def bench_throughput(args, work: Path, host: PluginHost) -> dict:
 
 SECTIONS = {
     "inpaint": bench_inpaint,
+    "pictures": bench_pictures,
     "zoom": bench_zoom,
     "retrack": bench_retrack,
     "throughput": bench_throughput,

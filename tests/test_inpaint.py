@@ -75,7 +75,7 @@ def test_methods_fill_only_the_mask_and_match_the_clean_render(pp_raw, method):
         psnrs.append(psnr_in(mask, out, clean))
         assert psnr_in(mask, out, clean) > psnr_in(mask, img, clean) + 3  # better than the marker
         assert -1.0 <= ssim_in(mask, out, clean) <= 1.0
-        if method == "telea":
+        if method in ("telea", "ns"):
             assert psnr_in(mask, out, clean) > 28.0, psnrs
 
 
@@ -99,7 +99,7 @@ def test_inpainted_views_are_marker_free_to_every_tracker(tmp_path_factory, host
     own = host.create(
         "tracker", family, PluginContext(host=host, rig=ds.rig, intrinsics=ds.intrinsics), {}
     )
-    methods = ("telea", "exemplar") if family == "aruco" else ("telea",)
+    methods = ("ns", "exemplar") if family == "aruco" else ("ns",)
     try:
         for i in range(len(ds)):
             img = ds.load_image(i)

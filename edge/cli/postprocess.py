@@ -1,8 +1,8 @@
 """``watchpose postprocess DATASET --out DIR``: inpaint the marker and augment every
 sample into a new dataset (the raw one is never touched), on all cores or on Ray.
 
-Defaults are the paper's counts: the inpainted image, then 4 rotations × 4 zooms inside
-the sample's shell interval (17 images per sample), JPEG q90. The shells come from the
+Defaults are the paper's counts: the inpainted image (Navier–Stokes), then 4 rotations ×
+4 zooms inside the sample's shell interval (17 images per sample), JPEG q90. The shells come from the
 dataset's manifest (its ``[collect]`` settings). See ``docs/postprocess.md``.
 """
 
@@ -31,8 +31,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g = p.add_argument_group("inpainting")
     g.add_argument(
         "--inpaint",
-        default="telea",
-        help="telea (default, see docs/postprocess.md) | ns | exemplar | patchmatch",
+        default="ns",
+        help="ns (default: the best measured, docs/postprocess.md) | telea | exemplar | patchmatch",
     )
     g.add_argument("--margin-mm", type=float, default=10.0, help="marker region grown in its plane")
     g.add_argument("--margin-px", type=int, default=3, help="and dilated by this many pixels")

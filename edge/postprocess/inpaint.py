@@ -1,9 +1,10 @@
 """Marker inpainting: fill a sample's marker mask (:mod:`edge.postprocess.mask`) from its
 surroundings, by one of :data:`METHODS` (chosen by config, ``postprocess.inpaint``):
 
+* ``ns`` (default) — ``cv2.inpaint`` with the Navier–Stokes method (isophotes continued
+  into the hole); the best measured and one of the fast ones;
 * ``telea`` — ``cv2.inpaint`` with Telea's fast marching method (diffusion of the
-  border inwards, weighted along isophotes); the fast one;
-* ``ns`` — ``cv2.inpaint`` with the Navier–Stokes method;
+  border inwards, weighted along isophotes);
 * ``exemplar`` — this project's exemplar (patch-copying, Criminisi-style) fill in the
   marker's plane seen face-on (:mod:`edge.postprocess.exemplar`); in the image when the
   rig's elements do not share the MCS plane;
@@ -35,7 +36,7 @@ class InpaintSettings:
     ``cv2.inpaint`` methods; ``exemplar`` the exemplar fill's settings;
     ``patchmatch_patch`` PyPatchMatch's patch radius."""
 
-    method: str = "telea"
+    method: str = "ns"  # the best PSNR/SSIM at 0.5, 1 and 2 m (docs/postprocess.md)
     radius_px: int = 5
     exemplar: ExemplarSettings = field(default_factory=ExemplarSettings)
     patchmatch_patch: int = 3
