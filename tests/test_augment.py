@@ -108,7 +108,8 @@ def test_rotation_is_counter_clockwise_on_screen():
 
 
 def corner_bound(view: View, out_pose: CameraPose, rig, zoom: float, depth: float):
-    """Per big-element corner: tracked-vs-label bound (px) of the forward-move zoom."""
+    """Per big-element corner: tracked-vs-label bound (px) of the forward-move zoom,
+    ``f·ρ·(s−1)·|Z−d| / (Z·(Z−Δ))`` with ``ρ`` the corner's lateral distance (m)."""
     R, t = view.pose.as_cam_marker()
     corners = rig.element("big").corners_mcs() @ R.T + t  # camera frame of the original
     f = view.intrinsics.fx
