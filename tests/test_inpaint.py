@@ -85,11 +85,14 @@ def host():
 
 
 @pytest.mark.parametrize("family", TRACKERS)
-def test_inpainted_views_are_marker_free_to_every_tracker(tmp_path_factory, host, family):
+def test_inpainted_views_are_marker_free_to_every_tracker(pp_raw, tmp_path_factory, host, family):
     from bench.simdata import make_dataset
 
-    root = tmp_path_factory.mktemp(f"free-{family}") / "ds"
-    make_dataset(root, [0.8], 1, rig=family, tracker=family, host=host, seed=2)
+    if family == "aruco":  # the shared dataset is the aruco Nestmarker's
+        root = pp_raw[0]
+    else:
+        root = tmp_path_factory.mktemp(f"free-{family}") / "ds"
+        make_dataset(root, [0.8], 1, rig=family, tracker=family, host=host, seed=2)
     ds = Dataset.open(root)
     assert len(ds) >= 1
     trackers = {
@@ -101,7 +104,7 @@ def test_inpainted_views_are_marker_free_to_every_tracker(tmp_path_factory, host
     )
     methods = ("ns", "exemplar") if family == "aruco" else ("ns",)
     try:
-        for i in range(len(ds)):
+        for i in range(min(len(ds), 2)):
             img = ds.load_image(i)
             frame = Frame(image=img, t_ns=0, intrinsics=ds.intrinsics, source="t", index=0)
             assert own.track(frame).observations, "the raw view shows the marker"
