@@ -26,14 +26,15 @@ CORE = {
     "edge.files",
     "edge.camera_store",
 }
-PUBLIC_PACKAGES = {"edge", "edge.geometry", "edge.markers", "edge.dataset"}
+PUBLIC_PACKAGES = {"edge", "edge.geometry", "edge.markers", "edge.dataset", "edge.localization"}
 # wing -> the wings it may import (besides the core and itself)
 WING_DEPENDS = {
     "host": set(),
     "markers": set(),
     "dataset": {"markers"},
     "collection": {"host", "markers", "dataset"},
-    "cli": {"host", "markers", "dataset", "collection"},
+    "localization": {"host", "markers", "dataset", "collection"},
+    "cli": {"host", "markers", "dataset", "collection", "localization"},
 }
 
 
@@ -81,7 +82,7 @@ def public_api_violations(path: Path) -> list[str]:
             continue
         exported = set(getattr(importlib.import_module(module), "__all__", []))
         if module == "edge":
-            exported |= {"geometry", "markers", "dataset"}
+            exported |= {"geometry", "markers", "dataset", "localization"}
         for name in names:
             if module != "edge.geometry" and name not in exported:
                 bad.append(f"{where}: {module}.{name} is not in the public API")

@@ -1,0 +1,146 @@
+"""Labelled image sets a pose model is trained or evaluated on, read the same way everywhere.
+
+:func:`open_labelled` recognises a folder by its manifest:
+
+* a **WatchPose dataset** (``watchpose-dataset/1``, :class:`edge.dataset.Dataset`): the
+  collected images and their 7-D poses; the object id is the manifest's ``object_id``,
+  or, when the manifest has none (datasets written before the post-processing issue), the
+  dataset folder's name;
+* a **simulator render** (``watchpose-sim-dataset/1``, ``watchpose sim render``): the
+  frames (``images="frames"``) or their marker-free twins (``images="clean"``, rendered
+  with ``--clean``) with the primary rig's ground-truth camera pose in the MCS; the object
+  id is the scene's name.
+
+Poses are N×7 ``[x, y, z, qw, qx, qy, qz]`` in millimetres (camera centre, camera-to-world
+quaternion w-first, ``w ≥ 0``) in :attr:`LabelledImages.frame` (``"mcs"`` or ``"object"``).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from edge.dataset import FORMAT as DATASET_FORMAT
+from edge.dataset import MANIFEST_NAME, Dataset
+from edge.errors import InputError
+from edge.files import read_json
+from edge.geometry import canonical_quat
+from edge.types import Intrinsics
+
+SIM_FORMAT = "watchpose-sim-dataset/1"
+IMAGE_KINDS = ("frames", "clean")
+
+
+@dataclass
+class LabelledImages:
+    """Images with their camera poses (mm) and what they are of."""
+
+    source: str
+    object_id: str
+    frame: str
+    poses_mm: np.ndarray
+    names: list[str]
+    loader: Callable[[int], np.ndarray]
+    intrinsics: Intrinsics | None = None
+    rig_names: list[str] = field(default_factory=list)
+    kind: str = ""
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def load(self, i: int) -> np.ndarray:
+        """The ``i``-th image, BGR (or grey) uint8 as stored."""
+        return self.loader(i)
+
+
+def _imread(path: Path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"{path}: missing or not a readable image")
+    return img
+
+
+def open_labelled(path: str | Path, images: str = "frames") -> LabelledImages:
+    """The labelled images in folder ``path`` (see the module doc). ``images`` picks a sim
+    render's ``frames`` or ``clean`` views; a WatchPose dataset has one kind."""
+    root = Path(path)
+    if images not in IMAGE_KINDS:
+        raise InputError(f"images must be one of {IMAGE_KINDS}, got {images!r}")
+    manifest_path = root / MANIFEST_NAME
+    if not manifest_path.is_file():
+        raise InputError(f"{root}: no {MANIFEST_NAME}: not a WatchPose dataset or sim render")
+    manifest = read_json(manifest_path, "manifest", InputError)
+    fmt = manifest.get("format") if isinstance(manifest, dict) else None
+    if fmt == DATASET_FORMAT:
+        return _from_dataset(root)
+    if fmt == SIM_FORMAT:
+        return _from_sim(root, manifest, images)
+    raise InputError(
+        f"{manifest_path}: format {fmt!r}; expected {DATASET_FORMAT!r} or {SIM_FORMAT!r}"
+    )
+
+
+def _from_dataset(root: Path) -> LabelledImages:
+    ds = Dataset.open(root)
+    if len(ds) == 0:
+        raise InputError(f"{root}: the dataset has no samples")
+    frames = {r.sample.pose_frame for r in ds}
+    if len(frames) != 1:
+        raise InputError(f"{root}: samples in several pose frames {sorted(frames)}")
+    object_id = str(ds.manifest.get("object_id") or root.resolve().name)
+    rig = ds.rig
+    return LabelledImages(
+        source=str(root),
+        object_id=object_id,
+        frame=frames.pop(),
+        poses_mm=ds.poses("mm"),
+        names=[r.image for r in ds],
+        loader=lambda i: ds.load_image(i),
+        intrinsics=ds.intrinsics,
+        rig_names=[rig.name] if rig is not None else [],
+        kind="dataset",
+    )
+
+
+def _from_sim(root: Path, manifest: dict, images: str) -> LabelledImages:
+    rigs = manifest.get("rigs") or []
+    if not rigs:
+        raise InputError(f"{root}: the sim render names no rig")
+    primary = str(rigs[0]["name"])
+    folder = root / images
+    if not folder.is_dir():
+        hint = " (render with --clean)" if images == "clean" else ""
+        raise InputError(f"{root}: no {images}/ folder{hint}")
+    names, poses = [], []
+    try:
+        for line in (root / manifest.get("truth", "truth.jsonl")).read_text().splitlines():
+            if not line.strip():
+                continue
+            rec = json.loads(line)
+            vec = np.asarray(rec["rigs"][primary]["camera_pose_mcs"], dtype=np.float64)
+            vec = np.concatenate([vec[:3] * 1000.0, canonical_quat(vec[3:])])
+            names.append(f"{images}/{Path(rec['image']).name}")
+            poses.append(vec)
+    except (OSError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{root}: cannot read the ground truth: {exc}") from exc
+    if not names:
+        raise InputError(f"{root}: the sim render has no frames")
+    intr_path = root / manifest.get("intrinsics", "intrinsics.json")
+    intr = Intrinsics.from_dict(read_json(intr_path, "intrinsics", InputError))
+    scene = manifest.get("scene", {}).get("name") or root.name
+    return LabelledImages(
+        source=str(root),
+        object_id=str(scene),
+        frame="mcs",
+        poses_mm=np.stack(poses),
+        names=names,
+        loader=lambda i: _imread(root / names[i]),
+        intrinsics=intr,
+        rig_names=[str(r["name"]) for r in rigs],
+        kind=f"sim-{images}",
+    )
