@@ -1,0 +1,144 @@
+"""The ``onnx`` pose estimator: camera pose from the image alone, with onnxruntime on the CPU.
+
+One model per object (:mod:`edge.localization.registry`): the estimator reads a registry
+of model cards + ONNX files keyed by the dataset's object id and switches live to the
+model of the object whose marker rig is in view (:meth:`OnnxPoseEstimator.select_for_rig`).
+Any file that meets the contract of ``shared/DESIGN.md`` ("ONNX pose models") loads; one
+that does not is refused in one line naming what was expected.
+
+Options (``[estimator.onnx]``): ``model`` — an ``.onnx`` file, a model card, a registry
+folder, or an object id of the registry (empty: every model of the registry);
+``registry`` — the registry folder (default: the shipped ``models/registry``);
+``threads`` — onnxruntime's intra-op threads (default 1: one core); ``object_id`` — the
+object to start with (default: the only or first one).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from edge import CameraPose, ConfigError, Frame, InputError, Registration, hookimpl
+
+log = logging.getLogger("watchpose.onnx_pose")
+
+
+class OnnxPoseEstimator:
+    """``PoseEstimator`` over a registry of per-object ONNX models (loaded lazily)."""
+
+    def __init__(
+        self,
+        ctx: Any,
+        model: str = "",
+        registry: str = "",
+        threads: int = 1,
+        object_id: str = "",
+    ) -> None:
+        from edge.localization import CARD_NAME, ModelCard, default_registry, scan_registry
+        from plugins.onnx_pose.model import OnnxPoseModel
+
+        if threads < 1:
+            raise ConfigError(f"estimator.onnx.threads must be ≥ 1, got {threads}")
+        self.threads = int(threads)
+        self._models: dict[str, OnnxPoseModel] = {}
+        self.cards: dict[str, ModelCard] = {}
+        target = Path(model) if model else None
+        try:
+            if target is not None and target.suffix == ".onnx":
+                m = OnnxPoseModel(target, threads)
+                self._models[m.object_id] = m
+                card_path = target.parent / CARD_NAME
+                if card_path.is_file():
+                    card = ModelCard.load(card_path)
+                    if card.object_id == m.object_id:
+                        self.cards[card.object_id] = card
+            elif target is not None and target.suffix == ".json":
+                card = ModelCard.load(target)
+                self.cards[card.object_id] = card
+            elif target is not None and target.is_dir():
+                single = target / CARD_NAME
+                if single.is_file():
+                    card = ModelCard.load(single)
+                    self.cards = {card.object_id: card}
+                else:
+                    self.cards = scan_registry(target)
+            else:
+                found = scan_registry(Path(registry) if registry else default_registry())
+                if model:
+                    if model not in found:
+                        raise ConfigError(
+                            f"estimator.onnx.model {model!r}: not a file and no such object in "
+                            f"the registry; objects: {', '.join(sorted(found)) or '(none)'}"
+                        )
+                    found = {model: found[model]}
+                self.cards = found
+        except InputError as exc:
+            raise ConfigError(str(exc)) from exc
+        objects = sorted(set(self._models) | set(self.cards))
+        if not objects:
+            raise ConfigError("estimator onnx: no pose model found (give --model FILE)")
+        if object_id and object_id not in objects:
+            raise ConfigError(
+                f"estimator.onnx.object_id {object_id!r} has no model; objects: "
+                + ", ".join(objects)
+            )
+        self.objects = objects
+        self.current = object_id or objects[0]
+        self._rig_to_object = {r: oid for oid, c in self.cards.items() for r in c.rigs}
+        self.model(self.current)  # load (and check) the first model now, not on frame 1
+
+    def model(self, object_id: str | None = None):
+        """The :class:`~plugins.onnx_pose.model.OnnxPoseModel` of ``object_id`` (default:
+        the current object), loaded on first use."""
+        from plugins.onnx_pose.model import OnnxPoseModel
+
+        oid = object_id or self.current
+        m = self._models.get(oid)
+        if m is None:
+            card = self.cards.get(oid)
+            if card is None:
+                raise ConfigError(f"no pose model for object {oid!r}; objects: {self.objects}")
+            try:
+                m = OnnxPoseModel(card.model_path, self.threads)
+            except InputError as exc:
+                raise ConfigError(str(exc)) from exc
+            if m.object_id != oid:
+                raise ConfigError(
+                    f"model card {card.path}: is for object {oid!r} but its model "
+                    f"{card.model_path.name} says {m.object_id!r}"
+                )
+            self._models[oid] = m
+        return m
+
+    def select_for_rig(self, rig_name: str | None) -> str:
+        """Switch to the model of the object marked by rig ``rig_name`` (if a card names
+        it); returns the current object id."""
+        if rig_name is not None:
+            oid = self._rig_to_object.get(rig_name)
+            if oid is not None and oid != self.current:
+                log.info("pose model: rig %r in view, switching to object %r", rig_name, oid)
+                self.current = oid
+        return self.current
+
+    def estimate(self, frame: Frame, object_id: str | None = None) -> CameraPose:
+        """The camera pose (metres, the model's frame: see :meth:`frame_of`) of ``frame``."""
+        return self.model(object_id).estimate(frame.image, frame.intrinsics)
+
+    def frame_of(self, object_id: str | None = None) -> str:
+        """``"mcs"`` or ``"object"``: the frame the object's model predicts in."""
+        return self.model(object_id).frame
+
+    def close(self) -> None:
+        self._models.clear()
+
+
+@hookimpl
+def watchpose_register_estimators() -> list[Registration]:
+    return [
+        Registration(
+            "onnx",
+            OnnxPoseEstimator,
+            "camera pose from the image alone: per-object ONNX models (onnxruntime, CPU)",
+        )
+    ]
