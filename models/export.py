@@ -1,0 +1,133 @@
+"""Export a trained :class:`models.nets.PoseRegressor` to ONNX with the contract in its
+metadata, check it against torch, and write its model card (a registry entry).
+
+:func:`export_onnx` writes opset 18 (the dynamo exporter, ``onnxscript``), batch size
+symbolic, input ``image`` (N×3×H×W float32) and output ``pose`` (N×7), then sets the
+``metadata_props`` of :class:`edge.localization.PoseModelContract`. :func:`parity` runs
+the same inputs through torch and onnxruntime and returns the largest differences.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnx
+import torch
+
+from edge.localization import (
+    CARD_FORMAT,
+    CARD_NAME,
+    OutputSpec,
+    PoseModelContract,
+    mean_pose,
+    normalise,
+)
+from models.data import TrainData
+from models.nets import PoseRegressor
+from models.train import input_spec
+
+log = logging.getLogger("watchpose.export")
+OPSET = 18
+
+
+def contract_for(
+    model: PoseRegressor, train: TrainData, command: str, extra: dict[str, str] | None = None
+) -> PoseModelContract:
+    """The contract of ``model`` trained on ``train`` (object, frame, input intrinsics,
+    data hash, the command that made it, the training set's mean pose in mm)."""
+    return PoseModelContract(
+        input=input_spec(model.cfg),
+        output=OutputSpec(name="pose", position_unit="mm", frame=train.frame),
+        object_id=train.object_id,
+        intrinsics=train.intrinsics,
+        training_data_sha256=train.sha256,
+        command=command,
+        mean_pose=mean_pose(train.poses),
+        extra=extra or {},
+    )
+
+
+def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | Path) -> Path:
+    """Write ``model`` as ONNX (opset :data:`OPSET`) with ``contract``'s metadata."""
+    import contextlib
+    import io
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    model.eval()
+    spec = contract.input
+    x = torch.zeros(2, 3, spec.height, spec.width)
+    with contextlib.redirect_stdout(io.StringIO()), torch.no_grad():
+        program = torch.onnx.export(
+            model,
+            (x,),
+            input_names=[spec.name],
+            output_names=[contract.output.name],
+            opset_version=OPSET,
+            dynamo=True,
+            dynamic_shapes={"x": {0: torch.export.Dim("N", min=1, max=1024)}},
+            optimize=True,
+            verbose=False,
+        )
+    proto = program.model_proto
+    del proto.metadata_props[:]
+    for k, v in contract.metadata().items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = k, v
+    onnx.checker.check_model(proto)
+    onnx.save_model(proto, str(path))
+    return path
+
+
+def parity(model: PoseRegressor, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:
+    """Largest |torch − onnxruntime| over ``images`` (uint8 from ``crop_resize``): position
+    (mm), quaternion components, and relative to the output's magnitude."""
+    import onnxruntime as ort
+
+    spec = input_spec(model.cfg)
+    x = normalise(images, spec)
+    model.eval()
+    with torch.no_grad():
+        ref = model(torch.from_numpy(x)).double().numpy()
+    sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    got = np.asarray(sess.run(None, {spec.name: x})[0], dtype=np.float64)
+    d = np.abs(got - ref)
+    return {
+        "max_abs_position_mm": float(d[:, :3].max()),
+        "max_abs_quaternion": float(d[:, 3:].max()),
+        "max_rel_position": float((d[:, :3] / np.maximum(np.abs(ref[:, :3]), 1.0)).max()),
+    }
+
+
+def sha256_file(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def write_card(folder: str | Path, onnx_path: str | Path, contract: PoseModelContract,
+               train: TrainData, info: dict[str, Any]) -> Path:  # fmt: skip
+    """Write ``folder/card.json`` for the model at ``onnx_path`` (same folder or below)."""
+    folder = Path(folder)
+    onnx_path = Path(onnx_path)
+    card = {
+        "format": CARD_FORMAT,
+        "object_id": contract.object_id,
+        "model": onnx_path.resolve().relative_to(folder.resolve()).as_posix(),
+        "model_sha256": sha256_file(onnx_path),
+        "model_bytes": onnx_path.stat().st_size,
+        "rigs": list(train.rig_names),
+        "frame": contract.output.frame,
+        "object_calibration": None,
+        "input": json.loads(contract.input.to_json()),
+        "output": json.loads(contract.output.to_json()),
+        "training_data_sha256": contract.training_data_sha256,
+        "command": contract.command,
+        **info,
+    }
+    path = folder / CARD_NAME
+    path.write_text(json.dumps(card, indent=2) + "\n")
+    return path
