@@ -27,6 +27,9 @@ HOST_COMMANDS = (
     "marker",
     "calibrate_camera",
     "doctor",
+    "train",
+    "eval",
+    "localize",
 )
 
 log = logging.getLogger("watchpose")

@@ -179,8 +179,10 @@ class OverlayRenderer:
         t: np.ndarray,
         elements: tuple[str, ...],
         intrinsics: Intrinsics,
+        colour: tuple[int, int, int] | None = None,
     ) -> list[tuple[str, np.ndarray]]:
-        """Draw the virtual box of each named element; returns the projected corners."""
+        """Draw the virtual box of each named element (in ``colour``, default the
+        element's own, :func:`element_colour`); returns the projected corners."""
         drawn = []
         for name in elements:
             try:
@@ -193,13 +195,12 @@ class OverlayRenderer:
             if np.any(depth[:, 2] <= 1e-3):
                 continue  # behind the camera: nothing sensible to draw
             px = project_points(pts, R, t, intrinsics)
-            colour = element_colour(name)
             segs = [np.array([px[a], px[b]]) for a, b in BOX_EDGES]
             cv2.polylines(
                 img,
                 [np.rint(s * 16).astype(np.int32) for s in segs],
                 False,
-                colour,
+                colour or element_colour(name),
                 2,
                 cv2.LINE_AA,
                 shift=4,

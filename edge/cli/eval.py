@@ -1,0 +1,146 @@
+"""``watchpose eval MODEL DATASET``: a pose model's errors the way the paper reports them."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from edge.errors import ConfigError
+from edge.host.registry import PluginContext, PluginHost
+from edge.localization.evaluation import (
+    Evaluation,
+    cdf_plot,
+    load_predictions,
+    save_predictions,
+    table_rows,
+)
+from edge.localization.posedata import IMAGE_KINDS, open_labelled
+from edge.types import Frame
+
+log = logging.getLogger("watchpose.eval")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "eval",
+        help="evaluate a pose model on a labelled dataset (paper's Tables 2 and 4)",
+        description=(
+            "Run MODEL (an .onnx file, a model card, a registry folder or an object id of "
+            "the registry) on every image of DATASET (a WatchPose dataset or a "
+            "`watchpose sim render` folder) and report the median and mean position error "
+            "(mm) and rotation error (degrees, 2·acos|<q1,q2>|), the share of views within "
+            "10 mm/1°, 20 mm/2° and 50 mm/5°, beside the trivial baseline that always "
+            "predicts the training set's mean pose. With --out: predictions.jsonl (every "
+            "figure can be recomputed from it with --predictions), report.json, cdf.png."
+        ),
+    )
+    p.add_argument("model", nargs="?", help="pose model (see above)")
+    p.add_argument("dataset", nargs="?", type=Path, help="labelled images")
+    p.add_argument(
+        "--images",
+        choices=IMAGE_KINDS,
+        default="frames",
+        help="a sim render's views with the marker (frames) or without it (clean)",
+    )
+    p.add_argument(
+        "--predictions", type=Path, metavar="FILE", help="recompute from saved predictions"
+    )
+    p.add_argument(
+        "--out", type=Path, metavar="DIR", help="write predictions, report and plot here"
+    )
+    p.add_argument("--estimator", default="onnx", help="estimator plugin (default onnx)")
+    p.add_argument("--threads", type=int, default=1, help="estimator threads (default 1)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=run)
+
+
+def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
+    """Run the model over the dataset; returns the evaluation and what describes it."""
+    data = open_labelled(args.dataset, args.images)
+    host = getattr(args, "host", None) or PluginHost()
+    est = host.create(
+        "estimator",
+        args.estimator,
+        PluginContext(host=host),
+        {"model": args.model, "threads": args.threads},
+    )
+    objects = getattr(est, "objects", None)
+    if objects is not None and data.object_id not in objects:
+        if len(objects) != 1:
+            raise ConfigError(
+                f"no model for object {data.object_id!r} of {args.dataset}; models: {objects}"
+            )
+        log.warning(
+            "model is for object %r, the dataset is of %r: evaluating anyway",
+            objects[0],
+            data.object_id,
+        )
+    oid = data.object_id if objects is not None and data.object_id in objects else None
+    model = est.model(oid) if hasattr(est, "model") else None
+    frame_of = getattr(est, "frame_of", None)
+    if callable(frame_of) and frame_of(oid) != data.frame:
+        raise ConfigError(
+            f"the model predicts in the {frame_of(oid)!r} frame, the dataset's poses are in "
+            f"{data.frame!r}"
+        )
+    preds = []
+    for i in range(len(data)):
+        frame = Frame(data.load(i), t_ns=i, intrinsics=data.intrinsics, source="eval", index=i)
+        pose = est.estimate(frame, object_id=oid) if oid else est.estimate(frame)
+        preds.append(pose.as_vector("mm"))
+    contract = getattr(model, "contract", None)
+    base = getattr(contract, "mean_pose", None)
+    if base is not None and getattr(contract.output, "position_unit", "mm") == "m":
+        base = np.concatenate([base[:3] * 1000.0, base[3:]])
+    meta = {
+        "model": str(getattr(model, "path", args.model)),
+        "object_id": data.object_id,
+        "dataset": str(args.dataset),
+        "images": data.kind,
+        "frame": data.frame,
+    }
+    return Evaluation(truth=data.poses_mm, pred=np.stack(preds), baseline_pose=base,
+                      names=list(data.names)), meta  # fmt: skip
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.predictions is not None:
+        ev, meta = load_predictions(args.predictions)
+    else:
+        if args.model is None or args.dataset is None:
+            raise ConfigError("give MODEL and DATASET, or --predictions FILE")
+        ev, meta = predict(args)
+    report = ev.report()
+    report["source"] = {k: v for k, v in meta.items() if k not in ("format", "units")}
+    rows = [("model", ev.summary())]
+    base = ev.baseline_summary()
+    if base is not None:
+        rows.append(("mean-pose baseline", base))
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        if args.predictions is None:
+            save_predictions(args.out / "predictions.jsonl", ev, meta)
+        (args.out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+        curves = [("model", *ev.errors())]
+        be = ev.baseline_errors()
+        if be is not None:
+            curves.append(("mean-pose baseline", *be))
+        cdf_plot(args.out / "cdf.png", curves)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        for line in table_rows(rows):
+            print(line)
+        better = report.get("better_than_baseline")
+        if better:
+            print(
+                f"better than the mean-pose baseline: {better['position_mean']:.1f}× in "
+                f"position, {better['rotation_mean']:.1f}× in rotation (means)"
+            )
+        if args.out is not None:
+            print(f"wrote {args.out}/predictions.jsonl, report.json, cdf.png")
+    return 0

@@ -1,0 +1,91 @@
+"""``watchpose localize``: regress the camera pose of every frame with a pose model, live."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+from pathlib import Path
+
+from edge.cli.common import add_session_arguments, host_for, load_config
+from edge.host.loop import Session, build_parts
+from edge.localization.processor import LocalizeConfig, processor_factory
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "localize",
+        help="localize the camera live with a pose model (ONNX)",
+        description=(
+            "Localize live: every frame from --camera goes through the pose model (the "
+            "estimator plugin, default 'onnx' with the shipped registry), which regresses "
+            "the camera pose from the image alone. With --tracker the marker's pose is the "
+            "ground truth: the live error is shown, and viewpoints where it is large are "
+            "marked 'collect more here' on the virtual balls (written to "
+            "OUT/collect_more.json). The live view (--sink live-view) draws the marker's "
+            "box from the predicted pose (green) beside the tracked one (blue).\n\n"
+            "Example on the simulator with the shipped model:\n"
+            "  watchpose localize --camera sim --tracker aruco --sink live-view --out "
+            "runs/loc \\\n"
+            "      --set camera.sim.width=1280 --set camera.sim.height=720 --max-frames 200"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_session_arguments(p)
+    g = p.add_argument_group("localization")
+    g.add_argument(
+        "--model",
+        metavar="M",
+        help="an .onnx file, a model card, a registry folder or an object id of the registry "
+        "(shortcut for --set estimator.onnx.model=M; default: the shipped registry)",
+    )
+    g.add_argument("--estimator", metavar="NAME", help="estimator plugin (default onnx)")
+    g.add_argument("--threads", type=int, metavar="N", help="onnxruntime threads (default 1)")
+    g.add_argument(
+        "--smoothing", type=float, metavar="S", help="smoothing time constant in s (0 = off)"
+    )
+    g.add_argument("--scene", metavar="NAME", help="shortcut for --set camera.sim.scene=NAME")
+    g.add_argument(
+        "--trajectory", metavar="KIND", help="shortcut for --set camera.sim.trajectory=KIND"
+    )
+    p.add_argument("--summary-json", metavar="FILE", help="also write the session summary as JSON")
+    p.set_defaults(func=run)
+
+
+def localize_flags(args: argparse.Namespace) -> dict:
+    name = args.estimator or LocalizeConfig.estimator
+    flags: dict = {"localize.estimator": args.estimator, "localize.smoothing_s": args.smoothing}
+    flags[f"estimator.{name}.model"] = args.model
+    flags[f"estimator.{name}.threads"] = args.threads
+    flags["camera.sim.scene"] = args.scene
+    flags["camera.sim.trajectory"] = args.trajectory
+    return flags
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args, localize_flags(args))
+    host = host_for(cfg, args)
+    settings: LocalizeConfig = cfg.section("localize")
+    parts = build_parts(host, cfg)
+    estimator = host.create(
+        "estimator", settings.estimator, parts.ctx, cfg.options("estimator", settings.estimator)
+    )
+    session = Session(host, cfg, parts, processor_factory=processor_factory(cfg, estimator))
+
+    def on_term(signum, _frame):  # SIGTERM ends the session like Ctrl-C
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        summary = session.run()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        close = getattr(estimator, "close", None)
+        if callable(close):
+            close()
+    for line in summary.lines():
+        print(line)
+    if args.summary_json:
+        Path(args.summary_json).write_text(json.dumps(summary.to_dict(), indent=2, default=str))
+    failed = summary.end_reason.startswith(("camera", "sink", "tracker"))
+    return 1 if failed else 0

@@ -1,0 +1,339 @@
+"""The localization processor: per frame, the pose model's estimate, the live error against
+the marker and the "collect more here" map (issue 15; the paper's Figure 15).
+
+Per frame (:meth:`LocalizationProcessor.process`, tracking excluded):
+
+1. the estimator picks the model of the object whose rig is in view (if it can), and
+   regresses the camera pose from the image alone (in the model's frame, MCS or object);
+2. optional temporal smoothing (:class:`~edge.localization.smoothing.PoseSmoother`);
+3. when the marker is tracked, its pose is the ground truth: the live position error
+   (mm) and rotation error (degrees, ``2·acos|⟨q₁,q₂⟩|``) go into ``FrameResult.metrics``
+   and, where they are large, the viewpoint is marked on the virtual ball
+   (:class:`~edge.localization.needs.NeedsMap`);
+4. :meth:`draw_overlay` (only when a sink takes the frame) re-projects the marker's box
+   from the predicted pose (green) beside the tracked one (blue), as the paper's Figure 15,
+   with the ball of "collect more here" marks (red) and the figures.
+
+``FrameResult.metrics`` keys (all floats): ``estimate_latency_ms``; ``predicted_x_mm``,
+``predicted_y_mm``, ``predicted_z_mm``, ``predicted_qw`` … ``predicted_qz`` (the model's
+frame, camera centre and camera-to-world quaternion); ``predicted_distance_m`` (from the
+ball centre); with the marker in view also ``live_position_error_mm``,
+``live_rotation_error_deg`` and ``distance_m`` (true distance from the ball centre, m).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edge.collection.balls import VirtualBalls
+from edge.collection.object_calibration import ObjectCalibration
+from edge.collection.overlay import BLUE, GREEN, OverlayRenderer
+from edge.errors import ConfigError
+from edge.geometry import quat_from_matrix, rotation_error_deg
+from edge.host.config import register_section
+from edge.host.session_info import FrameResult, SessionInfo
+from edge.localization.needs import NeedsMap
+from edge.localization.smoothing import PoseSmoother
+from edge.rig import Rig
+from edge.types import CameraPose, Frame, Tracking
+
+log = logging.getLogger("watchpose.localize")
+
+
+@register_section("localize")
+@dataclass
+class LocalizeConfig:
+    """The ``[localize]`` table.
+
+    ``estimator`` names the estimator plugin (its options: ``[estimator.NAME]``);
+    ``smoothing_s`` the smoothing time constant in seconds (0 = off); a viewpoint is
+    marked "collect more here" when the live error exceeds ``collect_more_position_mm``
+    or ``collect_more_rotation_deg``, marks at least ``collect_more_lambda`` (chord on the
+    unit ball) apart; ``collect_more_file`` is written into ``--out`` at the end. The
+    balls (shells, centre, object calibration) are the ``[collect]`` table's.
+    """
+
+    estimator: str = "onnx"
+    smoothing_s: float = 0.0
+    collect_more_position_mm: float = 50.0
+    collect_more_rotation_deg: float = 5.0
+    collect_more_lambda: float = 0.2
+    collect_more_file: str = "collect_more.json"
+
+    def validate(self) -> None:
+        if self.smoothing_s < 0:
+            raise ConfigError(f"localize.smoothing_s must be ≥ 0, got {self.smoothing_s}")
+        if self.collect_more_position_mm <= 0 or self.collect_more_rotation_deg <= 0:
+            raise ConfigError("localize.collect_more_position_mm and _rotation_deg must be > 0")
+        if not 0.0 <= self.collect_more_lambda <= 2.0:
+            raise ConfigError(
+                f"localize.collect_more_lambda is a chord in [0, 2], got {self.collect_more_lambda}"
+            )
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    a = np.asarray(values, dtype=np.float64)
+    if len(a) == 0:
+        return {}
+    return {"median": float(np.median(a)), "mean": float(np.mean(a)), "max": float(np.max(a))}
+
+
+class LocalizationProcessor:
+    """Per-frame localization (see the module doc).
+
+    ``estimator`` follows :class:`edge.host.interfaces.PoseEstimator`; if it also has
+    ``select_for_rig(name)``, ``frame_of(object_id)`` and ``cards`` (the ``onnx`` plugin
+    does) the model follows the rig in view, predictions in the object frame are mapped to
+    the MCS with the card's object calibration, and the card's rig draws the box when the
+    session has none. ``calibration`` overrides the card's (``[collect]
+    object_calibration``).
+    """
+
+    def __init__(
+        self,
+        estimator: Any,
+        settings: LocalizeConfig,
+        balls: VirtualBalls,
+        rig: Rig | None = None,
+        calibration: ObjectCalibration | None = None,
+        out_dir: Path | None = None,
+        inset_px: int = 220,
+    ) -> None:
+        self.estimator = estimator
+        self.settings = settings
+        self.rig = rig
+        self.calibration = calibration
+        self.out_dir = out_dir
+        self.needs = NeedsMap(
+            balls, settings.collect_more_position_mm, settings.collect_more_rotation_deg
+        )
+        self.smoother = PoseSmoother(settings.smoothing_s) if settings.smoothing_s > 0 else None
+        self.renderer = OverlayRenderer(inset_px=inset_px)
+        self.frames = 0
+        self.latencies_ms: list[float] = []
+        self.position_errors_mm: list[float] = []
+        self.rotation_errors_deg: list[float] = []
+        self.object_id: str | None = None
+        self.current_shell: int | None = None
+        self._warned_frame = False
+        self._last_pred_mcs: CameraPose | None = None
+
+    # -- frames ----------------------------------------------------------------------
+
+    def _card(self, object_id: str | None) -> Any:
+        cards = getattr(self.estimator, "cards", None) or {}
+        return cards.get(object_id) if object_id is not None else None
+
+    def model_frame(self) -> str:
+        frame_of = getattr(self.estimator, "frame_of", None)
+        return frame_of(self.object_id) if callable(frame_of) else "mcs"
+
+    def _calibration(self) -> ObjectCalibration | None:
+        if self.calibration is not None:
+            return self.calibration
+        card = self._card(self.object_id)
+        data = getattr(card, "object_calibration", None)
+        return None if not data else ObjectCalibration.from_dict(data, source=f"{card.path}")
+
+    def to_mcs(self, pose: CameraPose) -> CameraPose | None:
+        """A pose in the model's frame as an MCS pose (None if that needs an object
+        calibration nobody gave)."""
+        if self.model_frame() == "mcs":
+            return pose
+        cal = self._calibration()
+        if cal is None:
+            if not self._warned_frame:
+                log.warning(
+                    "model for %r predicts in the object frame and no object calibration "
+                    "is known (card or collect.object_calibration): no live error, no box",
+                    self.object_id,
+                )
+                self._warned_frame = True
+            return None
+        R_mo, t_mo = cal.R_mcs_object, cal.t_mcs_object
+        return CameraPose(
+            position=R_mo @ pose.position + t_mo,
+            quaternion=quat_from_matrix(R_mo @ pose.rotation_world_cam()),
+        )
+
+    def to_ball_frame(self, pose_mcs: CameraPose) -> CameraPose:
+        cal = self.calibration or self._calibration()
+        return cal.to_object(pose_mcs) if cal is not None else pose_mcs
+
+    def process(self, frame: Frame, tracking: Tracking) -> FrameResult:
+        self.frames += 1
+        rp = tracking.rig_pose
+        select = getattr(self.estimator, "select_for_rig", None)
+        if callable(select):
+            self.object_id = select(rp.rig if rp is not None else None)
+        t0 = time.perf_counter()
+        if self.object_id is not None and callable(select):
+            pred = self.estimator.estimate(frame, object_id=self.object_id)
+        else:
+            pred = self.estimator.estimate(frame)
+        latency_ms = (time.perf_counter() - t0) * 1000.0
+        self.latencies_ms.append(latency_ms)
+        if self.smoother is not None:
+            pred = self.smoother.update(pred, frame.t_ns)
+        result = FrameResult(tracking=tracking)
+        m = result.metrics
+        m["estimate_latency_ms"] = latency_ms
+        for k, v in zip(("x", "y", "z"), pred.position * 1000.0):
+            m[f"predicted_{k}_mm"] = float(v)
+        for k, v in zip(("qw", "qx", "qy", "qz"), pred.quaternion):
+            m[f"predicted_{k}"] = float(v)
+        pred_mcs = self.to_mcs(pred)
+        self._last_pred_mcs = pred_mcs
+        if pred_mcs is not None:
+            pb = self.to_ball_frame(pred_mcs)
+            m["predicted_distance_m"] = float(np.linalg.norm(pb.position - self.needs.balls.centre))
+        if rp is not None and pred_mcs is not None:
+            truth = rp.camera_pose()
+            pos_mm = float(np.linalg.norm(truth.position - pred_mcs.position)) * 1000.0
+            rot_deg = rotation_error_deg(truth.quaternion, pred_mcs.quaternion)
+            m["live_position_error_mm"] = pos_mm
+            m["live_rotation_error_deg"] = rot_deg
+            self.position_errors_mm.append(pos_mm)
+            self.rotation_errors_deg.append(rot_deg)
+            tb = self.to_ball_frame(truth)
+            shell, _vp, dist = self.needs.balls.locate(tb.position)
+            m["distance_m"] = dist
+            self.current_shell = (
+                shell if shell is not None else self.needs.balls.nearest_shell(dist)
+            )
+            self.needs.observe(tb.position, pos_mm, rot_deg)
+        return result
+
+    # -- the live view ---------------------------------------------------------------
+
+    def _rig(self) -> Rig | None:
+        if self.rig is not None:
+            return self.rig
+        card = self._card(self.object_id)
+        data = getattr(card, "data", {}).get("rig") if card is not None else None
+        if data:
+            self.rig = Rig.from_dict(data, source=f"{card.path} rig")
+        return self.rig
+
+    def draw_overlay(self, frame: Frame, result: FrameResult) -> np.ndarray:
+        """The live view: tracked box blue, predicted box green, ball of "collect more
+        here" marks, figures (a BGR copy)."""
+        import cv2
+
+        img = frame.image
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
+        rig = self._rig()
+        intr = frame.intrinsics
+        rp = result.tracking.rig_pose
+        if rig is not None and intr is not None and rig.elements:
+            if rp is not None:
+                elements = tuple(rp.elements)
+                self.renderer.draw_boxes(img, rig, rp.R, rp.t, elements, intr, colour=BLUE)
+            else:
+                elements = (max(rig.elements, key=lambda e: e.size_m).name,)
+            pred = self._pose_from_metrics(result)
+            if pred is not None:
+                R, t = pred.as_cam_marker()
+                self.renderer.draw_boxes(img, rig, R, t, elements, intr, colour=GREEN)
+        if self.current_shell is not None:
+            R_cam_ball = np.asarray(rp.R) if rp is not None else np.eye(3)
+            cal = self.calibration or self._calibration()
+            if rp is not None and cal is not None:
+                R_cam_ball = R_cam_ball @ cal.R_mcs_object
+            self.renderer.draw_ball(
+                img, self.needs.balls, self.current_shell, R_cam_ball, None, None
+            )
+        self.renderer.draw_status(img, self.status_text(result))
+        return img
+
+    def _pose_from_metrics(self, result: FrameResult) -> CameraPose | None:
+        """The frame's predicted pose in the MCS (from its metrics: the overlay may be
+        drawn after later frames were processed)."""
+        m = result.metrics
+        if "predicted_x_mm" not in m:
+            return None
+        keys = ("x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz")
+        v = np.array([m[f"predicted_{k}"] for k in keys])
+        pose = CameraPose(position=v[:3] / 1000.0, quaternion=v[3:])
+        return self.to_mcs(pose)
+
+    def status_text(self, result: FrameResult) -> list[str]:
+        m = result.metrics
+        lines = [
+            f"model {self.object_id or '-'} ({self.model_frame()}) | "
+            f"{m.get('estimate_latency_ms', float('nan')):.1f} ms | "
+            "blue: marker (truth), green: model"
+        ]
+        if "live_position_error_mm" in m:
+            s = _stats(self.position_errors_mm)
+            r = _stats(self.rotation_errors_deg)
+            lines.append(
+                f"live error {m['live_position_error_mm']:.0f} mm {m['live_rotation_error_deg']:.1f} deg"
+                f" | median {s['median']:.0f} mm {r['median']:.1f} deg over "
+                f"{len(self.position_errors_mm)} frames"
+            )
+        else:
+            lines.append("marker not in view: no live error")
+        lines.append(f"collect more here (red on the ball): {self.needs.count} viewpoints")
+        return lines
+
+    # -- end of session --------------------------------------------------------------
+
+    def summary_extra(self) -> dict[str, Any]:
+        """The session summary's ``localization`` entry; writes the "collect more here"
+        file into the output folder (if any)."""
+        out: dict[str, Any] = {
+            "frames": self.frames,
+            "object_id": self.object_id,
+            "latency_ms": _stats(self.latencies_ms),
+            "live_error": {
+                "frames": len(self.position_errors_mm),
+                "position_mm": _stats(self.position_errors_mm),
+                "rotation_deg": _stats(self.rotation_errors_deg),
+            },
+            "collect_more_viewpoints": self.needs.count,
+        }
+        if self.out_dir is not None:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            path = self.needs.save(self.out_dir / self.settings.collect_more_file)
+            out["collect_more_file"] = str(path)
+        return {"localization": out}
+
+
+def processor_factory(cfg: Any, estimator: Any) -> Callable[[SessionInfo], LocalizationProcessor]:
+    """What ``watchpose localize`` hands the loop: the processor once the session knows its
+    rig; balls and object calibration from ``[collect]``, settings from ``[localize]``."""
+    coll = cfg.section("collect")
+    settings: LocalizeConfig = cfg.section("localize")
+
+    def build(info: SessionInfo) -> LocalizationProcessor:
+        cal = ObjectCalibration.load(coll.object_calibration) if coll.object_calibration else None
+        centre = cal.ball_centre_object if cal is not None else coll.ball_centre_m
+        balls = VirtualBalls(
+            radii=coll.shells,
+            lambdas=[settings.collect_more_lambda],
+            reach=coll.reach,
+            region=coll.region_spec(),
+            n_targets=coll.n_targets,
+            centre=tuple(centre),
+            bounds=coll.shell_bounds,
+            intervals=coll.shell_intervals_m or None,
+        )
+        return LocalizationProcessor(
+            estimator,
+            settings,
+            balls,
+            rig=info.rig,
+            calibration=cal,
+            out_dir=info.out_dir,
+            inset_px=coll.overlay_inset_px,
+        )
+
+    return build
