@@ -54,26 +54,20 @@ def contract_for(
 
 def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | Path) -> Path:
     """Write ``model`` as ONNX (opset :data:`OPSET`) with ``contract``'s metadata."""
-    import contextlib
-    import io
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     model.eval()
     spec = contract.input
     x = torch.zeros(2, 3, spec.height, spec.width)
-    with contextlib.redirect_stdout(io.StringIO()), torch.no_grad():
-        program = torch.onnx.export(
-            model,
-            (x,),
-            input_names=[spec.name],
-            output_names=[contract.output.name],
-            opset_version=OPSET,
-            dynamo=True,
-            dynamic_shapes={"x": {0: torch.export.Dim("N", min=1, max=1024)}},
-            optimize=True,
-            verbose=False,
-        )
+    quiet = [logging.getLogger(n) for n in ("onnx_ir", "onnxscript", "torch.onnx")]
+    levels = [q.level for q in quiet]
+    for q in quiet:  # the exporter's passes log every step at INFO
+        q.setLevel(logging.WARNING)
+    try:
+        program = _export(model, x, spec.name, contract.output.name)
+    finally:
+        for q, lvl in zip(quiet, levels):
+            q.setLevel(lvl)
     proto = program.model_proto
     del proto.metadata_props[:]
     for k, v in contract.metadata().items():
@@ -82,6 +76,26 @@ def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | P
     onnx.checker.check_model(proto)
     onnx.save_model(proto, str(path))
     return path
+
+
+def _export(model: PoseRegressor, x: torch.Tensor, input_name: str, output_name: str):
+    import contextlib
+    import io
+    import warnings
+
+    with contextlib.redirect_stdout(io.StringIO()), torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # deprecation notes from torch.export internals
+        return torch.onnx.export(
+            model,
+            (x,),
+            input_names=[input_name],
+            output_names=[output_name],
+            opset_version=OPSET,
+            dynamo=True,
+            dynamic_shapes={"x": {0: torch.export.Dim("N", min=1, max=1024)}},
+            optimize=True,
+            verbose=False,
+        )
 
 
 def parity(model: PoseRegressor, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:

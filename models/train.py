@@ -11,7 +11,7 @@ resume (torch; never imported at run time).
 * Adam with a cosine learning-rate decay; after every epoch the validation errors
   (median/mean mm and degrees, :mod:`edge.localization.evaluation`) and a checkpoint
   (``OUT/checkpoint.pt``: model, optimiser, loss weights, epoch, history, RNG states);
-  ``resume=True`` continues from it (same data and settings only).
+  ``resume=True`` continues from it (same data and settings; ``epochs`` may grow).
 """
 
 from __future__ import annotations
@@ -179,10 +179,14 @@ def fit(
         if ckpt_path is None or not ckpt_path.is_file():
             raise ConfigError(f"--resume: no {CHECKPOINT} in {out}")
         ck = torch.load(ckpt_path, weights_only=False)
-        if ck["data_sha256"] != sha or ck["config"] != cfg.to_dict():
+        same = {k: v for k, v in cfg.to_dict().items() if k != "epochs"}
+        if (
+            ck["data_sha256"] != sha
+            or {k: v for k, v in ck["config"].items() if k != "epochs"} != same
+        ):
             raise ConfigError(
                 f"--resume: {ckpt_path} was trained on other data or settings "
-                "(the data hash or the training config differs)"
+                "(the data hash or the training config differs; only --epochs may change)"
             )
         model.load_state_dict(ck["model"])
         loss_fn.load_state_dict(ck["loss"])
@@ -218,7 +222,7 @@ def fit(
             loss.backward()
             opt.step()
             sched.step()
-            sums += (float(loss), float(lx), float(lq))
+            sums += (loss.item(), lx.item(), lq.item())
         rec: dict[str, Any] = {
             "epoch": epoch + 1,
             "loss": sums[0] / steps_per_epoch,

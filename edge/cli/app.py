@@ -114,6 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         parser = build_parser(host)
         args = parser.parse_args(argv)
         args.host = host
+        args.argv = argv  # what was typed, for provenance (a model's watchpose.command)
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"watchpose: error: {exc}", file=sys.stderr)

@@ -6,7 +6,6 @@ Needs the ``train`` extra (torch); everything else in ``watchpose`` runs without
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import shlex
 import sys
@@ -64,11 +63,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def require_torch() -> None:
     """One line (exit 2) when the training extra is missing."""
-    if importlib.util.find_spec("torch") is None:
+    try:
+        import torch  # noqa: F401
+    except ImportError:
         raise ConfigError(
             "watchpose train needs torch, which is not installed: install the training "
             "extra (scripts/setup.sh train, or pip install -e '.[train]')"
-        )
+        ) from None
 
 
 def _sets(paths: list[Path], images: str) -> list:
@@ -125,7 +126,8 @@ def run(args: argparse.Namespace) -> int:
                   progress=progress)  # fmt: skip
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
-    command = " ".join(shlex.quote(a) for a in ["watchpose", *sys.argv[1:]])
+    argv = getattr(args, "argv", None) or sys.argv[1:]
+    command = " ".join(shlex.quote(a) for a in ["watchpose", *argv])
     contract = contract_for(res.model, train, command)
     onnx_path = export_onnx(res.model, contract, args.out / "model.onnx")
     check = parity(res.model, onnx_path, (val if len(val) else train).images[:16])

@@ -252,6 +252,7 @@ def parse_contract(
             f"{', '.join(n for n, _ in inputs) or 'none'}"
         )
     shape = list(by_name[spec_in.name])
+    shown = "[" + ", ".join("?" if d is None else str(d) for d in shape) + "]"
     expected = f"[N, 3, {spec_in.height}, {spec_in.width}] (NCHW float32)"
     if len(shape) != 4:
         raise InputError(
@@ -260,7 +261,7 @@ def parse_contract(
     for got, want in zip(shape[1:], (3, spec_in.height, spec_in.width)):
         if isinstance(got, int) and got != want:
             raise InputError(
-                f"{where}: input {spec_in.name!r} has shape {shape}; expected {expected}"
+                f"{where}: input {spec_in.name!r} has shape {shown}; expected {expected}"
             )
     out_by_name = dict(outputs)
     if spec_out.name not in out_by_name:

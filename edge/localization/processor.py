@@ -35,6 +35,7 @@ import numpy as np
 from edge.collection.balls import VirtualBalls
 from edge.collection.object_calibration import ObjectCalibration
 from edge.collection.overlay import BLUE, GREEN, OverlayRenderer
+from edge.collection.processor import CollectConfig  # registers [collect]: the balls
 from edge.errors import ConfigError
 from edge.geometry import quat_from_matrix, rotation_error_deg
 from edge.host.config import register_section
@@ -310,7 +311,7 @@ class LocalizationProcessor:
 def processor_factory(cfg: Any, estimator: Any) -> Callable[[SessionInfo], LocalizationProcessor]:
     """What ``watchpose localize`` hands the loop: the processor once the session knows its
     rig; balls and object calibration from ``[collect]``, settings from ``[localize]``."""
-    coll = cfg.section("collect")
+    coll: CollectConfig = cfg.section("collect")
     settings: LocalizeConfig = cfg.section("localize")
 
     def build(info: SessionInfo) -> LocalizationProcessor:

@@ -30,7 +30,8 @@ FOCAL_TOLERANCE = 0.02
 
 
 def _dims(shape: list) -> list:
-    return [d if isinstance(d, int) else None for d in shape]
+    """onnxruntime's shape: ints, symbolic names (str) or None."""
+    return [d if isinstance(d, int | str) else None for d in shape]
 
 
 class OnnxPoseModel:
@@ -66,7 +67,7 @@ class OnnxPoseModel:
             where=f"pose model {self.path}",
         )
         self.threads = int(threads)
-        self._checked_sizes: set[tuple[int, int]] = set()
+        self._checked: set[tuple[int, int, float]] = set()
 
     @property
     def object_id(self) -> str:
@@ -103,7 +104,7 @@ class OnnxPoseModel:
 
     def estimate(self, image: np.ndarray, intrinsics: Intrinsics | None = None) -> CameraPose:
         """The camera pose (metres, model frame) regressed from one BGR frame; with the
-        frame's ``intrinsics`` the camera is checked once per image size against the
+        frame's ``intrinsics`` the camera is checked (once per camera) against the
         model's training camera."""
         if intrinsics is not None:
             self.check_intrinsics(intrinsics)
@@ -112,23 +113,23 @@ class OnnxPoseModel:
     def check_intrinsics(self, intrinsics: Intrinsics) -> float | None:
         """Relative focal-length difference (input pixels) between frames with
         ``intrinsics`` and the training images; warns once per frame size above
-        :data:`FOCAL_TOLERANCE`. None when the model does not record its intrinsics."""
+        :data:`FOCAL_TOLERANCE` (once per camera). None when the model does not record its intrinsics."""
         trained = self.contract.intrinsics
         if trained is None:
             return None
         mine = input_intrinsics(intrinsics, self.contract.input)
         diff = abs(mine.fx / trained.fx - 1.0)
-        key = intrinsics.size
-        if diff > FOCAL_TOLERANCE and key not in self._checked_sizes:
+        key = (*intrinsics.size, round(intrinsics.fx, 3))
+        if diff > FOCAL_TOLERANCE and key not in self._checked:
             log.warning(
                 "pose model %s: frames of %d×%d px have a focal length %.1f %% off the "
                 "training images' (%.1f vs %.1f input px); poses will be biased",
                 self.path.name,
-                key[0],
-                key[1],
+                intrinsics.width,
+                intrinsics.height,
                 100 * diff,
                 mine.fx,
                 trained.fx,
             )
-        self._checked_sizes.add(key)
+        self._checked.add(key)
         return diff

@@ -1,0 +1,172 @@
+"""Live localization on the simulator: the processor's live error against the marker, the
+"collect more here" marks, the Figure-15 overlay, and ``watchpose localize`` with the
+shipped model (which never imports torch)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edge import CameraPose, PluginContext, Registration, geometry, hookimpl
+from edge.host import config as config_mod
+from edge.host.registry import PluginHost
+from edge.localization import default_registry
+from edge.localization.processor import processor_factory
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = default_registry() / "pump-room" / "model.onnx"
+
+
+class TruthEstimator:
+    """An estimator that is told the answer: the simulator's true camera pose in the MCS,
+    moved by ``offset_m`` (camera-frame metres). Not the code under test: it stands in for
+    a model whose error is known exactly."""
+
+    def __init__(self, offset_m=(0.0, 0.0, 0.0)) -> None:
+        self.offset = np.asarray(offset_m, dtype=np.float64)
+
+    def estimate(self, frame) -> CameraPose:
+        v = np.asarray(frame.truth["rigs"]["nestmarker"]["camera_pose_mcs"], dtype=np.float64)
+        pose = CameraPose(position=v[:3], quaternion=v[3:])
+        return CameraPose(pose.position + pose.rotation_world_cam() @ self.offset, pose.quaternion)
+
+
+class Recorder:
+    """A sink that keeps every frame and result it is offered (with the drawn overlay)."""
+
+    wants_frames = True
+
+    def __init__(self, ctx) -> None:
+        self.items: list = []
+
+    def open(self, info) -> None: ...
+
+    def on_frame(self, frame, result) -> None:
+        self.items.append((frame, result))
+
+    def on_sample(self, sample, frame) -> None: ...
+
+    def close(self, summary) -> None: ...
+
+
+class RecorderPlugin:
+    def __init__(self) -> None:
+        self.sink: Recorder | None = None
+
+    @hookimpl
+    def watchpose_register_sinks(self):
+        def make(ctx):
+            self.sink = Recorder(ctx)
+            return self.sink
+
+        return [Registration("recorder", make, "test recorder")]
+
+
+def run_session(estimator, frames: int = 8):
+    from edge.host.loop import Session, build_parts
+
+    sim = ["trajectory=random", "width=640", "height=360", "seed=5"]
+    flags = {"session.camera": "sim", "session.tracker": "aruco", "session.max_frames": frames}
+    flags["session.sinks"] = ["recorder"]
+    cfg = config_mod.load(None, [f"camera.sim.{s}" for s in sim], **flags)
+    host = PluginHost()
+    rec = RecorderPlugin()
+    host.register(rec, "recorder")
+    parts = build_parts(host, cfg)
+    holder = {}
+    base = processor_factory(cfg, estimator)
+
+    def factory(info):
+        holder["p"] = base(info)
+        return holder["p"]
+
+    summary = Session(host, cfg, parts, processor_factory=factory).run()
+    return summary, rec.sink.items, holder["p"]
+
+
+def test_live_error_is_the_model_s_error_against_the_marker() -> None:
+    summary, results, proc = run_session(TruthEstimator((0.1, 0.0, 0.0)))
+    tracked = [r for _f, r in results if r.tracking.tracked]
+    assert len(tracked) >= 3
+    errs = []
+    for r in tracked:  # the model's distance from the tracked pose, exactly
+        m = r.metrics
+        tracked_pose = r.tracking.rig_pose.camera_pose()
+        pred = np.array([m["predicted_x_mm"], m["predicted_y_mm"], m["predicted_z_mm"]])
+        want = np.linalg.norm(pred - tracked_pose.position * 1000.0)
+        assert m["live_position_error_mm"] == pytest.approx(want, rel=1e-9)
+        q = [m["predicted_qw"], m["predicted_qx"], m["predicted_qy"], m["predicted_qz"]]
+        rot = geometry.rotation_error_deg(q, tracked_pose.quaternion)
+        assert m["live_rotation_error_deg"] == pytest.approx(rot, abs=1e-9)
+        errs.append(m["live_position_error_mm"])
+        # 100 mm off the truth, plus the tracker's own error at 0.5–2 m and 640×360
+        assert {"estimate_latency_ms", "predicted_distance_m", "distance_m"} <= set(m)
+    # 100 mm off the truth, plus the tracker's own error at 0.5–2 m and 640×360
+    assert np.median(errs) == pytest.approx(100.0, abs=30.0)
+    loc = summary.extra["localization"]
+    assert loc["live_error"]["frames"] == len(tracked)
+    assert loc["collect_more_viewpoints"] >= 1  # 100 mm > 50 mm: marked
+
+
+def test_the_overlay_draws_the_predicted_box_beside_the_tracked_one() -> None:
+    _s, results, proc = run_session(TruthEstimator((0.03, 0.0, 0.0)))
+    frame, r = next((f, r) for f, r in results if r.tracking.tracked)
+    img = r.overlay  # drawn by the loop for the sink
+    assert img is not None and img.shape == frame.image.shape
+    green = np.all(img == (0, 200, 0), axis=2)
+    blue = np.all(img == (255, 80, 0), axis=2)
+    assert green.sum() > 50 and blue.sum() > 50
+    ys, xs = np.nonzero(green)
+    yb, xb = np.nonzero(blue)  # 30 mm to the camera's right: the green box sits left of it
+    d = r.metrics["distance_m"]
+    shift_px = 0.03 / d * frame.intrinsics.fx
+    assert 0.3 * shift_px < xb.mean() - xs.mean() < 3.0 * shift_px
+    assert abs(ys.mean() - yb.mean()) < 0.5 * shift_px + 3
+    assert r.metrics["live_position_error_mm"] < 50.0
+
+
+@pytest.mark.skipif(not SHIPPED.exists(), reason="no shipped model yet")
+def test_watchpose_localize_runs_the_shipped_model_without_torch(tmp_path: Path) -> None:
+    out = tmp_path / "loc"
+    code = (
+        "import sys, json\n"
+        "from edge.cli import main\n"
+        f"rc = main(['localize', '--camera', 'sim', '--trajectory', 'random', '--tracker', "
+        f"'aruco', '--sink', 'live-view', '--out', {str(out)!r}, '--max-frames', '6', "
+        "'--set', 'camera.sim.width=1280', '--set', 'camera.sim.height=720', "
+        f"'--summary-json', {str(out / 'summary.json')!r}])\n"
+        "print(json.dumps({'rc': rc, 'torch': 'torch' in sys.modules}))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=ROOT, timeout=300)  # fmt: skip
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert res == {"rc": 0, "torch": False}, proc.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    loc = summary["localization"]
+    assert loc["object_id"] == "pump-room" and loc["frames"] == 6
+    assert loc["live_error"]["frames"] >= 1
+    assert (out / "live_view.jpg").stat().st_size > 10_000
+    marks = json.loads((out / "collect_more.json").read_text())
+    assert marks["format"] == "watchpose-collect-more/1"
+
+
+def test_localize_with_a_missing_model_is_one_line(tmp_path: Path, capsys) -> None:
+    from edge.cli import main
+
+    assert main(["localize", "--camera", "sim", "--model", str(tmp_path / "none.onnx"),
+                 "--max-frames", "1"]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no such file" in err[0]
+
+
+def test_plugin_context_is_enough_to_build_the_estimator() -> None:
+    host = PluginHost()
+    if not SHIPPED.exists():
+        pytest.skip("no shipped model yet")
+    est = host.create("estimator", "onnx", PluginContext(host=host), {})
+    assert "pump-room" in est.objects and est.select_for_rig("nestmarker") == "pump-room"
