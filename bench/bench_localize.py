@@ -25,8 +25,10 @@ import time
 import numpy as np
 
 from edge.host import config as config_mod
-from edge.host.loop import Session, build_parts
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.loop import Session
+from edge.host.parts import build_parts
+from edge.host.registry import PluginHost
 from edge.localization import crop_resize, default_registry, normalise
 from edge.localization.processor import processor_factory
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import io
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import torch
 from torch import nn
@@ -78,7 +79,7 @@ class EffLiteStage(nn.Module):
     """Blocks ``start:stop`` of an efficientnet-lite network (with the stem if
     ``stem``)."""
 
-    def __init__(self, net: nn.Module, start: int, stop: int, stem: bool) -> None:
+    def __init__(self, net: Any, start: int, stop: int, stem: bool) -> None:
         super().__init__()
         self.stem = nn.Sequential(net._conv_stem, net._bn0, nn.ReLU6()) if stem else None
         self.blocks = nn.ModuleList(net._blocks[start:stop])
@@ -173,6 +174,9 @@ class PoseHead(nn.Module):
 class PoseRegressor(nn.Module):
     """``prefix → suffix → head``; translation de-normalised with the training set's
     ``t_mean`` / ``t_std`` (mm, per axis), rotation as a unit quaternion (w ≥ 0 for 6-D)."""
+
+    t_mean: torch.Tensor
+    t_std: torch.Tensor
 
     def __init__(
         self,

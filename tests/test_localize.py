@@ -68,7 +68,8 @@ class RecorderPlugin:
 
 
 def run_session(estimator, frames: int = 8):
-    from edge.host.loop import Session, build_parts
+    from edge.host.loop import Session
+    from edge.host.parts import build_parts
 
     sim = ["trajectory=random", "width=640", "height=360", "seed=5"]
     flags = {"session.camera": "sim", "session.tracker": "aruco", "session.max_frames": frames}

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from edge.errors import ConfigError
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.localization.evaluation import (
     Evaluation,
     cdf_plot,
@@ -94,7 +95,7 @@ def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
         preds.append(pose.as_vector("mm"))
     contract = getattr(model, "contract", None)
     base = getattr(contract, "mean_pose", None)
-    if base is not None and getattr(contract.output, "position_unit", "mm") == "m":
+    if base is not None and contract is not None and contract.output.position_unit == "m":
         base = np.concatenate([base[:3] * 1000.0, base[3:]])
     meta = {
         "model": str(getattr(model, "path", args.model)),

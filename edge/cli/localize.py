@@ -8,7 +8,8 @@ import signal
 from pathlib import Path
 
 from edge.cli.common import add_session_arguments, host_for, load_config
-from edge.host.loop import Session, build_parts
+from edge.host.loop import Session
+from edge.host.parts import build_parts
 from edge.localization.processor import LocalizeConfig, processor_factory
 
 

@@ -81,8 +81,8 @@ class InputSpec:
                 height=int(d["height"]),
                 color=str(d.get("color", "RGB")),
                 scale=float(d.get("scale", 1.0)),
-                mean=tuple(float(v) for v in d.get("mean", (0.0, 0.0, 0.0))),
-                std=tuple(float(v) for v in d.get("std", (1.0, 1.0, 1.0))),
+                mean=_triple(d.get("mean", (0.0, 0.0, 0.0)), "mean"),
+                std=_triple(d.get("std", (1.0, 1.0, 1.0)), "std"),
                 crop=str(d.get("crop", "none")),
                 layout=str(d.get("layout", "NCHW")),
             )
@@ -207,6 +207,13 @@ class PoseModelContract:
             position=v[:3] / POSITION_UNITS[self.output.position_unit],
             quaternion=canonical_quat(q),
         )
+
+
+def _triple(values: Any, what: str) -> tuple[float, float, float]:
+    v = [float(x) for x in values]
+    if len(v) != 3:
+        raise ValueError(f"{what} needs 3 values, got {len(v)}")
+    return (v[0], v[1], v[2])
 
 
 def _json_object(text: str, key: str, where: str) -> dict[str, Any]:

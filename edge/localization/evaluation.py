@@ -248,9 +248,9 @@ def cdf_plot(
             e = np.sort(np.asarray(pos if col == 1 else rot, dtype=np.float64))
             if len(e) == 0:
                 continue
-            frac = np.arange(1, len(e) + 1) / len(e)
+            share = np.arange(1, len(e) + 1) / len(e)
             lx = (np.log10(np.clip(e, lo, hi)) - math.log10(lo)) / (math.log10(hi) - math.log10(lo))
-            pts = np.stack([x0 + lx * (x1 - x0), y1 - frac * (y1 - y0)], axis=1)
+            pts = np.stack([x0 + lx * (x1 - x0), y1 - share * (y1 - y0)], axis=1)
             colour = colours[i % len(colours)]
             cv2.polylines(img, [np.rint(pts).astype(np.int32)], False, colour, 2, cv2.LINE_AA)
             if k == 0:

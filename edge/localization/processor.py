@@ -39,6 +39,7 @@ from edge.collection.processor import CollectConfig  # registers [collect]: the 
 from edge.errors import ConfigError
 from edge.geometry import quat_from_matrix, rotation_error_deg
 from edge.host.config import register_section
+from edge.host.loop import TrackingOnly
 from edge.host.session_info import FrameResult, SessionInfo
 from edge.localization.needs import NeedsMap
 from edge.localization.smoothing import PoseSmoother
@@ -86,7 +87,7 @@ def _stats(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(a)), "mean": float(np.mean(a)), "max": float(np.max(a))}
 
 
-class LocalizationProcessor:
+class LocalizationProcessor(TrackingOnly):
     """Per-frame localization (see the module doc).
 
     ``estimator`` follows :class:`edge.host.interfaces.PoseEstimator`; if it also has
@@ -127,6 +128,15 @@ class LocalizationProcessor:
         self._last_pred_mcs: CameraPose | None = None
 
     # -- frames ----------------------------------------------------------------------
+
+    def status(self) -> str:
+        """The status line's part: the live error so far."""
+        if not self.position_errors_mm:
+            return f"localized {self.frames} frames (no marker: no live error)"
+        return (
+            f"live error median {np.median(self.position_errors_mm):.0f} mm "
+            f"{np.median(self.rotation_errors_deg):.1f} deg, collect more: {self.needs.count}"
+        )
 
     def _card(self, object_id: str | None) -> Any:
         cards = getattr(self.estimator, "cards", None) or {}
