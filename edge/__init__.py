@@ -3,7 +3,9 @@
 What a plugin (camera, tracker, sink, estimator, motion source, command) may import from
 the host is listed in :data:`__all__` below, plus the wings a tracker or sink builds on:
 :mod:`edge.geometry` (rotations, poses), :mod:`edge.markers` (rigs, pose solving, corner
-refinement, rig tracking) and :mod:`edge.dataset` (the dataset format). These names are
+refinement, rig tracking), :mod:`edge.dataset` (the dataset format) and
+:mod:`edge.localization` (the ONNX pose-model contract, registry and error figures an
+estimator builds on). These names are
 stable; every other ``edge.*`` module is internal and may change (a test walks the imports
 of the plugins, the examples and the firmware bridge and fails on any other).
 
@@ -14,6 +16,7 @@ The wings of the package, in the order of the pipeline::
     edge/collection/  the paper's method: virtual balls, gates, blur, motion, navigation,
                       AR overlay, object calibration, the per-frame collection processor
     edge/dataset/     the on-disk dataset format and its reader
+    edge/localization/  pose models: ONNX contract, registry, errors, the live processor
     edge/cli/         the ``watchpose`` command line, which wires the wings together
 
 Conventions (frames, units, the 7-D pose) are in :mod:`edge.types`.
