@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import pickle
 import shlex
 import sys
 import time
@@ -90,11 +91,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     spec = input_spec(net)
     t0 = time.monotonic()
-    train_views = simdata.render(
-        host, spec, scene=SCENE, trajectory="random", n=args.views, seed=TRAIN_SEED, progress=True
-    )
-    train = concat([train_views.marker, train_views.clean])
-    test = test_views(host, spec)
+    cached = args.work / f"views-{args.views}-{spec.width}x{spec.height}.pkl"
+    if cached.exists():  # a rerun with other training settings reuses the renders
+        train, test = pickle.loads(cached.read_bytes())
+    else:
+        train_views = simdata.render(host, spec, scene=SCENE, trajectory="random", n=args.views,
+                                     seed=TRAIN_SEED, progress=True)  # fmt: skip
+        train = concat([train_views.marker, train_views.clean])
+        test = test_views(host, spec)
+        args.work.mkdir(parents=True, exist_ok=True)
+        cached.write_bytes(pickle.dumps((train, test)))
     render_s = time.monotonic() - t0
     cfg = TrainConfig(net=net, loss=args.loss, epochs=args.epochs, batch=args.batch, lr=args.lr,
                       threads=args.threads)  # fmt: skip

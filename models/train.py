@@ -222,7 +222,7 @@ def fit(
             loss.backward()
             opt.step()
             sched.step()
-            sums += (loss.item(), lx.item(), lq.item())
+            sums += (loss.detach().item(), lx.detach().item(), lq.detach().item())
         rec: dict[str, Any] = {
             "epoch": epoch + 1,
             "loss": sums[0] / steps_per_epoch,

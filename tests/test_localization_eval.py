@@ -102,3 +102,29 @@ def test_smoothing_follows_with_its_time_constant_and_resets_on_jumps() -> None:
     assert ang == pytest.approx(np.degrees(0.1) * alpha, rel=0.01)
     far = CameraPose(np.array([2.0, 0, 0]), q0)
     assert sm.update(far, 200_000_000) is far  # a jump restarts the filter
+
+
+def test_a_cambridge_pose_list_reads_back_the_same_poses(tmp_path: Path) -> None:
+    """World→camera quaternions in metres (Cambridge Landmarks) become the dataset's
+    camera→world poses in mm; our own convention (declared in the header) is not inverted."""
+    from edge.localization import open_labelled
+
+    render = tmp_path / "r"
+    assert main(["sim", "render", "--trajectory", "random", "--frames", "4", "--width", "128",
+                 "--height", "72", "--out", str(render)]) == 0  # fmt: skip
+    sim = open_labelled(render)
+    rows = []
+    for name, p in zip(sim.names, sim.poses_mm):
+        q = [p[3], -p[4], -p[5], -p[6]]  # world→camera
+        rows.append(" ".join([name, *(f"{v:.12g}" for v in [*(p[:3] / 1000.0), *q])]))
+    txt = render / "dataset_train.txt"
+    txt.write_text("Cambridge-style list\nImageFile, Camera Position [X Y Z W P Q R]\n\n"
+                   + "\n".join(rows) + "\n")  # fmt: skip
+    got = open_labelled(txt)
+    np.testing.assert_allclose(got.poses_mm, sim.poses_mm, atol=1e-6)
+    assert got.load(0).shape == (72, 128, 3) and got.object_id == "r"
+    own = render / "own.txt"
+    own.write_text("list (X Y Z = camera centre in mm; camera-to-world)\nh\n\n" + "\n".join(
+        " ".join([n, *(f"{v:.12g}" for v in p)]) for n, p in zip(sim.names, sim.poses_mm)
+    ) + "\n")  # fmt: skip
+    np.testing.assert_allclose(open_labelled(own).poses_mm, sim.poses_mm, atol=1e-6)

@@ -9,7 +9,14 @@
 * a **simulator render** (``watchpose-sim-dataset/1``, ``watchpose sim render``): the
   frames (``images="frames"``) or their marker-free twins (``images="clean"``, rendered
   with ``--clean``) with the primary rig's ground-truth camera pose in the MCS; the object
-  id is the scene's name.
+  id is the scene's name;
+* a **Cambridge Landmarks** pose list (a ``.txt`` file: three header lines, then
+  ``ImageFile X Y Z W P Q R`` with the camera centre and the *world→camera* quaternion, as
+  PoseNet code and the dataset export of the post-processing issue write it; the unit is
+  read from the first header line — "in mm" — else metres, as Cambridge Landmarks; a
+  header that says "camera-to-world" marks this project's own convention, not inverted).
+  Beside a WatchPose dataset's manifest, the object id, frame and intrinsics are the
+  dataset's; otherwise the object id is the folder's name and the frame ``mcs``.
 
 Poses are N×7 ``[x, y, z, qw, qx, qy, qz]`` in millimetres (camera centre, camera-to-world
 quaternion w-first, ``w ≥ 0``) in :attr:`LabelledImages.frame` (``"mcs"`` or ``"object"``).
@@ -69,6 +76,8 @@ def open_labelled(path: str | Path, images: str = "frames") -> LabelledImages:
     """The labelled images in folder ``path`` (see the module doc). ``images`` picks a sim
     render's ``frames`` or ``clean`` views; a WatchPose dataset has one kind."""
     root = Path(path)
+    if root.is_file() and root.suffix.lower() == ".txt":
+        return _from_pose_txt(root)
     if images not in IMAGE_KINDS:
         raise InputError(f"images must be one of {IMAGE_KINDS}, got {images!r}")
     manifest_path = root / MANIFEST_NAME
@@ -143,4 +152,50 @@ def _from_sim(root: Path, manifest: dict, images: str) -> LabelledImages:
         intrinsics=intr,
         rig_names=[str(r["name"]) for r in rigs],
         kind=f"sim-{images}",
+    )
+
+
+def _from_pose_txt(path: Path) -> LabelledImages:
+    lines = path.read_text().splitlines()
+    if len(lines) < 4:
+        raise InputError(f"{path}: a pose list needs 3 header lines and at least one image")
+    head = lines[0]
+    scale = 1.0 if " in mm" in head else 1000.0  # to millimetres
+    own = "camera-to-world" in head  # this project's convention: not inverted
+    names, poses = [], []
+    for lineno, line in enumerate(lines[3:], start=4):
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) != 8:
+            raise InputError(f"{path}:{lineno}: expected ImageFile X Y Z W P Q R")
+        try:
+            v = np.array([float(x) for x in parts[1:]])
+        except ValueError as exc:
+            raise InputError(f"{path}:{lineno}: {exc}") from exc
+        q = v[3:] if own else np.array([v[3], -v[4], -v[5], -v[6]])
+        names.append(parts[0])
+        poses.append(np.concatenate([v[:3] * scale, canonical_quat(q)]))
+    base = path.parent
+    object_id, frame, intr, rigs = base.resolve().name, "mcs", None, []
+    manifest = base / MANIFEST_NAME
+    if manifest.is_file() and read_json(manifest, "manifest", InputError).get("format") == (
+        DATASET_FORMAT
+    ):
+        ds = Dataset.open(base, check_images=False)
+        object_id = str(ds.manifest.get("object_id") or object_id)
+        frames = {r.sample.pose_frame for r in ds}
+        frame = frames.pop() if len(frames) == 1 else frame
+        intr = ds.intrinsics
+        rigs = [ds.rig.name] if ds.rig is not None else []
+    return LabelledImages(
+        source=str(path),
+        object_id=object_id,
+        frame=frame,
+        poses_mm=np.stack(poses),
+        names=names,
+        loader=lambda i: _imread(base / names[i]),
+        intrinsics=intr,
+        rig_names=rigs,
+        kind="pose-list",
     )
