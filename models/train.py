@@ -50,7 +50,7 @@ class TrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-5
     seed: int = 0
-    threads: int = 2
+    threads: int = 1
 
     def check(self) -> None:
         if self.loss not in LOSSES:

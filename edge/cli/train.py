@@ -55,7 +55,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--batch", type=int, default=32)
     g.add_argument("--lr", type=float, default=1e-3)
     g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--threads", type=int, default=2, help="torch threads")
+    g.add_argument("--threads", type=int, default=1,
+                   help="torch threads (default 1: on a shared machine 2 threads were 4× slower)")  # fmt: skip
     g.add_argument("--resume", action="store_true", help="continue OUT/checkpoint.pt")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
