@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Install the test extra and run lint, type checks and the test suite (what CI runs).
+# Install the test and train extras and run lint, type checks and the test suite (what CI runs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scripts/setup.sh test
+scripts/setup.sh test,train  # train: torch (its CPU build) for the tiny training and parity tests
 # The live view's browser test drives Debian's Chromium (never a downloaded browser).
 if [ ! -x /usr/bin/chromium ] && command -v apt-get >/dev/null 2>&1; then
   sudo=""

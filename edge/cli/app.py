@@ -30,6 +30,9 @@ HOST_COMMANDS = (
     "postprocess",
     "export",
     "dataset",
+    "train",
+    "eval",
+    "localize",
 )
 
 log = logging.getLogger("watchpose")
@@ -114,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         parser = build_parser(host)
         args = parser.parse_args(argv)
         args.host = host
+        args.argv = argv  # what was typed, for provenance (a model's watchpose.command)
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"watchpose: error: {exc}", file=sys.stderr)
