@@ -1,8 +1,9 @@
 """Export a trained :class:`models.nets.PoseRegressor` to ONNX with the contract in its
 metadata, check it against torch, and write its model card (a registry entry).
 
-:func:`export_onnx` writes opset 18 (the dynamo exporter, ``onnxscript``), batch size
-symbolic, input ``image`` (N×3×H×W float32) and output ``pose`` (N×7), then sets the
+:func:`export_onnx` writes opset 18 with torch's TorchScript exporter (``dynamo=False``:
+5× faster than the dynamo exporter on the small net, 4.7 s against 25.8 s, the same
+graph for these plain convolutional nets), batch size symbolic, input ``image`` (N×3×H×W float32) and output ``pose`` (N×7), then sets the
 ``metadata_props`` of :class:`edge.localization.PoseModelContract`. :func:`parity` runs
 the same inputs through torch and onnxruntime and returns the largest differences.
 """
@@ -64,11 +65,10 @@ def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | P
     for q in quiet:  # the exporter's passes log every step at INFO
         q.setLevel(logging.WARNING)
     try:
-        program = _export(model, x, spec.name, contract.output.name)
+        proto = _export(model, x, spec.name, contract.output.name)
     finally:
         for q, lvl in zip(quiet, levels):
             q.setLevel(lvl)
-    proto = program.model_proto
     del proto.metadata_props[:]
     for k, v in contract.metadata().items():
         entry = proto.metadata_props.add()
@@ -78,24 +78,28 @@ def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | P
     return path
 
 
-def _export(model: PoseRegressor, x: torch.Tensor, input_name: str, output_name: str):
+def _export(
+    model: PoseRegressor, x: torch.Tensor, input_name: str, output_name: str
+) -> onnx.ModelProto:
     import contextlib
     import io
     import warnings
 
+    buf = io.BytesIO()
     with contextlib.redirect_stdout(io.StringIO()), torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # deprecation notes from torch.export internals
-        return torch.onnx.export(
+        warnings.simplefilter("ignore")  # the exporter's deprecation notes
+        torch.onnx.export(
             model,
             (x,),
+            buf,
             input_names=[input_name],
             output_names=[output_name],
             opset_version=OPSET,
-            dynamo=True,
-            dynamic_shapes={"x": {0: torch.export.Dim("N", min=1, max=1024)}},
-            optimize=True,
+            dynamo=False,
+            dynamic_axes={input_name: {0: "N"}, output_name: {0: "N"}},
             verbose=False,
         )
+    return onnx.load_model_from_string(buf.getvalue())
 
 
 def parity(model: PoseRegressor, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:

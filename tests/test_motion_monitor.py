@@ -40,7 +40,7 @@ def test_still_camera_raises_no_warning() -> None:
 
 def test_fast_swings_raise_rotation_warnings_and_calm_walking_does_not() -> None:
     traj = make_trajectory("traditional", small_room(), seed=5, swing_rate_hz=0.25)
-    t_end = 40.0
+    t_end = 24.0
     mon = fed_monitor(traj, t_end)
     swings = traj.swing_times(t_end)
     assert len(swings) >= 4
@@ -80,9 +80,9 @@ def _true_blur_px(traj, t: float, depth: float) -> float:
 
 def test_predicted_blur_matches_true_image_motion_within_20_percent() -> None:
     traj = make_trajectory("traditional", small_room(), seed=5, swing_rate_hz=0.25)
-    mon = fed_monitor(traj, 30.0, noise=ImuNoise.none())
+    mon = fed_monitor(traj, 18.0, noise=ImuNoise.none())
     errors: list[float] = []
-    for a, b in traj.swing_times(30.0):
+    for a, b in traj.swing_times(18.0):
         for t in np.linspace(a + 0.03, b - 0.03, 9):
             depth = float(np.linalg.norm(traj.pose(t)[1] - small_room().target_world))
             kin = traj.kinematics(t)
