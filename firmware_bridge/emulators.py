@@ -23,9 +23,10 @@ import importlib.util
 import struct
 import threading
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
 from types import ModuleType
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -205,9 +206,51 @@ class _PtyOut:
         return n
 
 
-class WpImuBoard:
+class _EmulatedDevice(ABC):
+    """A device emulated on a thread that writes to a pty: :meth:`_serve` is its firmware;
+    the stream's end (:class:`EndOfStream`) or a closed pty (unplugged) ends it quietly,
+    any other failure is kept in :attr:`error` for the test to see."""
+
+    clock: SimClock
+    thread_name = "emulated-device"
+
+    def __init__(self) -> None:
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name=self.thread_name, daemon=True)
+
+    @abstractmethod
+    def _serve(self) -> None:
+        """The device's firmware: write to the pty until the samples end."""
+
+    def _run(self) -> None:
+        try:
+            self._serve()
+        except EndOfStream:
+            pass
+        except OSError as exc:  # the pty was closed under us (unplugged)
+            if exc.errno not in (errno.EBADF, errno.EIO):
+                self.error = exc
+        except Exception as exc:
+            self.error = exc
+
+    def start(self) -> Self:
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        self.clock.stop.set()
+        self._thread.join(timeout_s)
+
+    def join(self, timeout_s: float | None = None) -> bool:
+        self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+
+class WpImuBoard(_EmulatedDevice):
     """The wpimu firmware (``firmware/wpimu_fw.py``) on a simulated Pico + MPU-6050,
     writing its frames to ``pty`` on a thread; ends with the sample stream or :meth:`stop`."""
+
+    thread_name = "wpimu-board"
 
     def __init__(
         self,
@@ -224,41 +267,22 @@ class WpImuBoard:
         self.fw = load_firmware().Firmware(
             self.chip, self.out, self.clock, board="sim-pico", rate_hz=rate_hz
         )
-        self.error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name="wpimu-board", daemon=True)
+        super().__init__()
 
-    def _run(self) -> None:
-        try:
-            self.fw.run()
-        except EndOfStream:
-            pass
-        except OSError as exc:  # the pty was closed under us (unplugged)
-            if exc.errno not in (errno.EBADF, errno.EIO):
-                self.error = exc
-        except Exception as exc:
-            self.error = exc
+    def _serve(self) -> None:
+        self.fw.run()
 
     @property
     def samples_written(self) -> int:
         return int(self.fw.samples)
 
-    def start(self) -> WpImuBoard:
-        self._thread.start()
-        return self
 
-    def stop(self, timeout_s: float = 2.0) -> None:
-        self.clock.stop.set()
-        self._thread.join(timeout_s)
-
-    def join(self, timeout_s: float | None = None) -> bool:
-        self._thread.join(timeout_s)
-        return not self._thread.is_alive()
-
-
-class SimpleBgcEmulator:
+class SimpleBgcEmulator(_EmulatedDevice):
     """A SimpleBGC controller on ``pty``: after the host's ``CMD_DATA_STREAM_INTERVAL`` it
     answers ``CMD_CONFIRM`` and streams REALTIME_DATA_CUSTOM (ms timestamps on its own
     clock: ``clock`` as in :class:`SimClock`) or REALTIME_DATA_4 for every sample."""
+
+    thread_name = "simplebgc-emulator"
 
     def __init__(
         self,
@@ -281,8 +305,7 @@ class SimpleBgcEmulator:
         self.stream_cmd: int | None = None
         self.version = 2
         self.samples_written = 0
-        self.error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name="simplebgc-emulator", daemon=True)
+        super().__init__()
 
     def _wait_for_stream_request(self) -> bool:
         dec = bgc.SbgcDecoder()
@@ -310,35 +333,15 @@ class SimpleBgcEmulator:
             payload = bgc.encode_realtime_4(ang, gyro, acc)
         return bgc.frame(self.stream_cmd or bgc.CMD_REALTIME_DATA_4, payload, self.version)
 
-    def _run(self) -> None:
-        try:
-            if not self._wait_for_stream_request():
-                return
-            for s in self._samples:
-                target = s.t_ns * 1e-9
-                if target > self.clock.now_s:
-                    self.clock.sleep_us(round((target - self.clock.now_s) * 1e6))
-                self.pty.write(self._encode(s))
-                self.samples_written += 1
-        except EndOfStream:
-            pass
-        except OSError as exc:
-            if exc.errno not in (errno.EBADF, errno.EIO):
-                self.error = exc
-        except Exception as exc:
-            self.error = exc
-
-    def start(self) -> SimpleBgcEmulator:
-        self._thread.start()
-        return self
-
-    def stop(self, timeout_s: float = 2.0) -> None:
-        self.clock.stop.set()
-        self._thread.join(timeout_s)
-
-    def join(self, timeout_s: float | None = None) -> bool:
-        self._thread.join(timeout_s)
-        return not self._thread.is_alive()
+    def _serve(self) -> None:
+        if not self._wait_for_stream_request():
+            return
+        for s in self._samples:
+            target = s.t_ns * 1e-9
+            if target > self.clock.now_s:
+                self.clock.sleep_us(round((target - self.clock.now_s) * 1e6))
+            self.pty.write(self._encode(s))
+            self.samples_written += 1
 
 
 PROTOCOLS = ("wt901", "simplebgc", "wpimu")
