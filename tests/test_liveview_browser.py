@@ -89,6 +89,13 @@ def test_live_view_page_in_chromium(tmp_path):
             page.wait_for_function(
                 "() => window.__liveview.acks.some(a => a.name === 'pause' && a.ok)", timeout=10_000
             )
+            # the counters shown with the ack may predate it by one status update: take
+            # them once frames processed after the pause have been reported
+            after_ack = number(page, "#frames")
+            page.wait_for_function(
+                f"() => Number(document.getElementById('frames').textContent) >= {after_ack + 2}",
+                timeout=20_000,
+            )
             kept, frames = number(page, "#kept"), number(page, "#frames")
             page.wait_for_function(
                 f"() => Number(document.getElementById('frames').textContent) >= {frames + 8}",
