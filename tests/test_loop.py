@@ -84,10 +84,12 @@ class SlowTracker:
         pass
 
 
-class TestPlugin:
-    """Provides the test camera, tracker and sink, like a third-party plugin would."""
+class FixturePlugin:
+    """Provides the test camera, tracker and sink, like a third-party plugin would. Each
+    host gets its own instance, so the sinks it built (:attr:`sinks`) are its own."""
 
-    sinks: dict = {}
+    def __init__(self) -> None:
+        self.sinks: dict[str, CountingSink] = {}
 
     @hookimpl
     def watchpose_register_cameras(self):
@@ -101,7 +103,7 @@ class TestPlugin:
     def watchpose_register_sinks(self):
         def make(ctx, delay_s: float = 0.0, wants_frames: bool = True):
             sink = CountingSink(ctx, delay_s, wants_frames)
-            TestPlugin.sinks["count"] = sink
+            self.sinks["count"] = sink
             return sink
 
         return [Registration("count", make, "test")]
@@ -120,8 +122,13 @@ class Exploding:
 
 def make_host() -> PluginHost:
     host = PluginHost(load=["replay"])
-    host.register(TestPlugin(), "test-plugin")
+    host.register(FixturePlugin(), "test-plugin")
     return host
+
+
+def counting_sink(host: PluginHost) -> CountingSink:
+    """The ``count`` sink the host's fixture plugin built for the last session."""
+    return host.pm.get_plugin("test-plugin").sinks["count"]
 
 
 def run(host, **raw):
@@ -131,16 +138,17 @@ def run(host, **raw):
 
 
 def test_replay_to_end_counters_add_up(frames_dir):
+    host = make_host()
     summary, _ = run(
-        make_host(),
-        session={"camera": "replay", "sinks": ["count"]},
+        host,
+        session={"camera": "replay", "sinks": ["count"], "sink_queue_size": 32},
         camera={"replay": {"path": str(frames_dir)}},
     )
     assert summary.end_reason == "end of stream"
     assert summary.captured == 25
     assert summary.processed == 25 and summary.dropped == 0
-    sink = TestPlugin.sinks["count"]
-    assert sink.frames == list(range(25))
+    sink = counting_sink(host)
+    assert sink.frames == list(range(25))  # the sink queue holds them all: none dropped
     assert sink.closed is summary
     assert sink.thread.startswith("sink-")  # sinks run off the processing thread
 
@@ -158,9 +166,10 @@ def test_live_camera_drops_oldest_and_counts(frames_dir):
 
 
 def test_slow_sink_does_not_stall_tracking(frames_dir):
+    host = make_host()
     t0 = time.monotonic()
     summary, _ = run(
-        make_host(),
+        host,
         session={"camera": "replay", "sinks": ["count"], "sink_queue_size": 2},
         camera={"replay": {"path": str(frames_dir)}},
         sink={"count": {"delay_s": 0.05}},
@@ -168,7 +177,7 @@ def test_slow_sink_does_not_stall_tracking(frames_dir):
     # processing finished long before the sink could have taken 25 frames at 50 ms each
     assert summary.processed == 25
     assert summary.sink_frames_dropped["count"] > 0
-    assert len(TestPlugin.sinks["count"].frames) + summary.sink_frames_dropped["count"] == 25
+    assert len(counting_sink(host).frames) + summary.sink_frames_dropped["count"] == 25
     assert time.monotonic() - t0 < 25 * 0.05
 
 
@@ -201,8 +210,9 @@ def test_raising_plugin_is_isolated_and_named(frames_dir, caplog):
 
 
 def test_unplugged_camera_ends_cleanly_and_sinks_close(frames_dir):
+    host = make_host()
     summary, _ = run(
-        make_host(),
+        host,
         session={"camera": "live-test", "sinks": ["count"]},
         camera={"live-test": {"n": 50, "fail_at": 10}},
     )
@@ -211,7 +221,7 @@ def test_unplugged_camera_ends_cleanly_and_sinks_close(frames_dir):
         == "camera 'live-test' failed: device unplugged (simulated USB disconnect)"
     )
     assert summary.processed + summary.dropped == summary.captured == 10
-    assert TestPlugin.sinks["count"].closed is summary
+    assert counting_sink(host).closed is summary
 
 
 class AbortingSink(CountingSink):
@@ -269,3 +279,133 @@ def test_config_errors_name_the_key(raw, message):
         config_mod.from_dict(raw)
     assert message in str(err.value)
     assert "\n" not in str(err.value)
+
+
+class ReadCloseWatcher:
+    """A camera whose ``read`` takes a while and which records a ``close`` that comes
+    while a ``read`` is still under way (what crashed OpenCV's ``VideoCapture``)."""
+
+    live = False
+
+    def __init__(self, ctx, read_s: float = 0.05) -> None:
+        self.read_s = read_s
+        self.reading = threading.Event()
+        self.closed_during_read = False
+        self.closed = False
+        self.i = 0
+
+    def open(self):
+        return Intrinsics.from_fov(64, 48, 60)
+
+    def read(self):
+        self.reading.set()
+        time.sleep(self.read_s)
+        self.i += 1
+        self.reading.clear()
+        return Frame(np.zeros((48, 64), np.uint8), self.i * 1_000_000, None, "watch", self.i)
+
+    def close(self):
+        self.closed_during_read |= self.reading.is_set()
+        self.closed = True
+
+
+class OpenRefusingSink(CountingSink):
+    """A sink that refuses to open, as the dataset sink refuses a folder that is taken."""
+
+    def open(self, info):
+        raise config_mod.ConfigError("sink 'refusing': the folder is taken")
+
+
+def _host_with(**registrations) -> tuple[PluginHost, dict]:
+    """A host with in-process cameras / sinks; ``built`` collects what the factories made."""
+    built: dict = {}
+
+    def keep(name, cls):
+        def make(ctx, **opts):
+            built[name] = cls(ctx, **opts)
+            return built[name]
+
+        return make
+
+    class P:
+        @hookimpl
+        def watchpose_register_cameras(self):
+            return [Registration(n, keep(n, c), "test") for n, c in registrations.items()
+                    if n.startswith("cam")]  # fmt: skip
+
+        @hookimpl
+        def watchpose_register_sinks(self):
+            return [Registration(n, keep(n, c), "test") for n, c in registrations.items()
+                    if not n.startswith("cam")]  # fmt: skip
+
+    host = make_host()
+    host.register(P(), "p")
+    return host, built
+
+
+def test_a_sink_that_refuses_to_open_ends_the_session_before_capture():
+    """Issue 9: the sink's own error comes out (not ``cannot join thread before it is
+    started``), the sinks already open are closed, the camera is closed, no frame read."""
+    host, built = _host_with(cam=ReadCloseWatcher, refusing=OpenRefusingSink)
+    cfg = config_mod.from_dict({"session": {"camera": "cam", "sinks": ["count", "refusing"]}})
+    session = Session(host, cfg, build_parts(host, cfg))
+    with pytest.raises(config_mod.ConfigError, match="the folder is taken"):
+        session.run()
+    assert built["cam"].closed and built["cam"].i == 0
+    assert counting_sink(host).closed is session.summary  # opened before: closed again
+    assert session.summary.end_reason == "not started: sink 'refusing': the folder is taken"
+    assert not [t for t in threading.enumerate() if t.name == "capture"]
+
+
+def test_the_camera_is_closed_only_after_its_last_read():
+    """A session ended from the processing thread (here a sink's SessionAbort) while the
+    capture thread is inside ``read``: the loop waits for the read before ``close``."""
+
+    class AbortAtOnce(CountingSink):
+        def on_frame(self, frame, result):
+            raise SessionAbort("disk full")
+
+    host, built = _host_with(cam=ReadCloseWatcher, aborting=AbortAtOnce)
+    cfg = config_mod.from_dict({"session": {"camera": "cam", "sinks": ["aborting"]}})
+    summary = Session(host, cfg, build_parts(host, cfg)).run()
+    assert summary.end_reason == "sink 'aborting': disk full"
+    assert built["cam"].closed and not built["cam"].closed_during_read
+    assert summary.captured == summary.processed + summary.dropped
+
+
+class DiskSink(CountingSink):
+    """Counts 1 kB per frame it takes in ``bytes_written``, as a file-writing sink would."""
+
+    def __init__(self, ctx, **kw) -> None:
+        super().__init__(ctx, **kw)
+        self.bytes_written = 0
+
+    def on_frame(self, frame, result):
+        super().on_frame(frame, result)
+        self.bytes_written += 1000
+
+
+def test_status_line_gives_the_total_eta_and_disk(frames_dir, caplog):
+    """With ``max_frames`` the status line reads ``frames 12/20 (… fps, ETA 3 s)`` and
+    estimates the disk the whole session takes from what the sinks wrote so far."""
+    host, _ = _host_with(disk=DiskSink)
+    cfg = config_mod.from_dict(
+        {
+            "session": {"camera": "replay", "tracker": "slow-test", "sinks": ["disk"],
+                        "max_frames": 20, "status_interval_s": 0.05, "sink_queue_size": 32},
+            "camera": {"replay": {"path": str(frames_dir)}},
+            "tracker": {"slow-test": {"delay_s": 0.02}},
+        }
+    )  # fmt: skip
+    with caplog.at_level(logging.INFO, logger="watchpose.loop"):
+        summary = Session(host, cfg, build_parts(host, cfg)).run()
+    assert summary.processed == 20
+    lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("frames ")]
+    assert lines, caplog.text
+    for line in lines:
+        done, total = map(int, line.split()[1].split("/"))
+        assert total == 20 and 0 < done <= 20
+        assert ", ETA " in line and line.split(", ETA ")[1].split(")")[0].endswith(" s")
+        if "disk " in line:  # kB so far and about kB per frame at the end
+            assert "at the end" in line, line
+    assert any("disk " in line for line in lines), lines

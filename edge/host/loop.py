@@ -61,6 +61,9 @@ MAX_TRACKER_FAILURES = 10
 # another clock or has stopped), frames no longer wait.
 MOTION_WAIT_S = 1.0
 MOTION_WAIT_GIVE_UP = 3
+# At the end of a session the capture thread gets this long (s) to finish its current
+# read before the camera is closed under it.
+CAPTURE_JOIN_S = 2.0
 
 
 class TrackingOnly:
@@ -124,6 +127,9 @@ class Session:
         self._frame_t_ns: int | None = None  # newest captured frame (the frame clock)
         self._motion_waits_failed = 0
         self._motion_pacing = False
+        self._tracker_failures = 0
+        #: True when Ctrl-C (or SIGTERM, which the CLI turns into one) ended the session
+        self.interrupted = False
 
     def frame_clock(self) -> int | None:
         """``t_ns`` of the newest captured frame (None before the first): the clock a
@@ -188,7 +194,23 @@ class Session:
     # -- main loop --------------------------------------------------------------------
 
     def run(self) -> SessionSummary:
-        """Run to the end; always closes camera, tracker and sinks (nothing queued is lost)."""
+        """Open the parts, run to the end, close everything (nothing queued is lost).
+
+        A part that fails to open — the camera, the processor (it may refuse the session,
+        e.g. a camera without intrinsics) or a sink (a dataset folder that is taken) —
+        ends the run before the capture thread starts: what was opened is closed again
+        and the error propagates (the CLI prints its one line)."""
+        runners: list[SinkRunner] = []
+        try:
+            info, intrinsics = self._open(runners)
+        except BaseException as exc:
+            self._close_unstarted(runners, exc)
+            raise
+        return self._run_opened(info, intrinsics, runners)
+
+    def _open(self, runners: list[SinkRunner]) -> tuple[SessionInfo, Intrinsics | None]:
+        """Open the camera, build the processor, start the motion feed and open every
+        sink (each opened one is appended to ``runners``)."""
         s = self.config.session
         parts = self.parts
         camera_intrinsics = parts.camera.open()
@@ -207,40 +229,84 @@ class Session:
             motion_source=parts.motion_source_name or None,
         )
         self.info = info
-        processor = self.processor_factory(info) if self.processor_factory else TrackingOnly()
-        self.processor = processor
-        self._start_motion(intrinsics, processor)
-        runners: list[SinkRunner] = []
-        queue = FrameQueue(s.queue_size, drop_oldest=bool(getattr(parts.camera, "live", False)))
+        if self.processor_factory is not None:
+            self.processor = self.processor_factory(info)
+        self._start_motion(intrinsics, self.processor)
+        for name, sink in parts.sinks.items():
+            runner = SinkRunner(name, sink, s.sink_queue_size, self._abort)
+            runner.start(info)
+            runners.append(runner)
+        return info, intrinsics
+
+    def _close_unstarted(self, runners: list[SinkRunner], exc: BaseException) -> None:
+        """Close what :meth:`_open` opened before it failed with ``exc`` (no frame was
+        captured, no session hook fired)."""
+        self.summary.end_reason = f"not started: {exc}"
+        if self.motion_feed is not None:
+            self.motion_feed.stop()
+        for runner in runners:
+            runner.finish(self.summary)
+        self._close_devices()
+
+    def _close_devices(self) -> None:
+        """Close the camera and the tracker; a failure to close is logged, not raised."""
+        parts = self.parts
+        try:
+            parts.camera.close()
+        except Exception as exc:
+            log.error("camera %r raised while closing: %s", parts.camera_name, exc)
+        if parts.tracker is not None:
+            try:
+                parts.tracker.close()
+            except Exception as exc:
+                log.error("tracker %r raised while closing: %s", parts.tracker_name, exc)
+
+    def _join_capture(self, capture: threading.Thread) -> None:
+        """Wait for the capture thread to leave ``camera.read()`` before the camera is
+        closed: closing a device while a read is under way may crash its driver (OpenCV's
+        ``VideoCapture.release`` during ``read`` segfaults). The queue is closed already,
+        so the thread ends after its current read; a read that blocks longer than
+        :data:`CAPTURE_JOIN_S` (a stalled device) is left to the camera's ``close``."""
+        if capture.ident is None:
+            return
+        capture.join(timeout=CAPTURE_JOIN_S)
+        if capture.is_alive():
+            log.warning(
+                "camera %r: read() still blocked after %g s; closing the camera under it",
+                self.parts.camera_name,
+                CAPTURE_JOIN_S,
+            )
+
+    def _run_opened(
+        self, info: SessionInfo, intrinsics: Intrinsics | None, runners: list[SinkRunner]
+    ) -> SessionSummary:
+        s = self.config.session
+        processor = self.processor
+        queue = FrameQueue(
+            s.queue_size, drop_oldest=bool(getattr(self.parts.camera, "live", False))
+        )
         self._queue = queue
         capture = threading.Thread(target=self._capture, args=(queue,), name="capture", daemon=True)
         t0 = time.monotonic()
-        interrupted = False
         try:
-            for name, sink in parts.sinks.items():
-                runner = SinkRunner(name, sink, s.sink_queue_size, self._abort)
-                runner.start(info)
-                runners.append(runner)
             self.host.fire("watchpose_session_started", info=info)
             capture.start()
             self._process_until_end(queue, processor, runners, intrinsics, t0)
         except KeyboardInterrupt:
-            interrupted = True
+            self.interrupted = True
             self.stop("interrupted (Ctrl-C)", drain=False)
         finally:
             self._stop.set()
             rest = queue.close()
+            self._join_capture(capture)
             self.summary.dropped += len(rest) + queue.dropped
-            try:
-                parts.camera.close()
-            except Exception as exc:
-                log.error("camera %r raised while closing: %s", parts.camera_name, exc)
-            capture.join(timeout=5.0)
+            self._close_devices()
+            capture.join(timeout=1.0)
             if self.motion_feed is not None:
                 self.motion_feed.stop()
                 self.summary.extra["motion"] = self.motion_feed.summary()
             self.summary.end_reason = self._abort_reason or (
-                "interrupted" if interrupted else "stopped"
+                "interrupted" if self.interrupted else "stopped"
             )
             self.summary.duration_s = time.monotonic() - t0
             self.summary.extra.update(processor.summary_extra())
@@ -255,11 +321,6 @@ class Session:
                 self.summary.sink_frames_dropped[runner.name] = runner.frames_dropped
                 if runner.errors:
                     self.summary.plugin_errors[f"sink:{runner.name}"] = runner.errors
-            if parts.tracker is not None:
-                try:
-                    parts.tracker.close()
-                except Exception as exc:
-                    log.error("tracker %r raised while closing: %s", parts.tracker_name, exc)
             for name, n in self.host.error_counts.items():
                 self.summary.plugin_errors[name] = n
             self.host.fire("watchpose_session_stopped", summary=self.summary)
@@ -362,6 +423,7 @@ class Session:
         host = self.host
         frame_sinks = [r for r in runners if r.wants_frames]
         self._tracker_failures = 0
+        debug = log.isEnabledFor(logging.DEBUG)  # one line per frame with --log-level debug
         next_status = time.monotonic() + s.status_interval_s
         while True:
             self.control.drain(self._apply, self.summary.processed)
@@ -386,6 +448,8 @@ class Session:
             host.fire("watchpose_frame_tracked", frame=frame, tracking=tracking)
             result = processor.process(frame, tracking)
             self.last_result = result
+            if debug:
+                log.debug("%s", _frame_words(frame, tracking, result))
             if result.rejected:
                 self.summary.rejected[result.rejected] += 1
             for alert in result.alerts:
@@ -412,13 +476,25 @@ class Session:
                 log.info("%s", self.status_line(now - t0))
 
     def status_line(self, elapsed_s: float) -> str:
+        """The periodic status line: frames (of the total, with an ETA, when
+        ``max_frames`` / ``duration_s`` is set), counts, the disk the sinks have used
+        and will use, the most common rejection and the processor's part."""
         m = self.summary
+        s = self.config.session
         fps = m.processed / elapsed_s if elapsed_s > 0 else 0.0
         dropped = m.dropped + (self._queue.dropped if self._queue else 0)
+        progress, eta = self._progress(elapsed_s, fps)
+        counted = f"{m.processed}/{s.max_frames}" if s.max_frames else f"{m.processed}"
+        timing = f"{fps:.1f} fps" + (f", ETA {_duration_words(eta)}" if eta is not None else "")
         line = (
-            f"frames {m.processed} ({fps:.1f} fps), tracked {m.tracked}, kept {m.accepted}, "
+            f"frames {counted} ({timing}), tracked {m.tracked}, kept {m.accepted}, "
             f"dropped {dropped}"
         )
+        if s.duration_s:
+            line += f", {elapsed_s:.0f}/{s.duration_s:g} s"
+        disk = self._disk_words(elapsed_s, progress)
+        if disk:
+            line += ", " + disk
         if m.rejected:
             reason, n = m.rejected.most_common(1)[0]
             line += f", most rejected: {reason} ({n})"
@@ -427,6 +503,70 @@ class Session:
             if extra:
                 line += ", " + extra
         return line
+
+    def _progress(self, elapsed_s: float, fps: float) -> tuple[float | None, float | None]:
+        """Share of the session done (0 … 1) and seconds left, by the nearer of
+        ``max_frames`` and ``duration_s``; (None, None) when neither is set."""
+        s = self.config.session
+        ends: list[tuple[float, float]] = []  # (progress, seconds left)
+        if s.max_frames:
+            done = min(1.0, self.summary.processed / s.max_frames)
+            left = (s.max_frames - self.summary.processed) / fps if fps > 0 else float("inf")
+            ends.append((done, max(0.0, left)))
+        if s.duration_s:
+            ends.append((min(1.0, elapsed_s / s.duration_s), max(0.0, s.duration_s - elapsed_s)))
+        if not ends:
+            return None, None
+        done, left = min(ends, key=lambda e: e[1])
+        return done, (left if left != float("inf") else None)
+
+    def _disk_words(self, elapsed_s: float, progress: float | None) -> str:
+        """What the sinks wrote so far (sinks that count it in ``bytes_written``) and the
+        estimate for the whole session: by the end when its length is known, else per
+        minute."""
+        counts = [getattr(sink, "bytes_written", None) for sink in self.parts.sinks.values()]
+        written = [int(n) for n in counts if isinstance(n, int | float)]
+        if not written:
+            return ""
+        total = sum(written)
+        text = f"disk {_megabytes(total)}"
+        if progress is not None and progress > 0.01:
+            text += f" (about {_megabytes(total / progress)} at the end)"
+        elif progress is None and elapsed_s >= 1.0:
+            text += f" ({_megabytes(total * 60.0 / elapsed_s)}/min)"
+        return text
+
+
+def _frame_words(frame: Frame, tracking: Tracking, result: FrameResult) -> str:
+    """One frame's fate for the debug log: what was tracked and why it was (not) kept."""
+    rp = tracking.rig_pose
+    seen = (
+        f"rig {rp.rig} from {'+'.join(rp.elements)}, {rp.reprojection_error:.2f} px"
+        if rp is not None
+        else f"{len(tracking.observations)} marker(s), no rig pose"
+    )
+    fate = "kept" if result.sample is not None else f"rejected: {result.rejected or '-'}"
+    metrics = " ".join(f"{k}={v:.3g}" for k, v in result.metrics.items() if isinstance(v, float))
+    return f"frame {frame.index}: {seen}; {fate}" + (f" ({metrics})" if metrics else "")
+
+
+def _megabytes(n: float) -> str:
+    """Bytes in words: ``"740 kB"``, ``"12 MB"``, ``"1.3 GB"`` (powers of 1000)."""
+    if n < 1e6:
+        return f"{n / 1e3:.0f} kB"
+    if n < 1e9:
+        return f"{n / 1e6:.0f} MB" if n >= 1e7 else f"{n / 1e6:.1f} MB"
+    return f"{n / 1e9:.1f} GB"
+
+
+def _duration_words(seconds: float) -> str:
+    """A time left in words: ``"40 s"``, ``"4 min"``, ``"1 h 05 min"``."""
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    minutes = round(seconds / 60)
+    if minutes < 60:
+        return f"{minutes} min"
+    return f"{minutes // 60} h {minutes % 60:02d} min"
 
 
 def _same_hint(a: NavigationHint, b: NavigationHint | None) -> bool:

@@ -178,6 +178,16 @@ class LiveViewSink:
     def url(self) -> str | None:
         return None if self.station is None else self.station.url
 
+    @property
+    def bytes_written(self) -> int:
+        """Size of ``live_view.avi`` so far (bytes; the status line's disk estimate)."""
+        if self.video is None or self.video.writer is None:
+            return 0
+        try:
+            return (self.video.folder / "live_view.avi").stat().st_size
+        except OSError:
+            return 0
+
     def on_frame(self, frame: Frame, result: FrameResult) -> None:
         received = time.time_ns()
         overlay = result.overlay is not None
