@@ -247,17 +247,39 @@ def test_existing_dataset_needs_resume_and_resume_needs_dataset(host, tmp_path):
     write_session(host, out, 1)
     with pytest.raises(ConfigError, match="already holds a dataset .1 samples.; use --resume"):
         make_sink(host, out).open(make_info(out))
+    before = sorted(p.name for p in out.rglob("*"))
     empty = tmp_path / "empty"
     with pytest.raises(ConfigError, match="--resume: .* holds no dataset"):
         make_sink(host, empty).open(make_info(empty, resume=True))
+    # the refusals leave nothing behind: no folder, no images/ (issue 9), no new file
+    assert not empty.exists()
+    assert sorted(p.name for p in out.rglob("*")) == before
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    with pytest.raises(ConfigError, match="is a file, not a folder"):
+        make_sink(host, a_file).open(make_info(a_file))
+
+
+def test_a_dataset_without_samples_is_started_anew(host, tmp_path):
+    """Issue 9: a session that kept nothing (or was killed before its first sample)
+    leaves a dataset without samples; the next session (no --resume) starts it anew."""
+    out = tmp_path / "ds"
+    write_session(host, out, 0)
+    (out / JOURNAL_NAME).write_bytes(b'{"index": 0, "ima')  # a torn line, no sample
+    written = write_session(host, out, 2, info=make_info(out, session="s2"))
+    ds = Dataset.open(out)
+    assert [r.index for r in ds] == [0, 1] and len(written) == 2
+    assert [s["session_id"] for s in ds.sessions] == ["s2"]
+    assert not ds.report.torn_tail
 
 
 def test_second_writer_on_same_folder_is_refused(host, tmp_path):
     out = tmp_path / "ds"
     first = make_sink(host, out)
     first.open(make_info(out))
-    with pytest.raises(ConfigError, match="being written by another session"):
-        make_sink(host, out).open(make_info(out, session="s2", resume=True))
+    for resume in (True, False):  # the lock is named first, whatever the folder holds
+        with pytest.raises(ConfigError, match="being written by another session"):
+            make_sink(host, out).open(make_info(out, session="s2", resume=resume))
     first.close(SessionSummary("s1"))
     second = make_sink(host, out)  # the lock is released at close
     second.open(make_info(out, session="s2", resume=True))

@@ -77,6 +77,27 @@ def _intrinsics_differ(a: Intrinsics, b: Intrinsics) -> str | None:
     return None
 
 
+def _take_lock(root: Path, create: bool) -> int:
+    """The exclusive lock on ``root``'s lock file (its fd; closing it releases the lock),
+    or -1 when there is no lock file and ``create`` is False. A lock held by another
+    session is one :class:`ConfigError`."""
+    path = root / fmt.LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDWR | (os.O_CREAT if create else 0), 0o644)
+    except OSError as exc:
+        if not create:
+            return -1  # no lock file (or no folder): nobody writes there
+        raise ConfigError(f"dataset folder {root}: cannot lock: {exc.strerror or exc}") from exc
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError as exc:
+        os.close(fd)
+        raise ConfigError(
+            f"dataset folder {root} is being written by another session (lock held on {path})"
+        ) from exc
+    return fd
+
+
 def _json_roundtrip(data: Any) -> Any:
     return json.loads(json.dumps(data, default=str))
 
@@ -127,6 +148,9 @@ class DatasetSink:
         self._root_fd = -1
         self._images_fd = -1
         self._session: dict[str, Any] = {}
+        self._replaces_empty = False  # the folder holds a dataset without samples
+        #: bytes of images and journal lines this session wrote (the status line's disk)
+        self.bytes_written = 0
         self._low_warned = False
         self._size_warned = False
         self._ext = fmt.IMAGE_EXTENSIONS[image_format]
@@ -167,10 +191,15 @@ class DatasetSink:
         if out is None:
             raise ConfigError("sink 'dataset' needs an output folder: pass --out DIR")
         root = Path(out)
+        # before anything is created, so that a refusal leaves nothing behind
+        self._check_not_locked(root)
+        self._check_folder_state(root, info)
         try:
             (root / fmt.IMAGES_DIR).mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise ConfigError(f"dataset folder {root}: cannot create: {exc.strerror}") from exc
+            raise ConfigError(
+                f"dataset folder {root}: cannot create: {exc.strerror or exc}"
+            ) from exc
         self._lock(root)
         try:
             self._open_locked(root, info)
@@ -179,16 +208,13 @@ class DatasetSink:
             raise
 
     def _lock(self, root: Path) -> None:
-        fd = os.open(root / fmt.LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError as exc:
-            os.close(fd)
-            raise ConfigError(
-                f"dataset folder {root} is being written by another session (lock held on "
-                f"{root / fmt.LOCK_NAME})"
-            ) from exc
-        self._lock_fd = fd
+        self._lock_fd = _take_lock(root, create=True)
+
+    def _check_not_locked(self, root: Path) -> None:
+        """Refuse a folder another session is writing (its lock held) before touching it."""
+        fd = _take_lock(root, create=False)
+        if fd >= 0:
+            os.close(fd)  # closing releases the lock again
 
     def _open_locked(self, root: Path, info: SessionInfo) -> None:
         """Open the dataset in ``root`` (its lock held), step by step: what the dataset
@@ -200,7 +226,11 @@ class DatasetSink:
         if info.resume:
             manifest, truncate_to = self._continued_manifest(root, intrinsics, rig, calibration)
         else:
-            manifest, truncate_to = self._new_manifest(intrinsics, rig, calibration), None
+            manifest = self._new_manifest(intrinsics, rig, calibration)
+            truncate_to = 0 if self._replaces_empty else None
+            if self._replaces_empty:
+                log.info("dataset %s: holds no sample yet; starting it anew", root)
+                self._remove_temp_files(root)
         self._record_session(manifest, info)
         self._open_files(root, manifest, truncate_to)
         log.info(
@@ -226,16 +256,31 @@ class DatasetSink:
         return intrinsics, rig, self._object_calibration(info)
 
     def _check_folder_state(self, root: Path, info: SessionInfo) -> None:
-        """A new dataset needs a folder without one; ``--resume`` needs one."""
+        """A new dataset needs a folder without one — or with an empty one (no sample, no
+        image: what a session that kept nothing, or was killed before its first sample,
+        leaves), which it replaces; ``--resume`` needs one. ``root`` must be a folder
+        if it exists."""
+        if root.exists() and not root.is_dir():
+            raise ConfigError(f"--out {root}: is a file, not a folder")
         exists = (root / fmt.MANIFEST_NAME).exists()
         if exists and not info.resume:
             n = len(fmt.read_journal(root / fmt.JOURNAL_NAME).objects)
-            raise ConfigError(
-                f"{root} already holds a dataset ({n} samples); use --resume to continue it "
-                "or choose another --out folder"
-            )
+            if n or self._image_files(root):
+                raise ConfigError(
+                    f"{root} already holds a dataset ({n} samples); use --resume to continue "
+                    "it or choose another --out folder"
+                )
+            self._replaces_empty = True
         if info.resume and not exists:
             raise ConfigError(f"--resume: {root} holds no dataset (no {fmt.MANIFEST_NAME})")
+
+    @staticmethod
+    def _image_files(root: Path) -> list[str]:
+        """The finished image files in ``root/images`` (temporary ones left out)."""
+        folder = root / fmt.IMAGES_DIR
+        if not folder.is_dir():
+            return []
+        return [n for n in os.listdir(folder) if not n.startswith(fmt.TEMP_PREFIX)]
 
     def _continued_manifest(
         self,
@@ -499,12 +544,14 @@ class DatasetSink:
             nbytes=len(data),
             crc32=zlib.crc32(data),
         )
+        size = self._journal.size
         try:
             self._journal.append(record)
         except OSError as exc:
             with contextlib.suppress(OSError):  # not referenced: an orphan; tidy it away
                 os.unlink(self.root / rel)
             raise self._abort(f"the journal line of sample {index}", exc) from exc
+        self.bytes_written += len(data) + self._journal.size - size
         sample.index = index
         self.next_index = index + 1
         self.written += 1
