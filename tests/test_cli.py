@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from edge.cli.app import build_parser, subcommands
+from edge.types import Intrinsics
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "watchpose-camera-example"
@@ -27,10 +31,15 @@ def watchpose(*args: str, env: dict | None = None, cwd: Path | None = None):
 
 
 def test_help_lists_commands():
+    """``watchpose --help`` (the real entry point) lists every sub-command, host and
+    plugin ones, each with its one-line help."""
     r = watchpose("--help")
     assert r.returncode == 0
-    for cmd in ("plugins", "config", "collect"):
-        assert cmd in r.stdout
+    listed = re.findall(r"^    (\S+)  +\S", r.stdout, flags=re.MULTILINE)
+    top = [name for name, _ in subcommands(build_parser()) if " " not in name]
+    assert listed == top
+    assert {"plugins", "config", "collect", "coverage", "calibrate-object", "track"} <= set(top)
+    assert {"sim", "artoolkit"} <= set(top)  # commands plugins register
 
 
 def test_plugins_json_lists_builtins():
@@ -69,8 +78,9 @@ def test_allow_list_env_limits_plugins():
 def test_bad_config_exits_2_with_one_line(args, expected, tmp_path):
     r = watchpose("collect", "--camera", "replay", "--set", f"camera.replay.path={tmp_path}", *args)
     assert r.returncode == 2, (r.stdout, r.stderr)
-    lines = [line for line in r.stderr.splitlines() if line.startswith("watchpose: error:")]
-    assert len(lines) == 1 and expected in lines[0], r.stderr
+    lines = r.stderr.splitlines()  # the real process prints that one line and nothing else
+    assert len(lines) == 1 and lines[0].startswith("watchpose: error:"), r.stderr
+    assert expected in lines[0], r.stderr
 
 
 def test_config_show_prints_effective_toml(tmp_path):
@@ -86,18 +96,20 @@ def test_config_show_prints_effective_toml(tmp_path):
     assert data["camera"]["replay"]["on_corrupt"] == "stop"  # plugin default filled in
 
 
+def replay_session(frames_dir: Path, tmp_path: Path) -> list[str]:
+    """``collect`` arguments replaying ``frames_dir`` through the aruco tracker, with an
+    intrinsics file (the folder has none)."""
+    intr = tmp_path / "intrinsics.json"
+    Intrinsics.from_fov(160, 120, 60.0).save(intr)
+    return ["collect", "--camera", "replay", "--set", f"camera.replay.path={frames_dir}",
+            "--tracker", "aruco", "--intrinsics", str(intr)]  # fmt: skip
+
+
 def test_collect_replay_summary(frames_dir, tmp_path):
     out = tmp_path / "summary.json"
-    r = watchpose(
-        "collect",
-        "--camera",
-        "replay",
-        "--set",
-        f"camera.replay.path={frames_dir}",
-        "--summary-json",
-        str(out),
-    )
+    r = watchpose(*replay_session(frames_dir, tmp_path), "--summary-json", str(out))
     assert r.returncode == 0, r.stderr
+    assert out.read_text().endswith("}\n")  # the file's last line ends like every line
     s = json.loads(out.read_text())
     assert s["end_reason"] == "end of stream"
     assert s["captured"] == 25 == s["processed"] + s["dropped"]
@@ -107,15 +119,7 @@ def test_collect_replay_summary(frames_dir, tmp_path):
 def test_corrupt_image_is_one_clear_error(frames_dir, tmp_path):
     (frames_dir / "000010.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
     out = tmp_path / "s.json"
-    r = watchpose(
-        "collect",
-        "--camera",
-        "replay",
-        "--set",
-        f"camera.replay.path={frames_dir}",
-        "--summary-json",
-        str(out),
-    )
+    r = watchpose(*replay_session(frames_dir, tmp_path), "--summary-json", str(out))
     assert r.returncode == 1
     s = json.loads(out.read_text())
     assert "000010.png (corrupt or not an image)" in s["end_reason"]
@@ -162,6 +166,8 @@ def test_example_plugin_is_listed_and_swaps_the_camera(example_site, frames_dir,
         "example-camera",
         "--set",
         f"camera.example-camera.folder={frames_dir}",
+        "--tracker",
+        "aruco",
         "--summary-json",
         str(out),
         env=env,

@@ -249,7 +249,11 @@ def test_coverage_command_and_resume_from_a_written_dataset(tmp_path, capsys) ->
     for key, value in proc.coverage().items():
         assert figures["coverage"][key] == pytest.approx(value, abs=1e-6)
     picture = cv2.imread(str(root / "coverage.png"))
-    assert picture.shape == (30 + 3 * 120 + 24, 150 + 4 * 120, 3)
+    assert picture.shape == (
+        coverage_cmd.HEAD_H + 3 * 120 + coverage_cmd.FOOT_H,
+        coverage_cmd.LABEL_W + 4 * 120,
+        3,
+    )
     red = (picture[:, :, 2] > 200) & (picture[:, :, 1] < 60) & (picture[:, :, 0] < 60)
     assert red.sum() > 50  # kept viewpoints drawn as red dots
     # a coarser reach can only cover more
@@ -297,3 +301,30 @@ def test_hint_gives_up_on_an_unreachable_target() -> None:
     never = make_processor(lambdas=[0.2], hint_patience_s=0.0)
     results = feed(never, [eye] * 12)
     assert all(np.allclose(r.hint.direction, results[1].hint.direction) for r in results[1:])
+
+
+def test_status_says_why_nothing_is_kept_and_what_to_do() -> None:
+    """Issue 9: a session that keeps nothing for a long stretch says why in its status
+    line (the most common refusal of the stretch) and what to do about it."""
+    from edge.collection.processor import STALL_FRAMES
+
+    proc = make_processor(lambdas=[0.3])
+    far = [(0.0, 0.0, 3.5)] * STALL_FRAMES  # outside every shell (0.5 / 1 / 2 m)
+    feed(proc, far[:-1])
+    assert "nothing kept" not in proc.status()  # one frame short of the stretch
+    feed(proc, far[-1:], start=STALL_FRAMES - 1)
+    status = proc.status()
+    assert "nothing kept in the last 100 frames: 100% out_of_shell" in status
+    assert "move to one of the shell distances (0.5, 1, 2 m from the object)" in status
+    kept = feed(proc, [(0.0, 0.3, 1.0)], start=STALL_FRAMES)[0]
+    assert kept.sample is not None and "nothing kept" not in proc.status()
+    # untracked frames: the advice names the marker
+    for i in range(STALL_FRAMES):
+        proc.process(Frame(SHARP, (200 + i) * 10**9, INTR, "test", 200 + i), Tracking())
+    assert "not_tracked (no marker rig pose in the frame); bring the Nestmarker" in proc.status()
+
+
+def test_every_refusal_has_advice() -> None:
+    from edge.collection.gates import REJECT_ADVICE, REJECT_REASONS
+
+    assert set(REJECT_ADVICE) == set(REJECT_REASONS)

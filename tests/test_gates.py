@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -77,11 +79,18 @@ def run(g: Gates, fr: Frame, tr: Tracking) -> tuple[str | None, Candidate]:
     return g.run(c), c
 
 
+def documented_reasons() -> set[str]:
+    """The reasons in the "reason(s)" column of docs/collection.md's gate table."""
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "collection.md").read_text()
+    table = doc.split("## The gates (cheapest first)", 1)[1].split("\n\n")[2]
+    rows = [line.split("|") for line in table.splitlines()[2:]]
+    return {name for row in rows for name in re.findall(r"`([a-z_]+)`", row[3])}
+
+
 def test_every_reason_is_documented() -> None:
-    assert set(REJECT_REASONS) >= {
-        "not_tracked", "reprojection_error", "reliability", "element", "out_of_shell",
-        "lambda", "motion_speed", "motion_accel", "motion_blur", "blur",
-    }  # fmt: skip
+    """Every reason a gate can give is in the docs' gate table, and the table names no
+    reason the code does not have."""
+    assert documented_reasons() == set(REJECT_REASONS)
 
 
 def test_tracking_gate_reasons_and_no_blur_work() -> None:

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import signal
 from collections.abc import Callable
-from pathlib import Path
 
 from edge.cli.common import add_session_arguments, host_for, load_config
 from edge.collection.processor import CollectionProcessor, processor_factory
+from edge.errors import ConfigError
+from edge.files import check_writable, write_json
 from edge.host.config import Config
 from edge.host.loop import Session
 from edge.host.parts import build_parts
@@ -25,13 +25,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "collect",
         help="run a collection session",
         description=(
-            "Run a collection session: frames from --camera go through --tracker; with a "
-            "tracker, the WatchPose gates (tracking reliability, distance shell, viewpoint "
-            "density lambda, motion, blur rho) decide which frames become samples, and the "
-            "sinks (--sink dataset, ...) store them. Without a tracker the loop only feeds "
-            "frames to the sinks. Ctrl-C ends the session cleanly.\n\n"
+            "Run a collection session: frames from --camera go through --tracker (without "
+            "one, the tracker of the camera's own marker when the camera knows it, as the "
+            "simulator does), the WatchPose gates (tracking reliability, distance shell, "
+            "viewpoint density lambda, motion, blur rho) decide which frames become samples, "
+            "and the sinks store them: --out DIR writes them as a dataset (sink 'dataset'). "
+            "The camera must give its intrinsics or take --intrinsics FILE. Ctrl-C ends the "
+            "session cleanly, keeping what was collected (exit code 130).\n\n"
             "Example on the simulator:\n"
-            "  watchpose collect --camera sim --tracker aruco --sink dataset --out runs/demo\n"
+            "  watchpose collect --camera sim --tracker aruco --out runs/demo --max-frames 300\n"
             "With the simulated IMU paired to the simulated camera (speed warnings):\n"
             "  watchpose collect --camera sim --tracker aruco --motion-source sim-imu"
         ),
@@ -64,19 +66,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _floats(text: str | None) -> list[float] | None:
+def _floats(text: str | None, flag: str) -> list[float] | None:
+    """``"0.5,1,2"`` → ``[0.5, 1.0, 2.0]``; one ConfigError naming ``flag`` otherwise."""
     if text is None:
         return None
-    return [float(x) for x in text.split(",") if x.strip()]
+    try:
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
+    if not values:
+        raise ConfigError(f"{flag}: expected comma-separated numbers, got {text!r}")
+    return values
 
 
 def collection_flags(args: argparse.Namespace) -> dict:
     """The collection flags as dotted config keys (plugins map their own flags)."""
     flags: dict = {}
     if args.shells is not None:
-        flags["collect.shells"] = _floats(args.shells)
+        flags["collect.shells"] = _floats(args.shells, "--shells")
     if args.lam is not None:
-        flags["collect.lambdas"] = _floats(args.lam)
+        flags["collect.lambdas"] = _floats(args.lam, "--lambda")
     if args.rho is not None:
         flags["collect.rho"] = args.rho
     return flags
@@ -92,6 +101,13 @@ def make_processor_factory(
     return processor_factory(cfg, resume=resume)
 
 
+def out_means_dataset(cfg: Config) -> None:
+    """``--out DIR`` (``session.out``) means the dataset sink: added when not named."""
+    if cfg.session.out and "dataset" not in cfg.session.sinks:
+        log.info("--out %s: the dataset sink writes the kept samples there", cfg.session.out)
+        cfg.session.sinks.append("dataset")
+
+
 def set_live_view(cfg: Config, on: bool | None) -> None:
     """``--live-view`` / ``--no-live-view``: add or remove the ``live-view`` sink."""
     sinks = cfg.session.sinks
@@ -104,8 +120,11 @@ def set_live_view(cfg: Config, on: bool | None) -> None:
 def build_session(host: PluginHost, cfg: Config, resume: bool = False) -> Session:
     """A collection session from a checked config (nothing opened yet). The session puts its
     command channel on the plugin context (``ctx.control``) so a sink — the live view — can
-    pause, stop or retune it. ``watchpose serve`` builds its runs with this."""
-    parts = build_parts(host, cfg)
+    pause, stop or retune it. ``watchpose serve`` builds its runs with this. A config
+    without a tracker takes the one of the camera's own marker (the simulator's) or is
+    refused asking for ``--tracker``; the processor refuses a camera without intrinsics
+    when the session opens."""
+    parts = build_parts(host, cfg, need_tracker=True)
     return Session(
         host, cfg, parts, processor_factory=make_processor_factory(cfg, resume), resume=resume
     )
@@ -113,11 +132,18 @@ def build_session(host: PluginHost, cfg: Config, resume: bool = False) -> Sessio
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args, collection_flags(args))
+    out_means_dataset(cfg)
     set_live_view(cfg, args.live_view)
+    if not cfg.session.sinks:
+        log.info("no sink: kept samples are counted, not written (--out DIR writes a dataset)")
+    if args.summary_json:
+        check_writable(args.summary_json, "--summary-json")
     host = host_for(cfg, args)
     session = build_session(host, cfg, args.resume)
+    signals: list[int] = []
 
     def on_term(signum, _frame):  # SIGTERM ends the session like Ctrl-C
+        signals.append(signum)
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, on_term)
@@ -128,6 +154,8 @@ def run(args: argparse.Namespace) -> int:
     for line in summary.lines():
         print(line)
     if args.summary_json:
-        Path(args.summary_json).write_text(json.dumps(summary.to_dict(), indent=2, default=str))
+        write_json(args.summary_json, summary.to_dict(), "--summary-json")
+    if session.interrupted:  # 128 + the signal, as a shell reports it: Ctrl-C 130
+        return 128 + (signals[0] if signals else signal.SIGINT)
     failed = summary.end_reason.startswith(("camera", "sink", "tracker"))
     return 1 if failed else 0

@@ -52,6 +52,22 @@ REJECT_REASONS = {
     "blur": "Crete blur metric above rho",
 }
 
+# What the operator can do about each refusal (the status line says it when nothing has
+# been kept for a while); "{shells}" is filled in with the shell distances.
+REJECT_ADVICE = {
+    "paused": "send the resume command to keep frames again",
+    "not_tracked": "bring the Nestmarker into view (and check --tracker / --rig match it)",
+    "reprojection_error": "hold the camera steadier, or check --intrinsics",
+    "reliability": "come closer to the marker or face it more squarely",
+    "element": "the element in view is not in collect.elements",
+    "out_of_shell": "move to one of the shell distances ({shells} m from the object)",
+    "lambda": "move to a part of the ball not covered yet (follow the hint arrow)",
+    "motion_speed": "turn the camera more slowly",
+    "motion_accel": "move the camera more smoothly",
+    "motion_blur": "move more slowly (or give more light for a shorter exposure)",
+    "blur": "hold still and focus (or raise --rho)",
+}
+
 
 class MotionStateLike(Protocol):
     """What ``MotionMonitor.state_at`` returns (``edge.collection.motion``): angular speed

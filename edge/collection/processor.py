@@ -26,7 +26,7 @@ import numpy as np
 from edge.collection.balls import RegionSpec, VirtualBalls, shell_key
 from edge.collection.blur import BlurMeter
 from edge.collection.clock_sync import ClockSync
-from edge.collection.gates import REJECT_REASONS, Candidate, GateLimits, Gates
+from edge.collection.gates import REJECT_ADVICE, REJECT_REASONS, Candidate, GateLimits, Gates
 from edge.collection.motion import MotionLimits, MotionMonitor
 from edge.collection.navigation import navigation_hint
 from edge.collection.object_calibration import ObjectCalibration
@@ -42,6 +42,9 @@ log = logging.getLogger("watchpose.collect")
 
 # An alert code is raised at most once per this many nanoseconds (no flooding).
 ALERT_INTERVAL_NS = 1_000_000_000
+# After this many frames in a row without a kept sample, the status line says why (the
+# most common refusal among them) and what to do (REJECT_ADVICE).
+STALL_FRAMES = 100
 
 
 @register_section("collect")
@@ -239,6 +242,8 @@ class CollectionProcessor:
         self.frames = 0
         self.kept = 0
         self.rejected: collections.Counter[str] = collections.Counter()
+        # the refusals since the last kept frame (the newest STALL_FRAMES)
+        self._since_kept: collections.deque[str] = collections.deque(maxlen=STALL_FRAMES)
         self.seeded = 0
         self._last_alert: dict[str, int] = {}
         self._was_tracked = False
@@ -349,8 +354,10 @@ class CollectionProcessor:
                 motion=dict(c.motion),
             )
             self.kept += 1
+            self._since_kept.clear()
         else:
             self.rejected[reason] += 1
+            self._since_kept.append(reason)
         self.last_hint_ball = None
         if c.viewpoint is not None and self.current_shell is not None:
             hint = self._navigation(c.viewpoint, frame.t_ns)
@@ -605,9 +612,27 @@ class CollectionProcessor:
         return {shell_key(b.radius_m): b.coverage for b in self.balls.balls}
 
     def status(self) -> str:
-        """The status line's part: coverage per shell (``coverage 0.5m:80% …``)."""
+        """The status line's part: coverage per shell (``coverage 0.5m:80% …``) and, after
+        :data:`STALL_FRAMES` frames in a row without a kept sample, why and what to do."""
         text = "coverage " + " ".join(f"{k}:{v:.0%}" for k, v in self.coverage().items())
-        return text + (" (paused)" if self.paused else "")
+        text += " (paused)" if self.paused else ""
+        stall = self.stall_reason()
+        return f"{text}; {stall}" if stall else text
+
+    def stall_reason(self) -> str:
+        """ "" while frames are being kept; after :data:`STALL_FRAMES` frames in a row
+        without one, the most common refusal among them in words with its advice
+        (:data:`REJECT_ADVICE`)."""
+        recent = self._since_kept
+        if len(recent) < STALL_FRAMES:
+            return ""
+        reason, n = collections.Counter(recent).most_common(1)[0]
+        shells = ", ".join(f"{b.radius_m:g}" for b in self.balls.balls)
+        advice = REJECT_ADVICE.get(reason, "").format(shells=shells)
+        return (
+            f"nothing kept in the last {len(recent)} frames: {n / len(recent):.0%} "
+            f"{reason} ({REJECT_REASONS.get(reason, reason)})" + (f"; {advice}" if advice else "")
+        )
 
     def summary_extra(self) -> dict[str, Any]:
         """What the session summary adds: coverage per shell and rejection shares."""
@@ -650,6 +675,11 @@ def processor_factory(
     section: CollectConfig = cfg.section("collect")
 
     def build(info: SessionInfo) -> CollectionProcessor:
+        if info.intrinsics is None:
+            raise ConfigError(
+                f"camera '{info.camera}' gives no intrinsics: pass --intrinsics FILE (JSON "
+                "or OpenCV YAML, see the README; `watchpose calibrate-camera` makes one)"
+            )
         seeds = _seed_from_dataset(info.out_dir) if resume else []
         monitor = section.motion_monitor(info.intrinsics) if info.motion_source else None
         proc = CollectionProcessor(

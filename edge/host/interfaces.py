@@ -41,6 +41,17 @@ class Camera(Protocol):
 
 
 @runtime_checkable
+class KnowsItsMarker(Protocol):
+    """A camera that knows which marker rig it sees (a simulator prints its own), and so
+    which tracker plugin follows it. A session given no tracker (``watchpose collect``
+    without ``--tracker``) takes that one; with any other camera it must be named."""
+
+    @property
+    def preferred_tracker(self) -> str:
+        """The tracker plugin's name (``"aruco"`` …) for the rig in view; "" if unknown."""
+
+
+@runtime_checkable
 class Tracker(Protocol):
     """Turns a frame into marker observations and the rig pose."""
 
@@ -66,7 +77,9 @@ class Sink(Protocol):
     queue is full: a lossless recorder); ``wants_overlay = False`` says it does not use
     ``result.overlay`` (the loop then draws none for it). A sink with ``on_imu(sample)`` receives every IMU sample of the session's
     motion source (:class:`edge.host.motion_feed.MotionTap`), on the motion feed's thread —
-    a recorder stores them; keep it cheap and thread-safe.
+    a recorder stores them; keep it cheap and thread-safe. A sink that writes files may
+    count them in ``bytes_written`` (int, read from the processing thread): the status
+    line shows the disk used and the estimate for the whole session.
     """
 
     wants_frames: bool

@@ -3,6 +3,7 @@ before any device opens, so a typo fails at once with one line."""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -11,11 +12,13 @@ from typing import Any
 from edge.errors import ConfigError
 from edge.host.config import Config
 from edge.host.hookspecs import PluginContext
-from edge.host.interfaces import Camera, MotionSource, Sink, Tracker
+from edge.host.interfaces import Camera, KnowsItsMarker, MotionSource, Sink, Tracker
 from edge.host.motion_feed import MotionTap
 from edge.host.registry import PluginHost, validate_options
 from edge.rig import Rig
 from edge.types import ImuSample, Intrinsics
+
+log = logging.getLogger("watchpose.session")
 
 
 @dataclass
@@ -39,7 +42,8 @@ class SessionParts:
 
 def check_names(host: PluginHost, config: Config) -> None:
     """Every plugin the session names exists and its options fit its factory; every
-    plugin table in the config belongs to an installed plugin."""
+    plugin table in the config belongs to an installed plugin and its keys fit that
+    plugin's factory (a typo in a table the session does not use is still a typo)."""
     s = config.session
     names = [("camera", s.camera)]
     if s.tracker:
@@ -52,27 +56,55 @@ def check_names(host: PluginHost, config: Config) -> None:
             kind, name, host.registration(kind, name).factory, config.options(kind, name)
         )
     for kind, tables in config.plugin_options.items():
-        for name in tables:
-            if (kind, name) not in names and name not in host.available(kind):
+        installed = host.available(kind)
+        for name, options in tables.items():
+            if (kind, name) in names:
+                continue
+            if name not in installed:
                 raise ConfigError(
                     f"config has options for {kind} '{name}', which is not installed; "
-                    f"installed {kind}s: " + (", ".join(sorted(host.available(kind))) or "(none)")
+                    f"installed {kind}s: " + (", ".join(sorted(installed)) or "(none)")
                 )
+            validate_options(kind, name, installed[name].registration.factory, options)
 
 
-def build_parts(host: PluginHost, config: Config) -> SessionParts:
+def load_intrinsics(path: str) -> Intrinsics:
+    """``session.intrinsics`` (``--intrinsics FILE``): JSON or OpenCV YAML; one
+    :class:`ConfigError` naming the file when it is missing or malformed."""
+    try:
+        return Intrinsics.load(path)
+    except ValueError as exc:
+        raise ConfigError(f"--intrinsics: {exc}") from exc
+
+
+def preferred_tracker(camera: object) -> str:
+    """The tracker a camera that knows its marker asks for (:class:`KnowsItsMarker`),
+    else ""."""
+    if isinstance(camera, KnowsItsMarker):
+        return str(camera.preferred_tracker or "")
+    return ""
+
+
+def build_parts(host: PluginHost, config: Config, *, need_tracker: bool = False) -> SessionParts:
     """Resolve and construct the camera, tracker, sinks and motion source named in the
     config (nothing is opened yet). When a sink has ``on_imu``, the motion source is
-    wrapped in a :class:`edge.host.motion_feed.MotionTap` that hands it every sample."""
+    wrapped in a :class:`edge.host.motion_feed.MotionTap` that hands it every sample.
+
+    With ``need_tracker`` a config that names no tracker takes the camera's
+    :func:`preferred_tracker` (written into ``config.session.tracker``); a camera that
+    does not know its marker is then one :class:`ConfigError` asking for ``--tracker``."""
     check_names(host, config)
     s = config.session
     rig = Rig.load(s.rig) if s.rig else None
-    intrinsics = Intrinsics.load(s.intrinsics) if s.intrinsics else None
+    intrinsics = load_intrinsics(s.intrinsics) if s.intrinsics else None
     out_dir = Path(s.out) if s.out else None
     ctx = PluginContext(
         host=host, config=config.to_dict(), rig=rig, out_dir=out_dir, intrinsics=intrinsics
     )
     camera: Camera = host.create("camera", s.camera, ctx, config.options("camera", s.camera))
+    if need_tracker and not s.tracker:
+        s.tracker = _pick_tracker(host, config, camera)
+        ctx.config = config.to_dict()
     tracker: Tracker | None = (
         host.create("tracker", s.tracker, ctx, config.options("tracker", s.tracker))
         if s.tracker
@@ -105,3 +137,26 @@ def build_parts(host: PluginHost, config: Config) -> SessionParts:
         motion_source_name=s.motion_source,
         motion_source=motion_source,
     )
+
+
+def _pick_tracker(host: PluginHost, config: Config, camera: Camera) -> str:
+    """The tracker for a session that names none: the camera's own choice, checked like a
+    named one; else one ConfigError asking for ``--tracker``."""
+    s = config.session
+    installed = ", ".join(sorted(host.available("tracker"))) or "(none installed)"
+    name = preferred_tracker(camera)
+    if not name:
+        raise ConfigError(
+            f"no tracker: give --tracker NAME (installed: {installed}); camera "
+            f"'{s.camera}' does not say which marker it sees"
+        )
+    if name not in host.available("tracker"):
+        raise ConfigError(
+            f"camera '{s.camera}' sees a marker for tracker '{name}', which is not installed; "
+            f"give --tracker NAME (installed: {installed})"
+        )
+    validate_options(
+        "tracker", name, host.registration("tracker", name).factory, config.options("tracker", name)
+    )
+    log.info("no --tracker given: camera '%s' sees a marker for '%s'; using it", s.camera, name)
+    return name

@@ -1,8 +1,9 @@
 """An example third-party camera plugin for WatchPose Edge.
 
 Install it (``pip install ./examples/watchpose-camera-example``) and run
-``watchpose collect --camera example-camera --set camera.example-camera.folder=DIR``: the
-host finds it through the ``watchpose`` entry-point group, with no change to WatchPose.
+``watchpose collect --camera example-camera --set camera.example-camera.folder=DIR
+--tracker aruco``: the host finds it through the ``watchpose`` entry-point group, with no
+change to WatchPose.
 
 It plays the ``*.png`` files of a folder in name order, stamping frame *i* at
 ``i / fps`` seconds, with a pinhole model of ``hfov_deg`` horizontal field of view.

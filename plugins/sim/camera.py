@@ -35,7 +35,7 @@ from plugins.sim import effects
 from plugins.sim.hint_pacing import HintPacer
 from plugins.sim.reference_points import SIM_FRAME_POINTS, ReferenceClicker
 from plugins.sim.render import Renderer, SceneModel
-from plugins.sim.scene import Scene, load_rig
+from plugins.sim.scene import Scene, builtin_rigs, load_rig
 
 DEFAULT_HFOV_DEG = 65.0  # a typical 1080p USB webcam's horizontal field (paper's device)
 
@@ -165,6 +165,7 @@ class SimCamera:
         base = Intrinsics.from_fov(width, height, hfov_deg)
         self.intrinsics = Intrinsics(K=base.K, dist=_parse_distortion(distortion), size=base.size)
         self.scene: Scene | None = None
+        self._scene_ready = False  # the print rig is in the scene
         self.trajectory: Any = None
         self.model: SceneModel | None = None
         self.renderer: Renderer | None = None
@@ -204,13 +205,41 @@ class SimCamera:
 
     # -- Camera protocol ---------------------------------------------------------------
 
+    def _load_scene(self) -> Scene:
+        """The scene (loaded once, unless given), with the rig to print in place of its
+        primary one."""
+        if not self._scene_ready:
+            scene = self.scene if self.scene is not None else Scene.load(self.scene_name)
+            self.scene = scene.with_primary_rig(self.print_rig) if self.print_rig else scene
+            self._scene_ready = True
+        assert self.scene is not None
+        return self.scene
+
+    @property
+    def preferred_tracker(self) -> str:
+        """The tracker for the rig this camera prints (``KnowsItsMarker``): with the
+        session's rig (``--rig``) the built-in rig of the same marker families, else the
+        built-in rig it equals (each tracker family's default Nestmarker, named like its
+        tracker); "" for any other rig (a scene with its own marker: name the tracker and
+        give ``--rig``)."""
+        rig = self._load_scene().primary.rig
+        from_session = self.print_rig is not None and self.print_rig is getattr(
+            self.ctx, "rig", None
+        )
+        families = {e.family.split(":", 1)[0] for e in rig.elements}
+        for name, path in builtin_rigs().items():
+            builtin = Rig.load(path)
+            if from_session:
+                if families <= {e.family.split(":", 1)[0] for e in builtin.elements}:
+                    return name
+            elif builtin.to_dict() == rig.to_dict():
+                return name
+        return ""
+
     def open(self) -> Intrinsics:
         if self._opened:
             return self.intrinsics
-        if self.scene is None:
-            self.scene = Scene.load(self.scene_name)
-        if self.print_rig is not None:
-            self.scene = self.scene.with_primary_rig(self.print_rig)
+        scene = self._load_scene()
         if self.trajectory is None:
             from plugins.sim.trajectory import make_trajectory
 
@@ -223,7 +252,7 @@ class SimCamera:
                 raise ConfigError("sim camera: trajectory 'scripted' needs path = <waypoint file>")
             self.trajectory = make_trajectory(
                 self.trajectory_kind,
-                self.scene.layout(),
+                scene.layout(),
                 seed=self.seed,
                 speed_mps=self.speed_mps or None,
                 hint_source=self.current_hint,
@@ -232,7 +261,7 @@ class SimCamera:
         host = getattr(self.ctx, "host", None)
         if host is None:
             raise ConfigError("sim camera: needs a plugin host (ctx.host) for marker artwork")
-        self.model = SceneModel.build(self.scene, host)
+        self.model = SceneModel.build(scene, host)
         self.renderer = Renderer(self.model, self.intrinsics)
         duration = float(getattr(self.trajectory, "duration_s", math.inf))
         if self.frames > 0 or math.isfinite(duration):

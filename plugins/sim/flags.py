@@ -15,6 +15,8 @@ import argparse
 from typing import Any
 
 from edge import hookimpl
+from plugins.sim.scene import builtin_scenes
+from plugins.sim.trajectory import TRAJECTORY_KINDS
 
 SCENE_COMMANDS = ("collect", "config show")
 CALIBRATE_COMMAND = "calibrate-object"
@@ -24,16 +26,24 @@ CALIBRATE_COMMAND = "calibrate-object"
 def watchpose_add_arguments(command: str, parser: argparse.ArgumentParser) -> None:
     if command in SCENE_COMMANDS:
         g = parser.add_argument_group("simulator (plugin sim)")
-        g.add_argument("--scene", metavar="NAME", help="shortcut for --set camera.sim.scene=NAME")
         g.add_argument(
-            "--trajectory", metavar="KIND", help="shortcut for --set camera.sim.trajectory=KIND"
+            "--scene",
+            metavar="NAME",
+            help=f"built-in scene ({', '.join(builtin_scenes())}) or a scene TOML file; "
+            "shortcut for --set camera.sim.scene=NAME",
+        )
+        g.add_argument(
+            "--trajectory",
+            metavar="KIND",
+            help=f"{' | '.join(TRAJECTORY_KINDS)}; shortcut for --set camera.sim.trajectory=KIND",
         )
     elif command == CALIBRATE_COMMAND:
         g = parser.add_argument_group("simulator (plugin sim)")
         g.add_argument(
             "--from-sim",
             metavar="SCENE",
-            help="scripted run on a simulator scene: the sim camera clicks the reference "
+            help=f"scripted run on a simulator scene ({', '.join(builtin_scenes())} or a "
+            "scene TOML file): the sim camera clicks the reference "
             "point (ball centre) and points 0.25 m along the object's x, y, z axes from its "
             "ground truth in views 25° apart where the marker is seen; the result is "
             "checked against the true object frame",
