@@ -32,7 +32,7 @@ from edge.errors import (
     SessionAbort,
     WatchPoseError,
 )
-from edge.files import read_json
+from edge.files import check_writable, read_json
 from edge.host.control import COMMANDS, Ack, Command, CommandRefused
 from edge.host.hookspecs import PluginContext, Registration, hookimpl
 from edge.host.interfaces import (
@@ -95,6 +95,7 @@ __all__ = [
     "Tracking",
     "WatchPoseError",
     "__version__",
+    "check_writable",
     "hookimpl",
     "load_camera_intrinsics",
     "read_json",

@@ -1,8 +1,10 @@
-"""Reading the project's small JSON files with one clear error naming the file."""
+"""Reading and writing the project's small JSON files with one clear error naming the
+file."""
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -19,3 +21,25 @@ def read_json(path: str | Path, what: str, error: type[WatchPoseError] = ConfigE
         raise error(f"{what} {path}: cannot read: {exc.strerror or exc}") from exc
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise error(f"{what} {path}: not valid JSON: {exc}") from exc
+
+
+def check_writable(path: str | Path, what: str) -> None:
+    """Fail early (before a session runs) when ``path`` could not be written: its folder
+    does not exist or is not a folder, or ``path`` is a folder."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{what} {path}: is a folder, expected a file name")
+    folder = path.parent
+    if not folder.is_dir():
+        raise ConfigError(f"{what} {path}: no folder {folder}")
+
+
+def write_json(path: str | Path, data: Any, what: str, default: Callable[[Any], Any] = str) -> None:
+    """``data`` as indented JSON ending in a newline (``default`` turns what JSON does not
+    know into something it does); an unwritable ``path`` raises one :class:`ConfigError`
+    naming ``what`` and the file."""
+    text = json.dumps(data, indent=2, default=default) + "\n"
+    try:
+        Path(path).write_text(text)
+    except OSError as exc:
+        raise ConfigError(f"{what} {path}: cannot write: {exc.strerror or exc}") from exc

@@ -108,10 +108,15 @@ class Intrinsics:
     def load(cls, path: str | Path) -> Intrinsics:
         """Read intrinsics from JSON (this project's format) or OpenCV YAML/XML storage."""
         path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"{path}: no such file")
         if path.suffix.lower() in {".yml", ".yaml", ".xml"}:
             import cv2
 
-            fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+            try:
+                fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+            except cv2.error as exc:
+                raise ValueError(f"{path}: not an OpenCV FileStorage file: {exc.err}") from None
             if not fs.isOpened():
                 raise ValueError(f"{path}: cannot open as OpenCV FileStorage")
             K = fs.getNode("camera_matrix").mat()
@@ -129,7 +134,7 @@ class Intrinsics:
         return cls.from_dict(data)
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
 
 
 @dataclass

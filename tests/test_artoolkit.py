@@ -214,11 +214,11 @@ def test_learn_cli_from_nestmarker_artwork(tmp_path: Path) -> None:
         learned = load_patt(out).upright_gray()
         assert zncc(learned, load_patt(resolve_pattern(name)).upright_gray()) > 0.97, name
     out = tmp_path / "x.patt"
-    assert main(["artoolkit", "learn", str(tmp_path / "none.png"), "--out", str(out)]) == 1
+    assert main(["artoolkit", "learn", str(tmp_path / "none.png"), "--out", str(out)]) == 2
     blank = tmp_path / "blank.png"
     cv2.imwrite(str(blank), np.full((100, 100), 200, np.uint8))
-    assert main(["artoolkit", "learn", str(blank), "--out", str(out)]) == 1
-    assert main(["artoolkit", "learn", str(img_path), "--out", str(out), "--index", "9"]) == 1
+    assert main(["artoolkit", "learn", str(blank), "--out", str(out)]) == 2
+    assert main(["artoolkit", "learn", str(img_path), "--out", str(out), "--index", "9"]) == 2
     assert not out.exists()
 
 

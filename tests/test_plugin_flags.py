@@ -8,7 +8,7 @@ import logging
 
 import pytest
 
-from edge.cli.app import build_parser, subcommands
+from edge.cli.app import UsageError, build_parser, subcommands
 from edge.cli.common import load_config
 from edge.errors import ConfigError
 from edge.host.hookspecs import hookimpl
@@ -60,7 +60,8 @@ def test_a_plugin_flag_becomes_a_config_override() -> None:
     assert {"collect", "calibrate-object", "config", "config show", "track"} <= set(plugin.commands)
     assert "--fixture-fps" in _help(host, "collect")
     assert "--fixture-fps" not in _help(host, "track")
-    with pytest.raises(SystemExit):  # argparse: unrecognised on a command it was not added to
+    # unrecognised on a command it was not added to: one line naming the command
+    with pytest.raises(UsageError, match=r"^track: unrecognized arguments: --fixture-fps 2"):
         _parse(host, "track", "x.png", "--fixture-fps", "2")
 
 
@@ -123,5 +124,5 @@ def test_the_simulator_owns_its_flags(monkeypatch) -> None:
     without = PluginHost()
     for command, flag in (("collect", "--scene"), ("calibrate-object", "--from-sim")):
         assert flag not in _help(without, command)
-    with pytest.raises(SystemExit):
+    with pytest.raises(UsageError, match="unrecognized arguments: --scene narrow-bay"):
         _parse(without, "collect", "--scene", "narrow-bay")

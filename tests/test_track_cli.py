@@ -46,7 +46,7 @@ def test_json_output_with_intrinsics_and_a_corrupt_file(tmp_path: Path, capsys) 
     bad = tmp_path / "broken.png"
     bad.write_bytes(b"\x89PNG\r\n\x1a\nnot really")
     args = _args([str(bad), str(photo), "--intrinsics", str(intr), "-o", "marker_id=3", "--json"])
-    assert args.func(args) == 1  # one image failed, the other was processed
+    assert args.func(args) == 2  # bad input: one image failed, the other was processed
     captured = capsys.readouterr()
     assert "broken.png: unreadable or corrupt image" in captured.err
     doc = json.loads(captured.out)
@@ -71,5 +71,5 @@ def test_text_output_says_intrinsics_are_assumed(tmp_path: Path, capsys) -> None
 
 def test_missing_file_exit_code(tmp_path: Path, capsys) -> None:
     args = _args([str(tmp_path / "nope.jpg")])
-    assert args.func(args) == 1
+    assert args.func(args) == 2
     assert "nope.jpg: no such file" in capsys.readouterr().err

@@ -1,6 +1,7 @@
 """The ``watchpose`` command line: host commands plus those plugins register.
 
-Exit codes: 0 success, 1 a session or command failed, 2 bad configuration or usage.
+Exit codes: 0 success, 1 a session or command failed, 2 bad usage, configuration or input
+(one line on stderr, nothing written), 130 interrupted (Ctrl-C; 143 for SIGTERM).
 """
 
 from __future__ import annotations
@@ -9,11 +10,13 @@ import argparse
 import importlib
 import logging
 import sys
+import typing
 from collections.abc import Iterator
 
 from edge import __version__
-from edge.errors import ConfigError, WatchPoseError
+from edge.errors import ConfigError, InputError, WatchPoseError
 from edge.host.registry import PluginHost
+from edge.host.text import plain_text
 
 # Host sub-commands, one module each in edge/cli/.
 HOST_COMMANDS = (
@@ -35,11 +38,56 @@ HOST_COMMANDS = (
     "localize",
 )
 
+LOG_LEVELS = ("debug", "info", "warning", "error")
+# OS errors that mean a path from the command line cannot be used (exit 2, one line); a
+# command that can name the flag raises ConfigError itself
+PATH_ERRORS = (
+    FileNotFoundError,
+    FileExistsError,
+    NotADirectoryError,
+    IsADirectoryError,
+    PermissionError,
+)
+
 log = logging.getLogger("watchpose")
 
 
+class UsageError(ConfigError):
+    """The command line does not parse (unknown flag, missing or malformed value)."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (:class:`UsageError`, exit 2 through
+    :func:`main`) instead of argparse's usage block and ``SystemExit``, and whose help is
+    plain text (docstrings' markup removed). Sub-commands (plugins' too) are built with
+    the same class."""
+
+    def format_help(self) -> str:
+        """The help page with docstrings' reStructuredText markup removed."""
+        return plain_text(super().format_help())
+
+    def error(self, message: str) -> typing.NoReturn:
+        raise _usage(self.prog.removeprefix("watchpose").strip(), message)
+
+    def parse_args(self, args: typing.Any = None, namespace: typing.Any = None) -> typing.Any:
+        """Like argparse's, but unrecognized arguments are blamed on the sub-command they
+        were given to."""
+        parsed, extra = self.parse_known_args(args, namespace)
+        if extra:
+            command = getattr(parsed, "command_name", None) or ""
+            raise _usage(command, f"unrecognized arguments: {' '.join(extra)}")
+        return parsed
+
+
+def _usage(command: str, message: str) -> UsageError:
+    """``collect: argument --max-frames: invalid int value: 'x' (see `watchpose collect
+    --help`)``."""
+    prog = f"watchpose {command}".strip()
+    return UsageError(f"{command + ': ' if command else ''}{message} (see `{prog} --help`)")
+
+
 def build_parser(host: PluginHost | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="watchpose",
         description="WatchPose Edge: collect camera-pose training data around an object with a "
         "Nestmarker, and localize the camera live. Run `watchpose COMMAND --help` for details.",
@@ -48,8 +96,8 @@ def build_parser(host: PluginHost | None = None) -> argparse.ArgumentParser:
     parser.add_argument(
         "--log-level",
         default="info",
-        choices=["debug", "info", "warning", "error"],
-        help="how much to log (default: info)",
+        choices=LOG_LEVELS,
+        help="how much to log (default: info; debug: every frame's fate, plugin loading)",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     host = host or PluginHost()
@@ -85,7 +133,21 @@ def add_plugin_arguments(parser: argparse.ArgumentParser, host: PluginHost) -> N
     :func:`edge.cli.common.load_config` hands to ``watchpose_config_overrides``."""
     for name, sub in list(subcommands(parser)):
         sub.set_defaults(command_name=name)
+        add_log_level(sub)
         host.call_each("watchpose_add_arguments", command=name, parser=sub)
+
+
+def add_log_level(sub: argparse.ArgumentParser) -> None:
+    """``--log-level`` after the sub-command too (``watchpose collect … --log-level
+    debug``); not given there, the top-level value stands."""
+    if "--log-level" in sub._option_string_actions:
+        return
+    sub.add_argument(
+        "--log-level",
+        choices=LOG_LEVELS,
+        default=argparse.SUPPRESS,
+        help="how much to log (as before the sub-command)",
+    )
 
 
 def setup_logging(level: str) -> None:
@@ -112,15 +174,20 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         level = _early_log_level(argv)
-        setup_logging(level if level in ("debug", "info", "warning", "error") else "info")
+        setup_logging(level if level in LOG_LEVELS else "info")
         host = PluginHost()
         parser = build_parser(host)
         args = parser.parse_args(argv)
+        if args.log_level != level:
+            setup_logging(args.log_level)
         args.host = host
         args.argv = argv  # what was typed, for provenance (a model's watchpose.command)
         return int(args.func(args) or 0)
-    except ConfigError as exc:
+    except (ConfigError, InputError) as exc:
         print(f"watchpose: error: {exc}", file=sys.stderr)
+        return 2
+    except PATH_ERRORS as exc:  # a path given on the command line that cannot be used
+        print(f"watchpose: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
         return 2
     except WatchPoseError as exc:
         print(f"watchpose: error: {exc}", file=sys.stderr)

@@ -21,7 +21,6 @@ Three ways in:
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any, TextIO
@@ -33,7 +32,7 @@ from edge import geometry
 from edge.cli.common import add_session_arguments, host_for, load_config
 from edge.collection.object_calibration import CalibrationView, calibrate
 from edge.errors import ConfigError, InputError
-from edge.files import read_json
+from edge.files import check_writable, read_json, write_json
 from edge.host.interfaces import ReferencePointSource
 from edge.types import Frame, Intrinsics
 
@@ -210,6 +209,7 @@ def _frames(camera: Any, intrinsics: Intrinsics | None, limit: int):
 def run(args: argparse.Namespace) -> int:
     if args.n_views < 2:
         raise ConfigError(f"--n-views must be at least 2, got {args.n_views}")
+    check_writable(args.output, "--output")
     truth = None
     frame_points: tuple[str | None, str | None, str | None] = (None, None, None)
     truth_name = ""
@@ -262,7 +262,7 @@ def run(args: argparse.Namespace) -> int:
         err_deg = geometry.rotation_error_deg_matrices(calib.R_mcs_object, truth[0])
         print(f"  against {truth_name}: origin {err_mm:.2f} mm, axes {err_deg:.3f} deg")
         summary = {"origin_error_mm": err_mm, "axes_error_deg": err_deg}
-        Path(args.output).with_suffix(".check.json").write_text(json.dumps(summary, indent=2))
+        write_json(Path(args.output).with_suffix(".check.json"), summary, "--output")
     return 0
 
 

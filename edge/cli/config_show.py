@@ -7,6 +7,7 @@ import json
 
 from edge.cli.common import add_session_arguments, effective_dict, host_for, load_config
 from edge.host import config as config_mod
+from edge.host.parts import check_names
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -30,6 +31,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run_show(args: argparse.Namespace) -> int:
     cfg = load_config(args)
-    data = effective_dict(cfg, host_for(cfg, args))
+    host = host_for(cfg, args)
+    check_names(host, cfg)  # the same checks as a session: unknown plugins, keys, values
+    data = effective_dict(cfg, host)
     print(json.dumps(data, indent=2, default=str) if args.json else config_mod.dumps_toml(data))
     return 0

@@ -332,7 +332,7 @@ def resolve_rig(args: argparse.Namespace) -> Rig:
     )
     if args.family:
         if args.size_mm <= 0:
-            raise ConfigError("--size-mm must be positive")
+            raise ConfigError(f"--size-mm must be > 0, got {args.size_mm:g}")
         return Rig(
             name=f"{args.family.replace(':', '-')}-{mid}",
             elements=(RigElement("marker", args.family, mid, args.size_mm / 1000.0),),
@@ -352,10 +352,13 @@ def make(
     _check_planar(rig)
     for e in rig.elements:
         host.marker_family(e.family)  # one clear error for an unknown family
-    out_dir.mkdir(parents=True, exist_ok=True)
     sheet = layout(rig)
     k = dpi / 25.4
-    raster = render_sheet(rig, host, sheet, k)
+    raster = render_sheet(rig, host, sheet, k)  # a bad id fails here, before any file
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {out_dir}: cannot create: {exc.strerror or exc}") from exc
     written = []
     if "svg" in formats:
         # vector rectangles need a raster where every cell edge falls on a pixel edge: at

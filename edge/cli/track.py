@@ -43,7 +43,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--hfov",
         type=float,
         default=DEFAULT_HFOV_DEG,
-        help=f"horizontal FOV in degrees assumed without --intrinsics (default {DEFAULT_HFOV_DEG})",
+        help="horizontal FOV in degrees assumed without --intrinsics, for trying a photo "
+        f"(default {DEFAULT_HFOV_DEG}; collect needs real intrinsics)",
     )
     p.add_argument(
         "--option",
@@ -145,7 +146,11 @@ def _print_text(path: str, note: str, result: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Track every image; exit code 2 when an image was missing, unreadable or refused by
+    the tracker (the others are still reported), else 0."""
     host: PluginHost = getattr(args, "host", None) or PluginHost()
+    if not 1.0 <= args.hfov <= 170.0:
+        raise ConfigError(f"--hfov is a horizontal field of view in 1–170°, got {args.hfov:g}")
     base = None
     if args.intrinsics:
         try:
@@ -193,4 +198,4 @@ def run(args: argparse.Namespace) -> int:
             "images": results,
         }
         print(json.dumps(doc, indent=2))
-    return 1 if failures else 0
+    return 2 if failures else 0

@@ -68,6 +68,22 @@ class SessionConfig:
     sink_queue_size: int = 16
     status_interval_s: float = 2.0
 
+    def validate(self) -> None:
+        """Raise one :class:`ConfigError` naming the first bad value (and its flag)."""
+        for key, flag in (("max_frames", "--max-frames"), ("duration_s", "--duration")):
+            value = getattr(self, key)
+            if not value >= 0:  # NaN too
+                raise ConfigError(
+                    f"session.{key} ({flag}) must be ≥ 0 (0 = no limit), got {value:g}"
+                )
+        for key in ("queue_size", "sink_queue_size"):
+            if getattr(self, key) < 1:
+                raise ConfigError(f"session.{key} must be ≥ 1, got {getattr(self, key)}")
+        if not self.status_interval_s > 0:
+            raise ConfigError(
+                f"session.status_interval_s must be > 0, got {self.status_interval_s}"
+            )
+
 
 @register_section("plugins")
 @dataclass

@@ -25,6 +25,7 @@ import pluggy
 from edge.errors import ConfigError, PluginNotFound
 from edge.host import hookspecs
 from edge.host.hookspecs import PluginContext, Registration
+from edge.host.text import first_sentence, plain_text
 
 log = logging.getLogger("watchpose.plugins")
 
@@ -160,13 +161,14 @@ def validate_options(
     return out
 
 
-def _allow_list(explicit: Iterable[str] | None) -> set[str] | None:
+def _allow_list(explicit: Iterable[str] | None) -> tuple[set[str] | None, str]:
+    """The allow-list (None: load all) and where it came from, for error messages."""
     if explicit is not None:
-        return {n.strip() for n in explicit if n.strip()}
+        return {n.strip() for n in explicit if n.strip()}, "plugins.load"
     env = os.environ.get(LOAD_ENV)
     if env is None:
-        return None
-    return {n.strip() for n in env.split(",") if n.strip()}
+        return None, ""
+    return {n.strip() for n in env.split(",") if n.strip()}, LOAD_ENV
 
 
 class PluginHost:
@@ -182,12 +184,23 @@ class PluginHost:
         self._lock = threading.Lock()
         self._registry: dict[str, dict[str, Provided]] | None = None
         if entry_points:
-            self._load_entry_points(_allow_list(load))
+            self._load_entry_points(*_allow_list(load))
 
     # -- discovery ---------------------------------------------------------------------
 
-    def _load_entry_points(self, allow: set[str] | None) -> None:
-        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+    def _load_entry_points(self, allow: set[str] | None, source: str = "") -> None:
+        """Load the entry points (only those in ``allow`` when given); a name in ``allow``
+        that no installed entry point has is a :class:`ConfigError` listing them."""
+        eps = list(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP))
+        unknown = sorted(allow - {ep.name for ep in eps}) if allow is not None else []
+        if unknown:
+            names = ", ".join(f"'{n}'" for n in unknown)
+            installed = ", ".join(sorted({ep.name for ep in eps})) or "(none)"
+            raise ConfigError(
+                f"{source or 'plugins.load'}: no plugin named {names}; installed entry "
+                f"points: {installed}"
+            )
+        for ep in eps:
             if allow is not None and ep.name not in allow:
                 continue
             if self.pm.get_plugin(ep.name) is not None or self.pm.is_blocked(ep.name):
@@ -200,7 +213,9 @@ class PluginHost:
                 continue
             self.pm.register(plugin, name=ep.name)
             dist = ep.dist
-            self.dist_of[ep.name] = (dist.name, dist.version) if dist else ("?", "?")
+            meta = dist.metadata if dist else None  # parsed once (name and version)
+            self.dist_of[ep.name] = (meta["Name"], meta["Version"]) if meta else ("?", "?")
+            log.debug("plugin %r loaded from %s (%s %s)", ep.name, ep.value, *self.dist_of[ep.name])
 
     def register(self, plugin: object, name: str) -> None:
         """Register an in-process plugin (tests, embedding applications)."""
@@ -325,7 +340,7 @@ class PluginHost:
                     {
                         "kind": kind,
                         "name": item.registration.name,
-                        "summary": item.registration.summary,
+                        "summary": plain_text(item.registration.summary),
                     }
                 )
         for fam_plugin, result in self.call_each("watchpose_register_marker_families"):
@@ -334,7 +349,7 @@ class PluginHost:
                     {
                         "kind": "marker_family",
                         "name": fam.name,
-                        "summary": (fam.__doc__ or "").strip().split("\n")[0],
+                        "summary": first_sentence(fam.__doc__),
                     }
                 )
         out = []

@@ -9,7 +9,7 @@ means per family and :func:`plugins.apriltag.families.nested_rig` for nested rig
 
 from __future__ import annotations
 
-from edge import Registration, hookimpl
+from edge import ConfigError, Registration, check_writable, hookimpl
 from plugins.apriltag.families import AprilTagFamily
 from plugins.apriltag.tracker import AprilTagTracker
 
@@ -61,19 +61,28 @@ def _run_rig_command(args) -> int:
 
     from plugins.apriltag.families import nested_rig, render_rig
 
+    if not args.size_mm > 0:
+        raise ConfigError(f"--size-mm must be > 0, got {args.size_mm:g}")
+    if not 30 <= args.dpi <= 2400:
+        raise ConfigError(f"--dpi {args.dpi:g}: must be between 30 and 2400")
+    check_writable(args.out, "--out")
+    if args.png:
+        check_writable(args.png, "--png")
     families = tuple(args.families or ["tagCustom48h12"] * len(args.ids))
     rig = nested_rig(
         tuple(args.ids), size_m=args.size_mm / 1000.0, families=families, name=args.name
     )
-    rig.save(args.out)
     for e in rig.elements:
         print(f"{e.name}: {e.family} id {e.marker_id}, printed side {e.size_m * 1000:.2f} mm")
-    if args.png:
+    if args.png:  # the picture first: a name cv2 cannot write leaves no rig file either
         img = render_rig(rig, px_per_m=args.dpi / 0.0254, margin_m=0.01)
-        if not cv2.imwrite(args.png, img):
-            from edge import InputError
-
-            raise InputError(f"cannot write PNG {args.png}")
+        try:
+            written = cv2.imwrite(args.png, img)
+        except cv2.error:
+            written = False
+        if not written:
+            raise ConfigError(f"--png {args.png}: cannot write a picture there (a .png name)")
         print(f"wrote {args.png} ({img.shape[1]}×{img.shape[0]} px at {args.dpi:g} dpi)")
+    rig.save(args.out)
     print(f"wrote {args.out}")
     return 0

@@ -188,6 +188,8 @@ def learn_pattern(
     90° turns, as ``arPattSave`` stores them. Raises :class:`InputError` if no quad is found.
     """
     check_border_ratio(border_ratio)
+    if size < 4:
+        raise ConfigError(f"pattern size (--size) must be ≥ 4 cells, got {size}")
     img = np.asarray(image)
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise InputError(

@@ -28,7 +28,7 @@ from typing import Any
 
 import cv2
 
-from edge import PluginContext, WatchPoseError
+from edge import ConfigError, PluginContext, WatchPoseError
 from plugins.sim.camera import DEFAULT_HFOV_DEG, SimCamera, truth_to_json
 from plugins.sim.imu_plugin import register_imu_command
 
@@ -142,16 +142,25 @@ def write_dataset(
     from tqdm import tqdm
 
     out = Path(out)
-    if out.exists() and any(out.iterdir()) and not force:
-        raise WatchPoseError(f"output folder {out} is not empty (use --force to write into it)")
-    (out / "frames").mkdir(parents=True, exist_ok=True)
-    intr = camera.open()
-    n_total = camera.frame_count()
-    if n_total is None:
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
+        raise ConfigError(f"output folder {out} is not empty (use --force to write into it)")
+    above = next(p for p in out.absolute().parents if p.exists())
+    if not above.is_dir():
+        raise ConfigError(f"--out {out}: cannot create: {above} is a file")
+    intr = camera.open()  # the scene and the trajectory are checked before any file is made
+    try:
+        n_total = camera.frame_count()
+        if n_total is None:
+            raise ConfigError("an open-ended trajectory (guided) needs --frames N")
+        try:
+            (out / "frames").mkdir(parents=True, exist_ok=True)
+            if options.get("render_clean"):
+                (out / "clean").mkdir(exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"--out {out}: cannot create: {exc.strerror or exc}") from exc
+    except BaseException:
         camera.close()
-        raise WatchPoseError("an open-ended trajectory (guided) needs --frames N")
-    if options.get("render_clean"):
-        (out / "clean").mkdir(exist_ok=True)
+        raise
     intr.save(out / "intrinsics.json")
     count = 0
     try:

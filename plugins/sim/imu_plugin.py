@@ -78,6 +78,8 @@ class SimImuSource:
             )
         if duration_s < 0:
             raise ConfigError(f"motion_source.sim-imu.duration_s must be ≥ 0, got {duration_s}")
+        if not rate_hz > 0:
+            raise ConfigError(f"motion_source.sim-imu.rate_hz must be > 0, got {rate_hz}")
         self.scene_name = scene
         self.kind = trajectory
         self.path = path
@@ -236,9 +238,13 @@ def stream_to_pty(
     device path (what a reader opens, e.g. ``[motion_source.wt901] port``). Returns the
     number of samples written; ends with the trajectory (``duration_s``) or when ``stop``
     is set."""
+    from firmware_bridge.codec import parse_mount
     from firmware_bridge.emulators import device_on_pty
     from firmware_bridge.pty_pair import PtyPair
 
+    parse_mount(mount)  # a bad mount fails before the scene is loaded
+    if baudrate <= 0:
+        raise ConfigError(f"--baud must be > 0, got {baudrate}")
     source.open()
     assert source.trajectory is not None and source._it is not None
     traj = source.trajectory

@@ -1,0 +1,278 @@
+"""Issue 9: every sub-command takes bad input the same way — one line on stderr, exit code
+2, no traceback, nothing written.
+
+The commands are walked from the built parser (host and plugin ones): every flag that
+converts its value gets one it cannot convert, every flag with choices one outside them,
+every command an unknown flag; then :data:`CASES` gives each command the bad values a
+person types (negative counts, missing and unreadable files, unknown names, a folder that
+is taken). A command without a case fails :func:`test_every_command_has_bad_value_cases`,
+so a new one cannot slip through. Everything runs in-process through
+:func:`edge.cli.main` with the current folder in a scratch directory that must stay as it
+was.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from edge.cli import main
+from edge.cli.app import build_parser, subcommands
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
+from edge.host.session_info import SessionInfo, SessionSummary
+from edge.types import CameraPose, Frame, Intrinsics, Sample
+
+
+def leaf_commands() -> list[tuple[str, argparse.ArgumentParser]]:
+    """Every sub-command that runs something (``config show``, not ``config``)."""
+    return [(n, p) for n, p in subcommands(build_parser()) if p.get_default("func") is not None]
+
+
+def all_commands() -> list[str]:
+    return [n for n, _ in subcommands(build_parser())]
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory) -> Path:
+    """A scratch folder with what the cases point at: a regular file (``a-file``, so
+    ``a-file/x`` can never be created), malformed JSON, an image without markers, a
+    folder of frames without intrinsics, an intrinsics file and a dataset with samples."""
+    root = tmp_path_factory.mktemp("bad-input")
+    (root / "a-file").write_text("not a folder\n")
+    (root / "bad.json").write_text("{not json\n")
+    image = np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    cv2.imwrite(str(root / "photo.png"), image)
+    square = np.full((200, 200), 255, np.uint8)  # an ARToolKit-style marker to learn
+    square[40:160, 40:160] = 0
+    square[70:130, 70:130] = 255
+    square[75:95, 75:95] = 0
+    cv2.imwrite(str(root / "square.png"), square)
+    (root / "frames").mkdir()
+    cv2.imwrite(str(root / "frames" / "000000.png"), image)
+    Intrinsics.from_fov(160, 120, 60.0).save(root / "intr.json")
+    write_dataset(root / "ds")
+    return root
+
+
+def write_dataset(out: Path) -> None:
+    """Two samples written by the dataset sink (what ``collect --out`` leaves)."""
+    host = PluginHost(load=["dataset"])
+    sink = host.create("sink", "dataset", PluginContext(host=host, out_dir=out), {})
+    intr = Intrinsics.from_fov(160, 120, 60.0)
+    sink.open(SessionInfo("s", 0.0, "sim", "aruco", ["dataset"], intr, None, out, {}))
+    for i in range(2):
+        pose = CameraPose(np.array([0.1 * i, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 0.0]))
+        image = np.full((120, 160, 3), 40 * i, np.uint8)
+        sink.on_sample(Sample(i, i, pose, shell_m=1.0), Frame(image, i, intr, "sim", i))
+    sink.close(SessionSummary("s"))
+
+
+def snapshot(root: Path) -> dict[str, tuple[int, int]]:
+    return {
+        str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns)
+        for p in sorted(root.rglob("*"))
+    }
+
+
+def refuses(argv: list[str], inputs: Path, capsys, monkeypatch) -> str:
+    """Run ``watchpose ARGV`` in ``inputs``; assert exit 2, exactly one stderr line (the
+    error), no traceback, nothing written; return that line."""
+    monkeypatch.chdir(inputs)
+    before = snapshot(inputs)
+    capsys.readouterr()
+    rc = main(["--log-level", "warning", *argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err, err
+    assert rc == 2, (argv, rc, err)
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("watchpose: error: "), err
+    assert snapshot(inputs) == before, f"{argv} wrote into the folder"
+    return lines[0]
+
+
+# -- walked from the parser ------------------------------------------------------------
+
+
+def _converting(action: argparse.Action) -> bool:
+    """A flag whose value is converted by a ``type`` that refuses ``"abc"``."""
+    if not action.option_strings or action.type is None or action.nargs == 0:
+        return False
+    try:
+        action.type("abc")
+    except (TypeError, ValueError):
+        return True
+    return False
+
+
+def parser_cases() -> list[tuple[str, list[str]]]:
+    """Per command: an unknown flag, the first flag that converts its value given one it
+    cannot convert, the first flag with choices given another (argparse's errors all take
+    the one path of :class:`edge.cli.app.Parser`)."""
+    out = []
+    for name, parser in leaf_commands():
+        path = name.split()
+        out.append((name, [*path, "--no-such-flag"]))
+        converting = [a for a in parser._actions if _converting(a)]
+        if converting:
+            out.append((name, [*path, converting[0].option_strings[0], "abc"]))
+        choosing = [a for a in parser._actions
+                    if a.option_strings and a.choices and a.dest != "log_level"]  # fmt: skip
+        if choosing:
+            out.append((name, [*path, choosing[0].option_strings[0], "no-such-choice"]))
+    return out
+
+
+PARSER_CASES = parser_cases()
+
+
+@pytest.mark.parametrize(
+    ("command", "argv"), PARSER_CASES, ids=[" ".join(argv) for _, argv in PARSER_CASES]
+)
+def test_unparsable_values_are_one_line(command, argv, inputs, capsys, monkeypatch):
+    line = refuses(argv, inputs, capsys, monkeypatch)
+    assert f"see `watchpose {command} --help`" in line
+
+
+@pytest.mark.parametrize("argv", [[], ["config"], ["marker"], ["sim"]], ids=str)
+def test_a_missing_sub_command_is_one_line(argv, inputs, capsys, monkeypatch):
+    assert "the following arguments are required: " in refuses(argv, inputs, capsys, monkeypatch)
+
+
+# -- what a person types ----------------------------------------------------------------
+
+REPLAY = ["--camera", "replay", "--set", "camera.replay.path=frames"]
+SESSION = [*REPLAY, "--tracker", "aruco", "--intrinsics", "intr.json"]
+PTY = ["sim", "imu-pty", "--duration", "0.05"]  # a case that fails to fail ends soon
+
+CASES: list[tuple[list[str], str]] = [
+    (["plugins", "extra"], "plugins: unrecognized arguments: extra"),
+    (["config", "show", "--set", "camera.replay.speed=2"], "unknown key 'camera.replay.speed'"),
+    (["config", "show", "--set", "tracker.nosuch.x=1"], "tracker 'nosuch', which is not installed"),
+    (["config", "show", "--set", "session.max_frames=-5"], "session.max_frames (--max-frames)"),
+    (["config", "show", "--config", "missing.toml"], "missing.toml: cannot read"),
+    (["config", "show", "--camera", "nosuch"], "no camera plugin named 'nosuch'"),
+    (["collect", "--lambda", "abc"], "--lambda: expected comma-separated numbers, got 'abc'"),
+    (["collect", "--shells=abc"], "--shells: expected comma-separated numbers, got 'abc'"),
+    (["collect", "--shells", ","], "--shells: expected comma-separated numbers"),
+    (["collect", "--max-frames", "-5"], "must be ≥ 0 (0 = no limit), got -5"),
+    (["collect", "--duration", "-3"], "session.duration_s (--duration) must be ≥ 0"),
+    (["collect", "--rho", "2"], "collect.rho is a blur value in (0, 1]"),
+    (["collect", "--set", "camera.sim.width=abc"], "camera.sim.width: expected an integer"),
+    (["collect", "--camera", "nosuch"], "no camera plugin named 'nosuch'"),
+    (["collect", "--tracker", "nosuch"], "no tracker plugin named 'nosuch'"),
+    (["collect", "--sink", "nosuch"], "no sink plugin named 'nosuch'"),
+    (["collect", "--motion-source", "nosuch"], "no motion_source plugin named 'nosuch'"),
+    (["collect", "--scene", "nosuch"], "nosuch"),
+    (["collect", "--intrinsics", "missing.json"], "--intrinsics: missing.json: no such file"),
+    (["collect", "--intrinsics", "bad.json"], "--intrinsics: bad.json: cannot read"),
+    (["collect", "--rig", "missing.json"], "rig file missing.json: cannot read"),
+    (["collect", "--summary-json", "a-file/s.json"], "--summary-json a-file/s.json: no folder"),
+    (["collect", "--camera", "replay"], "camera.replay.path is required"),
+    (["collect", *REPLAY, "--tracker", "aruco"], "gives no intrinsics: pass --intrinsics FILE"),
+    (["collect", *REPLAY, "--intrinsics", "intr.json"], "no tracker: give --tracker NAME"),
+    (["collect", *SESSION, "--sink", "dataset"], "needs an output folder: pass --out DIR"),
+    (["collect", *SESSION, "--out", "a-file/ds"], "a-file/ds: cannot create"),
+    (["collect", *SESSION, "--out", "a-file"], "--out a-file: is a file, not a folder"),
+    (["collect", *SESSION, "--out", "ds"], "ds already holds a dataset (2 samples)"),
+    (["collect", *SESSION, "--out", "no-ds", "--resume"], "--resume: no-ds holds no dataset"),
+    (["coverage"], "coverage needs a DATASET folder"),
+    (["coverage", "no-ds"], "no-ds"),
+    (["coverage", "ds", "--shells", "abc"], "--shells must be comma-separated metres"),
+    (["coverage", "ds", "--size", "10"], "--size must be at least 64 pixels"),
+    (["coverage", "ds", "--reach", "-1"], "reach"),
+    (["coverage", "ds", "--out", "a-file/c.png"], "--out a-file/c.png: no folder a-file"),
+    (["coverage", "ds", "--out", "c.nosuch"], "--out c.nosuch: cannot write the picture"),
+    (["coverage", "ds", "--out", "c.png", "--json", "a-file/c.json"], "--json a-file/c.json"),
+    (["calibrate-object", "--views", "missing.json"], "views file missing.json: cannot read"),
+    (["calibrate-object", "--views", "bad.json"], "views file bad.json: not valid JSON"),
+    (["calibrate-object", "--n-views", "1"], "--n-views must be at least 2, got 1"),
+    (["calibrate-object", "--output", "a-file/o.json"], "--output a-file/o.json: no folder"),
+    (["calibrate-object", "--from-sim", "nosuch"], "nosuch"),
+    (["calibrate-object", "--from-sim", "pump-room", "--click-noise-px", "-1"], "click_noise"),
+    (["calibrate-object", *REPLAY], "calibrate-object needs --tracker"),
+    (["track", "missing.png"], "missing.png: no such file"),
+    (["track", "photo.png", "--hfov", "-5"], "--hfov is a horizontal field of view in 1–170°"),
+    (["track", "photo.png", "--hfov", "500"], "--hfov is a horizontal field of view"),
+    (["track", "photo.png", "--intrinsics", "missing.json"], "--intrinsics: missing.json"),
+    (["track", "photo.png", "--rig", "missing.json"], "rig file missing.json: cannot read"),
+    (["track", "photo.png", "--tracker", "nosuch"], "no tracker plugin named 'nosuch'"),
+    (["track", "photo.png", "-o", "x"], "--option 'x': expected KEY=VALUE"),
+    (["track", "photo.png", "-o", "nosuch=1"], "unknown key 'tracker.aruco.nosuch'"),
+    (["marker", "make", "--dpi", "-1", "--out", "m"], "dpi"),
+    (["marker", "make", "--format", "foo", "--out", "m"], "foo"),
+    (["marker", "make", "--family", "nosuch:x", "--out", "m"], "nosuch"),
+    (["marker", "make", "--rig", "missing.json", "--out", "m"], "rig file missing.json"),
+    (["marker", "make", "--family", "aruco:DICT_4X4_50", "--size-mm", "-5", "--out", "m"], "-5"),
+    (["marker", "make", "--family", "aruco:DICT_4X4_50", "--id", "abc", "--out", "m"], "abc"),
+    (["marker", "make", "--out", "a-file/m"], "a-file/m"),
+    (["sim", "render", "--out", "r", "--scene", "nosuch"], "nosuch"),
+    (["sim", "render", "--out", "r", "--frames", "-1"], "frames"),
+    (["sim", "render", "--out", "r", "--trajectory", "nosuch"], "nosuch"),
+    (["sim", "render", "--out", "r", "--width", "5"], "width"),
+    (["sim", "render", "--out", "a-file/r"], "a-file/r"),
+    ([*PTY, "--scene", "nosuch"], "nosuch"),
+    ([*PTY, "--trajectory", "nosuch"], "nosuch"),
+    ([*PTY, "--rate", "-5"], "rate"),
+    ([*PTY, "--mount", "x"], "mount"),
+    ([*PTY, "--baud", "-1"], "--baud must be > 0"),
+    (["sim", "imu-pty", "--duration", "-1"], "duration"),
+    (["artoolkit", "learn", "missing.png", "--out", "x.patt"], "missing.png"),
+    (["artoolkit", "learn", "photo.png", "--out", "x.patt"], "no dark square marker found"),
+    (["artoolkit", "learn", "square.png", "--out", "a-file/x.patt"], "a-file/x.patt"),
+    (["artoolkit", "learn", "square.png", "--out", "x.patt", "--size", "-1"], "--size"),
+    (["artoolkit", "learn", "square.png", "--out", "x.patt", "--threshold", "x"], "threshold"),
+    (["artoolkit", "rig", "--out", "a-file/r.json"], "a-file/r.json"),
+    (["artoolkit", "camparam", "missing.dat", "--out", "i.json"], "missing.dat"),
+    (["artoolkit", "camparam", "bad.json", "--out", "i.json", "--size", "big"], "--size 'big'"),
+    (["apriltag-rig", "--out", "a-file/r.json"], "a-file/r.json"),
+    (["apriltag-rig", "--out", "r.json", "--size-mm", "-5"], "-5"),
+    (["apriltag-rig", "--out", "r.json", "--families", "nosuch", "nosuch"], "nosuch"),
+    (["apriltag-rig", "--out", "r.json", "--png", "a-file/x.png"], "a-file/x.png"),
+    (["apriltag-rig", "--out", "r.json", "--png", "x.png", "--dpi", "-1"], "dpi"),
+]
+
+
+@pytest.mark.parametrize(("argv", "says"), CASES, ids=[" ".join(argv) for argv, _ in CASES])
+def test_bad_values_are_one_line_exit_2_nothing_written(argv, says, inputs, capsys, monkeypatch):
+    assert says in refuses(argv, inputs, capsys, monkeypatch)
+
+
+def test_every_command_has_bad_value_cases():
+    """Each sub-command (host or plugin) is exercised by :data:`CASES`."""
+    names = all_commands()
+    covered = {" ".join(argv[: len(name.split())]) for argv, _ in CASES for name in names}
+    missing = [name for name, _ in leaf_commands() if name not in covered]
+    assert not missing, f"add bad-value cases for: {missing}"
+
+
+def test_a_second_writer_is_one_line(inputs, capsys, monkeypatch):
+    """The folder is being written by another session (its lock held)."""
+    host = PluginHost(load=["dataset"])
+    out = inputs / "ds"
+    sink = host.create("sink", "dataset", PluginContext(host=host, out_dir=out), {})
+    sink.open(SessionInfo("other", 0.0, "sim", "aruco", [], None, None, out, {}, resume=True))
+    try:
+        before = snapshot(inputs)
+        monkeypatch.chdir(inputs)
+        rc = main(["--log-level", "warning", "collect", *SESSION, "--out", "ds", "--resume"])
+        err = capsys.readouterr().err
+        assert rc == 2 and err.count("\n") == 1 and "being written by another session" in err
+        assert snapshot(inputs) == before
+    finally:
+        sink.close(SessionSummary("other"))
+
+
+def test_unknown_plugin_in_the_allow_list_is_one_line(inputs, capsys, monkeypatch):
+    monkeypatch.setenv("WATCHPOSE_LOAD_PLUGINS", "sim,nosuch")
+    line = refuses(["plugins"], inputs, capsys, monkeypatch)
+    assert "WATCHPOSE_LOAD_PLUGINS: no plugin named 'nosuch'; installed entry points: " in line
+    assert "replay" in line and "sim" in line
+    monkeypatch.delenv("WATCHPOSE_LOAD_PLUGINS")
+    line = refuses(["config", "show", "--set", 'plugins.load=["nosuch"]'], inputs, capsys,
+                   monkeypatch)  # fmt: skip
+    assert "plugins.load: no plugin named 'nosuch'" in line
