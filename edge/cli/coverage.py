@@ -21,11 +21,12 @@ import cv2
 import numpy as np
 
 from edge import geometry
-from edge.collection.balls import VirtualBalls, shell_key
+from edge.collection.balls import RegionSpec, VirtualBalls, shell_key
 from edge.collection.object_calibration import ObjectCalibration
 from edge.collection.overlay import GREY, draw_sphere
 from edge.collection.processor import CollectConfig
 from edge.errors import ConfigError, InputError
+from edge.files import check_writable, write_json
 
 # View directions of the picture's columns (from the ball centre towards the viewer) and
 # the world "up" shown upwards in each.
@@ -43,14 +44,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="picture and figures of a dataset's virtual balls",
         description=(
             "Draw the virtual balls of a dataset (one row per distance shell, kept "
-            "viewpoints as red dots, uncovered targets grey; orthographic views from "
-            "above, the front, the side and obliquely) and print the coverage per shell "
-            "as JSON."
+            "viewpoints as red dots, uncovered targets as grey dots, the edge of the "
+            "reachable region as a yellow line; orthographic views from above, the front, "
+            "the side and obliquely) and print the coverage per shell as JSON. Coverage is "
+            "the share of the targets in the reachable region (collect.region) that lie "
+            "within reach of a kept viewpoint."
         ),
     )
-    p.add_argument("dataset", help="dataset folder (written by the dataset sink)")
+    p.add_argument("dataset", nargs="?", help="dataset folder (written by the dataset sink)")
     p.add_argument("--out", metavar="PNG", help="picture file (default DATASET/coverage.png)")
-    p.add_argument("--json", metavar="FILE", help="write the figures here (default: stdout)")
+    p.add_argument(
+        "--json",
+        nargs="?",
+        const="-",
+        metavar="FILE",
+        help="where the figures go as JSON: stdout (the default, also --json alone or "
+        "--json -) or FILE",
+    )
     p.add_argument("--shells", metavar="M,M,...", help="override the shell radii (metres)")
     p.add_argument("--reach", type=float, help="override the coverage reach (chord)")
     p.add_argument(
@@ -110,9 +120,28 @@ def rebuild_balls(dataset: Any, cfg: CollectConfig) -> tuple[VirtualBalls, dict[
     return balls, counts
 
 
+# the picture's layout (pixels): label column, column titles, legend lines
+LABEL_W, HEAD_H, FOOT_H = 150, 30, 46
+LEGEND = (
+    "red dots: kept viewpoints, grey dots: uncovered targets (darker: far side)",
+    "yellow line: edge of the reachable region ({region})",
+)
+
+
+def region_words(region: RegionSpec) -> str:
+    """The reachable region in words, as the picture's legend and the README name it."""
+    axis = ", ".join(f"{a:g}" for a in region.axis)
+    if region.kind == "full":
+        return "the whole sphere"
+    if region.kind == "upper":
+        return f"the hemisphere around [{axis}]"
+    return f"{region.half_angle_deg:g}° cone around [{axis}]"
+
+
 def render_picture(balls: VirtualBalls, size: int = 260) -> np.ndarray:
-    """One row per shell, one column per view in :data:`VIEWS` (BGR image)."""
-    label_w, head_h, foot_h = 150, 30, 24
+    """One row per shell, one column per view in :data:`VIEWS` (BGR image), the edge of
+    the balls' reachable region drawn, the :data:`LEGEND` below."""
+    label_w, head_h, foot_h = LABEL_W, HEAD_H, FOOT_H
     rows, cols = len(balls.balls), len(VIEWS)
     img = np.full((head_h + rows * size + foot_h, label_w + cols * size, 3), 255, np.uint8)
     font = cv2.FONT_HERSHEY_SIMPLEX
@@ -130,26 +159,48 @@ def render_picture(balls: VirtualBalls, size: int = 260) -> np.ndarray:
             R_wc = geometry.look_at(np.asarray(eye, float), np.zeros(3), up=up)
             roi = img[y : y + size, label_w + j * size : label_w + (j + 1) * size]
             roi[:] = (30, 30, 30)
-            draw_sphere(roi, ball, R_wc.T, point_radius=2)
+            draw_sphere(roi, ball, R_wc.T, point_radius=2, region=balls.region)
             cv2.rectangle(roi, (0, 0), (size - 1, size - 1), GREY, 1)
-    cv2.putText(img, "red: kept viewpoints (dark red: far side)   white dots: uncovered targets",
-                (label_w, img.shape[0] - 8), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)  # fmt: skip
+    words = region_words(balls.region)
+    for k, text in enumerate(LEGEND):
+        y = img.shape[0] - foot_h + 18 + 20 * k
+        cv2.putText(img, text.format(region=words), (label_w, y), font, 0.45, (0, 0, 0), 1,
+                    cv2.LINE_AA)  # fmt: skip
     return img
+
+
+def _dataset_and_json(args: argparse.Namespace) -> tuple[str, str | None]:
+    """DATASET and the --json target; ``coverage --json DATASET`` (argparse gives the
+    folder to --json) means the figures on stdout."""
+    dataset, target = args.dataset, args.json
+    if dataset is None and target not in (None, "-") and Path(target).is_dir():
+        dataset, target = target, "-"
+    if dataset is None:
+        raise ConfigError("coverage needs a DATASET folder (see `watchpose coverage --help`)")
+    return dataset, target
 
 
 def run(args: argparse.Namespace) -> int:
     from edge.dataset.format import Dataset
 
+    args.dataset, json_target = _dataset_and_json(args)
+    if args.size < 64:
+        raise ConfigError(f"--size must be at least 64 pixels, got {args.size}")
     root = Path(args.dataset)
+    out = Path(args.out) if args.out else root / "coverage.png"
+    check_writable(out, "--out")
+    if json_target not in (None, "-"):
+        check_writable(json_target, "--json")
     dataset = Dataset.open(root)
     cfg = collect_settings(dataset.manifest, args)
     balls, counts = rebuild_balls(dataset, cfg)
-    out = Path(args.out) if args.out else root / "coverage.png"
-    if args.size < 64:
-        raise ConfigError(f"--size must be at least 64 pixels, got {args.size}")
     picture = render_picture(balls, args.size)
-    if not cv2.imwrite(str(out), picture):
-        raise InputError(f"cannot write the coverage picture to {out}")
+    try:
+        written = cv2.imwrite(str(out), picture)
+    except cv2.error:
+        written = False
+    if not written:
+        raise ConfigError(f"--out {out}: cannot write the picture there (a .png or .jpg name)")
     figures = {
         "dataset": str(root),
         "picture": str(out),
@@ -160,9 +211,8 @@ def run(args: argparse.Namespace) -> int:
         "shells": balls.coverage(),
         "coverage": {shell_key(b.radius_m): round(b.coverage, 6) for b in balls.balls},
     }
-    text = json.dumps(figures, indent=2, default=list)
-    if args.json:
-        Path(args.json).write_text(text + "\n")
+    if json_target in (None, "-"):
+        sys.stdout.write(json.dumps(figures, indent=2, default=list) + "\n")
     else:
-        sys.stdout.write(text + "\n")
+        write_json(json_target, figures, "--json", default=list)
     return 0

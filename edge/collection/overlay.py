@@ -27,7 +27,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from edge.collection.balls import Ball, VirtualBalls
+from edge.collection.balls import Ball, RegionSpec, VirtualBalls
 from edge.host.session_info import FrameResult
 from edge.rig import Rig
 from edge.types import Frame, Intrinsics
@@ -93,6 +93,28 @@ def _wireframe(n_lat: int = 5, n_lon: int = 8, samples: int = 48) -> np.ndarray:
 _WIREFRAME = _wireframe()
 
 
+def region_boundary(region: RegionSpec, n: int = 180) -> np.ndarray:
+    """``n`` unit directions (n×3, ball frame) on the edge of the reachable region: the
+    circle at the cone's half angle (90° for ``upper``) around its axis."""
+    a = np.asarray(region.axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(a, u)
+    half = math.radians(90.0 if region.kind == "upper" else region.half_angle_deg)
+    phi = np.linspace(0.0, 2.0 * math.pi, n + 1)[:, None]
+    return math.cos(half) * a + math.sin(half) * (np.cos(phi) * u + np.sin(phi) * v)
+
+
+def _runs(mask: np.ndarray) -> list[np.ndarray]:
+    """Index arrays of the consecutive True stretches of ``mask`` (at least 2 long)."""
+    idx = np.flatnonzero(mask)
+    if len(idx) == 0:
+        return []
+    parts = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    return [p for p in parts if len(p) >= 2]
+
+
 def _put_points(img: np.ndarray, uv: np.ndarray, colour: tuple[int, int, int], r: int) -> None:
     """Stamp (2r+1)² squares at pixel positions (vectorised: one mask, one dilation)."""
     if len(uv) == 0:
@@ -118,11 +140,14 @@ def draw_sphere(
     hint_direction: np.ndarray | None = None,
     label: str = "",
     point_radius: int = 1,
+    region: RegionSpec | None = None,
 ) -> None:
     """Draw ``ball`` into the square image ``roi`` as seen through ``R_view_ball``
     (rotation ball frame → view frame: x right, y down, z away from the viewer;
     orthographic). Wireframe, uncovered targets grey, kept viewpoints red (far side
-    dimmer), optional current viewpoint (green ring) and hint target (yellow, arrow)."""
+    dimmer), optional current viewpoint (green ring) and hint target (yellow, arrow),
+    and with ``region`` the edge of the reachable region (:func:`region_boundary`) as a
+    yellow line (dimmer on the far side)."""
     size = roi.shape[0]
     c = size / 2.0
     r = size * 0.42
@@ -144,6 +169,13 @@ def draw_sphere(
         uv_t, z_t = to_px(unc)
         _put_points(roi, uv_t[z_t >= 0], (90, 90, 90), 0)
         _put_points(roi, uv_t[z_t < 0], (190, 190, 190), 0)
+    if region is not None and region.kind != "full":
+        uv_b, z_b = to_px(region_boundary(region))
+        pix_b = np.rint(uv_b * 16).astype(np.int32)
+        for near, colour in ((False, (0, 110, 128)), (True, YELLOW)):
+            seg = (z_b < 0) if near else (z_b >= 0)
+            for run in _runs(seg):
+                cv2.polylines(roi, [pix_b[run]], False, colour, 2, cv2.LINE_AA, shift=4)
     kept = ball.kept()
     if len(kept):
         uv_k, z_k = to_px(kept)
