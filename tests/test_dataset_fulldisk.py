@@ -81,7 +81,11 @@ def assert_valid(out: Path, n: int) -> Dataset:
         assert img.shape == (H, W, 3)
     assert not ds.report.torn_tail and not ds.report.missing and not ds.report.temp_files
     assert not ds.report.orphans
-    assert (out / JOURNAL_NAME).read_bytes().endswith(b"\n") or n == 0
+    journal = (out / JOURNAL_NAME).read_bytes()
+    if n:
+        assert journal.endswith(b"\n")  # no torn last line
+    else:
+        assert journal == b""
     assert not [f for f in os.listdir(out) if f.startswith(TEMP_PREFIX)]
     json.loads((out / MANIFEST_NAME).read_text())
     return ds
@@ -330,4 +334,9 @@ def test_full_disk_through_the_frame_loop(tiny_tmpfs):
     assert 10 < n < summary.accepted
     assert_valid(out, n)
     assert ds.sessions[0]["session_id"] == summary.session_id
-    assert ds.sessions[0]["samples"] == n or ds.sessions[0]["end_reason"] is None
+    record = ds.sessions[0]
+    if record["end_reason"] is None:
+        # the full disk refused the manifest's rewrite at close: the one of open stands
+        assert record["samples"] == 0 and record["ended_unix_s"] is None
+    else:
+        assert record["samples"] == n and "disk full" in record["end_reason"]

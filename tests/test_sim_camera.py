@@ -107,7 +107,9 @@ def test_auto_exposure_follows_brightness_with_lag():
     dark = np.full((48, 64), 40, np.uint8)
     bright = np.full((48, 64), 200, np.uint8)
     g0 = ae.update(dark, 0.0)
-    assert g0 == pytest.approx(0.45 * 255 / 40, rel=1e-3) or g0 == pytest.approx(2.5)
+    assert g0 == pytest.approx(2.5)  # wanted 0.45 · 255 / 40 = 2.87, clipped to the range's 2.5
+    mid = effects.AutoExposure(effects.EffectSettings(ae_time_constant_s=0.5))
+    assert mid.update(np.full((48, 64), 100, np.uint8), 0.0) == pytest.approx(0.45 * 255 / 100)
     gains = [ae.update(bright, 0.1 * k) for k in range(1, 40)]
     assert gains[0] > gains[5] > gains[-1]  # eases down, not in one step
     assert gains[-1] == pytest.approx(0.45 * 255 / 200, rel=0.02)
