@@ -19,13 +19,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from conftest import write_tiny_dataset
 
 from edge.cli import main
 from edge.cli.app import build_parser, subcommands
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
 from edge.host.session_info import SessionInfo, SessionSummary
-from edge.types import CameraPose, Frame, Intrinsics, Sample
+from edge.types import Intrinsics
 
 
 def leaf_commands() -> list[tuple[str, argparse.ArgumentParser]]:
@@ -55,21 +56,8 @@ def inputs(tmp_path_factory) -> Path:
     (root / "frames").mkdir()
     cv2.imwrite(str(root / "frames" / "000000.png"), image)
     Intrinsics.from_fov(160, 120, 60.0).save(root / "intr.json")
-    write_dataset(root / "ds")
+    write_tiny_dataset(root / "ds")
     return root
-
-
-def write_dataset(out: Path) -> None:
-    """Two samples written by the dataset sink (what ``collect --out`` leaves)."""
-    host = PluginHost(load=["dataset"])
-    sink = host.create("sink", "dataset", PluginContext(host=host, out_dir=out), {})
-    intr = Intrinsics.from_fov(160, 120, 60.0)
-    sink.open(SessionInfo("s", 0.0, "sim", "aruco", ["dataset"], intr, None, out, {}))
-    for i in range(2):
-        pose = CameraPose(np.array([0.1 * i, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 0.0]))
-        image = np.full((120, 160, 3), 40 * i, np.uint8)
-        sink.on_sample(Sample(i, i, pose, shell_m=1.0), Frame(image, i, intr, "sim", i))
-    sink.close(SessionSummary("s"))
 
 
 def snapshot(root: Path) -> dict[str, tuple[int, int]]:

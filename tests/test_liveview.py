@@ -8,9 +8,12 @@ import cv2
 import numpy as np
 
 from edge.cli import main
+from edge.dataset.format import Dataset
 
 
 def test_live_view_records_the_overlay(tmp_path):
+    """Started as a first user types it (issue 9): no --tracker (the sim camera's marker
+    picks aruco), no --sink dataset (--out means it)."""
     out = tmp_path / "run"
     summary = tmp_path / "s.json"
     rc = main(
@@ -20,10 +23,6 @@ def test_live_view_records_the_overlay(tmp_path):
             "collect",
             "--camera",
             "sim",
-            "--tracker",
-            "aruco",
-            "--sink",
-            "dataset",
             "--live-view",
             "--out",
             str(out),
@@ -41,6 +40,9 @@ def test_live_view_records_the_overlay(tmp_path):
     )
     assert rc == 0
     s = json.loads(summary.read_text())
+    dataset = Dataset.open(out)  # the dataset sink came with --out, the tracker with the sim
+    assert dataset.sessions[0]["tracker"] == "aruco" and s["tracked"] > 0
+    assert len(dataset) == s["accepted"] > 0
     cap = cv2.VideoCapture(str(out / "live_view.avi"))
     n = 0
     frames = []

@@ -407,5 +407,5 @@ def test_status_line_gives_the_total_eta_and_disk(frames_dir, caplog):
         assert total == 20 and 0 < done <= 20
         assert ", ETA " in line and line.split(", ETA ")[1].split(")")[0].endswith(" s")
         if "disk " in line:  # kB so far and about kB per frame at the end
-            assert "at the end" in line, line
+            assert "by the end" in line, line
     assert any("disk " in line for line in lines), lines

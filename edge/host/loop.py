@@ -531,7 +531,7 @@ class Session:
         total = sum(written)
         text = f"disk {_megabytes(total)}"
         if progress is not None and progress > 0.01:
-            text += f" (about {_megabytes(total / progress)} at the end)"
+            text += f" (at this rate about {_megabytes(total / progress)} by the end)"
         elif progress is None and elapsed_s >= 1.0:
             text += f" ({_megabytes(total * 60.0 / elapsed_s)}/min)"
         return text

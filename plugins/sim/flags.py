@@ -52,7 +52,7 @@ def watchpose_add_arguments(command: str, parser: argparse.ArgumentParser) -> No
             "--click-noise-px",
             type=float,
             metavar="PX",
-            help="--from-sim click noise (default 0.3)",
+            help="noise of the simulated clicks of --from-sim, pixels (default 0.3)",
         )
 
 
