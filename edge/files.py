@@ -34,6 +34,17 @@ def check_writable(path: str | Path, what: str) -> None:
         raise ConfigError(f"{what} {path}: no folder {folder}")
 
 
+def check_creatable(path: str | Path, what: str) -> None:
+    """Like :func:`check_writable` for a file whose missing folders will be created: the
+    nearest existing folder above it must be a folder."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{what} {path}: is a folder, expected a file name")
+    above = next(p for p in path.absolute().parents if p.exists())
+    if not above.is_dir():
+        raise ConfigError(f"{what} {path}: cannot create it, {above} is a file")
+
+
 def write_json(path: str | Path, data: Any, what: str, default: Callable[[Any], Any] = str) -> None:
     """``data`` as indented JSON ending in a newline (``default`` turns what JSON does not
     know into something it does); an unwritable ``path`` raises one :class:`ConfigError`

@@ -298,7 +298,7 @@ def test_too_few_views_is_one_clear_error(printed_board, tmp_path: Path) -> None
     for k, img in enumerate(board_views(spec, TRUE, 3)):
         cv2.imwrite(str(imgs / f"{k}.png"), img)
     assert (
-        main(["calibrate-camera", "--board", str(board), "--images", str(imgs), "--no-store"]) == 1
+        main(["calibrate-camera", "--board", str(board), "--images", str(imgs), "--no-store"]) == 2
     )
     assert (
         main(["calibrate-camera", "--board", str(tmp_path / "nope.json"), "--images", str(imgs)])

@@ -56,6 +56,10 @@ def inputs(tmp_path_factory) -> Path:
     (root / "frames").mkdir()
     cv2.imwrite(str(root / "frames" / "000000.png"), image)
     Intrinsics.from_fov(160, 120, 60.0).save(root / "intr.json")
+    (root / "board.charuco.json").write_text(
+        '{"format": "watchpose-charuco/1", "squares": [5, 4], "square_mm": 30.0, '
+        '"marker_mm": 22.0, "dictionary": "DICT_5X5_100", "legacy": false}\n'
+    )
     write_tiny_dataset(root / "ds")
     return root
 
@@ -136,6 +140,8 @@ def test_a_missing_sub_command_is_one_line(argv, inputs, capsys, monkeypatch):
 REPLAY = ["--camera", "replay", "--set", "camera.replay.path=frames"]
 SESSION = [*REPLAY, "--tracker", "aruco", "--intrinsics", "intr.json"]
 PTY = ["sim", "imu-pty", "--duration", "0.05"]  # a case that fails to fail ends soon
+BOARD = ["calibrate-camera", "--board", "board.charuco.json", "--images", "photo.png"]
+SERVE = ["serve", "--once", "--port", "0"]  # any free port, if a case got the page up
 
 CASES: list[tuple[list[str], str]] = [
     (["plugins", "extra"], "plugins: unrecognized arguments: extra"),
@@ -217,6 +223,22 @@ CASES: list[tuple[list[str], str]] = [
     (["artoolkit", "rig", "--out", "a-file/r.json"], "a-file/r.json"),
     (["artoolkit", "camparam", "missing.dat", "--out", "i.json"], "missing.dat"),
     (["artoolkit", "camparam", "bad.json", "--out", "i.json", "--size", "big"], "--size 'big'"),
+    (["calibrate-camera", "--board", "missing.json", "--images", "photo.png"], "missing.json"),
+    (["calibrate-camera", "--board", "bad.json", "--images", "photo.png"], "not valid JSON"),
+    ([*BOARD[:3], "--images", "missing.png"], "missing.png"),
+    ([*BOARD, "--views", "-1"], "--views must be ≥ 3, got -1"),
+    ([*BOARD, "--min-corners", "-1"], "--min-corners must be ≥ 6"),
+    ([*BOARD, "--every", "-1"], "--every must be ≥ 0 seconds"),
+    ([*BOARD, "--out", "a-file/i.json"], "--out a-file/i.json: cannot create it"),
+    ([*BOARD, "--yaml", "a-file/i.yml"], "--yaml a-file/i.yml: no folder a-file"),
+    (["doctor", "--listen", "-1"], "--listen must be > 0 seconds, got -1"),
+    (["doctor", "--min-free-gb", "-1"], "--min-free-gb must be ≥ 0"),
+    (["doctor", "--camera", "nosuch"], "no camera plugin named 'nosuch'"),
+    (["doctor", "--motion-source", "nosuch"], "no motion_source plugin named 'nosuch'"),
+    ([*SERVE, "--start", "nosuch"], "--start 'nosuch': no such run mode; modes: collect"),
+    ([*SERVE, "--view", "nosuch"], "no sink plugin named 'nosuch'"),
+    ([*SERVE, "--max-frames", "-5"], "session.max_frames (--max-frames) must be ≥ 0"),
+    (["serve", "--once", "--port", "-1"], "port must be in 0 … 65535, got -1"),
     (["apriltag-rig", "--out", "a-file/r.json"], "a-file/r.json"),
     (["apriltag-rig", "--out", "r.json", "--size-mm", "-5"], "-5"),
     (["apriltag-rig", "--out", "r.json", "--families", "nosuch", "nosuch"], "nosuch"),

@@ -22,7 +22,7 @@ from edge.host.hookspecs import PluginContext, hookimpl
 from edge.host.parts import build_parts
 from edge.host.registry import PluginHost
 from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
-from edge.types import Frame, Intrinsics
+from edge.types import Frame, Intrinsics, Tracking
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -133,7 +133,7 @@ def live_view_recording(tmp_path_factory) -> Path:
         image = np.full((240, 320, 3), 90, np.uint8)
         cv2.rectangle(image, (20 + 5 * i, 60), (80 + 5 * i, 120), (255, 255, 255), -1)
         frame = Frame(image, i * 100_000_000, None, "sim", i)
-        sink.on_frame(frame, FrameResult(tracking=None))  # type: ignore[arg-type]
+        sink.on_frame(frame, FrameResult(tracking=Tracking()))
     sink.close(SessionSummary("rec"))
     return folder / "live_view.avi"
 

@@ -31,6 +31,7 @@ import cv2
 
 from edge.camera_store import save_camera_intrinsics
 from edge.errors import CameraError, ConfigError, InputError
+from edge.files import check_creatable, check_writable
 from edge.host import config as config_mod
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
@@ -189,7 +190,22 @@ def print_result(res: CalibrationResult) -> None:
         print(f"  {v['name']}: {v['corners']} corners, {v['rms_px']:.3f} px{mark}")
 
 
+def check_args(args: argparse.Namespace) -> None:
+    """Counts and output files checked before any view is collected (one line each)."""
+    for flag, value, low in (("--views", args.views, 3), ("--max-frames", args.max_frames, 1),
+                             ("--min-corners", args.min_corners, 6)):  # fmt: skip
+        if value < low:
+            raise ConfigError(f"{flag} must be ≥ {low}, got {value}")
+    if not args.every >= 0:
+        raise ConfigError(f"--every must be ≥ 0 seconds, got {args.every:g}")
+    check_creatable(args.out, "--out")
+    for flag, path in (("--yaml", args.yaml), ("--report", args.report)):
+        if path:
+            check_writable(path, flag)
+
+
 def run(args: argparse.Namespace) -> int:
+    check_args(args)
     spec = CharucoSpec.load(args.board)
     det = CharucoDetector(spec, min_corners=args.min_corners)
     key = args.key or ""

@@ -134,12 +134,12 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args, collection_flags(args))
     out_means_dataset(cfg)
     set_live_view(cfg, args.live_view)
-    if not cfg.session.sinks:
-        log.info("no sink: kept samples are counted, not written (--out DIR writes a dataset)")
     if args.summary_json:
         check_writable(args.summary_json, "--summary-json")
     host = host_for(cfg, args)
     session = build_session(host, cfg, args.resume)
+    if not cfg.session.sinks:
+        log.info("no sink: kept samples are counted, not written (--out DIR writes a dataset)")
     signals: list[int] = []
 
     def on_term(signum, _frame):  # SIGTERM ends the session like Ctrl-C

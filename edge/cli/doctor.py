@@ -249,6 +249,12 @@ def check_extras() -> list[Check]:
 
 def run(args: argparse.Namespace) -> int:
     host: PluginHost = getattr(args, "host", None) or PluginHost()
+    if not args.listen > 0:
+        raise ConfigError(f"--listen must be > 0 seconds, got {args.listen:g}")
+    if not args.min_free_gb >= 0:
+        raise ConfigError(f"--min-free-gb must be ≥ 0, got {args.min_free_gb:g}")
+    for name in args.camera or []:
+        host.registration("camera", name)  # an unknown name: one line listing the installed
     checks = check_extras()
     checks += check_devices(host, args.camera)
     if args.motion_source:

@@ -172,6 +172,9 @@ def run(args: argparse.Namespace) -> int:
     launcher = Launcher(args, args.view)
     if not launcher.modes():
         raise ConfigError("no run mode is installed")
+    if args.start and args.start not in launcher.modes():  # before the page is up
+        raise ConfigError(f"--start {args.start!r}: no such run mode; modes: "
+                          + ", ".join(launcher.modes()))  # fmt: skip
     url = view.serve(launcher)
     print(f"watchpose serve: {url}", flush=True)
     stop = threading.Event()
