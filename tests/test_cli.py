@@ -97,12 +97,12 @@ def test_config_show_prints_effective_toml(tmp_path):
 
 
 def replay_session(frames_dir: Path, tmp_path: Path) -> list[str]:
-    """``collect`` arguments replaying ``frames_dir`` through the aruco tracker, with an
-    intrinsics file (the folder has none)."""
+    """``collect`` arguments replaying ``frames_dir`` through a tracker (apriltag: the
+    cheapest on these noisy frames), with an intrinsics file (the folder has none)."""
     intr = tmp_path / "intrinsics.json"
     Intrinsics.from_fov(160, 120, 60.0).save(intr)
     return ["collect", "--camera", "replay", "--set", f"camera.replay.path={frames_dir}",
-            "--tracker", "aruco", "--intrinsics", str(intr)]  # fmt: skip
+            "--tracker", "apriltag", "--intrinsics", str(intr)]  # fmt: skip
 
 
 def test_collect_replay_summary(frames_dir, tmp_path):
@@ -167,7 +167,7 @@ def test_example_plugin_is_listed_and_swaps_the_camera(example_site, frames_dir,
         "--set",
         f"camera.example-camera.folder={frames_dir}",
         "--tracker",
-        "aruco",
+        "apriltag",
         "--summary-json",
         str(out),
         env=env,

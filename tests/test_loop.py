@@ -357,18 +357,34 @@ def test_a_sink_that_refuses_to_open_ends_the_session_before_capture():
     assert not [t for t in threading.enumerate() if t.name == "capture"]
 
 
-def test_the_camera_is_closed_only_after_its_last_read():
-    """A session ended from the processing thread (here a sink's SessionAbort) while the
-    capture thread is inside ``read``: the loop waits for the read before ``close``."""
+class FailingTracker:
+    """Raises on every frame, as a tracker does on frames without intrinsics."""
 
-    class AbortAtOnce(CountingSink):
-        def on_frame(self, frame, result):
-            raise SessionAbort("disk full")
+    def __init__(self, ctx) -> None:
+        pass
 
-    host, built = _host_with(cam=ReadCloseWatcher, aborting=AbortAtOnce)
-    cfg = config_mod.from_dict({"session": {"camera": "cam", "sinks": ["aborting"]}})
+    def track(self, frame):
+        raise ValueError("the frame has no intrinsics")
+
+    def close(self):
+        pass
+
+
+def test_the_camera_is_closed_only_after_its_last_read(frames_dir):
+    """Issue 9's segfault: the processing thread ends the session (here after ten tracker
+    failures in a row) while the capture thread is inside ``read``; the loop must wait for
+    that read before it closes the camera."""
+
+    class P:
+        @hookimpl
+        def watchpose_register_trackers(self):
+            return [Registration("failing", FailingTracker, "test")]
+
+    host, built = _host_with(cam=ReadCloseWatcher)
+    host.register(P(), "failing-tracker")
+    cfg = config_mod.from_dict({"session": {"camera": "cam", "tracker": "failing"}})
     summary = Session(host, cfg, build_parts(host, cfg)).run()
-    assert summary.end_reason == "sink 'aborting': disk full"
+    assert summary.end_reason.startswith("tracker 'failing' failed 10 frames in a row")
     assert built["cam"].closed and not built["cam"].closed_during_read
     assert summary.captured == summary.processed + summary.dropped
 
