@@ -37,6 +37,7 @@ from edge.host.control import COMMANDS, Ack, Command, CommandRefused
 from edge.host.hookspecs import PluginContext, Registration, hookimpl
 from edge.host.interfaces import (
     Camera,
+    KnowsItsMarker,
     MarkerFamily,
     MotionSource,
     PoseEstimator,
@@ -75,6 +76,7 @@ __all__ = [
     "ImuSample",
     "InputError",
     "Intrinsics",
+    "KnowsItsMarker",
     "MarkerFamily",
     "MarkerObservation",
     "MotionSource",
