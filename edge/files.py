@@ -34,12 +34,14 @@ def check_writable(path: str | Path, what: str) -> None:
         raise ConfigError(f"{what} {path}: no folder {folder}")
 
 
-def check_creatable(path: str | Path, what: str) -> None:
-    """Like :func:`check_writable` for a file whose missing folders will be created: the
-    nearest existing folder above it must be a folder."""
+def check_creatable(path: str | Path, what: str, folder: bool = False) -> None:
+    """Like :func:`check_writable` for a file (or with ``folder`` a folder) whose missing
+    folders will be created: the nearest existing path above it must be a folder."""
     path = Path(path)
-    if path.is_dir():
+    if not folder and path.is_dir():
         raise ConfigError(f"{what} {path}: is a folder, expected a file name")
+    if folder and path.exists() and not path.is_dir():
+        raise ConfigError(f"{what} {path}: is a file, expected a folder")
     above = next(p for p in path.absolute().parents if p.exists())
     if not above.is_dir():
         raise ConfigError(f"{what} {path}: cannot create it, {above} is a file")

@@ -73,16 +73,18 @@ def pp_raw(tmp_path_factory):
 
 def write_tiny_dataset(out: Path, n: int = 2) -> None:
     """``n`` samples on the 1 m ball written by the dataset sink (what ``collect --out``
-    leaves), 160×120 images."""
+    leaves: intrinsics, the aruco Nestmarker as rig), 160×120 images."""
     from edge.host.hookspecs import PluginContext
     from edge.host.registry import PluginHost
     from edge.host.session_info import SessionInfo, SessionSummary
+    from edge.rig import nestmarker
     from edge.types import CameraPose, Frame, Intrinsics, Sample
 
     host = PluginHost(load=["dataset"])
     sink = host.create("sink", "dataset", PluginContext(host=host, out_dir=out), {})
     intr = Intrinsics.from_fov(160, 120, 60.0)
-    sink.open(SessionInfo("s", 0.0, "sim", "aruco", ["dataset"], intr, None, out, {}))
+    rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0)
+    sink.open(SessionInfo("s", 0.0, "sim", "aruco", ["dataset"], intr, rig, out, {}))
     for i in range(n):
         pose = CameraPose(np.array([0.1 * i, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 0.0]))
         image = np.full((120, 160, 3), 40 * i, np.uint8)

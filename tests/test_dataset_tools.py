@@ -85,7 +85,7 @@ def test_flag_then_remove_flagged(copy, capsys):
     assert {a, b}.isdisjoint(r.index for r in ds)
     assert not (copy / recs[0]["image"]).exists()
     assert ds.manifest["removed"][0]["indices"] == sorted([a, b])
-    assert main(["dataset", "remove", str(copy), "999999"]) == 1
+    assert main(["dataset", "remove", str(copy), "999999"]) == 2  # bad input
     assert "no sample with index 999999" in capsys.readouterr().err
 
 

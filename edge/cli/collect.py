@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 from collections.abc import Callable
 
-from edge.cli.common import add_session_arguments, host_for, load_config
+from edge.cli.common import add_session_arguments, host_for, load_config, run_session
 from edge.collection.processor import CollectionProcessor, processor_factory
 from edge.errors import ConfigError
-from edge.files import check_writable, write_json
+from edge.files import check_writable
 from edge.host.config import Config
 from edge.host.loop import Session
 from edge.host.parts import build_parts
@@ -140,22 +139,4 @@ def run(args: argparse.Namespace) -> int:
     session = build_session(host, cfg, args.resume)
     if not cfg.session.sinks:
         log.info("no sink: kept samples are counted, not written (--out DIR writes a dataset)")
-    signals: list[int] = []
-
-    def on_term(signum, _frame):  # SIGTERM ends the session like Ctrl-C
-        signals.append(signum)
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, on_term)
-    try:
-        summary = session.run()
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-    for line in summary.lines():
-        print(line)
-    if args.summary_json:
-        write_json(args.summary_json, summary.to_dict(), "--summary-json")
-    if session.interrupted:  # 128 + the signal, as a shell reports it: Ctrl-C 130
-        return 128 + (signals[0] if signals else signal.SIGINT)
-    failed = summary.end_reason.startswith(("camera", "sink", "tracker"))
-    return 1 if failed else 0
+    return run_session(session, args.summary_json)

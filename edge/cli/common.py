@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import signal
 from typing import Any
 
 import edge.collection.processor  # noqa: F401  (registers the [collect] config table)
 from edge.errors import ConfigError
+from edge.files import write_json
 from edge.host import config as config_mod
+from edge.host.loop import Session
 from edge.host.registry import PluginHost, factory_options
 
 
@@ -121,3 +124,30 @@ def effective_dict(cfg: config_mod.Config, host: PluginHost) -> dict:
         table.update(cfg.options(kind, name))
         out.setdefault(kind, {})[name] = table
     return out
+
+
+def run_session(session: Session, summary_json: str | None = None) -> int:
+    """Run ``session`` to its end (SIGTERM ends it like Ctrl-C), print its summary, write
+    it to ``summary_json`` when given, and return the exit code: 128 + the signal when one
+    ended it (Ctrl-C 130, SIGTERM 143), 1 when a camera, sink or tracker failed, else 0.
+
+    Check ``summary_json`` with :func:`edge.files.check_writable` before the session is
+    built, so that a bad name does not cost the session."""
+    signals: list[int] = []
+
+    def on_term(signum: int, _frame: Any) -> None:
+        signals.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        summary = session.run()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    for line in summary.lines():
+        print(line)
+    if summary_json:
+        write_json(summary_json, summary.to_dict(), "--summary-json")
+    if session.interrupted:
+        return 128 + (signals[0] if signals else signal.SIGINT)
+    return 1 if summary.end_reason.startswith(("camera", "sink", "tracker")) else 0

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
-import signal
-from pathlib import Path
 
-from edge.cli.common import add_session_arguments, host_for, load_config
+from edge.cli.common import add_session_arguments, host_for, load_config, run_session
+from edge.files import check_writable
 from edge.host.loop import Session
 from edge.host.parts import build_parts
 from edge.localization.processor import LocalizeConfig, processor_factory
@@ -65,6 +63,8 @@ def localize_flags(args: argparse.Namespace) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args, localize_flags(args))
+    if args.summary_json:
+        check_writable(args.summary_json, "--summary-json")
     host = host_for(cfg, args)
     settings: LocalizeConfig = cfg.section("localize")
     parts = build_parts(host, cfg)
@@ -72,21 +72,9 @@ def run(args: argparse.Namespace) -> int:
         "estimator", settings.estimator, parts.ctx, cfg.options("estimator", settings.estimator)
     )
     session = Session(host, cfg, parts, processor_factory=processor_factory(cfg, estimator))
-
-    def on_term(signum, _frame):  # SIGTERM ends the session like Ctrl-C
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, on_term)
     try:
-        summary = session.run()
+        return run_session(session, args.summary_json)
     finally:
-        signal.signal(signal.SIGTERM, previous)
         close = getattr(estimator, "close", None)
         if callable(close):
             close()
-    for line in summary.lines():
-        print(line)
-    if args.summary_json:
-        Path(args.summary_json).write_text(json.dumps(summary.to_dict(), indent=2, default=str))
-    failed = summary.end_reason.startswith(("camera", "sink", "tracker"))
-    return 1 if failed else 0

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from edge.errors import ConfigError
+from edge.files import check_creatable
 from edge.localization.posedata import IMAGE_KINDS, open_labelled
 
 
@@ -78,7 +79,26 @@ def _sets(paths: list[Path], images: str) -> list:
     return [open_labelled(p, k) for p in paths for k in kinds]
 
 
+def check_args(args: argparse.Namespace) -> None:
+    """The flags, checked before torch is imported or an image is read (one line each)."""
+    if args.epochs < 1 or args.batch < 1 or not args.lr > 0:
+        raise ConfigError(
+            f"--epochs and --batch must be ≥ 1 and --lr > 0, got {args.epochs}, {args.batch}, "
+            f"{args.lr:g}"
+        )
+    if args.threads < 1:
+        raise ConfigError(f"--threads must be ≥ 1, got {args.threads}")
+    if min(args.width, args.height) < 32:
+        raise ConfigError(f"--width and --height must be ≥ 32 px, got {args.width}×{args.height}")
+    if not args.val and not 0.0 <= args.val_share < 0.9:
+        raise ConfigError(f"--val-share must be in [0, 0.9), got {args.val_share}")
+    check_creatable(args.out, "--out", folder=True)
+
+
 def run(args: argparse.Namespace) -> int:
+    check_args(args)
+    sets = _sets(args.datasets, args.images)  # a wrong folder: one line, before torch
+    val_sets = _sets(args.val, args.val_images) if args.val else None
     require_torch()
     import numpy as np
 
@@ -108,12 +128,10 @@ def run(args: argparse.Namespace) -> int:
     cfg.check()
     spec = input_spec(net)
     progress = not args.no_progress
-    data = from_labelled(_sets(args.datasets, args.images), spec, progress=progress)
-    if args.val:
-        train, val = data, from_labelled(_sets(args.val, args.val_images), spec)
+    data = from_labelled(sets, spec, progress=progress)
+    if val_sets is not None:
+        train, val = data, from_labelled(val_sets, spec)
     else:
-        if not 0.0 <= args.val_share < 0.9:
-            raise ConfigError(f"--val-share must be in [0, 0.9), got {args.val_share}")
         order = np.random.default_rng(args.seed).permutation(len(data))
         n_val = round(args.val_share * len(data))
         train, val = data.subset(np.sort(order[n_val:])), data.subset(np.sort(order[:n_val]))

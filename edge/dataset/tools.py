@@ -118,10 +118,7 @@ def flag(root: str | Path, indices: Sequence[int], reason: str = "flagged") -> i
     root = Path(root)
     with locked(root):
         manifest = read_manifest(root)
-        known = {r.index for r in Dataset.open(root, check_images=False)}
-        bad = sorted(set(indices) - known)
-        if bad:
-            raise InputError(f"{root}: no sample with index {bad[0]} (have {len(known)} samples)")
+        _check_known(root, indices)
         flags = dict(manifest.get("flags") or {})
         for i in indices:
             flags[str(int(i))] = reason
@@ -130,10 +127,21 @@ def flag(root: str | Path, indices: Sequence[int], reason: str = "flagged") -> i
         return len(flags)
 
 
+def _check_known(root: Path, indices: Sequence[int]) -> None:
+    """One :class:`InputError` for the first index the dataset has no sample of."""
+    known = {r.index for r in Dataset.open(root, check_images=False)}
+    bad = sorted(set(indices) - known)
+    if bad:
+        raise InputError(f"{root}: no sample with index {bad[0]} (have {len(known)} samples)")
+
+
 def unflag(root: str | Path, indices: Sequence[int]) -> int:
+    """Clear the flags of samples by index (a sample not flagged stays so); returns how
+    many are flagged now. An index without a sample is refused, as by :func:`flag`."""
     root = Path(root)
     with locked(root):
         manifest = read_manifest(root)
+        _check_known(root, indices)
         flags = {
             k: v for k, v in (manifest.get("flags") or {}).items() if int(k) not in set(indices)
         }
