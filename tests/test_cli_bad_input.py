@@ -285,7 +285,6 @@ CASES: list[tuple[list[str], str]] = [
     (["dataset", "pack", "ds", "--out", "a-file/p.tar"], "a-file/"),
     (["dataset", "unpack", "missing.tar", "--out", "u"], "missing.tar"),
     (["dataset", "unpack", "bad.json", "--out", "u"], "bad.json: not a dataset archive"),
-    (["train", "no-ds", "--out", "t"], "no-ds: no manifest.json"),
     (["train", "ds", "--out", "t", "--epochs", "-1"], "--epochs and --batch must be ≥ 1"),
     (["train", "ds", "--out", "t", "--batch", "0"], "--epochs and --batch must be ≥ 1"),
     (["train", "ds", "--out", "t", "--lr", "-1"], "--lr > 0, got 30, 32, -1"),

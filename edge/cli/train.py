@@ -97,9 +97,9 @@ def check_args(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_args(args)
-    sets = _sets(args.datasets, args.images)  # a wrong folder: one line, before torch
-    val_sets = _sets(args.val, args.val_images) if args.val else None
     require_torch()
+    sets = _sets(args.datasets, args.images)
+    val_sets = _sets(args.val, args.val_images) if args.val else None
     import numpy as np
 
     from models.data import from_labelled
