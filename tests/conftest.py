@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import cv2
@@ -10,6 +11,17 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
+
+
+@pytest.fixture(autouse=True)
+def no_stale_log_handler():
+    """After a test that ran :func:`edge.cli.main` (its ``logging.basicConfig`` handler
+    writes to that test's captured stderr), drop the handler: a later test's log records
+    would otherwise go to a closed stream ("--- Logging error ---" on its stderr)."""
+    yield
+    root = logging.getLogger()
+    for handler in [h for h in root.handlers if type(h) is logging.StreamHandler]:
+        root.removeHandler(handler)
 
 
 @pytest.fixture

@@ -71,14 +71,14 @@ def snapshot(root: Path) -> dict[str, tuple[int, int]]:
     }
 
 
-def refuses(argv: list[str], inputs: Path, capsys, monkeypatch) -> str:
+def refuses(argv: list[str], inputs: Path, capfd, monkeypatch) -> str:
     """Run ``watchpose ARGV`` in ``inputs``; assert exit 2, exactly one stderr line (the
     error), no traceback, nothing written; return that line."""
     monkeypatch.chdir(inputs)
     before = snapshot(inputs)
-    capsys.readouterr()
-    rc = main(["--log-level", "warning", *argv])
-    out, err = capsys.readouterr()
+    capfd.readouterr()
+    rc = main(argv)  # at the default log level: what a person sees
+    out, err = capfd.readouterr()
     assert "Traceback" not in err, err
     assert rc == 2, (argv, rc, err)
     lines = err.splitlines()
@@ -125,14 +125,14 @@ PARSER_CASES = parser_cases()
 @pytest.mark.parametrize(
     ("command", "argv"), PARSER_CASES, ids=[" ".join(argv) for _, argv in PARSER_CASES]
 )
-def test_unparsable_values_are_one_line(command, argv, inputs, capsys, monkeypatch):
-    line = refuses(argv, inputs, capsys, monkeypatch)
+def test_unparsable_values_are_one_line(command, argv, inputs, capfd, monkeypatch):
+    line = refuses(argv, inputs, capfd, monkeypatch)
     assert f"see `watchpose {command} --help`" in line
 
 
 @pytest.mark.parametrize("argv", [[], ["config"], ["marker"], ["sim"]], ids=str)
-def test_a_missing_sub_command_is_one_line(argv, inputs, capsys, monkeypatch):
-    assert "the following arguments are required: " in refuses(argv, inputs, capsys, monkeypatch)
+def test_a_missing_sub_command_is_one_line(argv, inputs, capfd, monkeypatch):
+    assert "the following arguments are required: " in refuses(argv, inputs, capfd, monkeypatch)
 
 
 # -- what a person types ----------------------------------------------------------------
@@ -175,7 +175,7 @@ CASES: list[tuple[list[str], str]] = [
     (["collect", *SESSION, "--out", "ds"], "ds already holds a dataset (2 samples)"),
     (["collect", *SESSION, "--out", "no-ds", "--resume"], "--resume: no-ds holds no dataset"),
     (["coverage"], "coverage needs a DATASET folder"),
-    (["coverage", "no-ds"], "no-ds"),
+    (["coverage", "no-ds"], "no-ds: not a WatchPose dataset"),
     (["coverage", "ds", "--shells", "abc"], "--shells must be comma-separated metres"),
     (["coverage", "ds", "--size", "10"], "--size must be at least 64 pixels"),
     (["coverage", "ds", "--reach", "-1"], "reach"),
@@ -215,7 +215,7 @@ CASES: list[tuple[list[str], str]] = [
     ([*PTY, "--mount", "x"], "mount"),
     ([*PTY, "--baud", "-1"], "--baud must be > 0"),
     (["sim", "imu-pty", "--duration", "-1"], "duration"),
-    (["artoolkit", "learn", "missing.png", "--out", "x.patt"], "missing.png"),
+    (["artoolkit", "learn", "missing.png", "--out", "x.patt"], "missing.png: no such file"),
     (["artoolkit", "learn", "photo.png", "--out", "x.patt"], "no dark square marker found"),
     (["artoolkit", "learn", "square.png", "--out", "a-file/x.patt"], "a-file/x.patt"),
     (["artoolkit", "learn", "square.png", "--out", "x.patt", "--size", "-1"], "--size"),
@@ -269,7 +269,7 @@ CASES: list[tuple[list[str], str]] = [
     (["dataset", "review", "ds", "--width", "-5"], "--width >= 64"),
     (["dataset", "review", "ds", "--out", "a-file/x.jpg"], "a-file/x.jpg"),
     (["dataset", "check", "no-ds"], "no-ds: not a WatchPose dataset"),
-    (["dataset", "check", "a-file"], "a-file"),
+    (["dataset", "check", "a-file"], "a-file: not a WatchPose dataset"),
     (["dataset", "flag", "ds", "abc"], "indices must be like 3,7,10-12"),
     (["dataset", "flag", "ds", "99"], "no sample with index 99 (have 2 samples)"),
     (["dataset", "flag", "no-ds", "0"], "no-ds: not a WatchPose dataset"),
@@ -283,7 +283,7 @@ CASES: list[tuple[list[str], str]] = [
     (["dataset", "merge", "ds", "ds", "--out", "a-file/m"], "a-file/m"),
     (["dataset", "pack", "no-ds", "--out", "p.tar"], "no-ds: not a WatchPose dataset"),
     (["dataset", "pack", "ds", "--out", "a-file/p.tar"], "a-file/"),
-    (["dataset", "unpack", "missing.tar", "--out", "u"], "missing.tar"),
+    (["dataset", "unpack", "missing.tar", "--out", "u"], "missing.tar: no such file"),
     (["dataset", "unpack", "bad.json", "--out", "u"], "bad.json: not a dataset archive"),
     (["train", "ds", "--out", "t", "--epochs", "-1"], "--epochs and --batch must be ≥ 1"),
     (["train", "ds", "--out", "t", "--batch", "0"], "--epochs and --batch must be ≥ 1"),
@@ -317,8 +317,8 @@ CASES: list[tuple[list[str], str]] = [
 
 
 @pytest.mark.parametrize(("argv", "says"), CASES, ids=[" ".join(argv) for argv, _ in CASES])
-def test_bad_values_are_one_line_exit_2_nothing_written(argv, says, inputs, capsys, monkeypatch):
-    assert says in refuses(argv, inputs, capsys, monkeypatch)
+def test_bad_values_are_one_line_exit_2_nothing_written(argv, says, inputs, capfd, monkeypatch):
+    assert says in refuses(argv, inputs, capfd, monkeypatch)
 
 
 def test_every_command_has_bad_value_cases():
@@ -329,7 +329,7 @@ def test_every_command_has_bad_value_cases():
     assert not missing, f"add bad-value cases for: {missing}"
 
 
-def test_a_second_writer_is_one_line(inputs, capsys, monkeypatch):
+def test_a_second_writer_is_one_line(inputs, capfd, monkeypatch):
     """The folder is being written by another session (its lock held)."""
     host = PluginHost(load=["dataset"])
     out = inputs / "ds"
@@ -338,20 +338,20 @@ def test_a_second_writer_is_one_line(inputs, capsys, monkeypatch):
     try:
         before = snapshot(inputs)
         monkeypatch.chdir(inputs)
-        rc = main(["--log-level", "warning", "collect", *SESSION, "--out", "ds", "--resume"])
-        err = capsys.readouterr().err
+        rc = main(["collect", *SESSION, "--out", "ds", "--resume"])
+        err = capfd.readouterr().err
         assert rc == 2 and err.count("\n") == 1 and "being written by another session" in err
         assert snapshot(inputs) == before
     finally:
         sink.close(SessionSummary("other"))
 
 
-def test_unknown_plugin_in_the_allow_list_is_one_line(inputs, capsys, monkeypatch):
+def test_unknown_plugin_in_the_allow_list_is_one_line(inputs, capfd, monkeypatch):
     monkeypatch.setenv("WATCHPOSE_LOAD_PLUGINS", "sim,nosuch")
-    line = refuses(["plugins"], inputs, capsys, monkeypatch)
+    line = refuses(["plugins"], inputs, capfd, monkeypatch)
     assert "WATCHPOSE_LOAD_PLUGINS: no plugin named 'nosuch'; installed entry points: " in line
     assert "replay" in line and "sim" in line
     monkeypatch.delenv("WATCHPOSE_LOAD_PLUGINS")
-    line = refuses(["config", "show", "--set", 'plugins.load=["nosuch"]'], inputs, capsys,
+    line = refuses(["config", "show", "--set", 'plugins.load=["nosuch"]'], inputs, capfd,
                    monkeypatch)  # fmt: skip
     assert "plugins.load: no plugin named 'nosuch'" in line

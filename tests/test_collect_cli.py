@@ -50,10 +50,14 @@ def test_out_alone_writes_a_dataset_and_an_empty_one_does_not_block_the_rerun(
     replay, tmp_path, capsys
 ):
     """``--out DIR`` without ``--sink dataset`` writes the dataset (it kept nothing here:
-    no marker in the frames) and the rerun on the same folder is not refused."""
+    no marker in the frames) and the rerun on the same folder is not refused. What was
+    chosen for the user is said once the session has opened, before what opening did."""
     out = tmp_path / "ds"
-    argv = ["--log-level", "warning", *replay, "--out", str(out), "--max-frames", "3"]
+    argv = [*replay, "--out", str(out), "--max-frames", "3"]
     assert main(argv) == 0
+    err = capsys.readouterr().err
+    said = err.index(f"--out {out}: the dataset sink writes the kept samples there")
+    assert said < err.index(f"dataset {out}: created at sample index 0")
     assert (out / MANIFEST_NAME).is_file() and len(Dataset.open(out)) == 0
     assert main(argv) == 0
     assert "already holds a dataset" not in capsys.readouterr().err

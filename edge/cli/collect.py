@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 from collections.abc import Callable
 
 from edge.cli.common import add_session_arguments, host_for, load_config, run_session
@@ -15,8 +14,6 @@ from edge.host.loop import Session
 from edge.host.parts import build_parts
 from edge.host.registry import PluginHost
 from edge.host.session_info import SessionInfo
-
-log = logging.getLogger("watchpose.collect")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -100,11 +97,14 @@ def make_processor_factory(
     return processor_factory(cfg, resume=resume)
 
 
-def out_means_dataset(cfg: Config) -> None:
-    """``--out DIR`` (``session.out``) means the dataset sink: added when not named."""
+def out_means_dataset(cfg: Config) -> str:
+    """``--out DIR`` (``session.out``) means the dataset sink: added when not named. The
+    note to log once the session has opened (see :class:`edge.host.parts.SessionParts`)
+    or ""."""
     if cfg.session.out and "dataset" not in cfg.session.sinks:
-        log.info("--out %s: the dataset sink writes the kept samples there", cfg.session.out)
         cfg.session.sinks.append("dataset")
+        return f"--out {cfg.session.out}: the dataset sink writes the kept samples there"
+    return ""
 
 
 def set_live_view(cfg: Config, on: bool | None) -> None:
@@ -131,12 +131,16 @@ def build_session(host: PluginHost, cfg: Config, resume: bool = False) -> Sessio
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args, collection_flags(args))
-    out_means_dataset(cfg)
+    out_note = out_means_dataset(cfg)
     set_live_view(cfg, args.live_view)
     if args.summary_json:
         check_writable(args.summary_json, "--summary-json")
     host = host_for(cfg, args)
     session = build_session(host, cfg, args.resume)
+    if out_note:
+        session.parts.notes.append(out_note)
     if not cfg.session.sinks:
-        log.info("no sink: kept samples are counted, not written (--out DIR writes a dataset)")
+        session.parts.notes.append(
+            "no sink: kept samples are counted, not written (--out DIR writes a dataset)"
+        )
     return run_session(session, args.summary_json)

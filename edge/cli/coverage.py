@@ -187,11 +187,11 @@ def run(args: argparse.Namespace) -> int:
     if args.size < 64:
         raise ConfigError(f"--size must be at least 64 pixels, got {args.size}")
     root = Path(args.dataset)
+    dataset = Dataset.open(root)  # a folder that is not a dataset is said as that, first
     out = Path(args.out) if args.out else root / "coverage.png"
     check_writable(out, "--out")
     if json_target not in (None, "-"):
         check_writable(json_target, "--json")
-    dataset = Dataset.open(root)
     cfg = collect_settings(dataset.manifest, args)
     balls, counts = rebuild_balls(dataset, cfg)
     picture = render_picture(balls, args.size)

@@ -79,6 +79,8 @@ def unpack(archive: str | Path, dest: str | Path) -> Path:
     archive, dest = Path(archive), Path(dest)
     if dest.exists() and any(dest.iterdir()):
         raise ConfigError(f"{dest} is not empty; unpack into a new folder")
+    if not archive.exists():
+        raise InputError(f"{archive}: no such file")
     if not archive.is_file() or not tarfile.is_tarfile(archive):
         raise InputError(f"{archive}: not a dataset archive (not a tar file)")
     with tarfile.open(archive, "r") as tar:

@@ -249,7 +249,7 @@ def read_manifest(root: str | Path) -> dict[str, Any]:
     path = Path(root) / MANIFEST_NAME
     try:
         manifest = json.loads(path.read_text())
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, NotADirectoryError) as exc:  # no folder, or a file
         raise InputError(f"{Path(root)}: not a WatchPose dataset (no {MANIFEST_NAME})") from exc
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read the manifest: {exc}") from exc

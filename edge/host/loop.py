@@ -43,6 +43,7 @@ import numpy as np
 from edge.errors import CameraError
 from edge.host.config import Config
 from edge.host.control import Command, CommandRefused, ControlChannel
+from edge.host.held_logs import info_held_until_success
 from edge.host.interfaces import MotionSink, Processor
 from edge.host.motion_feed import MotionFeed
 from edge.host.parts import SessionParts
@@ -199,10 +200,15 @@ class Session:
         A part that fails to open — the camera, the processor (it may refuse the session,
         e.g. a camera without intrinsics) or a sink (a dataset folder that is taken) —
         ends the run before the capture thread starts: what was opened is closed again
-        and the error propagates (the CLI prints its one line)."""
+        and the error propagates. The INFO lines of the opening (and the parts' ``notes``)
+        come out only once every part has opened, so a refusal is the one line the CLI
+        prints (:func:`edge.host.held_logs.info_held_until_success`)."""
         runners: list[SinkRunner] = []
         try:
-            info, intrinsics = self._open(runners)
+            with info_held_until_success():
+                for note in self.parts.notes:  # what was chosen for the user, first
+                    log.info("%s", note)
+                info, intrinsics = self._open(runners)
         except BaseException as exc:
             self._close_unstarted(runners, exc)
             raise

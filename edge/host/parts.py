@@ -3,9 +3,8 @@ before any device opens, so a typo fails at once with one line."""
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -18,15 +17,16 @@ from edge.host.registry import PluginHost, validate_options
 from edge.rig import Rig
 from edge.types import ImuSample, Intrinsics
 
-log = logging.getLogger("watchpose.session")
-
 
 @dataclass
 class SessionParts:
     """Everything a session runs, built and validated before any device opens.
 
     ``rig`` is the ``session.rig`` file when one is given (else the tracker's own);
-    ``ctx.intrinsics`` the ``session.intrinsics`` file (else the camera's).
+    ``ctx.intrinsics`` the ``session.intrinsics`` file (else the camera's). ``notes``
+    are what was chosen for the user (the tracker of the camera's marker, the dataset
+    sink of ``--out``): the session logs them once every part has opened, so that a
+    refusal is the only line a person sees.
     """
 
     camera_name: str
@@ -38,6 +38,7 @@ class SessionParts:
     ctx: PluginContext
     motion_source_name: str = ""
     motion_source: MotionSource | None = None
+    notes: list[str] = field(default_factory=list)
 
 
 def check_names(host: PluginHost, config: Config) -> None:
@@ -102,9 +103,13 @@ def build_parts(host: PluginHost, config: Config, *, need_tracker: bool = False)
         host=host, config=config.to_dict(), rig=rig, out_dir=out_dir, intrinsics=intrinsics
     )
     camera: Camera = host.create("camera", s.camera, ctx, config.options("camera", s.camera))
+    notes: list[str] = []
     if need_tracker and not s.tracker:
         s.tracker = _pick_tracker(host, config, camera)
         ctx.config = config.to_dict()
+        notes.append(
+            f"no --tracker given: camera '{s.camera}' sees a marker for '{s.tracker}'; using it"
+        )
     tracker: Tracker | None = (
         host.create("tracker", s.tracker, ctx, config.options("tracker", s.tracker))
         if s.tracker
@@ -136,6 +141,7 @@ def build_parts(host: PluginHost, config: Config, *, need_tracker: bool = False)
         ctx,
         motion_source_name=s.motion_source,
         motion_source=motion_source,
+        notes=notes,
     )
 
 
@@ -158,5 +164,4 @@ def _pick_tracker(host: PluginHost, config: Config, camera: Camera) -> str:
     validate_options(
         "tracker", name, host.registration("tracker", name).factory, config.options("tracker", name)
     )
-    log.info("no --tracker given: camera '%s' sees a marker for '%s'; using it", s.camera, name)
     return name

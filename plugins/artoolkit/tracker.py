@@ -328,6 +328,8 @@ def learn_to_file(
     from plugins.artoolkit.patt import save_patt
     from plugins.artoolkit.pattern import learn_pattern
 
+    if not Path(image_path).is_file():  # before OpenCV, which warns on stderr about it
+        raise InputError(f"{image_path}: no such file")
     image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
     if image is None:
         raise InputError(f"{image_path}: cannot read as an image")
