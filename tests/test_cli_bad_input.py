@@ -157,6 +157,9 @@ CASES: list[tuple[list[str], str]] = [
     (["collect", "--duration", "-3"], "session.duration_s (--duration) must be ≥ 0"),
     (["collect", "--rho", "2"], "collect.rho is a blur value in (0, 1]"),
     (["collect", "--set", "camera.sim.width=abc"], "camera.sim.width: expected an integer"),
+    (["collect", "--set", "camera.sim.nope=1"], "unknown key 'camera.sim.nope'; valid keys for"),
+    (["collect", "--set", "=1"], "override key '' needs a table and a key, e.g. session.max_"),
+    (["collect", "--hfov", "60"], "unrecognized arguments: --hfov 60"),  # a track-only flag
     (["collect", "--camera", "nosuch"], "no camera plugin named 'nosuch'"),
     (["collect", "--tracker", "nosuch"], "no tracker plugin named 'nosuch'"),
     (["collect", "--sink", "nosuch"], "no sink plugin named 'nosuch'"),

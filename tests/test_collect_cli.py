@@ -174,3 +174,19 @@ def test_a_live_view_recording_with_intrinsics_runs_to_its_end(live_view_recordi
     s = json.loads(summary.read_text())
     assert s["end_reason"] == "end of stream" and s["processed"] == 30
     assert s["plugin_errors"] == {}
+
+
+def test_intrinsics_of_another_size_are_scaled_or_refused(plain_frames, tmp_path, capsys):
+    """``--intrinsics`` calibrated at another resolution is scaled to the 160×120 frames
+    when the aspect ratio is the same, and refused (exit 2, one line) when it is not."""
+    argv = ["collect", "--camera", "replay", "--set", f"camera.replay.path={plain_frames}",
+            "--tracker", "aruco", "--max-frames", "2", "--intrinsics"]  # fmt: skip
+    Intrinsics.from_fov(320, 240, 60.0).save(tmp_path / "double.json")
+    assert main([*argv, str(tmp_path / "double.json")]) == 0
+    assert "intrinsics of 320×240 scaled to the camera's 160×120 frames" in capsys.readouterr().err
+    Intrinsics.from_fov(200, 100, 60.0).save(tmp_path / "wide.json")
+    assert main(["--log-level", "warning", *argv, str(tmp_path / "wide.json")]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "watchpose: error: the intrinsics are for 200×100 images, camera 'replay' gives "
+        "160×120 (another aspect ratio): pass --intrinsics FILE calibrated at 160×120"
+    ]

@@ -188,7 +188,8 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     parts = [p for p in key.strip().split(".") if p]
     if len(parts) < 2:
         raise ConfigError(
-            f"override key {key!r} needs a table and a key, e.g. session.{key.strip()}"
+            f"override key {key!r} needs a table and a key, e.g. "
+            f"session.{key.strip() or 'max_frames'}"
         )
     try:
         parsed = tomllib.loads(f"v = {value}")["v"]

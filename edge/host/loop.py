@@ -40,7 +40,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from edge.errors import CameraError
+from edge.errors import CameraError, ConfigError
 from edge.host.config import Config
 from edge.host.control import Command, CommandRefused, ControlChannel
 from edge.host.held_logs import info_held_until_success
@@ -129,6 +129,7 @@ class Session:
         self._motion_waits_failed = 0
         self._motion_pacing = False
         self._tracker_failures = 0
+        self._fitted: dict[tuple[int, int], Intrinsics] = {}  # session intrinsics per size
         #: True when Ctrl-C (or SIGTERM, which the CLI turns into one) ended the session
         self.interrupted = False
 
@@ -441,8 +442,8 @@ class Session:
             if item is END:
                 return
             frame: Frame = item
-            if frame.intrinsics is None:
-                frame.intrinsics = intrinsics
+            if frame.intrinsics is None and intrinsics is not None:
+                frame.intrinsics = self._fit_intrinsics(intrinsics, frame)
             self._motion_before(frame)
             tracking = self._track(frame)
             if tracking is None:
@@ -480,6 +481,28 @@ class Session:
             if now >= next_status:
                 next_status = now + s.status_interval_s
                 log.info("%s", self.status_line(now - t0))
+
+    def _fit_intrinsics(self, intrinsics: Intrinsics, frame: Frame) -> Intrinsics:
+        """The session's intrinsics (``--intrinsics FILE``, for a camera without its own)
+        for ``frame``'s size: as they are, scaled to a frame of the same aspect ratio
+        (logged once per size), or one :class:`ConfigError` (exit 2) for another aspect
+        ratio — a pose from a camera matrix of another image shape would be wrong without
+        a word."""
+        h, w = frame.image.shape[:2]
+        if (w, h) == intrinsics.size:
+            return intrinsics
+        fitted = self._fitted.get((w, h))
+        if fitted is None:
+            iw, ih = intrinsics.size
+            if abs(w * ih - h * iw) > 0.01 * w * ih:
+                raise ConfigError(
+                    f"the intrinsics are for {iw}×{ih} images, camera "
+                    f"'{self.parts.camera_name}' gives {w}×{h} (another aspect ratio): pass "
+                    f"--intrinsics FILE calibrated at {w}×{h}"
+                )
+            fitted = self._fitted[(w, h)] = intrinsics.scaled(w, h)
+            log.info("intrinsics of %d×%d scaled to the camera's %d×%d frames", iw, ih, w, h)
+        return fitted
 
     def status_line(self, elapsed_s: float) -> str:
         """The periodic status line: frames (of the total, with an ETA, when
