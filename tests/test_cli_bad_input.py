@@ -22,20 +22,22 @@ import pytest
 from conftest import write_tiny_dataset
 
 from edge.cli import main
-from edge.cli.app import build_parser, subcommands
+from edge.cli.app import UsageError, build_parser, subcommands
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
 from edge.host.session_info import SessionInfo, SessionSummary
 from edge.types import Intrinsics
 
+PARSER = build_parser()  # the command line as main() builds it (host and plugin commands)
+
 
 def leaf_commands() -> list[tuple[str, argparse.ArgumentParser]]:
     """Every sub-command that runs something (``config show``, not ``config``)."""
-    return [(n, p) for n, p in subcommands(build_parser()) if p.get_default("func") is not None]
+    return [(n, p) for n, p in subcommands(PARSER) if p.get_default("func") is not None]
 
 
 def all_commands() -> list[str]:
-    return [n for n, _ in subcommands(build_parser())]
+    return [n for n, _ in subcommands(PARSER)]
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +75,8 @@ def snapshot(root: Path) -> dict[str, tuple[int, int]]:
 
 def refuses(argv: list[str], inputs: Path, capfd, monkeypatch) -> str:
     """Run ``watchpose ARGV`` in ``inputs``; assert exit 2, exactly one stderr line (the
-    error), no traceback, nothing written; return that line."""
+    error), nothing on stdout (a driver's chatter neither), no traceback, nothing
+    written; return that line."""
     monkeypatch.chdir(inputs)
     before = snapshot(inputs)
     capfd.readouterr()
@@ -81,6 +84,7 @@ def refuses(argv: list[str], inputs: Path, capfd, monkeypatch) -> str:
     out, err = capfd.readouterr()
     assert "Traceback" not in err, err
     assert rc == 2, (argv, rc, err)
+    assert out == "", out
     lines = err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("watchpose: error: "), err
     assert snapshot(inputs) == before, f"{argv} wrote into the folder"
@@ -125,9 +129,15 @@ PARSER_CASES = parser_cases()
 @pytest.mark.parametrize(
     ("command", "argv"), PARSER_CASES, ids=[" ".join(argv) for _, argv in PARSER_CASES]
 )
-def test_unparsable_values_are_one_line(command, argv, inputs, capfd, monkeypatch):
-    line = refuses(argv, inputs, capfd, monkeypatch)
-    assert f"see `watchpose {command} --help`" in line
+def test_unparsable_values_are_one_line(command, argv):
+    """Parsed by the built parser (cheap: no plugin host per case); that main() prints a
+    parse error as its one line, exit 2, the cases below and
+    :func:`test_a_missing_sub_command_is_one_line` show."""
+    with pytest.raises(UsageError) as refused:
+        PARSER.parse_args(argv)
+    line = str(refused.value)
+    assert "\n" not in line and line.startswith(f"{command}: "), line
+    assert line.endswith(f"(see `watchpose {command} --help`)"), line
 
 
 @pytest.mark.parametrize("argv", [[], ["config"], ["marker"], ["sim"]], ids=str)
@@ -238,6 +248,10 @@ CASES: list[tuple[list[str], str]] = [
     (["doctor", "--min-free-gb", "-1"], "--min-free-gb must be ≥ 0"),
     (["doctor", "--camera", "nosuch"], "no camera plugin named 'nosuch'"),
     (["doctor", "--motion-source", "nosuch"], "no motion_source plugin named 'nosuch'"),
+    (
+        ["doctor", "--motion-source", "sim-imu", "--set", "motion_source.sim-imu.nope=1"],
+        "unknown key 'motion_source.sim-imu.nope'",
+    ),
     ([*SERVE, "--start", "nosuch"], "--start 'nosuch': no such run mode; modes: collect"),
     ([*SERVE, "--view", "nosuch"], "no sink plugin named 'nosuch'"),
     ([*SERVE, "--max-frames", "-5"], "session.max_frames (--max-frames) must be ≥ 0"),

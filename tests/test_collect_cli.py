@@ -4,9 +4,6 @@ it refuses before the session starts, and how it ends (replayed frames: cheap an
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
@@ -142,20 +139,15 @@ def live_view_recording(tmp_path_factory) -> Path:
     return folder / "live_view.avi"
 
 
-def test_a_live_view_recording_is_refused_without_intrinsics(live_view_recording, tmp_path):
-    """The issue's reproduction, as a real process (it exited 139 after ten tracker
-    errors): refused before the session starts, one line naming --intrinsics."""
+def test_a_live_view_recording_is_refused_without_intrinsics(live_view_recording, tmp_path, capfd):
+    """The issue's reproduction (it exited 139 after ten tracker errors): refused before
+    the session starts, one line naming --intrinsics (stderr read at the file descriptor:
+    OpenCV's own output would show), nothing created."""
     out = tmp_path / "X"
-    r = subprocess.run(
-        [sys.executable, "-m", "edge.cli", "collect", "--camera", "replay", "--set",
-         f"camera.replay.path={live_view_recording}", "--tracker", "aruco", "--sink",
-         "dataset", "--out", str(out)],
-        capture_output=True, text=True, timeout=120,
-        env={**os.environ, "PYTHONPATH": str(REPO)},
-    )  # fmt: skip
-    assert r.returncode == 2, r.stderr
-    errors = [line for line in r.stderr.splitlines() if "error" in line.lower()]
-    assert errors == [
+    argv = ["collect", "--camera", "replay", "--set", f"camera.replay.path={live_view_recording}",
+            "--tracker", "aruco", "--sink", "dataset", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 2
+    assert capfd.readouterr().err.splitlines() == [
         "watchpose: error: camera 'replay' gives no intrinsics: pass --intrinsics FILE (JSON "
         "or OpenCV YAML, see the README; `watchpose calibrate-camera` makes one)"
     ]

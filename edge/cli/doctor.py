@@ -29,7 +29,7 @@ from edge.camera_store import camera_store_dir, load_camera_intrinsics
 from edge.errors import ConfigError, WatchPoseError
 from edge.host import config as config_mod
 from edge.host.hookspecs import PluginContext
-from edge.host.registry import PluginHost
+from edge.host.registry import PluginHost, validate_options
 
 
 @dataclass
@@ -124,6 +124,16 @@ def check_devices(host: PluginHost, cameras: list[str] | None) -> list[Check]:
                 continue
             out += _probe(kind.replace("_", " "), reg.name, reg.factory)
     return out
+
+
+def check_motion_source_options(host: PluginHost, args: argparse.Namespace) -> None:
+    """``--motion-source NAME`` and its ``--set motion_source.NAME.KEY=…`` options are
+    known (a ConfigError, one line, otherwise) — checked before the devices are probed,
+    which takes seconds and lets drivers talk."""
+    name = args.motion_source
+    cfg = config_mod.load(args.config, args.overrides, **{"session.motion_source": name})
+    factory = host.registration("motion_source", name).factory
+    validate_options("motion_source", name, factory, cfg.options("motion_source", name))
 
 
 def check_listen(host: PluginHost, args: argparse.Namespace) -> list[Check]:
@@ -255,6 +265,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--min-free-gb must be ≥ 0, got {args.min_free_gb:g}")
     for name in args.camera or []:
         host.registration("camera", name)  # an unknown name: one line listing the installed
+    if args.motion_source:  # its name and options too, before any device is asked
+        check_motion_source_options(host, args)
     checks = check_extras()
     checks += check_devices(host, args.camera)
     if args.motion_source:

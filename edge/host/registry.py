@@ -171,6 +171,20 @@ def _allow_list(explicit: Iterable[str] | None) -> tuple[set[str] | None, str]:
     return {n.strip() for n in env.split(",") if n.strip()}, LOAD_ENV
 
 
+def _name_and_version(
+    dist: importlib.metadata.Distribution | None, parsed: dict[int, tuple[str, str]]
+) -> tuple[str, str]:
+    """A distribution's name and version, its metadata parsed once per distribution
+    (``entry_points()`` hands the entry points of one distribution the same object; the
+    parse is most of a plugin host's start)."""
+    if dist is None:
+        return ("?", "?")
+    if id(dist) not in parsed:
+        meta = dist.metadata
+        parsed[id(dist)] = (meta["Name"], meta["Version"]) if meta else ("?", "?")
+    return parsed[id(dist)]
+
+
 class PluginHost:
     """Owns the pluggy manager, the registrations and the failure bookkeeping."""
 
@@ -192,6 +206,7 @@ class PluginHost:
         """Load the entry points (only those in ``allow`` when given); a name in ``allow``
         that no installed entry point has is a :class:`ConfigError` listing them."""
         eps = list(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP))
+        parsed: dict[int, tuple[str, str]] = {}  # one metadata parse per distribution
         unknown = sorted(allow - {ep.name for ep in eps}) if allow is not None else []
         if unknown:
             names = ", ".join(f"'{n}'" for n in unknown)
@@ -212,9 +227,7 @@ class PluginHost:
                 log.error("plugin %r failed to load and is skipped: %s", ep.name, exc)
                 continue
             self.pm.register(plugin, name=ep.name)
-            dist = ep.dist
-            meta = dist.metadata if dist else None  # parsed once (name and version)
-            self.dist_of[ep.name] = (meta["Name"], meta["Version"]) if meta else ("?", "?")
+            self.dist_of[ep.name] = _name_and_version(ep.dist, parsed)
             log.debug("plugin %r loaded from %s (%s %s)", ep.name, ep.value, *self.dist_of[ep.name])
 
     def register(self, plugin: object, name: str) -> None:
