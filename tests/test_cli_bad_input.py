@@ -178,7 +178,10 @@ CASES: list[tuple[list[str], str]] = [
     (["collect", "--intrinsics", "missing.json"], "--intrinsics: missing.json: no such file"),
     (["collect", "--intrinsics", "bad.json"], "--intrinsics: bad.json: cannot read"),
     (["collect", "--rig", "missing.json"], "rig file missing.json: cannot read"),
-    (["collect", "--summary-json", "a-file/s.json"], "--summary-json a-file/s.json: no folder"),
+    (
+        ["collect", "--summary-json", "a-file/s.json"],
+        "--summary-json a-file/s.json: cannot create it",
+    ),
     (["collect", "--camera", "replay"], "camera.replay.path is required"),
     (["collect", *REPLAY, "--tracker", "aruco"], "gives no intrinsics: pass --intrinsics FILE"),
     (["collect", *REPLAY, "--intrinsics", "intr.json"], "no tracker: give --tracker NAME"),
@@ -323,7 +326,7 @@ CASES: list[tuple[list[str], str]] = [
     ),
     (
         ["localize", "--summary-json", "a-file/s.json", "--max-frames", "3"],
-        "--summary-json a-file/s.json: no folder",
+        "--summary-json a-file/s.json: cannot create it",
     ),
     (["apriltag-rig", "--out", "a-file/r.json"], "a-file/r.json"),
     (["apriltag-rig", "--out", "r.json", "--size-mm", "-5"], "-5"),

@@ -157,7 +157,7 @@ def test_a_live_view_recording_is_refused_without_intrinsics(live_view_recording
 def test_a_live_view_recording_with_intrinsics_runs_to_its_end(live_view_recording, tmp_path):
     intr = tmp_path / "intr.json"
     Intrinsics.from_fov(320, 240, 65.0).save(intr)
-    summary = tmp_path / "s.json"
+    summary = tmp_path / "not-yet" / "s.json"  # its folder is made (as --out's would be)
     argv = ["--log-level", "warning", "collect", "--camera", "replay", "--set",
             f"camera.replay.path={live_view_recording}", "--tracker", "aruco", "--sink",
             "dataset", "--out", str(tmp_path / "X"), "--intrinsics", str(intr),

@@ -82,7 +82,7 @@ def test_saved_predictions_reproduce_the_report(tmp_path: Path, capsys) -> None:
 def test_a_file_that_is_no_predictions_is_one_line(tmp_path: Path, capsys) -> None:
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"format": "other"}\n')
-    assert main(["eval", "--predictions", str(bad)]) == 1
+    assert main(["eval", "--predictions", str(bad)]) == 2  # bad input
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not a predictions file" in err[0]
 

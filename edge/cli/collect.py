@@ -8,7 +8,7 @@ from collections.abc import Callable
 from edge.cli.common import add_session_arguments, host_for, load_config, run_session
 from edge.collection.processor import CollectionProcessor, processor_factory
 from edge.errors import ConfigError
-from edge.files import check_writable
+from edge.files import check_creatable
 from edge.host.config import Config
 from edge.host.loop import Session
 from edge.host.parts import build_parts
@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
     out_note = out_means_dataset(cfg)
     set_live_view(cfg, args.live_view)
     if args.summary_json:
-        check_writable(args.summary_json, "--summary-json")
+        check_creatable(args.summary_json, "--summary-json")  # e.g. in --out
     host = host_for(cfg, args)
     session = build_session(host, cfg, args.resume)
     if out_note:

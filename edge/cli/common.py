@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+from pathlib import Path
 from typing import Any
 
 import edge.collection.processor  # noqa: F401  (registers the [collect] config table)
@@ -131,8 +132,9 @@ def run_session(session: Session, summary_json: str | None = None) -> int:
     it to ``summary_json`` when given, and return the exit code: 128 + the signal when one
     ended it (Ctrl-C 130, SIGTERM 143), 1 when a camera, sink or tracker failed, else 0.
 
-    Check ``summary_json`` with :func:`edge.files.check_writable` before the session is
-    built, so that a bad name does not cost the session."""
+    Check ``summary_json`` with :func:`edge.files.check_creatable` before the session is
+    built, so that a bad name does not cost the session; its missing folders (``--out``'s
+    own, say) are made here."""
     signals: list[int] = []
 
     def on_term(signum: int, _frame: Any) -> None:
@@ -147,6 +149,7 @@ def run_session(session: Session, summary_json: str | None = None) -> int:
     for line in summary.lines():
         print(line)
     if summary_json:
+        Path(summary_json).parent.mkdir(parents=True, exist_ok=True)
         write_json(summary_json, summary.to_dict(), "--summary-json")
     if session.interrupted:
         return 128 + (signals[0] if signals else signal.SIGINT)

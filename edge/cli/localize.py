@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from edge.cli.common import add_session_arguments, host_for, load_config, run_session
-from edge.files import check_writable
+from edge.files import check_creatable
 from edge.host.loop import Session
 from edge.host.parts import build_parts
 from edge.localization.processor import LocalizeConfig, processor_factory
@@ -64,7 +64,7 @@ def localize_flags(args: argparse.Namespace) -> dict:
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args, localize_flags(args))
     if args.summary_json:
-        check_writable(args.summary_json, "--summary-json")
+        check_creatable(args.summary_json, "--summary-json")  # e.g. in --out
     host = host_for(cfg, args)
     settings: LocalizeConfig = cfg.section("localize")
     parts = build_parts(host, cfg)
