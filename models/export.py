@@ -65,7 +65,7 @@ def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | P
     for q in quiet:  # the exporter's passes log every step at INFO
         q.setLevel(logging.WARNING)
     try:
-        proto = _export(model, x, spec.name, contract.output.name)
+        proto = _export(model, x, spec.name, contract.output.name, path)
     finally:
         for q, lvl in zip(quiet, levels):
             q.setLevel(lvl)
@@ -79,19 +79,20 @@ def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | P
 
 
 def _export(
-    model: PoseRegressor, x: torch.Tensor, input_name: str, output_name: str
+    model: PoseRegressor, x: torch.Tensor, input_name: str, output_name: str, path: Path
 ) -> onnx.ModelProto:
+    """The exported graph, read back from ``path`` (which the caller overwrites with the
+    graph and its metadata)."""
     import contextlib
     import io
     import warnings
 
-    buf = io.BytesIO()
     with contextlib.redirect_stdout(io.StringIO()), torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the exporter's deprecation notes
         torch.onnx.export(
             model,
             (x,),
-            buf,
+            str(path),
             input_names=[input_name],
             output_names=[output_name],
             opset_version=OPSET,
@@ -99,7 +100,7 @@ def _export(
             dynamic_axes={input_name: {0: "N"}, output_name: {0: "N"}},
             verbose=False,
         )
-    return onnx.load_model_from_string(buf.getvalue())
+    return onnx.load_model(str(path))
 
 
 def parity(model: PoseRegressor, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:
