@@ -183,15 +183,26 @@ class SharedDetector:
         c.refine_edges = int(bool(p.refine_edges))
         c.decode_sharpening = float(p.decode_sharpening)
 
-    def detect_raw(self, gray: np.ndarray, families: tuple[str, ...], params: DetectorParams):
+    def detect_raw(
+        self,
+        gray: np.ndarray,
+        families: tuple[str, ...],
+        params: DetectorParams,
+        camera_params: tuple[float, float, float, float] | None = None,
+        tag_size: float | None = None,
+    ):
         """The library's own ``Detector.detect(gray)`` result (pupil ``Detection`` list),
-        all loaded families included; for benchmarks against the raw call."""
+        all loaded families included; for benchmarks against the raw call. With
+        ``camera_params`` (fx, fy, cx, cy in the library's pixel convention) and
+        ``tag_size`` (metres) the library also poses every tag (``pose_R``, ``pose_t``)."""
         gray = _check_gray(gray)
         families = tuple(check_family(f) for f in families)
         with self._lock:
             self._ensure(families)
             self._configure(params)
-            return self._det.detect(gray)
+            if camera_params is None:
+                return self._det.detect(gray)
+            return self._det.detect(gray, True, camera_params, tag_size)
 
     def detect(
         self, gray: np.ndarray, families: tuple[str, ...], params: DetectorParams

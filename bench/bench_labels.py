@@ -1,0 +1,485 @@
+"""Label accuracy on independently rendered views: every tracker beside the raw library.
+
+The views do **not** go through the project's renderers (``edge.markers.synth``,
+``plugins/sim``): the artwork is OpenCV's ``cv2.aruco.generateImageMarker`` (``DICT_4X4_50``
+and ``DICT_APRILTAG_36h11``, the AprilTag library's tag36h11 codes, drawn by OpenCV) or the
+printed sheet PNG that ``watchpose marker make`` writes (the Nestmarkers, the Hiro pattern
+marker), placed on a sheet of paper and warped with ``cv2.warpPerspective`` onto a 4×
+super-sampled canvas (from a mip level of the artwork no finer than the canvas), brought
+down with ``INTER_AREA``, then Gaussian blur and sensor noise. Camera 1024×768, 65°
+horizontal field of view (f = 804 px, the paper's webcam), no distortion.
+
+    .venv/bin/python -m bench.bench_labels                 # everything (~10 min)
+    .venv/bin/python -m bench.bench_labels --only single   # single-tag views
+    .venv/bin/python -m bench.bench_labels --only nest     # the Nestmarkers by distance
+    .venv/bin/python -m bench.bench_labels --quick         # fewer views, a smoke run
+
+* **single**: one 100 mm square (the black square) per view, 0.3–2.5 m, tilt 0–55°,
+  random azimuth, roll and aim (the marker anywhere in the middle 60 % of the image), blur
+  σ 0.4–1.0 px, noise σ 2; the same poses for the ``DICT_4X4_50`` marker, the tag36h11
+  tag and the Hiro marker. Trackers (reset for every view: no temporal help) and raw
+  libraries (corners solved by ``SOLVEPNP_IPPE_SQUARE`` unless they pose the tag
+  themselves) side by side.
+* **nest**: the printed Nestmarker of each tracker (nested ArUco, nested AprilTag
+  tagCustom48h12, ARToolKit), 0.3–4 m, tilt 0–55°, the same blur and noise.
+
+Figures per row: views, misses (no pose), camera position error in % of the distance
+(median, p95), rotation error in degrees (median, p95). The camera position is
+``−Rᵀt`` in the marker's frame; its error is what a label's position error is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from edge import geometry
+from edge.host.registry import PluginContext, PluginHost
+from edge.markers.synth import look_at_pose
+from edge.rig import Rig, RigElement
+from edge.types import Frame, Intrinsics
+
+WIDTH, HEIGHT, HFOV = 1024, 768, 65.0
+SUPERSAMPLE = 4
+NOISE = 2.0
+BLUR = (0.4, 1.0)
+PAPER, INK, BACKGROUND = 215.0, 25.0, 120.0  # grey levels of white paper, black ink, table
+SINGLE_SIDE_M = 0.100
+SINGLE_DISTANCES = (0.3, 0.5, 0.8, 1.2, 1.7, 2.5)
+NEST_DISTANCES = (0.3, 0.5, 0.8, 1.2, 1.6, 2.0, 2.5, 3.0, 4.0)
+MAX_TILT = 55.0
+HIRO_PATT = Path(__file__).resolve().parents[1] / "../shared/data/real-markers/artoolkitx_patt"
+
+
+@dataclass
+class Artwork:
+    """A printed sheet: grey uint8 image (0 ink, 255 paper), the affine map from its
+    pixel centres to the MCS plane (3×3, rows x, y in metres, 1) and the marker's size."""
+
+    image: np.ndarray
+    png_to_mcs: np.ndarray
+    half_m: float  # half the side of the largest marker square (m)
+    levels: list[tuple[np.ndarray, np.ndarray]] | None = None
+
+    def mips(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Mip levels (image, png_to_mcs), each half the previous size (``INTER_AREA``)."""
+        if self.levels is None:
+            img, A = self.image, self.png_to_mcs
+            self.levels = [(img, A)]
+            while min(img.shape) > 64:
+                img = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+                # level pixel centre u' ↔ level-0 coordinate 2u' + 0.5
+                A = A @ np.array([[2.0, 0, 0.5], [0, 2.0, 0.5], [0, 0, 1]])
+                self.levels.append((img, A))
+        return self.levels
+
+
+def opencv_marker(dictionary: int, marker_id: int, side_m: float, px_per_cell: int = 40):
+    """``generateImageMarker`` artwork (border of 1 cell) on a sheet with a 2-cell white
+    quiet zone and 10 mm more paper; the MCS origin at the marker's centre, y up."""
+    d = cv2.aruco.getPredefinedDictionary(dictionary)
+    cells = d.markerSize + 2
+    n = cells * px_per_cell
+    marker = cv2.aruco.generateImageMarker(d, marker_id, n, borderBits=1)
+    s = side_m / n  # metres per pixel
+    pad = 2 * px_per_cell + round(0.010 / s)
+    sheet = cv2.copyMakeBorder(marker, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255)
+    c = (sheet.shape[0] - 1) / 2.0
+    A = np.array([[s, 0, -c * s], [0, -s, c * s], [0, 0, 1.0]])
+    return Artwork(sheet, A, side_m / 2)
+
+
+def printed_sheet(rig: Rig, host: PluginHost, dpi: float = 600.0) -> Artwork:
+    """The PNG ``watchpose marker make`` writes for ``rig`` and its pixel → MCS map (from
+    the sheet layout: MCS x0, y0 at the top-left margin corner, pixel centres at
+    ``(i + 0.5) / k`` mm)."""
+    from edge.cli import marker
+
+    with tempfile.TemporaryDirectory() as tmp:
+        marker.make(rig, host, Path(tmp), dpi, ["png"], "sheet")
+        img = cv2.imread(str(Path(tmp) / "sheet.png"), cv2.IMREAD_GRAYSCALE)
+    sheet = marker.layout(rig)
+    k = dpi / 25.4  # px per mm
+    mm = 1e-3
+    A = np.array(
+        [
+            [mm / k, 0, (0.5 / k - marker.MARGIN_MM) * mm + sheet.x0_m],
+            [0, -mm / k, sheet.y0_m - (0.5 / k - marker.MARGIN_MM) * mm],
+            [0, 0, 1.0],
+        ]
+    )
+    return Artwork(img, A, max(float(np.abs(e.corners_mcs()).max()) for e in rig.elements))
+
+
+def render(
+    art: Artwork,
+    R: np.ndarray,
+    t: np.ndarray,
+    intr: Intrinsics,
+    blur_px: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """The sheet seen by a camera at ``T_cam←MCS = (R, t)``: grey uint8 of ``intr.size``."""
+    w, h = intr.size
+    ss = SUPERSAMPLE
+    # supersampled pixel centre i ↔ image coordinate (i + 0.5) / ss − 0.5
+    S = np.array([[ss, 0, 0.5 * ss - 0.5], [0, ss, 0.5 * ss - 0.5], [0, 0, 1.0]])
+    P = intr.K @ np.column_stack([R[:, 0], R[:, 1], np.reshape(t, 3)])  # MCS plane → image
+    depth = float(np.reshape(t, 3)[2])
+    canvas_px_per_m = ss * intr.fx / depth
+    img, A = art.mips()[0]
+    for lvl_img, lvl_A in art.mips():
+        if lvl_A[0, 0] * canvas_px_per_m > 1.0:  # this level is coarser than the canvas
+            break
+        img, A = lvl_img, lvl_A
+    H = S @ P @ A
+    # warp only the bounding box of the sheet (the rest of the image is the table)
+    sh, sw = img.shape
+    edge = np.array([[-0.5, -0.5, 1], [sw - 0.5, -0.5, 1], [sw - 0.5, sh - 0.5, 1], [-0.5, sh - 0.5, 1]])
+    q = edge @ H.T
+    q = q[:, :2] / q[:, 2:]
+    x0, y0 = (max(0, int(np.floor(v / ss)) * ss - ss) for v in q.min(axis=0))
+    x1, y1 = (int(np.ceil(v / ss)) * ss + ss for v in q.max(axis=0))
+    x1, y1 = min(x1, w * ss), min(y1, h * ss)
+    out = np.full((h, w), BACKGROUND, np.float32)
+    if x1 > x0 and y1 > y0:
+        T = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1]])
+        big = cv2.warpPerspective(
+            img.astype(np.float32),
+            T @ H,
+            (x1 - x0, y1 - y0),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=-1.0,
+        )
+        grey = np.where(big < 0, BACKGROUND, INK + (PAPER - INK) * big / 255.0)
+        out[y0 // ss : y1 // ss, x0 // ss : x1 // ss] = cv2.resize(
+            grey.astype(np.float32), ((x1 - x0) // ss, (y1 - y0) // ss), interpolation=cv2.INTER_AREA
+        )
+    if blur_px > 0:
+        out = cv2.GaussianBlur(out, (0, 0), blur_px)
+    out = out + rng.normal(0.0, NOISE, out.shape)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+def random_view(distance: float, rng: np.random.Generator, intr: Intrinsics, half_m: float):
+    """``T_cam←MCS`` at ``distance`` from the marker centre, tilt 0–55°, random azimuth
+    and roll, aimed so that the centre lands in the middle 60 % of the image; drawn again
+    until the square of half-side ``half_m`` (m, the marker with its quiet zone) is wholly
+    inside the image."""
+    w, h = intr.size
+    corners = np.array([[-1, 1, 0], [1, 1, 0], [1, -1, 0], [-1, -1, 0]], np.float64) * half_m
+    while True:
+        R, t = look_at_pose(
+            distance, rng.uniform(0, MAX_TILT), rng.uniform(0, 360), rng.uniform(0, 360)
+        )
+        # turn the camera a little about its own centre: the marker leaves the image centre
+        du, dv = rng.uniform(-0.3, 0.3) * w, rng.uniform(-0.3, 0.3) * h
+        turn = geometry.rodrigues(
+            np.array([-np.arctan2(dv, intr.fy), np.arctan2(du, intr.fx), 0.0])
+        )
+        R, t = turn @ R, turn @ t
+        cam = corners @ R.T + t
+        uv = cam[:, :2] / cam[:, 2:] * [intr.fx, intr.fy] + intr.K[:2, 2]
+        if np.all(cam[:, 2] > 0) and np.all((uv > 2) & (uv < [w - 3, h - 3])):
+            return R, t
+
+
+def errors(R_est, t_est, R, t) -> tuple[float, float]:
+    """(camera position error in % of the distance, rotation error in degrees)."""
+    c_est = -np.asarray(R_est).T @ np.reshape(t_est, 3)
+    c = -R.T @ np.reshape(t, 3)
+    return (
+        100.0 * float(np.linalg.norm(c_est - c) / np.linalg.norm(c)),
+        geometry.rotation_error_deg_matrices(R_est, R),
+    )
+
+
+def ippe(corners: np.ndarray, side_m: float, intr: Intrinsics):
+    """Raw-library pose: ``SOLVEPNP_IPPE_SQUARE`` (OpenCV's best solution) of 4 corners."""
+    h = side_m / 2
+    obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
+    ok, rvec, tvec = cv2.solvePnP(
+        obj, np.asarray(corners, np.float64).reshape(4, 2), intr.K, intr.dist,
+        flags=cv2.SOLVEPNP_IPPE_SQUARE,
+    )
+    if not ok:
+        return None
+    return cv2.Rodrigues(rvec)[0], tvec.reshape(3)
+
+
+# -- the methods: each maps (grey image, intrinsics) → (R, t) of T_cam←MCS or None -------
+
+Method = Callable[[np.ndarray, Intrinsics], tuple[np.ndarray, np.ndarray] | None]
+
+
+def tracker_method(host: PluginHost, name: str, rig: Rig, **options) -> Method:
+    tr = host.create("tracker", name, PluginContext(host=host, rig=rig), options)
+
+    def run(gray: np.ndarray, intr: Intrinsics):
+        tr.close() if not hasattr(tr, "reset") else tr.reset()
+        tk = tr.track(Frame(gray, 0, intr, "bench", 0))
+        rp = tk.rig_pose
+        return None if rp is None else (rp.R, rp.t)
+
+    run.tracker = tr  # type: ignore[attr-defined]
+    return run
+
+
+def opencv_aruco_method(dictionary: int, refinement: int, side_m: float) -> Method:
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = refinement
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(dictionary), params)
+
+    def run(gray: np.ndarray, intr: Intrinsics):
+        corners, ids, _ = det.detectMarkers(gray)
+        if ids is None or 0 not in ids.ravel():
+            return None
+        j = int(np.flatnonzero(ids.ravel() == 0)[0])
+        return ippe(corners[j], side_m, intr)
+
+    return run
+
+
+def pupil_method(side_m: float, own_pose: bool) -> Method:
+    from plugins.apriltag.detector import DetectorParams, shared_detector
+
+    det = shared_detector()
+    flip = np.diag([-1.0, 1.0, -1.0])
+
+    def run(gray: np.ndarray, intr: Intrinsics):
+        if own_pose:
+            found = det.detect_raw(
+                gray,
+                ("tag36h11",),
+                DetectorParams(),
+                camera_params=(intr.fx, intr.fy, intr.K[0, 2] + 0.5, intr.K[1, 2] + 0.5),
+                tag_size=side_m,
+            )
+            found = [d for d in found if d.tag_id == 0]
+            if not found:
+                return None
+            return np.asarray(found[0].pose_R) @ flip, np.asarray(found[0].pose_t).reshape(3)
+        found = [d for d in det.detect(gray, ("tag36h11",), DetectorParams()) if d.tag_id == 0]
+        return ippe(found[0].corners, side_m, intr) if found else None
+
+    return run
+
+
+def artoolkit_raw_method(host: PluginHost, rig: Rig, side_m: float) -> Method:
+    tr = host.create("tracker", "artoolkit", PluginContext(host=host, rig=rig), {})
+
+    def run(gray: np.ndarray, intr: Intrinsics):
+        found = tr.raw_detect(gray)
+        return ippe(found[0].corners, side_m, intr) if found else None
+
+    return run
+
+
+# -- running and printing -------------------------------------------------------------
+
+
+@dataclass
+class Row:
+    views: int
+    misses: int
+    wrong: int
+    pos: np.ndarray
+    rot: np.ndarray
+
+    def as_dict(self) -> dict:
+        p, r = self.pos, self.rot
+        out = {"views": self.views, "misses": self.misses, "wrong_over_10deg": self.wrong}
+        if p.size:
+            out.update(
+                pos_median_pct=float(np.median(p)),
+                pos_p95_pct=float(np.percentile(p, 95)),
+                rot_median_deg=float(np.median(r)),
+                rot_p95_deg=float(np.percentile(r, 95)),
+            )
+        return out
+
+
+def evaluate(
+    art: Artwork,
+    methods: dict[str, Method],
+    distances: tuple[float, ...],
+    views: int,
+    seed: int,
+) -> dict[str, dict[float, Row]]:
+    """Every method on the same rendered views (the same seed gives the same poses, blur
+    and noise for every artwork)."""
+    intr = Intrinsics.from_fov(WIDTH, HEIGHT, HFOV)
+    res: dict[str, dict[float, list]] = {m: {} for m in methods}
+    half_m = 1.2 * art.half_m
+    for d in distances:
+        rng = np.random.default_rng([seed, round(d * 1000)])
+        for _ in range(views):
+            R, t = random_view(d, rng, intr, half_m)
+            gray = render(art, R, t, intr, rng.uniform(*BLUR), rng)
+            for name, m in methods.items():
+                out = m(gray, intr)
+                res[name].setdefault(d, []).append(None if out is None else errors(*out, R, t))
+    table: dict[str, dict[float, Row]] = {}
+    for name, by_d in res.items():
+        table[name] = {}
+        for d, errs in by_d.items():
+            ok = np.array([e for e in errs if e is not None]).reshape(-1, 2)
+            table[name][d] = Row(
+                len(errs), sum(e is None for e in errs), int(np.sum(ok[:, 1] > 10.0)),
+                ok[:, 0], ok[:, 1],
+            )
+    return table
+
+
+def pooled(rows: dict[float, Row], upto: float = np.inf) -> Row:
+    sel = [r for d, r in rows.items() if d <= upto]
+    return Row(
+        sum(r.views for r in sel), sum(r.misses for r in sel), sum(r.wrong for r in sel),
+        np.concatenate([r.pos for r in sel]), np.concatenate([r.rot for r in sel]),
+    )
+
+
+def print_table(title: str, table: dict[str, dict[float, Row]]) -> None:
+    print(f"\n== {title}")
+    dists = sorted(next(iter(table.values())))
+    print(f"{'method':44s} " + " ".join(f"{d:>15.2f}" for d in dists) + f" {'all':>22s}")
+    for name, rows in table.items():
+        cells = []
+        for d in dists:
+            r = rows[d]
+            cells.append(
+                f"{np.median(r.pos):6.3f}/{np.percentile(r.pos, 95):5.2f}"
+                + (f"m{r.misses}" if r.misses else "  ")
+                if r.pos.size
+                else f"{'—':>13s}m{r.misses}"
+            )
+        p = pooled(rows)
+        print(
+            f"{name:44s} "
+            + " ".join(f"{c:>15s}" for c in cells)
+            + f"  {np.median(p.pos):6.3f}/{np.percentile(p.pos, 95):5.2f} "
+            f"{np.median(p.rot):5.3f}° m{p.misses} w{p.wrong}"
+        )
+
+
+def single_rig(family: str, marker_id, params: dict | None = None) -> Rig:
+    return Rig("single", (RigElement("tag", family, marker_id, SINGLE_SIDE_M, params=params or {}),))
+
+
+def bench_single(host: PluginHost, views: int) -> dict:
+    A = cv2.aruco
+    art_aruco = opencv_marker(A.DICT_4X4_50, 0, SINGLE_SIDE_M)
+    art_tag = opencv_marker(A.DICT_APRILTAG_36h11, 0, SINGLE_SIDE_M)
+    hiro_rig = single_rig("artoolkit", "hiro", {"pattern": str(HIRO_PATT / "hiro.patt")})
+    art_hiro = printed_sheet(hiro_rig, host)
+    s = SINGLE_SIDE_M
+    out = {}
+    sets = {
+        "DICT_4X4_50 id 0 (generateImageMarker)": (
+            art_aruco,
+            {
+                "aruco tracker": tracker_method(host, "aruco", single_rig("aruco:DICT_4X4_50", 0)),
+                "OpenCV CORNER_REFINE_NONE + IPPE": opencv_aruco_method(
+                    A.DICT_4X4_50, A.CORNER_REFINE_NONE, s
+                ),
+                "OpenCV CORNER_REFINE_SUBPIX + IPPE": opencv_aruco_method(
+                    A.DICT_4X4_50, A.CORNER_REFINE_SUBPIX, s
+                ),
+                "OpenCV CORNER_REFINE_CONTOUR + IPPE": opencv_aruco_method(
+                    A.DICT_4X4_50, A.CORNER_REFINE_CONTOUR, s
+                ),
+            },
+        ),
+        "tag36h11 id 0 (generateImageMarker)": (
+            art_tag,
+            {
+                "apriltag tracker": tracker_method(
+                    host, "apriltag", single_rig("apriltag:tag36h11", 0), families="tag36h11"
+                ),
+                "aruco tracker (DICT_APRILTAG_36h11)": tracker_method(
+                    host,
+                    "aruco",
+                    single_rig("aruco:DICT_APRILTAG_36H11", 0),
+                    dictionary="DICT_APRILTAG_36H11",
+                ),
+                "pupil_apriltags own pose": pupil_method(s, own_pose=True),
+                "pupil_apriltags corners + IPPE": pupil_method(s, own_pose=False),
+                "OpenCV CORNER_REFINE_SUBPIX + IPPE": opencv_aruco_method(
+                    A.DICT_APRILTAG_36h11, A.CORNER_REFINE_SUBPIX, s
+                ),
+                "OpenCV CORNER_REFINE_APRILTAG + IPPE": opencv_aruco_method(
+                    A.DICT_APRILTAG_36h11, A.CORNER_REFINE_APRILTAG, s
+                ),
+            },
+        ),
+        "Hiro pattern marker (marker make PNG)": (
+            art_hiro,
+            {
+                "artoolkit tracker": tracker_method(host, "artoolkit", hiro_rig),
+                "arGetLine corners + IPPE (raw)": artoolkit_raw_method(host, hiro_rig, s),
+            },
+        ),
+    }
+    for title, (art, methods) in sets.items():
+        table = evaluate(art, methods, SINGLE_DISTANCES, views, seed=14)
+        print_table(f"single {title}: position error % of distance median/p95 (mN = misses)", table)
+        out[title] = {
+            m: {str(d): r.as_dict() for d, r in rows.items()} | {"all": pooled(rows).as_dict()}
+            for m, rows in table.items()
+        }
+    return out
+
+
+def bench_nest(host: PluginHost, views: int) -> dict:
+    from edge.rig import nestmarker
+    from plugins.apriltag.families import nested_rig
+    from plugins.artoolkit.family import default_rig
+
+    rigs = {
+        "aruco": nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0),
+        "apriltag": nested_rig(),
+        "artoolkit": default_rig(),
+    }
+    out = {}
+    for name, rig in rigs.items():
+        art = printed_sheet(rig, host)
+        table = evaluate(art, {f"{name} tracker": tracker_method(host, name, rig)},
+                         NEST_DISTANCES, views, seed=15)
+        print_table(f"Nestmarker {name} (marker make PNG)", table)
+        rows = table[f"{name} tracker"]
+        out[name] = {str(d): r.as_dict() for d, r in rows.items()} | {
+            "upto_3m": pooled(rows, 3.0).as_dict()
+        }
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--only", choices=["single", "nest"], action="append")
+    p.add_argument("--quick", action="store_true", help="6 views per distance (smoke run)")
+    p.add_argument("--views", type=int, default=24, help="views per distance")
+    p.add_argument("--json", metavar="FILE", help="write all figures as JSON")
+    args = p.parse_args(argv)
+    views = 6 if args.quick else args.views
+    host = PluginHost()
+    parts = args.only or ["single", "nest"]
+    result: dict = {"views_per_distance": views}
+    if "single" in parts:
+        result["single"] = bench_single(host, views)
+    if "nest" in parts:
+        result["nest"] = bench_nest(host, views)
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
