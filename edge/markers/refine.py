@@ -95,7 +95,7 @@ def _fit_lines(pts: np.ndarray, good: np.ndarray) -> np.ndarray | None:
     return lines
 
 
-def _edge_profiles(
+def edge_profiles(
     img: np.ndarray, c: np.ndarray, steps: np.ndarray, s_par: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Grey profiles along the outward normals of the quad's 4 edges (corners ``c`` in the
@@ -118,23 +118,20 @@ def _edge_profiles(
     return prof.astype(np.float64), base, nrm
 
 
-def _edge_crossings(
+def edge_levels(
     prof: np.ndarray, steps: np.ndarray, groups: int = 1
-) -> tuple[np.ndarray, np.ndarray]:
-    """Sub-pixel position (px along the profile) of each profile's dark→light edge and the
-    edge contrast (grey levels).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per profile (rows of ``prof``, sampled at the offsets ``steps``, px, negative:
+    inside the dark side): the index of the darkest sample inside (offsets ≤ 0), the dark
+    level (that sample), the light level and the brightest sample outside (grey levels).
 
-    The edge is the first crossing, going outwards from the darkest sample inside (offsets
-    ≤ 0), of the level halfway between the dark and the light level, linearly interpolated:
-    for a symmetric blur of an unclipped edge that level is crossed on the edge. Dark level:
-    the darkest sample inside. Light level: the brightest sample outside — unless the
-    profile falls again further out (a dark neighbour within a few blur widths, such as the
-    outer marker's ring cells 5 mm outside a nested inner marker: the light plateau is never
-    reached there and the half level would sit too low, moving the edge inwards by ~0.15 px),
-    then the median light level of the profiles of the same group (``groups`` equal
-    consecutive blocks of rows, the row count a multiple of it: one per edge) that do
-    reach a plateau (of all groups if fewer than 3 of its own do;
-    :func:`_plateau_levels`). NaN where a profile has no crossing."""
+    Light level: the brightest sample outside — unless the profile falls again further
+    out (a dark neighbour within a few blur widths, such as the outer marker's ring cells
+    5 mm outside a nested inner marker: the light plateau is never reached there and the
+    half level would sit too low, moving the edge inwards by ~0.15 px), then the median
+    light level of the profiles of the same group (``groups`` equal consecutive blocks of
+    rows, the row count a multiple of it: one per edge) that do reach a plateau (of all
+    groups if fewer than 3 of its own do; :func:`_plateau_levels`)."""
     i0 = int(np.searchsorted(steps, 0.0))
     rows_all = np.arange(prof.shape[0])
     k_dark = np.argmin(prof[:, : i0 + 1], axis=1)
@@ -147,6 +144,21 @@ def _edge_crossings(
     suffix_min = np.minimum.accumulate(outer[:, ::-1], axis=1)[:, ::-1]
     bar = bright - suffix_min[rows_all, k_max] > 0.1 * (bright - dark)
     level = _plateau_levels(bright, bar, groups) if bar.any() else bright
+    return k_dark, dark, level, bright
+
+
+def _edge_crossings(
+    prof: np.ndarray, steps: np.ndarray, groups: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel position (px along the profile) of each profile's dark→light edge and the
+    edge contrast (grey levels).
+
+    The edge is the first crossing, going outwards from the darkest sample inside (offsets
+    ≤ 0), of the level halfway between the dark and the light level of
+    :func:`edge_levels`, linearly interpolated: for a symmetric blur of an unclipped edge
+    that level is crossed on the edge. NaN where a profile has no crossing."""
+    rows_all = np.arange(prof.shape[0])
+    k_dark, dark, level, bright = edge_levels(prof, steps, groups)
     half = (0.5 * (dark + level))[:, None]
     # first sample pair (lo < half <= hi) at or after the darkest inside sample
     ge = prof >= half
@@ -236,7 +248,7 @@ def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
     for _ in range(LINE_PASSES):
         # each pass re-centres the profiles on the last pass's edges: a profile that starts
         # ~1 px off the edge may not reach the light plateau, which biases its half level
-        prof, base, nrm = _edge_profiles(img, out, steps, s_par)
+        prof, base, nrm = edge_profiles(img, out, steps, s_par)
         pos, contrast = _edge_crossings(prof, steps, groups=4)
         pos = pos.reshape(4, n_samples)
         contrast = contrast.reshape(4, n_samples)

@@ -1,0 +1,337 @@
+"""Interior correspondences of a decoded square marker: its cell grid's corners.
+
+Four outer corners of a 30-px square cannot pin its tilt: most of a marker's edges are
+inside it, between its cells. Once a marker is decoded its cell pattern is known (a
+:class:`CellGrid`: dark, light or unknown per cell), so every grid line of the pattern
+(the lines between cell columns and between cell rows) can be found in the image the way
+:func:`edge.markers.refine.refine_corners` (``"lines"``) finds the outer edges: grey
+profiles across each cell boundary where the colour changes, the half-contrast crossing
+on each, a total-least-squares line through the crossings of one grid line. The
+intersections of those lines (and of the quad's own four edges) are the images of the grid
+corners: extra 2-D–3-D correspondences for the pose, as ArUco's fractal markers and
+ChArUco boards use their interior corners.
+
+Why the crossings are unbiased at range: the cells are only ~3 px wide at 3 m, so a
+profile cannot reach the ink and paper plateaus; its half level is taken from the quad's
+outer edges instead (:func:`quad_levels`, the same plateau logic as the ``lines``
+refinement), and for a symmetric blur the blurred image of a cell boundary crosses that
+level on the boundary as long as the next boundary is ≳ 2.5 blur widths away.
+
+Frames and units: grid coordinates are ``(column, row)`` in cells, row 0 at the marker's
+top in its upright reading, ``(0, 0)`` the grid's top-left corner; pixels follow OpenCV's
+pixel-centre convention.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from edge.errors import InputError
+from edge.markers import refine
+from edge.markers.pose import check_points, side_length_px
+
+DARK, LIGHT, UNKNOWN = 0, 1, -1
+# Half length of a profile across an interior cell boundary, in cells: below half a cell
+# so that it never reaches the next boundary (the nested markers' 5 mm gap is 0.4 cell).
+PROFILE_HALF_CELLS = 0.35
+# Profiles per cell boundary (at these fractions of the boundary).
+PROFILE_FRACTIONS = (0.25, 0.5, 0.75)
+# A grid line is used only with this many crossings, over at least this many cells.
+MIN_LINE_POINTS = 4
+MIN_LINE_SPAN_CELLS = 1.5
+# Profiles keep this far from the ends of a straight edge run (px, and cells).
+RUN_END_PX = 2.0
+RUN_END_CELLS = 0.2
+# Profiles are not used below this many pixels per cell (the pattern is not resolved).
+MIN_CELL_PX = 2.5
+
+
+@dataclass(frozen=True)
+class CellGrid:
+    """A marker's printed pattern as cells: ``cells`` (n×n int8: :data:`DARK`,
+    :data:`LIGHT` or :data:`UNKNOWN` — a nested child's area, an unknown pattern), row 0
+    at the top; ``quad`` = ``(a, b)``: the detected quad's corners are the grid points
+    ``(a, a)``, ``(b, a)``, ``(b, b)``, ``(a, b)`` (TL, TR, BR, BL). Cells beyond the grid
+    are ``outside`` (:data:`LIGHT`: the quiet zone, or :data:`UNKNOWN`)."""
+
+    cells: np.ndarray
+    quad: tuple[int, int]
+    outside: int = LIGHT
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.cells)
+        a, b = self.quad
+        if c.ndim != 2 or c.shape[0] != c.shape[1] or not 0 <= a < b <= c.shape[0]:
+            raise InputError(f"CellGrid: bad grid {c.shape} or quad {self.quad}")
+
+    @property
+    def n(self) -> int:
+        return int(np.asarray(self.cells).shape[0])
+
+    def grid_to_element(self, points: np.ndarray, size_m: float) -> np.ndarray:
+        """Grid points ``(column, row)`` (N×2, cells) → element frame (N×3, metres: x right,
+        y up, z out of the face, origin at the quad's centre) for a quad of side
+        ``size_m``."""
+        a, b = self.quad
+        s = size_m / (b - a)
+        c = 0.5 * (a + b)
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        return np.column_stack([(p[:, 0] - c) * s, (c - p[:, 1]) * s, np.zeros(len(p))])
+
+    def boundaries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every cell boundary where dark meets light: ``(segments, dark_side, runs)``.
+
+        ``segments`` is M×3 int ``(axis, k, j)``: axis 0 = on the vertical grid line
+        ``column = k`` between rows ``j`` and ``j + 1``; axis 1 = on the horizontal line
+        ``row = k`` between columns ``j`` and ``j + 1``. ``dark_side`` is −1 where the dark
+        cell is on the lower-index side (left / above), +1 otherwise. ``runs`` (M×2,
+        cells along the line) is the stretch of consecutive boundaries the segment belongs
+        to: the edge is straight there (a polarity change along it is a checkerboard
+        crossing, whose blurred half level stays on the line), and ends at the run's ends
+        (an edge corner, which blur rounds off). The quad's own edges are left out (they
+        are refined on their own)."""
+        c = np.asarray(self.cells, dtype=np.int8)
+        n = c.shape[0]
+        pad = np.full((n + 2, n + 2), self.outside, np.int8)
+        pad[1:-1, 1:-1] = c
+        segs, side, runs = [], [], []
+        a, b = self.quad
+        for axis in (0, 1):
+            g = pad if axis == 0 else pad.T  # g[row, col]; axis 1: transposed (rows ↔ cols)
+            before, after = g[1:-1, :-1], g[1:-1, 1:]  # cells left / right of line k = col
+            diff = (before != after) & (before != UNKNOWN) & (after != UNKNOWN)
+            for kk in range(n + 1):
+                if kk in (a, b):
+                    continue
+                col = diff[:, kk]
+                jj = 0
+                while jj < n:
+                    if not col[jj]:
+                        jj += 1
+                        continue
+                    start = jj
+                    while jj < n and col[jj]:
+                        jj += 1
+                    for j in range(start, jj):
+                        segs.append((axis, kk, j))
+                        side.append(-1 if before[j, kk] == DARK else 1)
+                        runs.append((start, jj))
+        return (
+            np.array(segs, dtype=np.int64).reshape(-1, 3),
+            np.array(side, dtype=np.int64),
+            np.array(runs, dtype=np.float64).reshape(-1, 2),
+        )
+
+
+def quad_levels(gray: np.ndarray, corners_px: np.ndarray) -> tuple[float, float] | None:
+    """``(dark, light)`` grey levels of ink and paper at a dark square's outer edges: the
+    medians over profiles across its 4 edges of the plateau levels the ``lines``
+    refinement uses (:func:`edge.markers.refine.edge_levels`). ``None`` if the quad is too
+    small."""
+    c = check_points(corners_px, 4, "quad_levels corners")
+    side = side_length_px(c)
+    if side < 8.0:
+        return None
+    r_in = min(max(side / 9.0, 1.5), 6.0)
+    r_out = min(max(side / 10.0, 1.5), 6.0)
+    steps = np.arange(-r_in, r_out + 0.5 * refine.PROFILE_STEP_PX, refine.PROFILE_STEP_PX)
+    s_par = np.linspace(0.15, 0.85, int(min(max(side / 2.0, 6.0), 40.0)))
+    prof, _base, _nrm = refine.edge_profiles(gray.astype(np.float32), c, steps, s_par)
+    _k, dark, light, _b = refine.edge_levels(prof, steps, groups=4)
+    return float(np.median(dark)), float(np.median(light))
+
+
+@dataclass
+class GridLines:
+    """Image lines of a grid: ``vertical[k]`` / ``horizontal[k]`` = ``(nx, ny, c)`` with
+    ``nx·x + ny·y = c`` (px) for the grid line ``column = k`` / ``row = k``, or None."""
+
+    vertical: list[np.ndarray | None]
+    horizontal: list[np.ndarray | None]
+
+
+def _line_through(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    d = q - p
+    nrm = np.array([-d[1], d[0]]) / float(np.hypot(d[0], d[1]))
+    return np.array([nrm[0], nrm[1], float(nrm @ p)])
+
+
+def _fit_line(pts: np.ndarray) -> np.ndarray | None:
+    """Total-least-squares line ``(nx, ny, c)`` through ``pts`` (k×2 px), refitted once
+    without points farther than max(0.3 px, 3σ)."""
+    keep = np.ones(len(pts), bool)
+    line = None
+    for _ in range(2):
+        p = pts[keep]
+        if len(p) < 2:
+            return line
+        m = p.mean(axis=0)
+        _u, _s, vt = np.linalg.svd(p - m, full_matrices=False)
+        nrm = vt[1]
+        line = np.array([nrm[0], nrm[1], float(nrm @ m)])
+        r = np.abs(pts @ nrm - line[2])
+        new = r <= max(0.3, 3.0 * float(np.sqrt(np.mean(r[keep] ** 2))))
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    return line
+
+
+def boundary_crossings(
+    gray: np.ndarray,
+    corners_px: np.ndarray,
+    grid: CellGrid,
+    levels: tuple[float, float] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Half-level crossings on the interior cell boundaries of ``grid`` (see the module
+    docstring) for a quad with refined ``corners_px`` (4×2, TL, TR, BR, BL):
+    ``(points_px N×2, axis N, k N)`` — each point lies on the vertical grid line
+    ``column = k`` (axis 0) or the horizontal one ``row = k`` (axis 1). ``None`` if the
+    pattern is not resolved (cells under :data:`MIN_CELL_PX` pixels) or has no boundary."""
+    c = check_points(corners_px, 4, "boundary_crossings corners")
+    if gray.ndim != 2:
+        raise InputError(f"boundary_crossings: needs a grey image, got shape {gray.shape}")
+    a, b = grid.quad
+    cell_px = side_length_px(c) / (b - a)
+    if cell_px < MIN_CELL_PX:
+        return None
+    if levels is None:
+        levels = quad_levels(gray, c)
+        if levels is None:
+            return None
+    half = 0.5 * (levels[0] + levels[1])
+    if levels[1] - levels[0] < 10.0:
+        return None
+    src = np.array([[a, a], [b, a], [b, b], [a, b]], dtype=np.float64)
+    H = cv2.getPerspectiveTransform(src.astype(np.float32), c.astype(np.float32)).astype(
+        np.float64
+    )
+    segs, dark_side, runs = grid.boundaries()
+    if len(segs) == 0:
+        return None
+    f = np.asarray(PROFILE_FRACTIONS)
+    m = len(f)
+    # grid coordinates of every profile centre, and of a point a little along the line and
+    # a little across it (towards higher index), to get the image direction there
+    axis, k, j = segs[:, 0], segs[:, 1].astype(np.float64), segs[:, 2].astype(np.float64)
+    along = (j[:, None] + f[None, :]).ravel()
+    kk = np.repeat(k, m)
+    ax = np.repeat(axis, m)
+    ds = np.repeat(dark_side, m)
+    run = np.repeat(runs, m, axis=0)
+    u = np.where(ax == 0, kk, along)  # column
+    v = np.where(ax == 0, along, kk)  # row
+    eps = 0.05
+    du = np.where(ax == 0, eps, 0.0)
+    dv = np.where(ax == 0, 0.0, eps)
+
+    def proj(uu: np.ndarray, vv: np.ndarray) -> np.ndarray:
+        w = H[2, 0] * uu + H[2, 1] * vv + H[2, 2]
+        return np.column_stack(
+            [
+                (H[0, 0] * uu + H[0, 1] * vv + H[0, 2]) / w,
+                (H[1, 0] * uu + H[1, 1] * vv + H[1, 2]) / w,
+            ]
+        )
+
+    p0 = proj(u, v)
+    across = proj(u + du, v + dv) - proj(u - du, v - dv)  # towards higher index, image px
+    scale = np.hypot(across[:, 0], across[:, 1]) / (2 * eps)  # px per cell across the line
+    nrm = across / np.hypot(across[:, 0], across[:, 1])[:, None]
+    nrm *= -ds[:, None]  # from the dark cell towards the light one
+    half_len = np.clip(PROFILE_HALF_CELLS * scale, 1.0, 6.0)
+    step = refine.PROFILE_STEP_PX
+    n_steps = int(np.ceil(6.0 / step))
+    offs = np.arange(-n_steps, n_steps + 1) * step  # px; masked beyond each half_len
+    grid_xy = p0[:, None, :] + offs[None, :, None] * nrm[:, None, :]
+    prof = cv2.remap(
+        gray.astype(np.float32),
+        grid_xy.astype(np.float32),
+        None,
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    ).astype(np.float64)
+    inside = np.abs(offs)[None, :] <= half_len[:, None]
+    # crossings of the half level, dark → light, the one nearest the expected edge
+    above = prof >= half
+    up = (above[:, 1:] & ~above[:, :-1]) & inside[:, 1:] & inside[:, :-1]
+    mid = 0.5 * (offs[1:] + offs[:-1])
+    dist = np.where(up, np.abs(mid)[None, :], np.inf)
+    kbest = np.argmin(dist, axis=1)
+    rows = np.arange(len(prof))
+    # keep clear of the run's ends, where the edge turns a corner: blur rounds it off
+    to_end = np.minimum(along - run[:, 0], run[:, 1] - along) * scale  # px
+    clear = to_end >= np.maximum(RUN_END_PX, RUN_END_CELLS * scale)
+    ok = np.isfinite(dist[rows, kbest]) & (scale >= MIN_CELL_PX) & clear
+    q0, q1 = prof[rows, kbest], prof[rows, kbest + 1]
+    frac = np.clip((half - q0) / np.where(q1 != q0, q1 - q0, 1.0), 0.0, 1.0)
+    pos = offs[kbest] + frac * step
+    pts = p0 + pos[:, None] * nrm
+    if not ok.any():
+        return None
+    return pts[ok], ax[ok], kk[ok].astype(np.int64)
+
+
+def grid_lines(
+    gray: np.ndarray,
+    corners_px: np.ndarray,
+    grid: CellGrid,
+    levels: tuple[float, float] | None = None,
+) -> GridLines | None:
+    """Image lines of ``grid``'s grid lines: the quad's own edges through its corners, each
+    interior line fitted to its :func:`boundary_crossings` (at least
+    :data:`MIN_LINE_POINTS` over :data:`MIN_LINE_SPAN_CELLS` cells)."""
+    found = boundary_crossings(gray, corners_px, grid, levels)
+    if found is None:
+        return None
+    pts, ax, kk = found
+    c = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
+    a, b = grid.quad
+    n = grid.n
+    lines = GridLines([None] * (n + 1), [None] * (n + 1))
+    lines.vertical[a] = _line_through(c[0], c[3])
+    lines.vertical[b] = _line_through(c[1], c[2])
+    lines.horizontal[a] = _line_through(c[0], c[1])
+    lines.horizontal[b] = _line_through(c[3], c[2])
+    for axis_v, store in ((0, lines.vertical), (1, lines.horizontal)):
+        for line_k in np.unique(kk[ax == axis_v]):
+            sel = (ax == axis_v) & (kk == line_k)
+            if sel.sum() < MIN_LINE_POINTS:
+                continue
+            fitted = _fit_line(pts[sel])
+            if fitted is not None:
+                store[int(line_k)] = fitted
+    return lines
+
+
+def grid_correspondences(
+    gray: np.ndarray,
+    corners_px: np.ndarray,
+    grid: CellGrid,
+    levels: tuple[float, float] | None = None,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(points_px N×2, grid points N×2 (column, row))``: the intersections of every pair
+    of a vertical and a horizontal grid line found by :func:`grid_lines`, except the quad's
+    four corners (the caller has them). ``None`` when no interior line was found."""
+    lines = grid_lines(gray, corners_px, grid, levels)
+    if lines is None:
+        return None
+    a, b = grid.quad
+    px, gp = [], []
+    for i, lv in enumerate(lines.vertical):
+        if lv is None:
+            continue
+        for j, lh in enumerate(lines.horizontal):
+            if lh is None or (i in (a, b) and j in (a, b)):
+                continue
+            det = lv[0] * lh[1] - lv[1] * lh[0]
+            if abs(det) < 1e-9:
+                continue
+            px.append(((lv[2] * lh[1] - lh[2] * lv[1]) / det, (lv[0] * lh[2] - lh[0] * lv[2]) / det))
+            gp.append((i, j))
+    if not px:
+        return None
+    return np.array(px), np.array(gp, dtype=np.float64)
