@@ -55,6 +55,7 @@ SINGLE_SIDE_M = 0.100
 SINGLE_DISTANCES = (0.3, 0.5, 0.8, 1.2, 1.7, 2.5)
 NEST_DISTANCES = (0.3, 0.5, 0.8, 1.2, 1.6, 2.0, 2.5, 3.0, 4.0)
 MAX_TILT = 55.0
+PAGE_MM = (210.0, 297.0)  # A4: the sheet is printed on it
 HIRO_PATT = Path(__file__).resolve().parents[1] / "../shared/data/real-markers/artoolkitx_patt"
 
 
@@ -72,6 +73,12 @@ class Artwork:
         """Mip levels (image, png_to_mcs), each half the previous size (``INTER_AREA``)."""
         if self.levels is None:
             img, A = self.image, self.png_to_mcs
+            # white paper to a multiple of 2^8 px on each axis, so that every halving is
+            # exact (an odd size would rescale a level by (2n + 1) / 2n)
+            h, w = img.shape
+            img = cv2.copyMakeBorder(
+                img, 0, -h % 256, 0, -w % 256, cv2.BORDER_CONSTANT, value=255
+            )
             self.levels = [(img, A)]
             while min(img.shape) > 64:
                 img = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
@@ -81,25 +88,37 @@ class Artwork:
         return self.levels
 
 
-def opencv_marker(dictionary: int, marker_id: int, side_m: float, px_per_cell: int = 40):
-    """``generateImageMarker`` artwork (border of 1 cell) on a sheet with a 2-cell white
-    quiet zone and 10 mm more paper; the MCS origin at the marker's centre, y up."""
+def on_page(img: np.ndarray, A: np.ndarray, half_m: float, page_mm=PAGE_MM) -> Artwork:
+    """``img`` (pixel → MCS map ``A``) centred on a white page of ``page_mm`` (a printed
+    sheet lies on paper larger than its own margins)."""
+    s = A[0, 0]  # metres per pixel
+    w, h = (round(v / 1000.0 / s) for v in page_mm)
+    left, top = max(0, (w - img.shape[1]) // 2), max(0, (h - img.shape[0]) // 2)
+    right = max(0, w - img.shape[1] - left)
+    bottom = max(0, h - img.shape[0] - top)
+    page = cv2.copyMakeBorder(img, top, bottom, left, right, cv2.BORDER_CONSTANT, value=255)
+    shift = np.array([[1.0, 0, -left], [0, 1.0, -top], [0, 0, 1]])
+    return Artwork(page, A @ shift, half_m)
+
+
+def opencv_marker(dictionary: int, marker_id: int, side_m: float) -> Artwork:
+    """``generateImageMarker`` artwork (border of 1 cell, ≤ 0.1 mm per pixel, exact binary
+    cells) on a white page; the MCS origin at the marker's centre, y up."""
     d = cv2.aruco.getPredefinedDictionary(dictionary)
     cells = d.markerSize + 2
+    px_per_cell = int(np.ceil(side_m / cells / 1e-4))
     n = cells * px_per_cell
     marker = cv2.aruco.generateImageMarker(d, marker_id, n, borderBits=1)
     s = side_m / n  # metres per pixel
-    pad = 2 * px_per_cell + round(0.010 / s)
-    sheet = cv2.copyMakeBorder(marker, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255)
-    c = (sheet.shape[0] - 1) / 2.0
+    c = (n - 1) / 2.0
     A = np.array([[s, 0, -c * s], [0, -s, c * s], [0, 0, 1.0]])
-    return Artwork(sheet, A, side_m / 2)
+    return on_page(marker, A, side_m / 2)
 
 
-def printed_sheet(rig: Rig, host: PluginHost, dpi: float = 600.0) -> Artwork:
-    """The PNG ``watchpose marker make`` writes for ``rig`` and its pixel → MCS map (from
-    the sheet layout: MCS x0, y0 at the top-left margin corner, pixel centres at
-    ``(i + 0.5) / k`` mm)."""
+def printed_sheet(rig: Rig, host: PluginHost, dpi: float = 300.0) -> Artwork:
+    """The PNG ``watchpose marker make`` writes for ``rig`` on a white page, and its pixel
+    → MCS map (from the sheet layout: MCS x0, y0 at the top-left margin corner, pixel
+    centres at ``(i + 0.5) / k`` mm)."""
     from edge.cli import marker
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -115,7 +134,7 @@ def printed_sheet(rig: Rig, host: PluginHost, dpi: float = 600.0) -> Artwork:
             [0, 0, 1.0],
         ]
     )
-    return Artwork(img, A, max(float(np.abs(e.corners_mcs()).max()) for e in rig.elements))
+    return on_page(img, A, max(float(np.abs(e.corners_mcs()).max()) for e in rig.elements))
 
 
 def render(
@@ -140,7 +159,8 @@ def render(
             break
         img, A = lvl_img, lvl_A
     H = S @ P @ A
-    # warp only the bounding box of the sheet (the rest of the image is the table)
+    # warp only the bounding box of the page (the rest of the image is the table), from
+    # the part of the page that lands there
     sh, sw = img.shape
     edge = np.array([[-0.5, -0.5, 1], [sw - 0.5, -0.5, 1], [sw - 0.5, sh - 0.5, 1], [-0.5, sh - 0.5, 1]])
     q = edge @ H.T
@@ -150,10 +170,17 @@ def render(
     x1, y1 = min(x1, w * ss), min(y1, h * ss)
     out = np.full((h, w), BACKGROUND, np.float32)
     if x1 > x0 and y1 > y0:
+        roi = np.array([[x0, y0, 1], [x1, y0, 1], [x1, y1, 1], [x0, y1, 1]], np.float64)
+        back = roi @ np.linalg.inv(H).T
+        back = back[:, :2] / back[:, 2:]
+        u0, v0 = (max(0, int(np.floor(v)) - 2) for v in back.min(axis=0))
+        u1, v1 = (int(np.ceil(v)) + 3 for v in back.max(axis=0))
+        crop = img[v0 : min(v1, sh), u0 : min(u1, sw)].astype(np.float32)
         T = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1]])
+        U = np.array([[1.0, 0, u0], [0, 1.0, v0], [0, 0, 1]])
         big = cv2.warpPerspective(
-            img.astype(np.float32),
-            T @ H,
+            crop,
+            T @ H @ U,
             (x1 - x0, y1 - y0),
             flags=cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_CONSTANT,
@@ -438,7 +465,11 @@ def bench_single(host: PluginHost, views: int) -> dict:
     return out
 
 
-def bench_nest(host: PluginHost, views: int) -> dict:
+def bench_nest(
+    host: PluginHost, views: int, trackers: list[str], compare: list[tuple[str, object]]
+) -> dict:
+    """Each tracker on its printed Nestmarker; every ``compare`` option (key, value) adds a
+    row of the same tracker with that option, on the same views."""
     from edge.rig import nestmarker
     from plugins.apriltag.families import nested_rig
     from plugins.artoolkit.family import default_rig
@@ -449,15 +480,20 @@ def bench_nest(host: PluginHost, views: int) -> dict:
         "artoolkit": default_rig(),
     }
     out = {}
-    for name, rig in rigs.items():
+    for name in trackers:
+        rig = rigs[name]
         art = printed_sheet(rig, host)
-        table = evaluate(art, {f"{name} tracker": tracker_method(host, name, rig)},
-                         NEST_DISTANCES, views, seed=15)
+        methods = {f"{name} tracker": tracker_method(host, name, rig)}
+        for key, value in compare:
+            methods[f"{name} tracker, {key}={json.dumps(value)}"] = tracker_method(
+                host, name, rig, **{key: value}
+            )
+        table = evaluate(art, methods, NEST_DISTANCES, views, seed=15)
         print_table(f"Nestmarker {name} (marker make PNG)", table)
-        rows = table[f"{name} tracker"]
-        out[name] = {str(d): r.as_dict() for d, r in rows.items()} | {
-            "upto_3m": pooled(rows, 3.0).as_dict()
-        }
+        for m, rows in table.items():
+            out[m] = {str(d): r.as_dict() for d, r in rows.items()} | {
+                "upto_3m": pooled(rows, 3.0).as_dict()
+            }
     return out
 
 
@@ -467,7 +503,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="6 views per distance (smoke run)")
     p.add_argument("--views", type=int, default=24, help="views per distance")
     p.add_argument("--json", metavar="FILE", help="write all figures as JSON")
+    p.add_argument(
+        "--tracker", action="append", choices=["aruco", "apriltag", "artoolkit"],
+        help="nest: only these trackers (default all three)",
+    )
+    p.add_argument(
+        "--compare", action="append", default=[], metavar="KEY=JSON",
+        help="nest: also run each tracker with this option (same views)",
+    )
     args = p.parse_args(argv)
+    compare = [(k, json.loads(v)) for k, v in (c.split("=", 1) for c in args.compare)]
     views = 6 if args.quick else args.views
     host = PluginHost()
     parts = args.only or ["single", "nest"]
@@ -475,7 +520,8 @@ def main(argv: list[str] | None = None) -> int:
     if "single" in parts:
         result["single"] = bench_single(host, views)
     if "nest" in parts:
-        result["nest"] = bench_nest(host, views)
+        trackers = args.tracker or ["aruco", "apriltag", "artoolkit"]
+        result["nest"] = bench_nest(host, views, trackers, compare)
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
     return 0

@@ -1,5 +1,6 @@
 """Markers: the rig (defined in the core, :mod:`edge.rig`, re-exported here), the pose of a square and of a whole rig
-(:mod:`~.pose`), sub-pixel corner refinement (:mod:`~.refine`), tracking a rig from a
+(:mod:`~.pose`), sub-pixel corner refinement (:mod:`~.refine`), a decoded marker's
+interior edges (:mod:`~.cells`), tracking a rig from a
 tracker's detections (:mod:`~.tracking`), measuring a rig's layout from views
 (:mod:`~.measure`) and exact synthetic marker views for tests and benchmarks
 (:mod:`~.synth`). Public: trackers build on the names exported here.
@@ -9,16 +10,25 @@ May import the core (:mod:`edge.types`, :mod:`edge.errors`, :mod:`edge.geometry`
 axes, metres); corners are pixels, TL, TR, BR, BL.
 """
 
+from edge.markers.cells import CellGrid, EdgeSet, element_edges
 from edge.markers.measure import ElementEstimate, average_poses, measure_rig
 from edge.markers.pose import (
     SquarePose,
+    refine_on_edges,
     reliability_score,
     reprojection_rms,
     side_length_px,
     solve_rig,
     solve_square,
 )
-from edge.markers.refine import DEFAULT_REFINE, REFINE_METHODS, offset_quad, refine_corners
+from edge.markers.refine import (
+    DEFAULT_REFINE,
+    REFINE_METHODS,
+    QuadEdges,
+    offset_quad,
+    refine_corners,
+    refine_lines,
+)
 from edge.markers.tracking import Detection, RigTracker
 from edge.rig import RIG_FORMAT, Rig, RigElement, nestmarker, square_corners
 
@@ -26,17 +36,23 @@ __all__ = [
     "DEFAULT_REFINE",
     "REFINE_METHODS",
     "RIG_FORMAT",
+    "CellGrid",
     "Detection",
+    "EdgeSet",
     "ElementEstimate",
+    "QuadEdges",
     "Rig",
     "RigElement",
     "RigTracker",
     "SquarePose",
     "average_poses",
+    "element_edges",
     "measure_rig",
     "nestmarker",
     "offset_quad",
     "refine_corners",
+    "refine_lines",
+    "refine_on_edges",
     "reliability_score",
     "reprojection_rms",
     "side_length_px",

@@ -1,4 +1,4 @@
-"""Interior correspondences of a decoded square marker: its cell grid's corners.
+"""Interior correspondences of a decoded square marker: its cell boundaries.
 
 Four outer corners of a 30-px square cannot pin its tilt: most of a marker's edges are
 inside it, between its cells. Once a marker is decoded its cell pattern is known (a
@@ -6,10 +6,12 @@ inside it, between its cells. Once a marker is decoded its cell pattern is known
 (the lines between cell columns and between cell rows) can be found in the image the way
 :func:`edge.markers.refine.refine_corners` (``"lines"``) finds the outer edges: grey
 profiles across each cell boundary where the colour changes, the half-contrast crossing
-on each, a total-least-squares line through the crossings of one grid line. The
-intersections of those lines (and of the quad's own four edges) are the images of the grid
-corners: extra 2-D–3-D correspondences for the pose, as ArUco's fractal markers and
-ChArUco boards use their interior corners.
+on each. Every crossing is a 2-D point on the image of a known 3-D line (a grid line of
+the marker): an extra correspondence for the pose (:func:`element_edges`,
+:func:`edge.markers.pose.refine_on_edges`), as ArUco's fractal markers and ChArUco boards
+use their interior corners. (Intersecting lines fitted per grid line into "cell corners"
+was measured too and was worse: a grid line crossed by only a few boundaries extrapolates
+badly to its intersections; docs/trackers.md.)
 
 Why the crossings are unbiased at range: the cells are only ~3 px wide at 3 m, so a
 profile cannot reach the ink and paper plateaus; its half level is taken from the quad's
@@ -144,53 +146,19 @@ def quad_levels(gray: np.ndarray, corners_px: np.ndarray) -> tuple[float, float]
     return float(np.median(dark)), float(np.median(light))
 
 
-@dataclass
-class GridLines:
-    """Image lines of a grid: ``vertical[k]`` / ``horizontal[k]`` = ``(nx, ny, c)`` with
-    ``nx·x + ny·y = c`` (px) for the grid line ``column = k`` / ``row = k``, or None."""
-
-    vertical: list[np.ndarray | None]
-    horizontal: list[np.ndarray | None]
-
-
-def _line_through(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    d = q - p
-    nrm = np.array([-d[1], d[0]]) / float(np.hypot(d[0], d[1]))
-    return np.array([nrm[0], nrm[1], float(nrm @ p)])
-
-
-def _fit_line(pts: np.ndarray) -> np.ndarray | None:
-    """Total-least-squares line ``(nx, ny, c)`` through ``pts`` (k×2 px), refitted once
-    without points farther than max(0.3 px, 3σ)."""
-    keep = np.ones(len(pts), bool)
-    line = None
-    for _ in range(2):
-        p = pts[keep]
-        if len(p) < 2:
-            return line
-        m = p.mean(axis=0)
-        _u, _s, vt = np.linalg.svd(p - m, full_matrices=False)
-        nrm = vt[1]
-        line = np.array([nrm[0], nrm[1], float(nrm @ m)])
-        r = np.abs(pts @ nrm - line[2])
-        new = r <= max(0.3, 3.0 * float(np.sqrt(np.mean(r[keep] ** 2))))
-        if np.array_equal(new, keep):
-            break
-        keep = new
-    return line
-
-
 def boundary_crossings(
     gray: np.ndarray,
     corners_px: np.ndarray,
     grid: CellGrid,
     levels: tuple[float, float] | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """Half-level crossings on the interior cell boundaries of ``grid`` (see the module
     docstring) for a quad with refined ``corners_px`` (4×2, TL, TR, BR, BL):
-    ``(points_px N×2, axis N, k N)`` — each point lies on the vertical grid line
-    ``column = k`` (axis 0) or the horizontal one ``row = k`` (axis 1). ``None`` if the
-    pattern is not resolved (cells under :data:`MIN_CELL_PX` pixels) or has no boundary."""
+    ``(points_px N×2, normals N×2, axis N, k N)`` — each point lies on the vertical grid
+    line ``column = k`` (axis 0) or the horizontal one ``row = k`` (axis 1); its normal is
+    the unit image direction across the boundary from the dark cell to the light one.
+    ``None`` if the pattern is not resolved (cells under :data:`MIN_CELL_PX` pixels) or has
+    no boundary."""
     c = check_points(corners_px, 4, "boundary_crossings corners")
     if gray.ndim != 2:
         raise InputError(f"boundary_crossings: needs a grey image, got shape {gray.shape}")
@@ -272,66 +240,65 @@ def boundary_crossings(
     pts = p0 + pos[:, None] * nrm
     if not ok.any():
         return None
-    return pts[ok], ax[ok], kk[ok].astype(np.int64)
+    return pts[ok], nrm[ok], ax[ok], kk[ok].astype(np.int64)
 
 
-def grid_lines(
+@dataclass(frozen=True)
+class EdgeSet:
+    """Edge crossings of one detected element, for :func:`edge.markers.pose.refine_on_edges`:
+    ``points_px`` (N×2, image pixels as observed), ``normals`` (N×2 unit image vectors
+    from the dark side to the light one) and ``lines`` (N×2×3: two points of the straight
+    model edge each crossing lies on, in *quad units* — the detected quad is the square of
+    side 1 centred at the origin, x right, y up, z = 0 — so the rig tracker scales them by
+    the element's side)."""
+
+    points_px: np.ndarray
+    normals: np.ndarray
+    lines: np.ndarray
+
+    def __len__(self) -> int:
+        return int(len(self.points_px))
+
+
+# The quad's corners in quad units (TL, TR, BR, BL), as edge.rig.square_corners(1).
+_UNIT_SQUARE = np.array([[-0.5, 0.5, 0.0], [0.5, 0.5, 0.0], [0.5, -0.5, 0.0], [-0.5, -0.5, 0.0]])
+
+
+def element_edges(
     gray: np.ndarray,
     corners_px: np.ndarray,
-    grid: CellGrid,
+    outer: refine.QuadEdges | None,
+    grid: CellGrid | None = None,
     levels: tuple[float, float] | None = None,
-) -> GridLines | None:
-    """Image lines of ``grid``'s grid lines: the quad's own edges through its corners, each
-    interior line fitted to its :func:`boundary_crossings` (at least
-    :data:`MIN_LINE_POINTS` over :data:`MIN_LINE_SPAN_CELLS` cells)."""
-    found = boundary_crossings(gray, corners_px, grid, levels)
-    if found is None:
+) -> EdgeSet | None:
+    """The :class:`EdgeSet` of a detected element: the outer edges' crossings of its
+    ``lines`` refinement (``outer``: :func:`edge.markers.refine.refine_lines`) and, with a
+    ``grid``, the crossings on its interior cell boundaries (:func:`boundary_crossings`).
+    ``corners_px`` are the refined corners (TL, TR, BR, BL). ``None`` without crossings."""
+    c = check_points(corners_px, 4, "element_edges corners")
+    pts, nrms, lines = [], [], []
+    if outer is not None and len(outer.points):
+        e = np.asarray(outer.edge, dtype=np.int64)
+        pts.append(np.asarray(outer.points, dtype=np.float64).reshape(-1, 2))
+        nrms.append(refine.outward_normals(c)[e])
+        lines.append(np.stack([_UNIT_SQUARE[e], _UNIT_SQUARE[(e + 1) % 4]], axis=1))
+    if grid is not None:
+        found = boundary_crossings(gray, c, grid, levels)
+        if found is not None:
+            p, nrm, ax, kk = found
+            n = grid.n
+            a, b = grid.quad
+            k = kk.astype(np.float64)
+            zero, full = np.zeros(len(k)), np.full(len(k), float(n))
+            g0 = np.where(ax[:, None] == 0, np.column_stack([k, zero]), np.column_stack([zero, k]))
+            g1 = np.where(ax[:, None] == 0, np.column_stack([k, full]), np.column_stack([full, k]))
+            pts.append(p)
+            nrms.append(nrm)
+            lines.append(
+                np.stack(
+                    [grid.grid_to_element(g0, 1.0), grid.grid_to_element(g1, 1.0)], axis=1
+                )
+            )
+    if not pts:
         return None
-    pts, ax, kk = found
-    c = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
-    a, b = grid.quad
-    n = grid.n
-    lines = GridLines([None] * (n + 1), [None] * (n + 1))
-    lines.vertical[a] = _line_through(c[0], c[3])
-    lines.vertical[b] = _line_through(c[1], c[2])
-    lines.horizontal[a] = _line_through(c[0], c[1])
-    lines.horizontal[b] = _line_through(c[3], c[2])
-    for axis_v, store in ((0, lines.vertical), (1, lines.horizontal)):
-        for line_k in np.unique(kk[ax == axis_v]):
-            sel = (ax == axis_v) & (kk == line_k)
-            if sel.sum() < MIN_LINE_POINTS:
-                continue
-            fitted = _fit_line(pts[sel])
-            if fitted is not None:
-                store[int(line_k)] = fitted
-    return lines
-
-
-def grid_correspondences(
-    gray: np.ndarray,
-    corners_px: np.ndarray,
-    grid: CellGrid,
-    levels: tuple[float, float] | None = None,
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(points_px N×2, grid points N×2 (column, row))``: the intersections of every pair
-    of a vertical and a horizontal grid line found by :func:`grid_lines`, except the quad's
-    four corners (the caller has them). ``None`` when no interior line was found."""
-    lines = grid_lines(gray, corners_px, grid, levels)
-    if lines is None:
-        return None
-    a, b = grid.quad
-    px, gp = [], []
-    for i, lv in enumerate(lines.vertical):
-        if lv is None:
-            continue
-        for j, lh in enumerate(lines.horizontal):
-            if lh is None or (i in (a, b) and j in (a, b)):
-                continue
-            det = lv[0] * lh[1] - lv[1] * lh[0]
-            if abs(det) < 1e-9:
-                continue
-            px.append(((lv[2] * lh[1] - lh[2] * lv[1]) / det, (lv[0] * lh[2] - lh[0] * lv[2]) / det))
-            gp.append((i, j))
-    if not px:
-        return None
-    return np.array(px), np.array(gp, dtype=np.float64)
+    return EdgeSet(np.vstack(pts), np.vstack(nrms), np.concatenate(lines))

@@ -315,3 +315,124 @@ def solve_rig(
         R, t, err = solve_rig_candidates(obj, img, intrinsics)[0]
         return R, t, err
     return _refine_lm(obj, img, intrinsics, initial[0], initial[1])
+
+
+# Edge polish: at most this many Gauss–Newton steps; crossings farther than this many
+# robust sigmas (and 0.5 px) from their model line are dropped after the first solve.
+EDGE_POLISH_ITERATIONS = 6
+EDGE_OUTLIER_SIGMAS = 4.0
+
+
+def _edge_residuals(
+    R: np.ndarray,
+    t: np.ndarray,
+    delta: float,
+    points: np.ndarray,
+    normals: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    Kinv_T: np.ndarray,
+    with_jacobian: bool,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Signed distances (px) of the crossings ``points + δ·normals`` (ideal pixels) to the
+    images of their model lines ``A→B`` (MCS, m) under ``T_cam←MCS = (R, t)``, and
+    optionally their Jacobian (N×7) for the update ``R ← exp([ω]×)·R, t ← t + dt`` and
+    ``δ`` (columns ω, dt, δ)."""
+    Ac = A @ R.T + t
+    Bc = B @ R.T + t
+    m = np.cross(Ac, Bc)
+    lin = m @ Kinv_T.T  # image line (a, b, c): a·u + b·v + c = 0
+    s = np.sqrt(lin[:, 0] ** 2 + lin[:, 1] ** 2)
+    p = points + delta * normals
+    num = lin[:, 0] * p[:, 0] + lin[:, 1] * p[:, 1] + lin[:, 2]
+    r = num / s
+    if not with_jacobian:
+        return r, None
+    J = np.empty((len(r), 7))
+    RA, RB, BA = Ac - t, Bc - t, Bc - Ac
+    eye = np.eye(3)
+    for k in range(6):
+        e = eye[k % 3]
+        # d(A_c × B_c): rotation ω_k moves X_c by e × (R X); translation by e
+        if k < 3:
+            dm = np.cross(np.cross(e, RA), Bc) + np.cross(Ac, np.cross(e, RB))
+        else:
+            dm = np.cross(e, BA)
+        dl = dm @ Kinv_T.T
+        dnum = dl[:, 0] * p[:, 0] + dl[:, 1] * p[:, 1] + dl[:, 2]
+        ds = (lin[:, 0] * dl[:, 0] + lin[:, 1] * dl[:, 1]) / s
+        J[:, k] = dnum / s - num * ds / (s * s)
+    J[:, 6] = (lin[:, 0] * normals[:, 0] + lin[:, 1] * normals[:, 1]) / s
+    return r, J
+
+
+def refine_on_edges(
+    R: np.ndarray,
+    t: np.ndarray,
+    points_px: np.ndarray,
+    normals: np.ndarray,
+    lines_mcs: np.ndarray,
+    intrinsics: Intrinsics,
+    erosion_max_px: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, float, float] | None:
+    """``T_cam←MCS`` refined on edge crossings rather than corners: least squares over
+    the distances (px) of every crossing ``points_px[i]`` (N×2, observed pixels) to the
+    image of the straight model line ``lines_mcs[i]`` (N×2×3: two points of it in the MCS,
+    metres) it lies on, by Gauss–Newton from ``(R, t)``.
+
+    Each crossing is one measurement of one edge (the ``lines`` refinement's outer edges,
+    a marker's interior cell boundaries: :mod:`edge.markers.cells`), so an unweighted sum
+    weighs every element by how much edge it shows. With ``erosion_max_px`` > 0 a common
+    shift ``δ`` of every edge along ``normals`` (unit, image, from the dark side to the
+    light one: over-exposure erodes every dark area by about the same amount) is solved
+    too, clipped to ±``erosion_max_px``; it is observable from edges of both polarities
+    (interior boundaries) or of two element sizes. Distortion: the crossings are
+    undistorted first (model lines stay straight). Crossings more than
+    :data:`EDGE_OUTLIER_SIGMAS` robust sigmas (and 0.5 px) off after the first solve are
+    dropped. Returns ``(R, t, δ px, rms px)`` or ``None`` (too few crossings, a singular
+    system, behind the camera)."""
+    pts = check_points(points_px, None, "refine_on_edges points")
+    L = np.asarray(lines_mcs, dtype=np.float64).reshape(-1, 2, 3)
+    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
+    if len(pts) < 12 or L.shape[0] != len(pts) or nrm.shape[0] != len(pts):
+        return None
+    if np.any(intrinsics.dist != 0):
+        pts = cv2.undistortPoints(
+            pts.reshape(-1, 1, 2), intrinsics.K, intrinsics.dist, P=intrinsics.K
+        ).reshape(-1, 2)
+    Kinv_T = np.linalg.inv(intrinsics.K).T
+    R = np.asarray(R, dtype=np.float64).copy()
+    t = np.asarray(t, dtype=np.float64).reshape(3).copy()
+    delta = 0.0
+    free = 7 if erosion_max_px > 0 else 6
+    keep = np.ones(len(pts), bool)
+    for rnd in range(2):
+        A, B, P, Nm = L[keep, 0], L[keep, 1], pts[keep], nrm[keep]
+        for _ in range(EDGE_POLISH_ITERATIONS):
+            r, J = _edge_residuals(R, t, delta, P, Nm, A, B, Kinv_T, True)
+            Jf = J[:, :free]
+            try:
+                dx = np.linalg.solve(Jf.T @ Jf, -(Jf.T @ r))
+            except np.linalg.LinAlgError:
+                return None
+            R = geometry.rodrigues(dx[:3]) @ R
+            t = t + dx[3:6]
+            if free == 7:
+                delta += float(dx[6])
+                if abs(delta) > erosion_max_px:  # at the bound: hold δ there
+                    delta = float(np.clip(delta, -erosion_max_px, erosion_max_px))
+                    free = 6
+            if float(np.max(np.abs(dx[:6]))) < 1e-10:
+                break
+        if rnd == 1:
+            break
+        r, _ = _edge_residuals(R, t, delta, pts, nrm, L[:, 0], L[:, 1], Kinv_T, False)
+        sigma = 1.4826 * float(np.median(np.abs(r)))
+        new = np.abs(r) <= max(0.5, EDGE_OUTLIER_SIGMAS * sigma)
+        if new.all() or new.sum() < 12:
+            break
+        keep = new
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))) or t[2] <= 0:
+        return None
+    r, _ = _edge_residuals(R, t, delta, pts[keep], nrm[keep], L[keep, 0], L[keep, 1], Kinv_T, False)
+    return R, t, delta, float(np.sqrt(np.mean(r * r)))

@@ -9,6 +9,8 @@ OpenCV's pixel-centre convention (the centre of the top-left pixel is (0, 0)).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -19,12 +21,17 @@ from edge.markers.pose import check_points, side_length_px
 LINE_PASSES = 2
 # Sampling step (px) of the edge profiles.
 PROFILE_STEP_PX = 0.25
+# Spacing (px) of the profiles along an edge, and the most profiles on one edge: one per
+# pixel of edge length (every 2 px before issue 14: half the pixels unused; measured in
+# docs/trackers.md), at most 80.
+PROFILE_SPACING_PX = 1.0
+MAX_PROFILES_PER_EDGE = 80.0
 
 REFINE_METHODS = ("none", "subpix", "lines")
 DEFAULT_REFINE = "lines"
 
 
-def _outward_normals(c: np.ndarray) -> np.ndarray:
+def outward_normals(c: np.ndarray) -> np.ndarray:
     """Unit normals (4×2) of the edges ``c[i] → c[i+1]`` of a 4×2 quad, pointing away from
     its centre (either corner order)."""
     e = c[[1, 2, 3, 0]] - c
@@ -41,7 +48,7 @@ def offset_quad(corners_px: np.ndarray, delta_px: float) -> np.ndarray:
     pixels outwards (negative: inwards), corners re-intersected: the inverse of a uniform
     erosion of a dark square, such as over-exposure of its light surround causes."""
     c = check_points(corners_px, 4, "offset_quad corners")
-    n = _outward_normals(c)
+    n = outward_normals(c)
     lines = np.empty((4, 3))
     lines[:, :2] = n
     lines[:, 2] = n[:, 0] * c[:, 0] + n[:, 1] * c[:, 1] + delta_px
@@ -63,11 +70,12 @@ def _refine_subpix(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
     return pts.reshape(-1, 2).astype(np.float64)
 
 
-def _fit_lines(pts: np.ndarray, good: np.ndarray) -> np.ndarray | None:
+def _fit_lines(pts: np.ndarray, good: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """Total-least-squares lines ``(nx, ny, c)`` (4×3, ``nx·x + ny·y = c``) through the
     points ``pts[i][good[i]]`` of each of the 4 edges (``pts`` 4×n×2 px, ``good`` 4×n), each
     refitted once without its points farther than max(0.5 px, ~3σ); all 4 edges at once.
-    ``None`` if an edge has fewer than 3 points."""
+    Returns the lines and the points used (4×n bool); ``None`` if an edge has fewer than 3
+    points."""
     w = good.astype(np.float64)
     lines = np.empty((4, 3))
     for it in range(2):
@@ -92,7 +100,7 @@ def _fit_lines(pts: np.ndarray, good: np.ndarray) -> np.ndarray | None:
         if np.all(keep | (w == 0.0)):
             break  # no outliers: the refit would give the same lines
         w = w * keep
-    return lines
+    return lines, w > 0.0
 
 
 def edge_profiles(
@@ -102,7 +110,7 @@ def edge_profiles(
     ROI's pixels), sampled at the offsets ``steps`` (px, negative: inside) at the fractions
     ``s_par`` of each edge. Returns ``(profiles 4n×m, base 4×n×2, outward normals 4×2)``."""
     e = c[[1, 2, 3, 0]] - c
-    nrm = _outward_normals(c)
+    nrm = outward_normals(c)
     base = c[:, None, :] + s_par[None, :, None] * e[:, None, :]  # 4 × n × 2
     # one two-channel coordinate map (4n profiles × m samples), sampled in one remap; each
     # axis written straight into it (a broadcast over a last axis of 2 is ~5× slower)
@@ -208,24 +216,36 @@ def _intersect(lines: list[np.ndarray] | np.ndarray) -> np.ndarray | None:
     return np.array(out)
 
 
-def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
+@dataclass(frozen=True)
+class QuadEdges:
+    """The edge crossings a ``lines`` refinement fitted its lines to: ``points`` (M×2 px)
+    and ``edge`` (M ints): point ``j`` lies on the quad's edge ``edge[j]``, from corner
+    ``edge[j]`` to corner ``edge[j] + 1`` (TL→TR, TR→BR, BR→BL, BL→TL)."""
+
+    points: np.ndarray
+    edge: np.ndarray
+
+
+def refine_lines(gray: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, QuadEdges | None]:
     """Fit a straight line to each of the quad's 4 edges, then intersect adjacent lines.
 
     Edge points: grey profiles across each edge (outward normal, every 0.25 px, from
     ``side/9`` px inside — within the black border of every family here — to ``side/10``
-    px outside) at 15–85 % of its length, all sampled in one ``cv2.remap``; on each the
-    half-contrast crossing (:func:`_edge_crossings`, exact for a symmetric blur, where the
-    maximum of the gradient is not). Lines: total least squares with one outlier-rejection
-    pass (:func:`_fit_lines`) over the points of at least a quarter of the edge's best
-    contrast. :data:`LINE_PASSES` passes, each re-sampling around the last one's quad: a
-    profile that starts ~1 px off its edge may miss the light plateau. Over-exposure
-    (clipped white) still moves all edges inwards by about the same amount; the joint rig
-    solve corrects that (:meth:`edge.markers.tracking.RigTracker`, ``erosion_max_px``). Assumes a
-    dark square on a lighter surround (every marker family here). Corners in and out: 4×2
-    px."""
+    px outside) every :data:`PROFILE_SPACING_PX` along 15–85 % of its length, all sampled
+    in one ``cv2.remap``; on each the half-contrast crossing (:func:`_edge_crossings`,
+    exact for a symmetric blur, where the maximum of the gradient is not). Lines: total
+    least squares with one outlier-rejection pass (:func:`_fit_lines`) over the points of
+    at least a quarter of the edge's best contrast. :data:`LINE_PASSES` passes, each
+    re-sampling around the last one's quad: a profile that starts ~1 px off its edge may
+    miss the light plateau. Over-exposure (clipped white) still moves all edges inwards by
+    about the same amount; the joint rig solve corrects that
+    (:meth:`edge.markers.tracking.RigTracker`, ``erosion_max_px``). Assumes a dark square on
+    a lighter surround (every marker family here). Corners in and out: 4×2 px, with the
+    last pass's crossings (:class:`QuadEdges`, image pixels), or ``None`` and the input
+    corners where the refinement failed."""
     c = corners.astype(np.float64).reshape(4, 2)
     side = side_length_px(c)
-    n_samples = int(min(max(side / 2.0, 6.0), 40.0))
+    n_samples = int(min(max(side / PROFILE_SPACING_PX, 6.0), MAX_PROFILES_PER_EDGE))
     r_in = min(max(side / 9.0, 1.5), 6.0)
     r_out = min(max(side / 10.0, 1.5), 6.0)
     pad = max(r_in, r_out) + 3.0
@@ -234,10 +254,10 @@ def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
     x1 = int(min(gray.shape[1], np.ceil(c[:, 0].max() + pad) + 1))
     y1 = int(min(gray.shape[0], np.ceil(c[:, 1].max() + pad) + 1))
     if x1 - x0 < 4 or y1 - y0 < 4:
-        return c
+        return c, None
     e = c[[1, 2, 3, 0]] - c
     if float(np.min(e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1])) < 16.0:  # an edge under 4 px
-        return c
+        return c, None
     # work on the quad's neighbourhood only (float copy of a small ROI, not the frame)
     img = gray[y0:y1, x0:x1].astype(np.float32)
     origin = np.array([x0, y0], dtype=np.float64)
@@ -245,6 +265,7 @@ def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
     s_par = np.linspace(0.15, 0.85, n_samples)
     steps = np.arange(-r_in, r_out + 0.5 * PROFILE_STEP_PX, PROFILE_STEP_PX)
     out = cur
+    used = None
     for _ in range(LINE_PASSES):
         # each pass re-centres the profiles on the last pass's edges: a profile that starts
         # ~1 px off the edge may not reach the light plateau, which biases its half level
@@ -254,18 +275,22 @@ def _refine_lines(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
         contrast = contrast.reshape(4, n_samples)
         good = np.isfinite(pos) & (contrast > 0.25 * contrast.max(axis=1, keepdims=True))
         edge_pts = base + np.where(good, pos, 0.0)[:, :, None] * nrm[:, None, :]
-        lines = _fit_lines(edge_pts, good)
-        if lines is None:
-            return c
+        fitted = _fit_lines(edge_pts, good)
+        if fitted is None:
+            return c, None
+        lines, keep = fitted
         nxt = _intersect(lines)
         if nxt is None:
-            return c
+            return c, None
         moved = nxt - cur
         lim = max(3.0, 0.2 * side)
         if float(np.max(np.sum(moved * moved, axis=1))) > lim * lim:
-            return c
+            return c, None
         out = nxt
-    return out + origin
+        used = (edge_pts, keep)
+    edge_pts, keep = used
+    idx = np.nonzero(keep)
+    return out + origin, QuadEdges(edge_pts[idx] + origin, idx[0].astype(np.int64))
 
 
 def refine_corners(
@@ -274,7 +299,7 @@ def refine_corners(
     """Sub-pixel refinement of a quad's 4 corners (4×2 px, TL, TR, BR, BL), same order out.
 
     ``method``: ``"none"`` (as given), ``"subpix"`` (``cv2.cornerSubPix`` with a window of
-    ~1/10 of the side) or ``"lines"`` (edge-line fit, see :func:`_refine_lines`). The
+    ~1/10 of the side) or ``"lines"`` (edge-line fit, see :func:`refine_lines`). The
     default ``"lines"`` was chosen by measured accuracy on warped, blurred, noisy markers
     (figures in ``docs/trackers.md``). A refinement that fails (too small, lines parallel,
     moved corners too far) returns the input corners.
@@ -290,4 +315,4 @@ def refine_corners(
         return c.copy()
     if method == "subpix":
         return _refine_subpix(gray, c)
-    return _refine_lines(gray, c)
+    return refine_lines(gray, c)[0]

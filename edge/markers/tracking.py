@@ -14,7 +14,10 @@ Every tracker plugin detects squares its own way and hands a list of
 4. drops an element that disagrees with the joint pose (reprojection error above
    ``outlier_px`` and 3× the others'; or, when the joint error itself is above
    ``outlier_px``, the element with the largest error per pixel of side) and solves again;
-5. reports each element's own pose with the IPPE solution that agrees with the rig.
+5. refines that joint pose on the elements' edge crossings when the tracker measured them
+   (``Detection.edges``: outer edges and interior cell boundaries,
+   :func:`edge.markers.pose.refine_on_edges`), the common erosion solved with it;
+6. reports each element's own pose with the IPPE solution that agrees with the rig.
 
 Without a rig (or for a marker the rig does not list) each detection is posed alone with
 ``default_size_m``. Frames and units as in :mod:`edge.types`.
@@ -30,6 +33,7 @@ import numpy as np
 
 from edge import geometry
 from edge.markers import pose, refine
+from edge.markers.cells import EdgeSet
 from edge.rig import Rig, RigElement
 from edge.types import Intrinsics, MarkerObservation, RigPose, Tracking
 
@@ -42,12 +46,15 @@ FLIP_HOLD_MAX_DEG = 15.0
 class Detection:
     """One square found by a detector: ``corners`` 4×2 px, TL, TR, BR, BL in the marker's
     upright reading; ``family`` as in rig files (``"aruco:DICT_4X4_50"``); ``extra`` holds
-    detector-specific data (bit errors, decision margin, …)."""
+    detector-specific data (bit errors, decision margin, …); ``edges`` the element's edge
+    crossings (:func:`edge.markers.cells.element_edges`, in quad units) when the tracker
+    measured them: the joint solve is then refined on them."""
 
     family: str
     marker_id: int | str
     corners: np.ndarray
     extra: dict[str, Any] = field(default_factory=dict)
+    edges: EdgeSet | None = None
 
 
 @dataclass
@@ -263,7 +270,10 @@ class RigTracker:
         if result is None:
             return None
         R, t, rms, ambiguity = result
-        if self.erosion_max_px > 0:
+        polished = self._edge_polished(known, intr, R, t)
+        if polished is not None:
+            R, t, rms = polished
+        elif self.erosion_max_px > 0:
             R, t, rms = self._erosion_corrected(known, intr, R, t, rms)
         side = max(s.square.side_px for s in known)
         reliability = pose.reliability_score(rms, ambiguity, side)
@@ -281,6 +291,37 @@ class RigTracker:
             elements=tuple(s.element.name for s in known),
             tracker=self.tracker,
         )
+
+    def _edge_polished(
+        self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """The joint pose refined on every element's edge crossings
+        (:func:`edge.markers.pose.refine_on_edges`: outer edges and interior cell
+        boundaries, each crossing one measurement), with the common erosion ``δ`` solved
+        when ``erosion_max_px`` > 0 — or ``None`` if some element has no crossings or the
+        refinement failed or moved the rotation by more than 2° (a different minimum, not
+        a polish). Returns ``(R, t, rms)``, ``rms`` the corner RMS error (px) there."""
+        if not known or any(s.det.edges is None for s in known):
+            return None
+        pts, nrm, lines = [], [], []
+        for s in known:
+            e = s.det.edges
+            el = s.element
+            L = e.lines.reshape(-1, 3) * el.size_m @ np.asarray(el.R).T + np.asarray(el.t)
+            pts.append(e.points_px)
+            nrm.append(e.normals)
+            lines.append(L.reshape(-1, 2, 3))
+        out = pose.refine_on_edges(
+            R, t, np.vstack(pts), np.vstack(nrm), np.concatenate(lines), intr, self.erosion_max_px
+        )
+        if out is None or pose.rotation_angle_deg(out[0], R) > 2.0:
+            return None
+        R2, t2, delta = out[0], out[1], out[2]
+        obj = np.vstack([s.element.corners_mcs() for s in known])
+        quads = [np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known]
+        if delta != 0.0:  # the corners as the erosion-corrected edges give them
+            quads = [refine.offset_quad(q, delta) for q in quads]
+        return R2, t2, pose.reprojection_rms(obj, np.vstack(quads), R2, t2, intr)
 
     def _erosion_corrected(
         self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray, rms: float

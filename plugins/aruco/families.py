@@ -131,6 +131,15 @@ def outer_grid(marker_id: int) -> np.ndarray:
     return g
 
 
+def outer_cell_grid(marker_id: int) -> np.ndarray:
+    """:func:`outer_grid` as an ``edge.markers.cells`` pattern (int8: 0 dark, 1 light, −1
+    unknown): the centre 4×4 cells — the white gap and the inner marker, which is its own
+    rig element — unknown (the gap is only 0.4 cell wide: its boundaries are not used)."""
+    g = outer_grid(marker_id).astype(np.int8)
+    g[2:6, 2:6] = -1
+    return g
+
+
 def ring_of(grid: np.ndarray) -> np.ndarray:
     """The ring bits read off an 8×8 grid (values in RING_CELLS order)."""
     return np.array([grid[r, c] for r, c in RING_CELLS])

@@ -16,9 +16,19 @@ import cv2
 import numpy as np
 
 from edge import ConfigError, Frame, InputError, Intrinsics, PluginContext, Tracking
-from edge.markers import Detection, Rig, RigTracker, nestmarker, refine_corners, side_length_px
+from edge.markers import (
+    CellGrid,
+    Detection,
+    Rig,
+    RigTracker,
+    element_edges,
+    nestmarker,
+    refine_corners,
+    refine_lines,
+    side_length_px,
+)
 from plugins.aruco import nested
-from plugins.aruco.families import get_dictionary
+from plugins.aruco.families import aruco_grid, get_dictionary, outer_cell_grid
 
 # Detector defaults that differ from OpenCV's: our own corner refinement runs afterwards.
 _PARAM_DEFAULTS: dict[str, Any] = {"cornerRefinementMethod": cv2.aruco.CORNER_REFINE_NONE}
@@ -66,7 +76,10 @@ class ArucoTracker:
     Nestmarker ``nestmarker("aruco:<dictionary>", "nested-aruco:<dictionary>", marker_id)``
     (40 mm inner ArUco in a 100 mm nested-aruco outer marker). ``erosion_max_px``: the
     largest common edge shift (px) the joint solve may undo when both elements are seen
-    (:class:`edge.markers.tracking.RigTracker`; 0 turns it off).
+    (:class:`edge.markers.tracking.RigTracker`; 0 turns it off). ``edges`` (with ``refine =
+    "lines"``): measure every decoded marker's edge crossings — its outer edges and its
+    interior cell boundaries — and refine the joint pose on them
+    (:func:`edge.markers.cells.element_edges`).
     """
 
     def __init__(
@@ -82,6 +95,7 @@ class ArucoTracker:
         min_outer_contrast: float = 20.0,
         detector: dict[str, Any] | None = None,
         erosion_max_px: float = 1.0,
+        edges: bool = True,
     ) -> None:
         if marker_size_m <= 0:
             raise ConfigError(f"tracker.aruco.marker_size_m must be positive, got {marker_size_m}")
@@ -114,6 +128,8 @@ class ArucoTracker:
             e.family_name == "nested-aruco" for e in self.rig.elements
         )
         self.refine = refine
+        self.edges = bool(edges) and refine == "lines"
+        self._grids: dict[tuple[str, int], CellGrid] = {}
         self.outer_candidates = outer_candidates
         self.min_outer_contrast = min_outer_contrast
         self.params = detector_parameters(detector or {})
@@ -146,8 +162,8 @@ class ArucoTracker:
                 if any(_same_quad(c4, q) for q in quads):
                     continue
                 quads.append(c4)
-                q = refine_corners(gray, c4, self.refine)
-                out.append(Detection(self.family, int(ids.ravel()[j]), q, {"level": "aruco"}))
+                mid = int(ids.ravel()[j])
+                out.append(self._refined(gray, c4, self.family, mid, {"level": "aruco"}))
         if self.want_nested:
             mode = self.outer_candidates
             cands: list[np.ndarray] = []
@@ -168,16 +184,32 @@ class ArucoTracker:
                 if any(_same_quad(od.corners, q) for q in quads):
                     continue  # an inner ArUco marker read as an outer grid: not an outer
 
-                q = refine_corners(gray, od.corners, self.refine)
+                extra = {"level": "nested-outer", "bit_errors": od.bit_errors}
                 out.append(
-                    Detection(
-                        self.nested_family,
-                        od.marker_id,
-                        q,
-                        {"level": "nested-outer", "bit_errors": od.bit_errors},
-                    )
+                    self._refined(gray, od.corners, self.nested_family, od.marker_id, extra)
                 )
         return out
+
+    def _grid(self, family: str, marker_id: int) -> CellGrid:
+        """The cell pattern of a decoded marker (cached)."""
+        key = (family, marker_id)
+        if key not in self._grids:
+            if family == self.nested_family:
+                cells = outer_cell_grid(marker_id)
+            else:
+                cells = aruco_grid(self.dictionary, marker_id).astype(np.int8)
+            self._grids[key] = CellGrid(cells, (0, cells.shape[0]))
+        return self._grids[key]
+
+    def _refined(
+        self, gray: np.ndarray, quad: np.ndarray, family: str, marker_id: int, extra: dict
+    ) -> Detection:
+        """A detection with refined corners and, with ``edges``, its edge crossings."""
+        if not self.edges:
+            return Detection(family, marker_id, refine_corners(gray, quad, self.refine), extra)
+        q, outer = refine_lines(gray, quad)
+        edges = element_edges(gray, q, outer, self._grid(family, marker_id))
+        return Detection(family, marker_id, q, extra, edges=edges)
 
     def track(self, frame: Frame) -> Tracking:
         intr: Intrinsics | None = frame.intrinsics or self.default_intrinsics
