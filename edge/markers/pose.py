@@ -321,6 +321,14 @@ def solve_rig(
 # robust sigmas (and 0.5 px) from their model line are dropped after the first solve.
 EDGE_POLISH_ITERATIONS = 6
 EDGE_OUTLIER_SIGMAS = 4.0
+# Noise (px) of one edge crossing, at least (the robust spread of the residuals once
+# known), and the prior spread (px) of the common erosion δ solved with the pose.
+EDGE_NOISE_PX = 0.03
+EROSION_PRIOR_PX = 0.5
+# δ is solved only where the edges alone give it to this spread (px, 1 σ).
+EROSION_MAX_SPREAD_PX = 0.1
+_E66 = np.zeros((7, 7))
+_E66[6, 6] = 1.0
 
 
 def _edge_residuals(
@@ -386,7 +394,9 @@ def refine_on_edges(
     shift ``δ`` of every edge along ``normals`` (unit, image, from the dark side to the
     light one: over-exposure erodes every dark area by about the same amount) is solved
     too, clipped to ±``erosion_max_px``; it is observable from edges of both polarities
-    (interior boundaries) or of two element sizes. Distortion: the crossings are
+    (interior boundaries) or of two element sizes, and a Gaussian prior of
+    :data:`EROSION_PRIOR_PX` keeps it near 0 where it is not (it would trade against the
+    distance). Distortion: the crossings are
     undistorted first (model lines stay straight). Crossings more than
     :data:`EDGE_OUTLIER_SIGMAS` robust sigmas (and 0.5 px) off after the first solve are
     dropped. Returns ``(R, t, δ px, rms px)`` or ``None`` (too few crossings, a singular
@@ -401,38 +411,78 @@ def refine_on_edges(
             pts.reshape(-1, 1, 2), intrinsics.K, intrinsics.dist, P=intrinsics.K
         ).reshape(-1, 2)
     Kinv_T = np.linalg.inv(intrinsics.K).T
-    R = np.asarray(R, dtype=np.float64).copy()
-    t = np.asarray(t, dtype=np.float64).reshape(3).copy()
-    delta = 0.0
+    R0 = np.asarray(R, dtype=np.float64)
+    t0 = np.asarray(t, dtype=np.float64).reshape(3)
     free = 7 if erosion_max_px > 0 else 6
-    keep = np.ones(len(pts), bool)
-    for rnd in range(2):
-        A, B, P, Nm = L[keep, 0], L[keep, 1], pts[keep], nrm[keep]
-        for _ in range(EDGE_POLISH_ITERATIONS):
-            r, J = _edge_residuals(R, t, delta, P, Nm, A, B, Kinv_T, True)
-            Jf = J[:, :free]
-            try:
-                dx = np.linalg.solve(Jf.T @ Jf, -(Jf.T @ r))
-            except np.linalg.LinAlgError:
-                return None
-            R = geometry.rodrigues(dx[:3]) @ R
-            t = t + dx[3:6]
-            if free == 7:
-                delta += float(dx[6])
-                if abs(delta) > erosion_max_px:  # at the bound: hold δ there
-                    delta = float(np.clip(delta, -erosion_max_px, erosion_max_px))
-                    free = 6
-            if float(np.max(np.abs(dx[:6]))) < 1e-10:
-                break
-        if rnd == 1:
-            break
-        r, _ = _edge_residuals(R, t, delta, pts, nrm, L[:, 0], L[:, 1], Kinv_T, False)
-        sigma = 1.4826 * float(np.median(np.abs(r)))
-        new = np.abs(r) <= max(0.5, EDGE_OUTLIER_SIGMAS * sigma)
-        if new.all() or new.sum() < 12:
-            break
-        keep = new
+    first = _edges_gauss_newton(R0, t0, free, pts, nrm, L, Kinv_T, EDGE_NOISE_PX, erosion_max_px)
+    if first is None:
+        return None
+    R1, t1, delta, H = first
+    r, _ = _edge_residuals(R1, t1, delta, pts, nrm, L[:, 0], L[:, 1], Kinv_T, False)
+    noise = max(1.4826 * float(np.median(np.abs(r))), EDGE_NOISE_PX)
+    if H.shape[0] == 7:
+        # the edges must pin δ on their own (its spread without the prior): else hold δ
+        # at 0 rather than let the noise pick it (it would trade against the distance)
+        prior = (EDGE_NOISE_PX / EROSION_PRIOR_PX) ** 2
+        try:
+            spread = noise * float(np.sqrt(np.linalg.inv(H - prior * _E66)[6, 6]))
+        except np.linalg.LinAlgError:
+            spread = np.inf
+        if not spread <= EROSION_MAX_SPREAD_PX:
+            free, R1, t1 = 6, R0, t0
+    keep = np.abs(r) <= max(0.5, EDGE_OUTLIER_SIGMAS * noise)
+    if keep.sum() < 12:
+        keep[:] = True
+    second = _edges_gauss_newton(
+        R1, t1, free, pts[keep], nrm[keep], L[keep], Kinv_T, noise, erosion_max_px
+    )
+    if second is None:
+        return None
+    R, t, delta, _H = second
     if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))) or t[2] <= 0:
         return None
     r, _ = _edge_residuals(R, t, delta, pts[keep], nrm[keep], L[keep, 0], L[keep, 1], Kinv_T, False)
     return R, t, delta, float(np.sqrt(np.mean(r * r)))
+
+
+def _edges_gauss_newton(
+    R: np.ndarray,
+    t: np.ndarray,
+    free: int,
+    pts: np.ndarray,
+    nrm: np.ndarray,
+    L: np.ndarray,
+    Kinv_T: np.ndarray,
+    noise: float,
+    erosion_max_px: float,
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray] | None:
+    """Gauss–Newton of :func:`refine_on_edges` from ``(R, t)`` with δ = 0: the pose (6
+    unknowns) or the pose and δ (``free`` = 7; δ held at ±``erosion_max_px`` once it
+    reaches it), δ with its prior for crossings of noise ``noise`` px. Returns ``(R, t, δ,
+    normal matrix)`` or ``None`` if singular."""
+    A, B = L[:, 0], L[:, 1]
+    prior = (noise / EROSION_PRIOR_PX) ** 2
+    delta = 0.0
+    H = np.zeros((free, free))
+    for _ in range(EDGE_POLISH_ITERATIONS):
+        r, J = _edge_residuals(R, t, delta, pts, nrm, A, B, Kinv_T, True)
+        Jf = J[:, :free]
+        H = Jf.T @ Jf
+        g = Jf.T @ r
+        if free == 7:
+            H[6, 6] += prior
+            g[6] += prior * delta
+        try:
+            dx = np.linalg.solve(H, -g)
+        except np.linalg.LinAlgError:
+            return None
+        R = geometry.rodrigues(dx[:3]) @ R
+        t = t + dx[3:6]
+        if free == 7:
+            delta += float(dx[6])
+            if abs(delta) > erosion_max_px:
+                delta = float(np.clip(delta, -erosion_max_px, erosion_max_px))
+                free = 6
+        if float(np.max(np.abs(dx[:6]))) < 1e-10:
+            break
+    return R, t, delta, H
