@@ -16,7 +16,7 @@ from edge import geometry
 from edge.errors import ConfigError
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
-from edge.markers import synth
+from edge.markers import side_length_px, synth
 from edge.rig import Rig, RigElement, square_corners
 from edge.types import Frame, Intrinsics
 from plugins.apriltag import families as fams
@@ -334,12 +334,12 @@ def test_detector_survives_session_recreation_in_subprocess() -> None:
 
 
 def test_two_trackers_with_different_settings_share_the_detector() -> None:
-    """Settings are applied per call: at 0.8 m the 12 mm child quad is found with
+    """Settings are applied per call: at 1.05 m the 12 mm child quad is found with
     quad_decimate 1 but not 2, alternately, from one shared detector."""
     rig = fams.nested_rig()
     fine = AprilTagTracker(_ctx(rig), families="tagCustom48h12", quad_decimate=1.0)
     coarse = AprilTagTracker(_ctx(rig), families="tagCustom48h12", quad_decimate=2.0)
-    R, t = synth.look_at_pose(0.8, 20.0, 30.0)
+    R, t = synth.look_at_pose(1.05, 20.0, 30.0)
     img = synth.render_elements(rig.elements, fams.AprilTagFamily().artwork, R, t, INTR, 255)
     for _ in range(2):
         assert sorted(o.element for o in fine.track(_frame(img)).observations) == ["big", "small"]
@@ -445,7 +445,10 @@ def test_real_sample_image_ids_and_pose_vs_pupil(photo_info: dict) -> None:
     ref = {d.tag_id: d for d in raw if d.tag_family.decode() == "tag36h11"}
     for o in trk.observations:
         assert o.reprojection_error < 1.0
-        assert np.linalg.norm(ref[o.marker_id].pose_t.ravel() - o.t) < 0.01 * o.distance_m
+        # the refined corners differ from the library's by a fraction of a pixel on these
+        # 16–30 px tags: the distances agree to what 0.25 px of corner makes (≥ 1 %)
+        bound = max(0.01, 0.25 / side_length_px(o.corners)) * o.distance_m
+        assert np.linalg.norm(ref[o.marker_id].pose_t.ravel() - o.t) < bound
 
 
 def test_real_multiple_tags_agree_with_opencv_aruco(photo_info: dict) -> None:

@@ -10,7 +10,7 @@ May import the core (:mod:`edge.types`, :mod:`edge.errors`, :mod:`edge.geometry`
 axes, metres); corners are pixels, TL, TR, BR, BL.
 """
 
-from edge.markers.cells import CellGrid, EdgeSet, element_edges
+from edge.markers.cells import CellGrid, EdgeSet, element_edges, render_cells
 from edge.markers.measure import ElementEstimate, average_poses, measure_rig
 from edge.markers.pose import (
     SquarePose,
@@ -20,6 +20,7 @@ from edge.markers.pose import (
     side_length_px,
     solve_rig,
     solve_square,
+    square_fit_rms,
 )
 from edge.markers.refine import (
     DEFAULT_REFINE,
@@ -53,10 +54,12 @@ __all__ = [
     "refine_corners",
     "refine_lines",
     "refine_on_edges",
+    "render_cells",
     "reliability_score",
     "reprojection_rms",
     "side_length_px",
     "solve_rig",
     "solve_square",
     "square_corners",
+    "square_fit_rms",
 ]

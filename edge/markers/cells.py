@@ -128,11 +128,13 @@ class CellGrid:
         )
 
 
-def quad_levels(gray: np.ndarray, corners_px: np.ndarray) -> tuple[float, float] | None:
-    """``(dark, light)`` grey levels of ink and paper at a dark square's outer edges: the
-    medians over profiles across its 4 edges of the plateau levels the ``lines``
-    refinement uses (:func:`edge.markers.refine.edge_levels`). ``None`` if the quad is too
-    small."""
+def quad_levels(
+    gray: np.ndarray, corners_px: np.ndarray, light_inside: bool = False
+) -> tuple[float, float] | None:
+    """``(dark, light)`` grey levels of ink and paper at a dark square's outer edges (a
+    light one's with ``light_inside``): the medians over profiles across its 4 edges of
+    the plateau levels the ``lines`` refinement uses (:func:`edge.markers.refine.edge_levels`).
+    ``None`` if the quad is too small."""
     c = check_points(corners_px, 4, "quad_levels corners")
     side = side_length_px(c)
     if side < 8.0:
@@ -141,8 +143,11 @@ def quad_levels(gray: np.ndarray, corners_px: np.ndarray) -> tuple[float, float]
     r_out = min(max(side / 10.0, 1.5), 6.0)
     steps = np.arange(-r_in, r_out + 0.5 * refine.PROFILE_STEP_PX, refine.PROFILE_STEP_PX)
     s_par = np.linspace(0.15, 0.85, int(min(max(side / 2.0, 6.0), 40.0)))
-    prof, _base, _nrm = refine.edge_profiles(gray.astype(np.float32), c, steps, s_par)
+    img = gray.astype(np.float32)
+    prof, _base, _nrm = refine.edge_profiles(255.0 - img if light_inside else img, c, steps, s_par)
     _k, dark, light, _b = refine.edge_levels(prof, steps, groups=4)
+    if light_inside:
+        return 255.0 - float(np.median(light)), 255.0 - float(np.median(dark))
     return float(np.median(dark)), float(np.median(light))
 
 
@@ -243,6 +248,24 @@ def boundary_crossings(
     return pts[ok], nrm[ok], ax[ok], kk[ok].astype(np.int64)
 
 
+def render_cells(grid: np.ndarray, side_px: int) -> np.ndarray:
+    """Exact area-sampled rendering of a cell grid (n×n, values 0 … 1: 0 black, 1 white)
+    as ``side_px``² uint8 grey, edge to edge: each output pixel is the mean of the grid
+    over its footprint, so a side that is not a multiple of the cell count still has its
+    cell edges at the exact physical positions (a marker's printed artwork)."""
+    n = np.asarray(grid).shape[0]
+    if side_px < 1:
+        raise InputError(f"artwork of {side_px} px requested: px_per_m too small")
+    edges_px = np.arange(side_px + 1) * (n / side_px)  # pixel edges in cell units
+    W = np.zeros((side_px, n))
+    for j in range(n):
+        lo = np.clip(edges_px[:-1], j, j + 1)
+        hi = np.clip(edges_px[1:], j, j + 1)
+        W[:, j] = (hi - lo) * (side_px / n)
+    img = W @ np.asarray(grid, dtype=np.float64) @ W.T
+    return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
+
+
 @dataclass(frozen=True)
 class EdgeSet:
     """Edge crossings of one detected element, for :func:`edge.markers.pose.refine_on_edges`:
@@ -276,14 +299,18 @@ def element_edges(
     ``grid``, the crossings on its interior cell boundaries (:func:`boundary_crossings`).
     ``corners_px`` are the refined corners (TL, TR, BR, BL). ``None`` without crossings."""
     c = check_points(corners_px, 4, "element_edges corners")
+    light_inside = outer is not None and outer.light_inside
     pts, nrms, lines = [], [], []
     if outer is not None and len(outer.points):
         e = np.asarray(outer.edge, dtype=np.int64)
         pts.append(np.asarray(outer.points, dtype=np.float64).reshape(-1, 2))
-        nrms.append(refine.outward_normals(c)[e])
+        out_n = refine.outward_normals(c)[e]
+        nrms.append(-out_n if light_inside else out_n)
         lines.append(np.stack([_UNIT_SQUARE[e], _UNIT_SQUARE[(e + 1) % 4]], axis=1))
     if grid is not None:
-        found = boundary_crossings(gray, c, grid, levels)
+        if levels is None:
+            levels = quad_levels(gray, c, light_inside)
+        found = boundary_crossings(gray, c, grid, levels) if levels is not None else None
         if found is not None:
             p, nrm, ax, kk = found
             n = grid.n

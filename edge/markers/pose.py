@@ -181,6 +181,19 @@ def error_ratio(best: float, second: float) -> float:
     return _clip01(b / s, 1e-6) if s > 0 else 1.0
 
 
+def square_fit_rms(corners_px: np.ndarray, intrinsics: Intrinsics) -> float:
+    """How far 4 corners (px) are from the perspective image of a square: the RMS error
+    (px) of the better ``SOLVEPNP_IPPE_SQUARE`` solution (unrefined; independent of the
+    square's size). ``inf`` for a degenerate quad."""
+    img = check_points(corners_px, 4, "square_fit_rms corners")
+    n, _r, _t, errs = cv2.solvePnPGeneric(
+        square_corners(1.0), img, intrinsics.K, intrinsics.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE
+    )
+    if n == 0 or errs is None or not np.all(np.isfinite(np.asarray(errs))):
+        return float("inf")
+    return float(np.min(errs)) * math.sqrt(2.0)  # per-coordinate → per-point RMS
+
+
 def solve_square(
     corners_px: np.ndarray,
     size_m: float,

@@ -220,13 +220,17 @@ def _intersect(lines: list[np.ndarray] | np.ndarray) -> np.ndarray | None:
 class QuadEdges:
     """The edge crossings a ``lines`` refinement fitted its lines to: ``points`` (M×2 px)
     and ``edge`` (M ints): point ``j`` lies on the quad's edge ``edge[j]``, from corner
-    ``edge[j]`` to corner ``edge[j] + 1`` (TL→TR, TR→BR, BR→BL, BL→TL)."""
+    ``edge[j]`` to corner ``edge[j] + 1`` (TL→TR, TR→BR, BR→BL, BL→TL); ``light_inside``
+    as given to :func:`refine_lines`."""
 
     points: np.ndarray
     edge: np.ndarray
+    light_inside: bool = False
 
 
-def refine_lines(gray: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, QuadEdges | None]:
+def refine_lines(
+    gray: np.ndarray, corners: np.ndarray, light_inside: bool = False
+) -> tuple[np.ndarray, QuadEdges | None]:
     """Fit a straight line to each of the quad's 4 edges, then intersect adjacent lines.
 
     Edge points: grey profiles across each edge (outward normal, every 0.25 px, from
@@ -240,9 +244,10 @@ def refine_lines(gray: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, Qua
     miss the light plateau. Over-exposure (clipped white) still moves all edges inwards by
     about the same amount; the joint rig solve corrects that
     (:meth:`edge.markers.tracking.RigTracker`, ``erosion_max_px``). Assumes a dark square on
-    a lighter surround (every marker family here). Corners in and out: 4×2 px, with the
-    last pass's crossings (:class:`QuadEdges`, image pixels), or ``None`` and the input
-    corners where the refinement failed."""
+    a lighter surround, or with ``light_inside`` a light square in a darker frame (the
+    detected quad of AprilTag's reversed-border families). Corners in and out: 4×2 px,
+    with the last pass's crossings (:class:`QuadEdges`, image pixels), or ``None`` and the
+    input corners where the refinement failed."""
     c = corners.astype(np.float64).reshape(4, 2)
     side = side_length_px(c)
     n_samples = int(min(max(side / PROFILE_SPACING_PX, 6.0), MAX_PROFILES_PER_EDGE))
@@ -260,6 +265,8 @@ def refine_lines(gray: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, Qua
         return c, None
     # work on the quad's neighbourhood only (float copy of a small ROI, not the frame)
     img = gray[y0:y1, x0:x1].astype(np.float32)
+    if light_inside:
+        img = 255.0 - img  # a dark square again
     origin = np.array([x0, y0], dtype=np.float64)
     cur = c - origin
     s_par = np.linspace(0.15, 0.85, n_samples)
@@ -290,7 +297,7 @@ def refine_lines(gray: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, Qua
         used = (edge_pts, keep)
     edge_pts, keep = used
     idx = np.nonzero(keep)
-    return out + origin, QuadEdges(edge_pts[idx] + origin, idx[0].astype(np.int64))
+    return out + origin, QuadEdges(edge_pts[idx] + origin, idx[0].astype(np.int64), light_inside)
 
 
 def refine_corners(

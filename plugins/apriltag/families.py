@@ -48,7 +48,7 @@ import cv2
 import numpy as np
 
 from edge import ConfigError
-from edge.markers import Rig, RigElement
+from edge.markers import CellGrid, Rig, RigElement, render_cells
 
 FAMILY_KEY = "apriltag"
 FAMILIES: tuple[str, ...] = (
@@ -230,17 +230,13 @@ class TagLayout:
         return g[p : p + self.printed_width, p : p + self.printed_width].copy()
 
     def render(self, tag_id: int, side_px: int, fill_hole: bool = True) -> np.ndarray:
-        """The printed element as a ``side_px``² uint8 image, edge to edge.
-
-        Pixel ``j`` takes the cell containing its centre, ``floor((j + 0.5) · cells /
-        side_px)``, so cell edges land within half a pixel of their exact place at any
-        size.
-        """
+        """The printed element as a ``side_px``² uint8 image, edge to edge, area-sampled
+        (:func:`edge.markers.cells.render_cells`): every cell edge at its exact place at
+        any size (nearest-cell sampling put them up to half a pixel off, which at 300 dpi
+        made the printed tagCustom48h12 quad 0.03 % too large)."""
         if side_px < 1:
             raise ConfigError(f"AprilTag artwork: side must be at least 1 px, got {side_px}")
-        cells = self.cells_printed(tag_id, fill_hole)
-        idx = np.floor((np.arange(side_px) + 0.5) * cells.shape[0] / side_px).astype(int)
-        return cells[np.ix_(idx, idx)]
+        return render_cells(self.cells_printed(tag_id, fill_hole) / 255.0, side_px)
 
 
 @functools.cache
@@ -300,6 +296,24 @@ class AprilTagFamily:
                 "smaller than one pixel"
             )
         return lay.render(int(element.marker_id), side)
+
+
+def cell_grid(family: str, tag_id: int, *, nested_child: bool, has_child: bool) -> CellGrid:
+    """The printed tag as an ``edge.markers.cells`` pattern (0 dark, 1 light, −1 unknown),
+    with the detected quad's cell range: classic families (0, width at border) — the black
+    square —, reversed-border ones the border square inside the printed data rings
+    (tagCustom48h12: cells 2–8 of 10). ``has_child``: the central hole holds a nested tag
+    (unknown here: it is its own element). ``nested_child``: the tag is printed in another
+    tag's hole; a reversed-border child fills the hole edge to edge, so what lies beyond
+    its grid is the parent's (unknown), else the white quiet zone."""
+    lay = layout(check_family(family))
+    g = (lay.cells_printed(lay.check_id(tag_id)) > 127).astype(np.int8)
+    h = lay.hole()
+    if has_child and h is not None:
+        g[h[0] : h[0] + h[1], h[0] : h[0] + h[1]] = -1
+    a = lay.border_start - lay.printed_start
+    outside = -1 if nested_child and lay.reversed_border else 1
+    return CellGrid(g, (a, a + lay.width_at_border), outside)
 
 
 def quad_size_m(element: RigElement) -> float:

@@ -24,7 +24,17 @@ from typing import Any
 import numpy as np
 
 from edge import ConfigError, Frame, InputError, Intrinsics, Tracking
-from edge.markers import REFINE_METHODS, Detection, Rig, RigTracker, refine_corners
+from edge.markers import (
+    REFINE_METHODS,
+    CellGrid,
+    Detection,
+    Rig,
+    RigTracker,
+    element_edges,
+    refine_corners,
+    refine_lines,
+    square_fit_rms,
+)
 from plugins.apriltag import families as fam_mod
 from plugins.apriltag.detector import (
     DetectorParams,
@@ -41,6 +51,10 @@ TRACKER_NAME = "apriltag"
 # shared/data/real-markers/pupil_apriltags score 52–136.
 MARGIN_LOW = 10.0
 MARGIN_HIGH = 40.0
+# Refined corners are dropped for the library's when they fit a square worse by this much
+# (px RMS): on synthetic views the refinement never does; on the real test photo one
+# 20-px tag against a dark background did (0.46 px vs 0.11 px).
+REFINE_GUARD_PX = 0.1
 
 
 def decode_reliability(hamming: int, decision_margin: float) -> float:
@@ -61,6 +75,45 @@ def _quad_view(rig: Rig) -> Rig:
             e = replace(e, family=f"{fam_mod.FAMILY_KEY}:{name}", size_m=fam_mod.quad_size_m(e))
         out.append(e)
     return Rig(name=rig.name, elements=tuple(out))
+
+
+def _check_options(
+    tag_size_m: float,
+    nthreads: int,
+    quad_decimate: float,
+    max_hamming: int,
+    corner_refinement: str,
+) -> None:
+    """One :class:`ConfigError` naming the first bad ``[tracker.apriltag]`` option."""
+    if tag_size_m < 0:
+        raise ConfigError(f"tracker.apriltag.tag_size_m must be ≥ 0 metres, got {tag_size_m}")
+    if nthreads < 1:
+        raise ConfigError(f"tracker.apriltag.nthreads must be ≥ 1, got {nthreads}")
+    if quad_decimate < 1.0:
+        raise ConfigError(f"tracker.apriltag.quad_decimate must be ≥ 1, got {quad_decimate}")
+    if not 0 <= max_hamming <= 2:
+        raise ConfigError(f"tracker.apriltag.max_hamming must be 0, 1 or 2, got {max_hamming}")
+    if corner_refinement not in REFINE_METHODS:
+        raise ConfigError(
+            f"tracker.apriltag.corner_refinement: {corner_refinement!r} is not one of "
+            + ", ".join(REFINE_METHODS)
+        )
+
+
+def _rig_grids(view: Rig) -> dict[tuple[str, int], CellGrid]:
+    """Cell patterns of the rig's AprilTag elements, by ``(family, id)`` (the family as
+    ``apriltag:NAME``): nested children's holes and surroundings as their rig says."""
+    parents = {e.parent for e in view.elements if e.parent is not None}
+    out = {}
+    for e in view.elements:
+        if e.family_name == fam_mod.FAMILY_KEY:
+            out[(e.family, int(e.marker_id))] = fam_mod.cell_grid(
+                fam_mod.split_family(e.family),
+                int(e.marker_id),
+                nested_child=e.parent is not None,
+                has_child=e.name in parents,
+            )
+    return out
 
 
 def parse_families(spec: str) -> tuple[str, ...]:
@@ -84,7 +137,8 @@ class AprilTagTracker:
         refine_edges: bool = True,
         decode_sharpening: float = 0.25,
         max_hamming: int = 2,
-        corner_refinement: str = "none",
+        corner_refinement: str = "lines",
+        edges: bool = True,
     ) -> None:
         """Options (the ``[tracker.apriltag]`` config table):
 
@@ -92,46 +146,24 @@ class AprilTagTracker:
         families are added. ``rig``: rig file (JSON); default the session's rig, else
         :func:`plugins.apriltag.families.nested_rig` (tagCustom48h12 ids 0 in 1, 100 mm).
         ``tag_size_m``: printed side (metres) of tags that the rig does not list (posed
-        alone, not part of the rig pose); 0 ignores such tags. ``nthreads``, ``quad_decimate``, ``quad_sigma``, ``refine_edges``,
-        ``decode_sharpening``: AprilTag 3 detector settings. ``max_hamming``: decodes with
-        more corrected bits are dropped (0–2; capped per family at ``(h − 1) // 2 − 1``
-        for a family of minimum distance ``h``, so tag16h5 accepts at most 1, and at what the shared detector loaded, see
-        :func:`plugins.apriltag.detector.bits_corrected`). ``corner_refinement``: ``none`` (AprilTag's
-        own edge-refined quad) or a method of :func:`edge.markers.refine.refine_corners`.
+        alone, not part of the rig pose); 0 ignores such tags. ``nthreads``,
+        ``quad_decimate``, ``quad_sigma``, ``refine_edges``, ``decode_sharpening``:
+        AprilTag 3 detector settings. ``max_hamming``: decodes with more corrected bits
+        are dropped (0–2; capped per family at ``(h − 1) // 2 − 1`` for a family of
+        minimum distance ``h``, so tag16h5 accepts at most 1, and at what the shared
+        detector loaded, see :func:`plugins.apriltag.detector.bits_corrected`).
+        ``corner_refinement``: a method of :func:`edge.markers.refine.refine_corners`
+        applied to AprilTag's own edge-refined quad (``lines`` by default, chosen by
+        measurement: docs/trackers.md; ``none`` keeps the library's corners). ``edges``
+        (with ``lines``): refine the rig pose on every rig tag's edge crossings — its quad
+        edges and its interior cell boundaries (:func:`edge.markers.cells.element_edges`).
         """
-        fams = parse_families(families)
-        if rig:
-            self.rig: Rig = Rig.load(Path(rig))
-        else:
-            self.rig = getattr(ctx, "rig", None) or fam_mod.nested_rig()
-        rig_fams: list[str] = []
-        for e in self.rig.elements:
-            if e.family_name == fam_mod.FAMILY_KEY:
-                rig_fams.append(fam_mod.split_family(e.family))
-                fam_mod.layout(rig_fams[-1]).check_id(e.marker_id)
-        if not rig_fams:
-            log.warning(
-                "rig %r has no AprilTag element (families: %s): the apriltag tracker will "
-                "report tags but never a rig pose",
-                self.rig.name,
-                ", ".join(sorted(self.rig.families)),
-            )
-        self.families = tuple(dict.fromkeys(fams + tuple(rig_fams)))
+        self.rig = self._load_rig(ctx, rig)
+        rig_fams = self._rig_families(self.rig)
+        self.families = tuple(dict.fromkeys(parse_families(families) + rig_fams))
+        _check_options(tag_size_m, nthreads, quad_decimate, max_hamming, corner_refinement)
         if not self.families:
             raise ConfigError("tracker.apriltag.families: no AprilTag family given")
-        if tag_size_m < 0:
-            raise ConfigError(f"tracker.apriltag.tag_size_m must be ≥ 0 metres, got {tag_size_m}")
-        if nthreads < 1:
-            raise ConfigError(f"tracker.apriltag.nthreads must be ≥ 1, got {nthreads}")
-        if quad_decimate < 1.0:
-            raise ConfigError(f"tracker.apriltag.quad_decimate must be ≥ 1, got {quad_decimate}")
-        if not 0 <= max_hamming <= 2:
-            raise ConfigError(f"tracker.apriltag.max_hamming must be 0, 1 or 2, got {max_hamming}")
-        if corner_refinement not in REFINE_METHODS:
-            raise ConfigError(
-                f"tracker.apriltag.corner_refinement: {corner_refinement!r} is not one of "
-                + ", ".join(REFINE_METHODS)
-            )
         self.tag_size_m = float(tag_size_m)
         self.params = DetectorParams(
             nthreads=int(nthreads),
@@ -141,23 +173,51 @@ class AprilTagTracker:
             decode_sharpening=float(decode_sharpening),
         )
         self.max_hamming = int(max_hamming)
-        # never correct so many bits that a decode is within one bit error of another code
-        self._hamming_cap = {
-            f: min(
-                self.max_hamming,
-                max((fam_mod.layout(f).hamming - 1) // 2 - 1, 0),
-                bits_corrected(f),
-            )
-            for f in self.families
-        }
+        self._hamming_cap = {f: self._hamming_cap_of(f) for f in self.families}
         self.corner_refinement = corner_refinement
+        self.edges = bool(edges) and corner_refinement == "lines"
         self.default_intrinsics: Intrinsics | None = getattr(ctx, "intrinsics", None)
         self._detector = shared_detector()
         self._detector.add_families(self.families)
         self._view = _quad_view(self.rig)
+        self._grids = _rig_grids(self._view)
         self.rig_tracker = RigTracker(self._view, TRACKER_NAME)
         self._loose: dict[float, RigTracker] = {}
         self._closed = False
+
+    @staticmethod
+    def _load_rig(ctx: Any, rig: str) -> Rig:
+        """The ``rig`` file, else the session's rig, else the nested tagCustom48h12 rig."""
+        if rig:
+            return Rig.load(Path(rig))
+        return getattr(ctx, "rig", None) or fam_mod.nested_rig()
+
+    @staticmethod
+    def _rig_families(rig: Rig) -> tuple[str, ...]:
+        """The AprilTag families of ``rig``'s elements (ids checked against them); a
+        warning when there is none (tags are then reported, never a rig pose)."""
+        found: list[str] = []
+        for e in rig.elements:
+            if e.family_name == fam_mod.FAMILY_KEY:
+                found.append(fam_mod.split_family(e.family))
+                fam_mod.layout(found[-1]).check_id(e.marker_id)
+        if not found:
+            log.warning(
+                "rig %r has no AprilTag element (families: %s): the apriltag tracker will "
+                "report tags but never a rig pose",
+                rig.name,
+                ", ".join(sorted(rig.families)),
+            )
+        return tuple(found)
+
+    def _hamming_cap_of(self, family: str) -> int:
+        """Most corrected bits accepted for ``family``: never so many that a decode is
+        within one bit error of another code, nor more than the detector loaded."""
+        return min(
+            self.max_hamming,
+            max((fam_mod.layout(family).hamming - 1) // 2 - 1, 0),
+            bits_corrected(family),
+        )
 
     # -- per frame ---------------------------------------------------------------------
 
@@ -192,16 +252,8 @@ class AprilTagTracker:
         loose: dict[float, list[Detection]] = {}
         decode: dict[tuple[str, int], float] = {}
         for d in self.detect(gray):
-            family = f"{fam_mod.FAMILY_KEY}:{d.family}"
-            corners = d.corners
-            if self.corner_refinement != "none":
-                corners = refine_corners(gray, corners, self.corner_refinement)
-            det = Detection(
-                family,
-                d.tag_id,
-                corners,
-                {"hamming": d.hamming, "decision_margin": d.decision_margin},
-            )
+            det = self._refined(gray, d, intr)
+            family = det.family
             rel = decode_reliability(d.hamming, d.decision_margin)
             decode[(family, d.tag_id)] = max(rel, decode.get((family, d.tag_id), 0.0))
             if self._view.find(family, d.tag_id) is not None:
@@ -225,6 +277,30 @@ class AprilTagTracker:
                 * max(decode[(by_name[n].family, int(by_name[n].marker_id))] for n in rp.elements)
             )
         return tracking
+
+    def _refined(self, gray: np.ndarray, d: TagDetection, intr: Intrinsics) -> Detection:
+        """A decoded tag as a :class:`Detection`: corners refined (``corner_refinement``;
+        the ``lines`` refinement sees the reversed-border families' light quad in its dark
+        frame) and, with ``edges``, the edge crossings of a rig tag. The library's own
+        corners are kept where the refined ones fit a square worse by more than
+        :data:`REFINE_GUARD_PX` (real photos: a 20-px tag whose 1-cell quiet zone runs into
+        a dark background, docs/trackers.md)."""
+        family = f"{fam_mod.FAMILY_KEY}:{d.family}"
+        extra = {"hamming": d.hamming, "decision_margin": d.decision_margin}
+        if self.corner_refinement == "none":
+            return Detection(family, d.tag_id, d.corners, extra)
+        edges = None
+        if self.corner_refinement == "lines":
+            light_inside = fam_mod.layout(d.family).reversed_border
+            corners, outer = refine_lines(gray, d.corners, light_inside=light_inside)
+            grid = self._grids.get((family, d.tag_id)) if self.edges else None
+            if grid is not None:
+                edges = element_edges(gray, corners, outer, grid)
+        else:
+            corners = refine_corners(gray, d.corners, self.corner_refinement)
+        if square_fit_rms(corners, intr) > square_fit_rms(d.corners, intr) + REFINE_GUARD_PX:
+            return Detection(family, d.tag_id, d.corners, {**extra, "refined": False})
+        return Detection(family, d.tag_id, corners, extra, edges=edges)
 
     def reset(self) -> None:
         """Forget the temporal state (previous poses used for flips): a new sequence."""

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from edge import ConfigError
-from edge.markers import RigElement
+from edge.markers import RigElement, render_cells
 
 OUTER_CELLS = 8
 # (row, col) of the 20 ring cells, clockwise from the top-left ring cell
@@ -159,24 +159,6 @@ def _ring_table() -> np.ndarray:
 RING_TABLE = _ring_table()
 
 
-def render_grid(grid: np.ndarray, side_px: int) -> np.ndarray:
-    """Exact area-sampled rendering of a cell grid (0/1) as ``side_px``² uint8 grey.
-
-    Each output pixel is the mean of the grid over its footprint, so a side that is not a
-    multiple of the cell count still has edges at the exact physical positions."""
-    n = grid.shape[0]
-    if side_px < 1:
-        raise ConfigError(f"artwork of {side_px} px requested: px_per_m too small")
-    edges_px = np.arange(side_px + 1) * (n / side_px)  # pixel edges in cell units
-    W = np.zeros((side_px, n))
-    for j in range(n):
-        lo = np.clip(edges_px[:-1], j, j + 1)
-        hi = np.clip(edges_px[1:], j, j + 1)
-        W[:, j] = (hi - lo) * (side_px / n)
-    img = W @ grid.astype(np.float64) @ W.T
-    return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
-
-
 def dictionary_names() -> list[str]:
     """Every predefined ``cv2.aruco`` dictionary name."""
     return sorted(n for n in dir(cv2.aruco) if n.startswith("DICT_") and n.upper() == n)
@@ -226,7 +208,7 @@ class ArucoFamily:
 
     def artwork(self, element: RigElement, px_per_m: float) -> np.ndarray:
         d = get_dictionary(element.family_variant or "DICT_4X4_50")
-        return render_grid(aruco_grid(d, element.marker_id), round(element.size_m * px_per_m))
+        return render_cells(aruco_grid(d, element.marker_id), round(element.size_m * px_per_m))
 
 
 @dataclass
@@ -237,4 +219,4 @@ class NestedArucoFamily:
     name: str = "nested-aruco"
 
     def artwork(self, element: RigElement, px_per_m: float) -> np.ndarray:
-        return render_grid(outer_grid(element.marker_id), round(element.size_m * px_per_m))
+        return render_cells(outer_grid(element.marker_id), round(element.size_m * px_per_m))
