@@ -40,6 +40,9 @@ from edge.types import Intrinsics, MarkerObservation, RigPose, Tracking
 # Hysteresis only holds a rotation that is still this close (deg) to the previous frame's:
 # a camera that really turned that far is not held back.
 FLIP_HOLD_MAX_DEG = 15.0
+# The edge refinement may turn a corner solution by at most this (deg): a 20-px quad's
+# corners leave its tilt a few degrees off, its flip is twice the tilt away.
+EDGE_POLISH_MAX_DEG = 10.0
 
 
 @dataclass
@@ -269,10 +272,9 @@ class RigTracker:
             break
         if result is None:
             return None
-        R, t, rms, ambiguity = result
-        polished = self._edge_polished(known, intr, R, t)
-        if polished is not None:
-            R, t, rms = polished
+        R, t, rms, ambiguity, delta = result
+        if delta is not None:  # ranked on edges: report the (erosion-corrected) corner RMS
+            rms = self._corner_rms(known, intr, R, t, delta)
         elif self.erosion_max_px > 0:
             R, t, rms = self._erosion_corrected(known, intr, R, t, rms)
         side = max(s.square.side_px for s in known)
@@ -294,13 +296,13 @@ class RigTracker:
 
     def _edge_polished(
         self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, float] | None:
-        """The joint pose refined on every element's edge crossings
+    ) -> tuple[np.ndarray, np.ndarray, float, float] | None:
+        """The joint pose ``(R, t)`` refined on every element's edge crossings
         (:func:`edge.markers.pose.refine_on_edges`: outer edges and interior cell
         boundaries, each crossing one measurement), with the common erosion ``δ`` solved
-        when ``erosion_max_px`` > 0 — or ``None`` if some element has no crossings or the
-        refinement failed or moved the rotation by more than 2° (a different minimum, not
-        a polish). Returns ``(R, t, rms)``, ``rms`` the corner RMS error (px) there."""
+        when ``erosion_max_px`` > 0: ``(R, t, edge RMS px, δ px)`` — or ``None`` if some
+        element has no crossings or the refinement failed or moved the rotation by more
+        than :data:`EDGE_POLISH_MAX_DEG` (a different minimum, not a polish)."""
         if not known or any(s.det.edges is None for s in known):
             return None
         pts, nrm, lines = [], [], []
@@ -314,14 +316,21 @@ class RigTracker:
         out = pose.refine_on_edges(
             R, t, np.vstack(pts), np.vstack(nrm), np.concatenate(lines), intr, self.erosion_max_px
         )
-        if out is None or pose.rotation_angle_deg(out[0], R) > 2.0:
+        if out is None or pose.rotation_angle_deg(out[0], R) > EDGE_POLISH_MAX_DEG:
             return None
-        R2, t2, delta = out[0], out[1], out[2]
+        return out[0], out[1], out[3], out[2]
+
+    @staticmethod
+    def _corner_rms(
+        known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray, delta: float
+    ) -> float:
+        """RMS corner reprojection error (px) of ``(R, t)``, the corners as the
+        erosion-corrected edges give them (quads grown by ``delta`` px)."""
         obj = np.vstack([s.element.corners_mcs() for s in known])
         quads = [np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known]
-        if delta != 0.0:  # the corners as the erosion-corrected edges give them
+        if delta != 0.0:
             quads = [refine.offset_quad(q, delta) for q in quads]
-        return R2, t2, pose.reprojection_rms(obj, np.vstack(quads), R2, t2, intr)
+        return pose.reprojection_rms(obj, np.vstack(quads), R, t, intr)
 
     def _erosion_corrected(
         self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray, rms: float
@@ -389,7 +398,20 @@ class RigTracker:
             cands.append((R, t, err))
         if not cands:
             return None
-        cands.sort(key=lambda c: c[2])
+        # with edge crossings, rank (and refine) the candidates on them: far more
+        # measurements than 8 corners, so the image tells the flip apart more often
+        deltas: list[float | None] = [None] * len(cands)
+        polished = [self._edge_polished(known, intr, R, t) for R, t, _e in cands]
+        if all(p is not None for p in polished):
+            cands = [(p[0], p[1], p[2]) for p in polished]
+            deltas = [p[3] for p in polished]
+        order = sorted(range(len(cands)), key=lambda i: cands[i][2])
+        kept: list[int] = []
+        for i in order:  # polishing may bring two starts to one pose: keep it once
+            if all(pose.rotation_angle_deg(cands[i][0], cands[j][0]) >= 1.0 for j in kept):
+                kept.append(i)
+        cands = [cands[i] for i in kept]
+        deltas = [deltas[i] for i in kept]
         best = cands[0]
         second = cands[1] if len(cands) > 1 else None
         if second is None:  # every start converged to one pose: no second minimum
@@ -415,4 +437,4 @@ class RigTracker:
                 self.flips_resolved_by_history += 1
             else:
                 self._switch_votes = 0
-        return best[0], best[1], best[2], ambiguity
+        return best[0], best[1], best[2], ambiguity, deltas[next(i for i, c in enumerate(cands) if c is best)]

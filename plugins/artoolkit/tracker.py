@@ -24,10 +24,13 @@ from edge import ConfigError, Frame, InputError, Intrinsics, PluginContext, Trac
 from edge.markers import (
     REFINE_METHODS,
     Detection,
+    EdgeSet,
     Rig,
     RigElement,
     RigTracker,
+    element_edges,
     refine_corners,
+    refine_lines,
     side_length_px,
     square_corners,
 )
@@ -85,6 +88,7 @@ class PatternDetection:
     orientation: int
     second_confidence: float
     border_ratio: float
+    edges: EdgeSet | None = None
 
 
 @dataclass(frozen=True)
@@ -113,7 +117,10 @@ class ArtoolkitTracker:
     * ``rig`` — rig file; default: the session's rig, else the ARToolKit Nestmarker;
     * ``marker_size_m`` — outer side of markers given through ``patterns``, metres;
     * ``max_shape_error`` — largest RMS reprojection error of the square fit, as a share
-      of the quad's mean side, for a match to count (default 0.04).
+      of the quad's mean side, for a match to count (default 0.04);
+    * ``edges`` — with ``refine = "lines"``, refine the rig pose on the elements' outer
+      edge crossings rather than their corners (:func:`edge.markers.pose.refine_on_edges`;
+      the pattern inside is not a cell grid, so there are no interior boundaries).
     """
 
     def __init__(
@@ -129,6 +136,7 @@ class ArtoolkitTracker:
         rig: str = "",
         marker_size_m: float = 0.08,
         max_shape_error: float = DEFAULT_MAX_SHAPE_ERROR,
+        edges: bool = True,
     ) -> None:
         self.border_ratio = check_border_ratio(border_ratio)
         if not -1.0 <= min_confidence <= 1.0:
@@ -146,6 +154,7 @@ class ArtoolkitTracker:
                 f"tracker.artoolkit.refine: {refine!r}; valid: {', '.join(REFINE_METHODS)}"
             )
         self.refine = refine
+        self.edges = bool(edges) and refine == "lines"
         self.min_side_px = float(min_side_px)
         self.intrinsics: Intrinsics | None = getattr(ctx, "intrinsics", None)
         if rig:
@@ -252,12 +261,20 @@ class ArtoolkitTracker:
                 prev = best.get(found.marker_id)
                 if prev is None or found.confidence > prev.confidence:
                     best[found.marker_id] = found
-        if refine and self.refine != "none":
+        if refine and self.edges:
+            best = {k: self._with_edges(gray, d) for k, d in best.items()}
+        elif refine and self.refine != "none":
             best = {
                 k: replace(d, corners=refine_corners(gray, d.corners, self.refine))
                 for k, d in best.items()
             }
         return sorted(best.values(), key=lambda d: -d.confidence)
+
+    @staticmethod
+    def _with_edges(gray: np.ndarray, d: PatternDetection) -> PatternDetection:
+        """``d`` with ``lines``-refined corners and their outer edge crossings."""
+        corners, outer = refine_lines(gray, d.corners)
+        return replace(d, corners=corners, edges=element_edges(gray, corners, outer))
 
     # -- Tracker protocol ------------------------------------------------------------
 
@@ -283,6 +300,7 @@ class ArtoolkitTracker:
                 marker_id=self._rig_id(d.marker_id),
                 corners=d.corners,
                 extra={"confidence": d.confidence, "orientation": d.orientation},
+                edges=d.edges,
             )
             for d in found
         ]
