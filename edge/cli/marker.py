@@ -63,6 +63,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     m.add_argument("--marker-mm", type=float, default=22.0, help="ChArUco marker side (mm)")
     m.add_argument("--dict", default="DICT_5X5_100", help="ChArUco marker dictionary")
     m.set_defaults(func=run)
+    r = sub.add_parser(
+        "rig",
+        help="write a one-element rig file (one marker = its own MCS), e.g. for a Hiro marker",
+        description=(
+            "Write a rig file holding one square marker: its family (with the family's own "
+            "variant: aruco:DICT_4X4_50, apriltag:tag36h11, artoolkit:PATTERN — a .patt file "
+            "or a built-in pattern name), id and printed side. The MCS is the marker's "
+            "centre, x right, y up, z out of the face."
+        ),
+    )
+    r.add_argument("--family", required=True, help="e.g. artoolkit:hiro.patt, aruco:DICT_4X4_50")
+    r.add_argument("--id", dest="marker_id", help="marker id (default 0; ARToolKit: the pattern)")
+    r.add_argument("--size-mm", type=float, required=True, help="printed side of the square, mm")
+    r.add_argument("--name", help="rig name (default: from the family and id)")
+    r.add_argument("--out", required=True, metavar="FILE", help="rig file to write (JSON)")
+    r.set_defaults(func=run_rig)
 
 
 @dataclass
@@ -396,4 +412,36 @@ def run(args: argparse.Namespace) -> int:
     paths = make(rig, host, Path(args.out), args.dpi, formats, args.name or rig.name)
     for p in paths:
         print(p)
+    return 0
+
+
+def single_rig(
+    host: PluginHost, family: str, marker_id: str | None, size_mm: float, name: str | None
+) -> Rig:
+    """A rig of one element ``"marker"`` of ``family`` at the MCS origin. A family object
+    with a ``rig_element(variant, marker_id, size_m, name)`` method (the ARToolKit one: the
+    variant is its pattern) builds the element itself; otherwise the family string is the
+    element's and the id is an integer when it is written as one."""
+    if not size_mm > 0:
+        raise ConfigError(f"--size-mm must be positive (the side in millimetres), got {size_mm:g}")
+    fam = host.marker_family(family)  # one clear error for an unknown family
+    mid: int | str | None = marker_id
+    if marker_id is not None and str(marker_id).lstrip("-").isdigit():
+        mid = int(marker_id)
+    variant = family.partition(":")[2]
+    build = getattr(fam, "rig_element", None)
+    if build is not None:
+        element = build(variant, mid, size_mm / 1000.0, "marker")
+    else:
+        element = RigElement("marker", family, 0 if mid is None else mid, size_mm / 1000.0)
+    default = f"{element.family.replace(':', '-')}-{element.marker_id}"
+    return Rig(name=name or default, elements=(element,))
+
+
+def run_rig(args: argparse.Namespace) -> int:
+    host: PluginHost = getattr(args, "host", None) or PluginHost()
+    rig = single_rig(host, args.family, args.marker_id, args.size_mm, args.name)
+    rig.save(args.out)
+    e = rig.elements[0]
+    print(f"wrote {args.out}: rig {rig.name!r}, {e.family} id {e.marker_id}, {args.size_mm:g} mm")
     return 0

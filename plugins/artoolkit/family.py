@@ -124,6 +124,30 @@ class ArtoolkitFamily:
         inner = max(1, side - 2 * round(side * (1.0 - ratio) / 2.0))
         return draw_marker(pattern_image(element_pattern_ref(element), inner), side, ratio)
 
+    def rig_element(
+        self, variant: str, marker_id: int | str | None, size_m: float, name: str
+    ) -> RigElement:
+        """A rig element for ``watchpose marker rig --family artoolkit:PATTERN``: ``variant``
+        is the pattern (a ``.patt`` file, stored with its absolute path, or a built-in
+        name); the id defaults to the pattern's stem. :class:`ConfigError` if the pattern
+        does not exist or no pattern is given."""
+        if not variant:
+            raise ConfigError(
+                "an artoolkit rig element needs its pattern: --family artoolkit:FILE.patt "
+                f"or a built-in name ({', '.join(builtin_patterns())})"
+            )
+        path = resolve_pattern(variant)
+        builtin = path.parent == PATTERN_DIR
+        ref = path.stem if builtin else str(path.resolve())
+        load_patt(path)  # one clear error for a file that is no .patt
+        return RigElement(
+            name,
+            FAMILY,
+            path.stem if marker_id is None else marker_id,
+            size_m,
+            params={"pattern": ref},
+        )
+
     def pattern_files(self, element: RigElement) -> dict[str, bytes]:
         """The ``.patt`` file(s) a printed element needs, ``{file name: bytes}``."""
         path = resolve_pattern(element_pattern_ref(element))
