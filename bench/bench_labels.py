@@ -497,9 +497,145 @@ def bench_nest(
     return out
 
 
+# -- the real Hiro photo: why its corners do not fit a square --------------------------
+
+HIRO_DIR = HIRO_PATT.parent / "nyartoolkit_hiro"
+HIRO_SIDE_M = 0.080
+
+
+def _hiro_crossings(gray: np.ndarray, corners: np.ndarray, light_inside: bool):
+    """Edge crossings of a quad along 5–95 % of each edge: ``(points N×2, edge N, fraction
+    along the edge N)``."""
+    from edge.markers import refine
+
+    img = gray.astype(np.float32)
+    img = 255.0 - img if light_inside else img
+    side = refine.side_length_px(corners)
+    r = min(max(side / 9.0, 1.5), 6.0)
+    steps = np.arange(-r, r + 0.125, 0.25)
+    frac = np.linspace(0.05, 0.95, 60)
+    prof, base, nrm = refine.edge_profiles(img, corners, steps, frac)
+    pos, _c = refine._edge_crossings(prof, steps, groups=4)
+    pos = pos.reshape(4, -1)
+    ok = np.isfinite(pos)
+    pts = base + np.where(ok, pos, 0.0)[:, :, None] * nrm[:, None, :]
+    e = np.nonzero(ok)
+    return pts[e], e[0], frac[e[1]]
+
+
+def _folded_residuals(x, model, K, folded: bool):
+    """Signed px distances of every crossing to its model edge under the pose ``x[:6]``
+    (rvec, t) of a square whose part beyond the hinge line ``n·p = d`` (``n`` at angle
+    ``x[6]``, ``d = x[7]`` m, in the marker plane) is folded by ``x[8]`` rad about it."""
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_rotvec(x[:3]).as_matrix()
+    t = x[3:6]
+    A, B, f, P = model
+    if folded:
+        n = np.array([np.cos(x[6]), np.sin(x[6]), 0.0])
+        d, alpha = x[7], x[8]
+
+        def fold(X):
+            s = X @ n - d
+            s = np.where(s > 0, s, 0.0)[:, None]
+            return X - s * n + s * (np.cos(alpha) * n + np.sin(alpha) * np.array([0, 0, 1.0]))
+
+        sa, sb = A @ n - d, B @ n - d
+        u = np.where(np.abs(sb - sa) > 1e-12, -sa / np.where(sb != sa, sb - sa, 1.0), -1.0)
+        cross = (u > 0) & (u < 1)
+        H = A + np.clip(u, 0, 1)[:, None] * (B - A)
+        first = f < u  # the crossing lies on the A side of the hinge
+        A2 = np.where((cross & ~first)[:, None], H, A)
+        B2 = np.where((cross & first)[:, None], H, B)
+        A, B = fold(A2), fold(B2)
+    Ac, Bc = A @ R.T + t, B @ R.T + t
+    lin = np.cross(Ac, Bc) @ np.linalg.inv(K)
+    return (lin[:, 0] * P[:, 0] + lin[:, 1] * P[:, 1] + lin[:, 2]) / np.hypot(lin[:, 0], lin[:, 1])
+
+
+def bench_hiro(host: PluginHost) -> dict:
+    """The real Hiro photo under each camera model: RMS of the 4 corners' square fit and
+    of every edge crossing (outer square and inner white square) for a flat and for a
+    folded square (hinge line, fold angle free), and the tracker's own figures."""
+    from scipy.optimize import least_squares
+
+    from edge.markers import pose, refine
+    from plugins.artoolkit.camparam import load_camera_param
+
+    image = cv2.imread(str(HIRO_DIR / "320x240ABGR.png"), cv2.IMREAD_COLOR)
+    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    cam = HIRO_DIR / "camera_para4.dat"
+    rig = Rig("hiro", (RigElement("hiro", "artoolkit", "hiro", HIRO_SIDE_M,
+                                  params={"pattern": str(HIRO_DIR / "patt.hiro")}),))
+    scaled = load_camera_param(cam, (320, 240))
+    crop = load_camera_param(cam, crop=(320, 240))
+    models = {
+        "640x480 file scaled to 320x240 (arParamChangeSize)": scaled,
+        "centre 320x240 crop of the 640x480 frame": crop,
+        "centre crop, distortion ignored": Intrinsics(crop.K, np.zeros(5), crop.size),
+    }
+    tr = host.create("tracker", "artoolkit", PluginContext(host=host, rig=rig), {})
+    corners = tr.detect(image, scaled)[0].corners
+    # the inner white square (pattern ratio 0.5), from the outer quad, refined light-inside
+    H = cv2.getPerspectiveTransform(
+        np.float32([[0, 0], [1, 0], [1, 1], [0, 1]]), corners.astype(np.float32)
+    )
+    inner0 = cv2.perspectiveTransform(
+        np.float32([[[0.25, 0.25], [0.75, 0.25], [0.75, 0.75], [0.25, 0.75]]]), H
+    )[0].astype(np.float64)
+    inner, _ = refine.refine_lines(gray, inner0, light_inside=True)
+    po, eo, fo = _hiro_crossings(gray, corners, False)
+    pi, ei, fi = _hiro_crossings(gray, inner, True)
+    h = HIRO_SIDE_M / 2
+    sq = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]])
+    A = np.vstack([sq[eo], 0.5 * sq[ei]])
+    B = np.vstack([sq[(eo + 1) % 4], 0.5 * sq[(ei + 1) % 4]])
+    frac = np.concatenate([fo, fi])
+    out = {}
+    print("\n== the real Hiro photo (nyartoolkit_hiro/320x240ABGR, 80 mm marker)")
+    print(f"{'camera model':52s} {'corners':>8s} {'edges flat':>10s} {'edges folded':>12s} "
+          f"{'fold':>6s} {'distance':>9s}  tracker: rig RMS, reliability")
+    for name, intr in models.items():
+        P = cv2.undistortPoints(
+            np.vstack([po, pi]).reshape(-1, 1, 2), intr.K, intr.dist, P=intr.K
+        ).reshape(-1, 2)
+        model = (A, B, frac, P)
+        sqp = pose.solve_square(corners, HIRO_SIDE_M, intr)
+        x0 = np.concatenate([cv2.Rodrigues(sqp.R)[0].ravel(), sqp.t])
+        flat = least_squares(_folded_residuals, x0, args=(model, intr.K, False))
+        best = None
+        for phi in np.radians(np.arange(0.0, 180.0, 15.0)):
+            for alpha in np.radians((-15.0, 15.0)):
+                fit = least_squares(
+                    _folded_residuals, np.concatenate([flat.x, [phi, 0.0, alpha]]),
+                    args=(model, intr.K, True),
+                )
+                if best is None or fit.cost < best.cost:
+                    best = fit
+        tk = tr.track(Frame(image, 0, intr, "hiro", 0))
+        rp = tk.rig_pose
+        row = {
+            "corners_rms_px": sqp.reprojection_error,
+            "edges_flat_rms_px": float(np.sqrt(np.mean(flat.fun**2))),
+            "edges_folded_rms_px": float(np.sqrt(np.mean(best.fun**2))),
+            "fold_deg": float(np.degrees(abs(best.x[8]))),
+            "distance_mm": float(1000 * np.linalg.norm(flat.x[3:6])),
+            "tracker_rms_px": rp.reprojection_error if rp else None,
+            "tracker_reliability": rp.reliability if rp else None,
+            "edge_crossings": len(P),
+        }
+        out[name] = row
+        print(f"{name:52s} {row['corners_rms_px']:8.2f} {row['edges_flat_rms_px']:10.3f} "
+              f"{row['edges_folded_rms_px']:12.3f} {row['fold_deg']:5.1f}° "
+              f"{row['distance_mm']:7.1f}mm  {row['tracker_rms_px']:.2f} px, "
+              f"{row['tracker_reliability']:.2f}")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--only", choices=["single", "nest"], action="append")
+    p.add_argument("--only", choices=["single", "nest", "hiro"], action="append")
     p.add_argument("--quick", action="store_true", help="6 views per distance (smoke run)")
     p.add_argument("--views", type=int, default=24, help="views per distance")
     p.add_argument("--json", metavar="FILE", help="write all figures as JSON")
@@ -515,13 +651,15 @@ def main(argv: list[str] | None = None) -> int:
     compare = [(k, json.loads(v)) for k, v in (c.split("=", 1) for c in args.compare)]
     views = 6 if args.quick else args.views
     host = PluginHost()
-    parts = args.only or ["single", "nest"]
+    parts = args.only or ["single", "nest", "hiro"]
     result: dict = {"views_per_distance": views}
     if "single" in parts:
         result["single"] = bench_single(host, views)
     if "nest" in parts:
         trackers = args.tracker or ["aruco", "apriltag", "artoolkit"]
         result["nest"] = bench_nest(host, views, trackers, compare)
+    if "hiro" in parts:
+        result["hiro"] = bench_hiro(host)
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
     return 0

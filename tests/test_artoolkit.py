@@ -126,6 +126,9 @@ def _single_rig(_unused: Path, patt: Path, size_m: float = 0.08) -> Path:
 def test_hiro_real_photo_matches_nyartoolkit_translation(
     host: PluginHost, shared_data: Path
 ) -> None:
+    """With camera_para4.dat scaled to 320×240 as NyARToolkit does, the pose is where
+    NyARToolkit puts it — but the 4 corners miss a square by 3.85 px RMS (the diagnosis
+    test below)."""
     base = shared_data / "real-markers"
     image = cv2.imread(str(base / "nyartoolkit_hiro/320x240ABGR.png"), cv2.IMREAD_COLOR)
     raw = np.fromfile(base / "nyartoolkit_hiro/320x240ABGR.raw", np.uint8).reshape(240, 320, 4)
@@ -143,6 +146,32 @@ def test_hiro_real_photo_matches_nyartoolkit_translation(
     t_mm = tk.observations[0].t * 1000.0
     assert np.linalg.norm(t_mm - NYAR_HIRO_T_MM) < 10.0, t_mm
     assert tk.rig_pose is not None
+    assert tk.observations[0].reprojection_error > 3.5
+
+
+def test_hiro_photo_fits_a_square_as_a_crop_of_the_calibrated_frame(
+    host: PluginHost, shared_data: Path
+) -> None:
+    """Why the Hiro photo reprojects at 3.85 px: the 320×240 frame is not the 640×480
+    calibration scaled down; as a centred 320×240 window of it (same focal length) the
+    corners miss a square by 1.2 px — the rest is the fold across the sheet — and the
+    rig pose, refined on the outer edges, fits them to < 1 px with a reliability the
+    collection gates (0.5) accept. bench/bench_labels.py --only hiro has the figures."""
+    base = shared_data / "real-markers/nyartoolkit_hiro"
+    image = cv2.imread(str(base / "320x240ABGR.png"), cv2.IMREAD_COLOR)
+    crop = load_camera_param(base / "camera_para4.dat", crop=(320, 240))
+    full = load_camera_param(base / "camera_para4.dat")
+    np.testing.assert_allclose(crop.K[:2, :2], full.K[:2, :2])  # same focal length
+    np.testing.assert_allclose(crop.K[:2, 2], full.K[:2, 2] - [160.0, 120.0])
+    tracker = make_tracker(host, rig=str(_single_rig(base, base / "patt.hiro")))
+    tk = tracker.track(Frame(image=image, t_ns=0, intrinsics=crop, source="hiro", index=0))
+    (obs,) = tk.observations
+    assert obs.reprojection_error < 1.5  # the corners (3.85 px with the scaled file)
+    rp = tk.rig_pose
+    assert rp is not None and rp.reprojection_error < 1.0 and rp.reliability >= 0.5
+    assert 250.0 < np.linalg.norm(rp.t) * 1000.0 < 310.0  # 80 mm at ~150 px with f = 536 px
+    with pytest.raises(ConfigError, match="crop 700x240 does not fit"):
+        load_camera_param(base / "camera_para4.dat", crop=(700, 240))
 
 
 def test_colour_matching_tells_patterns_mono_cannot() -> None:

@@ -412,8 +412,9 @@ def refine_on_edges(
     distance). Distortion: the crossings are
     undistorted first (model lines stay straight). Crossings more than
     :data:`EDGE_OUTLIER_SIGMAS` robust sigmas (and 0.5 px) off after the first solve are
-    dropped. Returns ``(R, t, δ px, rms px)`` or ``None`` (too few crossings, a singular
-    system, behind the camera)."""
+    dropped. Returns ``(R, t, δ px, rms px)`` — the RMS distance over every crossing, the
+    dropped ones included — or ``None`` (too few crossings, a singular system, behind the
+    camera)."""
     pts = check_points(points_px, None, "refine_on_edges points")
     L = np.asarray(lines_mcs, dtype=np.float64).reshape(-1, 2, 3)
     nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
@@ -454,7 +455,8 @@ def refine_on_edges(
     R, t, delta, _H = second
     if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))) or t[2] <= 0:
         return None
-    r, _ = _edge_residuals(R, t, delta, pts[keep], nrm[keep], L[keep, 0], L[keep, 1], Kinv_T, False)
+    # the RMS over every crossing, the dropped ones too: a misfit is not hidden
+    r, _ = _edge_residuals(R, t, delta, pts, nrm, L[:, 0], L[:, 1], Kinv_T, False)
     return R, t, delta, float(np.sqrt(np.mean(r * r)))
 
 

@@ -273,9 +273,9 @@ class RigTracker:
         if result is None:
             return None
         R, t, rms, ambiguity, delta = result
-        if delta is not None:  # ranked on edges: report the (erosion-corrected) corner RMS
-            rms = self._corner_rms(known, intr, R, t, delta)
-        elif self.erosion_max_px > 0:
+        # solved on edge crossings (delta not None): rms is their RMS distance (px), the
+        # reprojection error of the correspondences the pose rests on
+        if delta is None and self.erosion_max_px > 0:
             R, t, rms = self._erosion_corrected(known, intr, R, t, rms)
         side = max(s.square.side_px for s in known)
         reliability = pose.reliability_score(rms, ambiguity, side)
@@ -319,18 +319,6 @@ class RigTracker:
         if out is None or pose.rotation_angle_deg(out[0], R) > EDGE_POLISH_MAX_DEG:
             return None
         return out[0], out[1], out[3], out[2]
-
-    @staticmethod
-    def _corner_rms(
-        known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray, delta: float
-    ) -> float:
-        """RMS corner reprojection error (px) of ``(R, t)``, the corners as the
-        erosion-corrected edges give them (quads grown by ``delta`` px)."""
-        obj = np.vstack([s.element.corners_mcs() for s in known])
-        quads = [np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known]
-        if delta != 0.0:
-            quads = [refine.offset_quad(q, delta) for q in quads]
-        return pose.reprojection_rms(obj, np.vstack(quads), R, t, intr)
 
     def _erosion_corrected(
         self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray, rms: float

@@ -5,7 +5,7 @@ Modules: :mod:`.patt` (``.patt`` file I/O), :mod:`.camparam` (ARToolKit camera f
 :mod:`.family` (artwork, built-in patterns, the ARToolKit Nestmarker rig),
 :mod:`.tracker` (the tracker). CLI: ``watchpose artoolkit learn IMAGE --out NAME.patt``, ``watchpose artoolkit rig --out
 FILE`` (the ARToolKit Nestmarker rig), ``watchpose artoolkit camparam camera_para.dat --out
-FILE.json [--size WxH]``.
+FILE.json [--size WxH | --crop WxH]``.
 """
 
 from __future__ import annotations
@@ -53,17 +53,18 @@ def _run_rig(args: argparse.Namespace) -> int:
     return 0
 
 
+def _size_arg(option: str, value: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"{option} {value!r}: expected WIDTHxHEIGHT, e.g. 320x240") from None
+    return w, h
+
+
 def _run_camparam(args: argparse.Namespace) -> int:
-    size = None
-    if args.size:
-        try:
-            w, h = (int(v) for v in args.size.lower().split("x"))
-        except ValueError:
-            raise ConfigError(
-                f"--size {args.size!r}: expected WIDTHxHEIGHT, e.g. 320x240"
-            ) from None
-        size = (w, h)
-    intr = load_camera_param(args.file, size)
+    size = _size_arg("--size", args.size) if args.size else None
+    crop = _size_arg("--crop", args.crop) if args.crop else None
+    intr = load_camera_param(args.file, size, crop)
     intr.save(args.out)
     print(f"{args.file} -> {args.out}: {intr.width}x{intr.height}, fx {intr.fx:.3f} px")
     return 0
@@ -112,4 +113,8 @@ def watchpose_register_commands(subparsers: argparse._SubParsersAction) -> None:
     cam.add_argument("file", help="ARToolKit camera parameter file (ARParam, big-endian)")
     cam.add_argument("--out", required=True, help="output intrinsics JSON")
     cam.add_argument("--size", help="rescale to WIDTHxHEIGHT like arParamChangeSize")
+    cam.add_argument(
+        "--crop",
+        help="a centred WIDTHxHEIGHT window of the calibrated frame (same focal length)",
+    )
     cam.set_defaults(func=_run_camparam)

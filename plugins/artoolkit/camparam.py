@@ -104,10 +104,29 @@ def read_arparam(path: str | Path) -> ARParam:
     )
 
 
-def load_camera_param(path: str | Path, size: tuple[int, int] | None = None) -> Intrinsics:
+def load_camera_param(
+    path: str | Path, size: tuple[int, int] | None = None, crop: tuple[int, int] | None = None
+) -> Intrinsics:
     """Intrinsics (OpenCV convention) from an ARToolKit camera file, optionally rescaled to
-    ``size = (width, height)`` pixels like ``arParamChangeSize``."""
+    ``size = (width, height)`` pixels like ``arParamChangeSize`` (the frame is the whole
+    calibrated view, downscaled), or for a centred ``crop = (width, height)`` of the
+    calibrated frame (same focal length and distortion, principal point shifted: a camera
+    that delivers a smaller window at full resolution)."""
     param = read_arparam(path)
+    if size is not None and crop is not None:
+        raise ConfigError("camera parameters: give a rescaled size or a crop, not both")
+    if crop is not None:
+        w, h = int(crop[0]), int(crop[1])
+        if not (0 < w <= param.xsize and 0 < h <= param.ysize):
+            raise ConfigError(
+                f"camera parameter file {path}: crop {w}x{h} does not fit its "
+                f"{param.xsize}x{param.ysize} frame"
+            )
+        intr = param.to_intrinsics()
+        K = intr.K.copy()
+        K[0, 2] -= (param.xsize - w) / 2.0
+        K[1, 2] -= (param.ysize - h) / 2.0
+        return Intrinsics(K=K, dist=intr.dist.copy(), size=(w, h))
     if size is not None and (int(size[0]), int(size[1])) != (param.xsize, param.ysize):
         param = param.change_size(int(size[0]), int(size[1]))
     return param.to_intrinsics()

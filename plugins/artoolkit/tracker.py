@@ -8,8 +8,8 @@ highest confidence wins) → per-element pose, joint rig pose ``T_cam←MCS`` an
 flip handling by :class:`edge.markers.tracking.RigTracker` (:mod:`edge.markers.pose` underneath).
 
 ``reliability`` of an observation = pose reliability (:func:`edge.markers.pose.reliability_score`)
-× ZNCC confidence; the rig's = its pose reliability × the mean confidence of its
-elements.
+× :func:`match_reliability` of its ZNCC confidence; the rig's = its pose reliability × the
+mean match reliability of its elements.
 """
 
 from __future__ import annotations
@@ -60,6 +60,23 @@ TRACKER = "artoolkit"
 DEFAULT_MIN_CONFIDENCE = 0.6
 # See shape_error: true squares ≤ 0.01, real Hiro photo 0.027, artefact 0.105.
 DEFAULT_MAX_SHAPE_ERROR = 0.04
+
+
+# ZNCC confidences at which a match counts as doubtful (0) and as sure (1), smoothstep in
+# between (bench/bench_artoolkit.py: false matches per frame in adversarial clutter 0.14 at
+# 0.5, 0.017 at 0.6, none at 0.7; right matches on synthetic views ≥ 0.88, the real Hiro
+# photo 0.64).
+MATCH_DOUBTFUL = 0.5
+MATCH_SURE = 0.7
+
+
+def match_reliability(confidence: float) -> float:
+    """Reliability in [0, 1] of a pattern match of ZNCC ``confidence``: smoothstep from
+    :data:`MATCH_DOUBTFUL` to :data:`MATCH_SURE` (the AprilTag tracker does the same with
+    its decision margin). Before issue 14 the confidence itself was the factor, so a sure
+    0.75 match capped the pose reliability at 0.75."""
+    s = min(1.0, max(0.0, (confidence - MATCH_DOUBTFUL) / (MATCH_SURE - MATCH_DOUBTFUL)))
+    return s * s * (3.0 - 2.0 * s)
 
 
 def shape_error(corners: np.ndarray, size_m: float, intr: Intrinsics) -> float:
@@ -293,7 +310,7 @@ class ArtoolkitTracker:
         if img.ndim == 3 and img.shape[2] == 4:
             img = img[:, :, :3]
         found = self._detect(img, frame.gray, intr=intr)
-        confidence = {d.marker_id: d.confidence for d in found}
+        confidence = {d.marker_id: match_reliability(d.confidence) for d in found}
         detections = [
             Detection(
                 family=FAMILY,
