@@ -4,9 +4,10 @@ against the simulator's ground truth and the gates' promises.
 The session runs with the exposure locked (``auto_exposure = false``), as one sets a camera
 for collection: the simulator's auto-exposure brightens dark views until the white around
 the marker clips, which moves every marker edge inwards by 0.2–0.8 px; with it on, the
-median error at the 1 m shell is about 4.4 mm instead of 1.9 mm (measured, see
-docs/trackers.md), and :func:`test_auto_exposure_costs_accuracy_but_stays_bounded` keeps
-that case from getting worse."""
+median error at the 1 m shell is about 2.6 mm instead of 1.4 mm (4.4 and 1.9 mm before the
+edge refinement of issue 14; measured, see docs/trackers.md), and
+:func:`test_auto_exposure_costs_accuracy_but_stays_bounded` keeps that case from getting
+worse."""
 
 from __future__ import annotations
 
@@ -96,11 +97,17 @@ def test_dataset_poses_match_ground_truth(session):
     errors, rot = shell_errors(ds)
     assert len(errors.get(1.0, [])) >= 4
     med_1m = float(np.median(errors[1.0]))
+    med_2m = float(np.median(errors[2.0]))
     print(
-        f"median position error at the 1 m shell: {med_1m:.2f} mm; "
+        f"median position error at the 1 m shell: {med_1m:.2f} mm ({len(errors[1.0])} kept), "
+        f"at the 2 m shell: {med_2m:.2f} mm ({len(errors[2.0])} kept); "
         f"median rotation error {np.median(rot):.3f} deg"
     )
-    assert med_1m <= 2.0
+    # issue 14 (edges in the joint solve): 1.93 → 1.37 mm at the 1 m shell, 3.95 → 1.95 mm
+    # at the 2 m shell (same session, same frames kept)
+    assert med_1m <= 1.93
+    assert len(errors.get(2.0, [])) >= 4
+    assert med_2m <= 3.0
     assert np.median(rot) < 0.5
 
 
@@ -171,5 +178,5 @@ def test_auto_exposure_costs_accuracy_but_stays_bounded(tmp_path_factory):
     errors, rot = shell_errors(ds, sim)
     med = float(np.median(errors[1.0]))
     print(f"auto-exposure on: median position error at the 1 m shell {med:.2f} mm")
-    assert med <= 6.0
+    assert med <= 4.0  # 4.38 mm before issue 14, 2.59 mm with the erosion solved on edges
     assert np.median(rot) < 0.5
