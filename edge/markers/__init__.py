@@ -10,7 +10,13 @@ May import the core (:mod:`edge.types`, :mod:`edge.errors`, :mod:`edge.geometry`
 axes, metres); corners are pixels, TL, TR, BR, BL.
 """
 
-from edge.markers.cells import CellGrid, EdgeSet, element_edges, render_cells
+from edge.markers.cells import (
+    EDGES_MAX_SIDE_PX,
+    CellGrid,
+    EdgeSet,
+    element_edges,
+    render_cells,
+)
 from edge.markers.measure import ElementEstimate, average_poses, measure_rig
 from edge.markers.pose import (
     SquarePose,
@@ -35,6 +41,7 @@ from edge.rig import RIG_FORMAT, Rig, RigElement, nestmarker, square_corners
 
 __all__ = [
     "DEFAULT_REFINE",
+    "EDGES_MAX_SIDE_PX",
     "REFINE_METHODS",
     "RIG_FORMAT",
     "CellGrid",

@@ -47,6 +47,10 @@ MIN_LINE_SPAN_CELLS = 1.5
 # Profiles keep this far from the ends of a straight edge run (px, and cells).
 RUN_END_PX = 2.0
 RUN_END_CELLS = 0.2
+# Trackers measure the edge crossings only in frames whose quads are at most this wide
+# (px): nearer, the corners alone are already at ~0.01 % of the distance and the crossings
+# of a big quad cost the most (docs/trackers.md).
+EDGES_MAX_SIDE_PX = 120.0
 # Profiles are not used below this many pixels per cell (the pattern is not resolved).
 MIN_CELL_PX = 2.5
 
@@ -128,6 +132,16 @@ class CellGrid:
         )
 
 
+def _roi(gray: np.ndarray, corners: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:
+    """A float32 copy of the quad's neighbourhood (``pad`` px around it) and its origin
+    (px): profiles are sampled there, not on a float copy of the whole frame."""
+    x0 = int(max(0, np.floor(corners[:, 0].min() - pad)))
+    y0 = int(max(0, np.floor(corners[:, 1].min() - pad)))
+    x1 = int(min(gray.shape[1], np.ceil(corners[:, 0].max() + pad) + 1))
+    y1 = int(min(gray.shape[0], np.ceil(corners[:, 1].max() + pad) + 1))
+    return gray[y0:y1, x0:x1].astype(np.float32), np.array([x0, y0], dtype=np.float64)
+
+
 def quad_levels(
     gray: np.ndarray, corners_px: np.ndarray, light_inside: bool = False
 ) -> tuple[float, float] | None:
@@ -143,8 +157,10 @@ def quad_levels(
     r_out = min(max(side / 10.0, 1.5), 6.0)
     steps = np.arange(-r_in, r_out + 0.5 * refine.PROFILE_STEP_PX, refine.PROFILE_STEP_PX)
     s_par = np.linspace(0.15, 0.85, int(min(max(side / 2.0, 6.0), 40.0)))
-    img = gray.astype(np.float32)
-    prof, _base, _nrm = refine.edge_profiles(255.0 - img if light_inside else img, c, steps, s_par)
+    img, origin = _roi(gray, c, max(r_in, r_out) + 3.0)
+    if light_inside:
+        img = 255.0 - img
+    prof, _base, _nrm = refine.edge_profiles(img, c - origin, steps, s_par)
     _k, dark, light, _b = refine.edge_levels(prof, steps, groups=4)
     if light_inside:
         return 255.0 - float(np.median(light)), 255.0 - float(np.median(dark))
@@ -217,14 +233,15 @@ def boundary_crossings(
     nrm *= -ds[:, None]  # from the dark cell towards the light one
     half_len = np.clip(PROFILE_HALF_CELLS * scale, 1.0, 6.0)
     step = refine.PROFILE_STEP_PX
-    n_steps = int(np.ceil(6.0 / step))
+    n_steps = int(np.ceil(float(half_len.max()) / step))
     offs = np.arange(-n_steps, n_steps + 1) * step  # px; masked beyond each half_len
-    grid_xy = p0[:, None, :] + offs[None, :, None] * nrm[:, None, :]
+    img, origin = _roi(gray, c, 8.0)
+    grid_xy = (p0 - origin)[:, None, :] + offs[None, :, None] * nrm[:, None, :]
     prof = cv2.remap(
-        gray.astype(np.float32),
+        img,
         grid_xy.astype(np.float32),
         None,
-        cv2.INTER_LINEAR,
+        cv2.INTER_CUBIC,
         borderMode=cv2.BORDER_REPLICATE,
     ).astype(np.float64)
     inside = np.abs(offs)[None, :] <= half_len[:, None]
@@ -270,14 +287,15 @@ def render_cells(grid: np.ndarray, side_px: int) -> np.ndarray:
 class EdgeSet:
     """Edge crossings of one detected element, for :func:`edge.markers.pose.refine_on_edges`:
     ``points_px`` (N×2, image pixels as observed), ``normals`` (N×2 unit image vectors
-    from the dark side to the light one) and ``lines`` (N×2×3: two points of the straight
-    model edge each crossing lies on, in *quad units* — the detected quad is the square of
-    side 1 centred at the origin, x right, y up, z = 0 — so the rig tracker scales them by
-    the element's side)."""
+    from the dark side to the light one), ``lines`` (U×2×3: two points of each distinct
+    straight model edge, in *quad units* — the detected quad is the square of side 1
+    centred at the origin, x right, y up, z = 0 — so the rig tracker scales them by the
+    element's side) and ``line_of`` (N ints: the line each crossing lies on)."""
 
     points_px: np.ndarray
     normals: np.ndarray
     lines: np.ndarray
+    line_of: np.ndarray
 
     def __len__(self) -> int:
         return int(len(self.points_px))
@@ -300,32 +318,37 @@ def element_edges(
     ``corners_px`` are the refined corners (TL, TR, BR, BL). ``None`` without crossings."""
     c = check_points(corners_px, 4, "element_edges corners")
     light_inside = outer is not None and outer.light_inside
-    pts, nrms, lines = [], [], []
+    pts, nrms, line_of = [], [], []
+    lines = [np.stack([_UNIT_SQUARE, np.roll(_UNIT_SQUARE, -1, axis=0)], axis=1)]  # 4 edges
     if outer is not None and len(outer.points):
         e = np.asarray(outer.edge, dtype=np.int64)
         pts.append(np.asarray(outer.points, dtype=np.float64).reshape(-1, 2))
         out_n = refine.outward_normals(c)[e]
         nrms.append(-out_n if light_inside else out_n)
-        lines.append(np.stack([_UNIT_SQUARE[e], _UNIT_SQUARE[(e + 1) % 4]], axis=1))
+        line_of.append(e)
     if grid is not None:
+        if levels is None and outer is not None:
+            levels = outer.levels  # the refinement's own ink and paper levels
         if levels is None:
             levels = quad_levels(gray, c, light_inside)
         found = boundary_crossings(gray, c, grid, levels) if levels is not None else None
         if found is not None:
             p, nrm, ax, kk = found
             n = grid.n
-            a, b = grid.quad
-            k = kk.astype(np.float64)
+            keys, idx = np.unique(ax * (n + 1) + kk, return_inverse=True)
+            k = (keys % (n + 1)).astype(np.float64)
             zero, full = np.zeros(len(k)), np.full(len(k), float(n))
-            g0 = np.where(ax[:, None] == 0, np.column_stack([k, zero]), np.column_stack([zero, k]))
-            g1 = np.where(ax[:, None] == 0, np.column_stack([k, full]), np.column_stack([full, k]))
+            vertical = (keys // (n + 1) == 0)[:, None]
+            g0 = np.where(vertical, np.column_stack([k, zero]), np.column_stack([zero, k]))
+            g1 = np.where(vertical, np.column_stack([k, full]), np.column_stack([full, k]))
+            lines.append(
+                np.stack([grid.grid_to_element(g0, 1.0), grid.grid_to_element(g1, 1.0)], axis=1)
+            )
             pts.append(p)
             nrms.append(nrm)
-            lines.append(
-                np.stack(
-                    [grid.grid_to_element(g0, 1.0), grid.grid_to_element(g1, 1.0)], axis=1
-                )
-            )
+            line_of.append(4 + idx.reshape(-1))
     if not pts:
         return None
-    return EdgeSet(np.vstack(pts), np.vstack(nrms), np.concatenate(lines))
+    return EdgeSet(
+        np.vstack(pts), np.vstack(nrms), np.concatenate(lines), np.concatenate(line_of)
+    )

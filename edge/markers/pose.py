@@ -334,6 +334,8 @@ def solve_rig(
 # robust sigmas (and 0.5 px) from their model line are dropped after the first solve.
 EDGE_POLISH_ITERATIONS = 6
 EDGE_OUTLIER_SIGMAS = 4.0
+# A Gauss–Newton step smaller than this (rad, m: 0.2 µrad, 0.2 µm) ends the iterations.
+EDGE_STEP_TOL = 2e-7
 # Noise (px) of one edge crossing, at least (the robust spread of the residuals once
 # known), and the prior spread (px) of the common erosion δ solved with the pose.
 EDGE_NOISE_PX = 0.03
@@ -344,6 +346,17 @@ _E66 = np.zeros((7, 7))
 _E66[6, 6] = 1.0
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` over the last axis (length 3), broadcasting; ~10× cheaper than
+    ``np.cross`` on the small arrays here."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+_AXES = np.eye(3)
+
+
 def _edge_residuals(
     R: np.ndarray,
     t: np.ndarray,
@@ -352,38 +365,44 @@ def _edge_residuals(
     normals: np.ndarray,
     A: np.ndarray,
     B: np.ndarray,
+    line_of: np.ndarray,
     Kinv_T: np.ndarray,
     with_jacobian: bool,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Signed distances (px) of the crossings ``points + δ·normals`` (ideal pixels) to the
-    images of their model lines ``A→B`` (MCS, m) under ``T_cam←MCS = (R, t)``, and
-    optionally their Jacobian (N×7) for the update ``R ← exp([ω]×)·R, t ← t + dt`` and
-    ``δ`` (columns ω, dt, δ)."""
-    Ac = A @ R.T + t
-    Bc = B @ R.T + t
-    m = np.cross(Ac, Bc)
-    lin = m @ Kinv_T.T  # image line (a, b, c): a·u + b·v + c = 0
-    s = np.sqrt(lin[:, 0] ** 2 + lin[:, 1] ** 2)
+    images of their model lines ``A[line_of] → B[line_of]`` (U distinct lines, MCS, m)
+    under ``T_cam←MCS = (R, t)``, and optionally their Jacobian (N×7) for the update
+    ``R ← exp([ω]×)·R, t ← t + dt`` and ``δ`` (columns ω, dt, δ). The lines are projected
+    once each: most crossings share one (an edge holds dozens)."""
+    RA, RB = A @ R.T, B @ R.T
+    Ac, Bc = RA + t, RB + t
+    lin = _cross(Ac, Bc) @ Kinv_T.T  # U image lines (a, b, c): a·u + b·v + c = 0
+    li = lin[line_of]
+    s = np.sqrt(li[:, 0] ** 2 + li[:, 1] ** 2)
     p = points + delta * normals
-    num = lin[:, 0] * p[:, 0] + lin[:, 1] * p[:, 1] + lin[:, 2]
+    num = li[:, 0] * p[:, 0] + li[:, 1] * p[:, 1] + li[:, 2]
     r = num / s
     if not with_jacobian:
         return r, None
+    # d(A_c × B_c) for the 6 pose directions (6 × U × 3): rotation ω_k moves X_c by
+    # e_k × (R X), translation by e_k
+    e = _AXES[:, None, :]
+    dm = np.concatenate(
+        [
+            _cross(_cross(e, RA[None]), Bc[None]) + _cross(Ac[None], _cross(e, RB[None])),
+            _cross(e, (Bc - Ac)[None]),
+        ]
+    )
+    # per line: dl/s and (l₀·dl₀ + l₁·dl₁)/s² (6 × U), so that per crossing
+    # dr = (dl·p̃)/s − r·(l₀·dl₀ + l₁·dl₁)/s²
+    dl = dm @ Kinv_T.T
+    s_u = np.sqrt(lin[:, 0] ** 2 + lin[:, 1] ** 2)
+    dl_s = dl / s_u[None, :, None]
+    g = (lin[None, :, 0] * dl[..., 0] + lin[None, :, 1] * dl[..., 1]) / (s_u * s_u)[None]
+    d = dl_s[:, line_of]  # 6 × N × 3
     J = np.empty((len(r), 7))
-    RA, RB, BA = Ac - t, Bc - t, Bc - Ac
-    eye = np.eye(3)
-    for k in range(6):
-        e = eye[k % 3]
-        # d(A_c × B_c): rotation ω_k moves X_c by e × (R X); translation by e
-        if k < 3:
-            dm = np.cross(np.cross(e, RA), Bc) + np.cross(Ac, np.cross(e, RB))
-        else:
-            dm = np.cross(e, BA)
-        dl = dm @ Kinv_T.T
-        dnum = dl[:, 0] * p[:, 0] + dl[:, 1] * p[:, 1] + dl[:, 2]
-        ds = (lin[:, 0] * dl[:, 0] + lin[:, 1] * dl[:, 1]) / s
-        J[:, k] = dnum / s - num * ds / (s * s)
-    J[:, 6] = (lin[:, 0] * normals[:, 0] + lin[:, 1] * normals[:, 1]) / s
+    J[:, :6] = (d[..., 0] * p[:, 0] + d[..., 1] * p[:, 1] + d[..., 2] - r * g[:, line_of]).T
+    J[:, 6] = (li[:, 0] * normals[:, 0] + li[:, 1] * normals[:, 1]) / s
     return r, J
 
 
@@ -395,11 +414,13 @@ def refine_on_edges(
     lines_mcs: np.ndarray,
     intrinsics: Intrinsics,
     erosion_max_px: float = 0.0,
+    line_of: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, float] | None:
     """``T_cam←MCS`` refined on edge crossings rather than corners: least squares over
     the distances (px) of every crossing ``points_px[i]`` (N×2, observed pixels) to the
-    image of the straight model line ``lines_mcs[i]`` (N×2×3: two points of it in the MCS,
-    metres) it lies on, by Gauss–Newton from ``(R, t)``.
+    image of the straight model line it lies on — ``lines_mcs[line_of[i]]`` (U×2×3: two
+    points of each line in the MCS, metres; without ``line_of`` one line per crossing) —
+    by Gauss–Newton from ``(R, t)``.
 
     Each crossing is one measurement of one edge (the ``lines`` refinement's outer edges,
     a marker's interior cell boundaries: :mod:`edge.markers.cells`), so an unweighted sum
@@ -418,8 +439,11 @@ def refine_on_edges(
     pts = check_points(points_px, None, "refine_on_edges points")
     L = np.asarray(lines_mcs, dtype=np.float64).reshape(-1, 2, 3)
     nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
-    if len(pts) < 12 or L.shape[0] != len(pts) or nrm.shape[0] != len(pts):
+    idx = np.arange(len(L)) if line_of is None else np.asarray(line_of, dtype=np.int64)
+    if len(pts) < 12 or idx.shape != (len(pts),) or nrm.shape[0] != len(pts):
         return None
+    if idx.min() < 0 or idx.max() >= len(L):
+        raise InputError("refine_on_edges: a crossing names a line that is not given")
     if np.any(intrinsics.dist != 0):
         pts = cv2.undistortPoints(
             pts.reshape(-1, 1, 2), intrinsics.K, intrinsics.dist, P=intrinsics.K
@@ -427,12 +451,15 @@ def refine_on_edges(
     Kinv_T = np.linalg.inv(intrinsics.K).T
     R0 = np.asarray(R, dtype=np.float64)
     t0 = np.asarray(t, dtype=np.float64).reshape(3)
+    lines = (L[:, 0], L[:, 1], idx)
     free = 7 if erosion_max_px > 0 else 6
-    first = _edges_gauss_newton(R0, t0, free, pts, nrm, L, Kinv_T, EDGE_NOISE_PX, erosion_max_px)
+    first = _edges_gauss_newton(
+        R0, t0, free, pts, nrm, lines, Kinv_T, EDGE_NOISE_PX, erosion_max_px
+    )
     if first is None:
         return None
     R1, t1, delta, H = first
-    r, _ = _edge_residuals(R1, t1, delta, pts, nrm, L[:, 0], L[:, 1], Kinv_T, False)
+    r, _ = _edge_residuals(R1, t1, delta, pts, nrm, *lines, Kinv_T, False)
     noise = max(1.4826 * float(np.median(np.abs(r))), EDGE_NOISE_PX)
     if H.shape[0] == 7:
         # the edges must pin δ on their own (its spread without the prior): else hold δ
@@ -447,16 +474,20 @@ def refine_on_edges(
     keep = np.abs(r) <= max(0.5, EDGE_OUTLIER_SIGMAS * noise)
     if keep.sum() < 12:
         keep[:] = True
-    second = _edges_gauss_newton(
-        R1, t1, free, pts[keep], nrm[keep], L[keep], Kinv_T, noise, erosion_max_px
-    )
-    if second is None:
-        return None
-    R, t, delta, _H = second
+    if keep.all() and free == H.shape[0]:
+        R, t = R1, t1  # nothing dropped, δ kept: the first solve is the answer
+    else:
+        kept = (lines[0], lines[1], lines[2][keep])
+        second = _edges_gauss_newton(
+            R1, t1, free, pts[keep], nrm[keep], kept, Kinv_T, noise, erosion_max_px
+        )
+        if second is None:
+            return None
+        R, t, delta, _H = second
     if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))) or t[2] <= 0:
         return None
     # the RMS over every crossing, the dropped ones too: a misfit is not hidden
-    r, _ = _edge_residuals(R, t, delta, pts, nrm, L[:, 0], L[:, 1], Kinv_T, False)
+    r, _ = _edge_residuals(R, t, delta, pts, nrm, *lines, Kinv_T, False)
     return R, t, delta, float(np.sqrt(np.mean(r * r)))
 
 
@@ -466,21 +497,22 @@ def _edges_gauss_newton(
     free: int,
     pts: np.ndarray,
     nrm: np.ndarray,
-    L: np.ndarray,
+    lines: tuple[np.ndarray, np.ndarray, np.ndarray],
     Kinv_T: np.ndarray,
     noise: float,
     erosion_max_px: float,
 ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray] | None:
     """Gauss–Newton of :func:`refine_on_edges` from ``(R, t)`` with δ = 0: the pose (6
     unknowns) or the pose and δ (``free`` = 7; δ held at ±``erosion_max_px`` once it
-    reaches it), δ with its prior for crossings of noise ``noise`` px. Returns ``(R, t, δ,
-    normal matrix)`` or ``None`` if singular."""
-    A, B = L[:, 0], L[:, 1]
+    reaches it), δ with its prior for crossings of noise ``noise`` px; ``lines`` = the
+    distinct model lines' two points and each crossing's line. Stops when a step moves
+    the pose by under :data:`EDGE_STEP_TOL` (rad and m). Returns ``(R, t, δ, normal
+    matrix)`` or ``None`` if singular."""
     prior = (noise / EROSION_PRIOR_PX) ** 2
     delta = 0.0
     H = np.zeros((free, free))
     for _ in range(EDGE_POLISH_ITERATIONS):
-        r, J = _edge_residuals(R, t, delta, pts, nrm, A, B, Kinv_T, True)
+        r, J = _edge_residuals(R, t, delta, pts, nrm, *lines, Kinv_T, True)
         Jf = J[:, :free]
         H = Jf.T @ Jf
         g = Jf.T @ r
@@ -498,6 +530,6 @@ def _edges_gauss_newton(
             if abs(delta) > erosion_max_px:
                 delta = float(np.clip(delta, -erosion_max_px, erosion_max_px))
                 free = 6
-        if float(np.max(np.abs(dx[:6]))) < 1e-10:
+        if float(np.max(np.abs(dx[:6]))) < EDGE_STEP_TOL:
             break
     return R, t, delta, H

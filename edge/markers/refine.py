@@ -21,11 +21,12 @@ from edge.markers.pose import check_points, side_length_px
 LINE_PASSES = 2
 # Sampling step (px) of the edge profiles.
 PROFILE_STEP_PX = 0.25
-# Spacing (px) of the profiles along an edge, and the most profiles on one edge: one per
-# pixel of edge length (every 2 px before issue 14: half the pixels unused; measured in
-# docs/trackers.md), at most 80.
+# Spacing (px) of the profiles along an edge in the last pass, and the most profiles on
+# one edge: one per pixel of edge length (every 2 px before issue 14: half the pixels
+# unused; measured in docs/trackers.md), at most 48 (a 70-px edge span; beyond that the
+# corners are already at ~0.01 px).
 PROFILE_SPACING_PX = 1.0
-MAX_PROFILES_PER_EDGE = 80.0
+MAX_PROFILES_PER_EDGE = 48.0
 
 REFINE_METHODS = ("none", "subpix", "lines")
 DEFAULT_REFINE = "lines"
@@ -156,10 +157,10 @@ def edge_levels(
 
 
 def _edge_crossings(
-    prof: np.ndarray, steps: np.ndarray, groups: int = 1
-) -> tuple[np.ndarray, np.ndarray]:
+    prof: np.ndarray, steps: np.ndarray, groups: int = 1, with_levels: bool = False
+) -> tuple[np.ndarray, ...]:
     """Sub-pixel position (px along the profile) of each profile's dark→light edge and the
-    edge contrast (grey levels).
+    edge contrast (grey levels); with ``with_levels`` also the dark and light levels.
 
     The edge is the first crossing, going outwards from the darkest sample inside (offsets
     ≤ 0), of the level halfway between the dark and the light level of
@@ -177,6 +178,8 @@ def _edge_crossings(
     frac = (half[:, 0] - p0) / np.where(found, p1 - p0, 1.0)
     pos = steps[k] + np.minimum(np.maximum(frac, 0.0), 1.0) * (steps[1] - steps[0])
     pos[~found] = np.nan
+    if with_levels:
+        return pos, bright - dark, dark, level
     return pos, bright - dark
 
 
@@ -221,11 +224,13 @@ class QuadEdges:
     """The edge crossings a ``lines`` refinement fitted its lines to: ``points`` (M×2 px)
     and ``edge`` (M ints): point ``j`` lies on the quad's edge ``edge[j]``, from corner
     ``edge[j]`` to corner ``edge[j] + 1`` (TL→TR, TR→BR, BR→BL, BL→TL); ``light_inside``
-    as given to :func:`refine_lines`."""
+    as given to :func:`refine_lines`; ``levels`` the medians of the profiles' dark and
+    light plateau levels (grey levels of the image, ink and paper)."""
 
     points: np.ndarray
     edge: np.ndarray
     light_inside: bool = False
+    levels: tuple[float, float] | None = None
 
 
 def refine_lines(
@@ -250,7 +255,7 @@ def refine_lines(
     input corners where the refinement failed."""
     c = corners.astype(np.float64).reshape(4, 2)
     side = side_length_px(c)
-    n_samples = int(min(max(side / PROFILE_SPACING_PX, 6.0), MAX_PROFILES_PER_EDGE))
+    n_full = int(min(max(side / PROFILE_SPACING_PX, 6.0), MAX_PROFILES_PER_EDGE))
     r_in = min(max(side / 9.0, 1.5), 6.0)
     r_out = min(max(side / 10.0, 1.5), 6.0)
     pad = max(r_in, r_out) + 3.0
@@ -269,15 +274,17 @@ def refine_lines(
         img = 255.0 - img  # a dark square again
     origin = np.array([x0, y0], dtype=np.float64)
     cur = c - origin
-    s_par = np.linspace(0.15, 0.85, n_samples)
     steps = np.arange(-r_in, r_out + 0.5 * PROFILE_STEP_PX, PROFILE_STEP_PX)
     out = cur
     used = None
-    for _ in range(LINE_PASSES):
+    for k_pass in range(LINE_PASSES):
+        # the passes before the last only re-centre the profiles: half the density will do
+        n_samples = n_full if k_pass == LINE_PASSES - 1 else max(6, n_full // 2)
+        s_par = np.linspace(0.15, 0.85, n_samples)
         # each pass re-centres the profiles on the last pass's edges: a profile that starts
         # ~1 px off the edge may not reach the light plateau, which biases its half level
         prof, base, nrm = edge_profiles(img, out, steps, s_par)
-        pos, contrast = _edge_crossings(prof, steps, groups=4)
+        pos, contrast, dark, light = _edge_crossings(prof, steps, groups=4, with_levels=True)
         pos = pos.reshape(4, n_samples)
         contrast = contrast.reshape(4, n_samples)
         good = np.isfinite(pos) & (contrast > 0.25 * contrast.max(axis=1, keepdims=True))
@@ -294,10 +301,13 @@ def refine_lines(
         if float(np.max(np.sum(moved * moved, axis=1))) > lim * lim:
             return c, None
         out = nxt
-        used = (edge_pts, keep)
-    edge_pts, keep = used
+        used = (edge_pts, keep, float(np.median(dark)), float(np.median(light)))
+    edge_pts, keep, d, lt = used
+    levels = (255.0 - lt, 255.0 - d) if light_inside else (d, lt)
     idx = np.nonzero(keep)
-    return out + origin, QuadEdges(edge_pts[idx] + origin, idx[0].astype(np.int64), light_inside)
+    return out + origin, QuadEdges(
+        edge_pts[idx] + origin, idx[0].astype(np.int64), light_inside, levels
+    )
 
 
 def refine_corners(

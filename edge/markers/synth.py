@@ -64,12 +64,16 @@ def render_elements(
         ppm = px_per_m or float(np.clip(1.5 * Ks[0, 0] / depth, 2000.0, 16000.0))
         art = artwork(e, ppm)
         H = artwork_homography(R_ce, t_ce, Ks, e.size_m, art.shape[0])
-        warped = cv2.warpPerspective(art, H, (w * ss, h * ss), flags=cv2.INTER_LINEAR)
-        mask = cv2.warpPerspective(
-            np.full(art.shape, 255, np.uint8), H, (w * ss, h * ss), flags=cv2.INTER_LINEAR
+        # the warped artwork is already weighted by its coverage (zero outside): blend it
+        # as canvas·(1 − coverage) + warped (×coverage again darkened light edges: a white
+        # bordered element came out ~0.4 px small)
+        warped = cv2.warpPerspective(
+            art.astype(np.float32), H, (w * ss, h * ss), flags=cv2.INTER_LINEAR
         )
-        m = mask.astype(np.float32) / 255.0
-        canvas = (canvas * (1 - m) + warped * m).astype(np.uint8)
+        m = cv2.warpPerspective(
+            np.ones(art.shape, np.float32), H, (w * ss, h * ss), flags=cv2.INTER_LINEAR
+        )
+        canvas = np.clip(np.rint(canvas * (1.0 - m) + warped), 0, 255).astype(np.uint8)
     if ss > 1:
         canvas = cv2.resize(canvas, (w, h), interpolation=cv2.INTER_AREA)
     return canvas

@@ -305,7 +305,8 @@ class RigTracker:
         than :data:`EDGE_POLISH_MAX_DEG` (a different minimum, not a polish)."""
         if not known or any(s.det.edges is None for s in known):
             return None
-        pts, nrm, lines = [], [], []
+        pts, nrm, lines, line_of = [], [], [], []
+        n_lines = 0
         for s in known:
             e = s.det.edges
             el = s.element
@@ -313,8 +314,17 @@ class RigTracker:
             pts.append(e.points_px)
             nrm.append(e.normals)
             lines.append(L.reshape(-1, 2, 3))
+            line_of.append(e.line_of + n_lines)
+            n_lines += len(e.lines)
         out = pose.refine_on_edges(
-            R, t, np.vstack(pts), np.vstack(nrm), np.concatenate(lines), intr, self.erosion_max_px
+            R,
+            t,
+            np.vstack(pts),
+            np.vstack(nrm),
+            np.concatenate(lines),
+            intr,
+            self.erosion_max_px,
+            line_of=np.concatenate(line_of),
         )
         if out is None or pose.rotation_angle_deg(out[0], R) > EDGE_POLISH_MAX_DEG:
             return None
@@ -388,7 +398,11 @@ class RigTracker:
             return None
         # with edge crossings, rank (and refine) the candidates on them: far more
         # measurements than 8 corners, so the image tells the flip apart more often
+        # (only the candidates that may compete: within 5× and 0.5 px of the best corner
+        # fit; the edges never turn a 5× worse one into the better one)
         deltas: list[float | None] = [None] * len(cands)
+        best_err = min(c[2] for c in cands)
+        cands = [c for c in cands if c[2] <= max(5.0 * best_err, best_err + 0.5)]
         polished = [self._edge_polished(known, intr, R, t) for R, t, _e in cands]
         if all(p is not None for p in polished):
             cands = [(p[0], p[1], p[2]) for p in polished]

@@ -25,6 +25,7 @@ import numpy as np
 
 from edge import ConfigError, Frame, InputError, Intrinsics, Tracking
 from edge.markers import (
+    EDGES_MAX_SIDE_PX,
     REFINE_METHODS,
     CellGrid,
     Detection,
@@ -33,6 +34,7 @@ from edge.markers import (
     element_edges,
     refine_corners,
     refine_lines,
+    side_length_px,
     square_fit_rms,
 )
 from plugins.apriltag import families as fam_mod
@@ -251,8 +253,10 @@ class AprilTagTracker:
         in_rig: list[Detection] = []
         loose: dict[float, list[Detection]] = {}
         decode: dict[tuple[str, int], float] = {}
-        for d in self.detect(gray):
-            det = self._refined(gray, d, intr)
+        tags = self.detect(gray)
+        edges = self.edges and all(side_length_px(d.corners) <= EDGES_MAX_SIDE_PX for d in tags)
+        for d in tags:
+            det = self._refined(gray, d, intr, edges)
             family = det.family
             rel = decode_reliability(d.hamming, d.decision_margin)
             decode[(family, d.tag_id)] = max(rel, decode.get((family, d.tag_id), 0.0))
@@ -278,10 +282,13 @@ class AprilTagTracker:
             )
         return tracking
 
-    def _refined(self, gray: np.ndarray, d: TagDetection, intr: Intrinsics) -> Detection:
+    def _refined(
+        self, gray: np.ndarray, d: TagDetection, intr: Intrinsics, edges: bool = True
+    ) -> Detection:
         """A decoded tag as a :class:`Detection`: corners refined (``corner_refinement``;
         the ``lines`` refinement sees the reversed-border families' light quad in its dark
-        frame) and, with ``edges``, the edge crossings of a rig tag. The library's own
+        frame) and, with ``edges`` (the tracker's option and this call's), the edge
+        crossings of a rig tag. The library's own
         corners are kept where the refined ones fit a square worse by more than
         :data:`REFINE_GUARD_PX` (real photos: a 20-px tag whose 1-cell quiet zone runs into
         a dark background, docs/trackers.md)."""
@@ -289,18 +296,18 @@ class AprilTagTracker:
         extra = {"hamming": d.hamming, "decision_margin": d.decision_margin}
         if self.corner_refinement == "none":
             return Detection(family, d.tag_id, d.corners, extra)
-        edges = None
+        crossings = None
         if self.corner_refinement == "lines":
             light_inside = fam_mod.layout(d.family).reversed_border
             corners, outer = refine_lines(gray, d.corners, light_inside=light_inside)
-            grid = self._grids.get((family, d.tag_id)) if self.edges else None
+            grid = self._grids.get((family, d.tag_id)) if self.edges and edges else None
             if grid is not None:
-                edges = element_edges(gray, corners, outer, grid)
+                crossings = element_edges(gray, corners, outer, grid)
         else:
             corners = refine_corners(gray, d.corners, self.corner_refinement)
         if square_fit_rms(corners, intr) > square_fit_rms(d.corners, intr) + REFINE_GUARD_PX:
             return Detection(family, d.tag_id, d.corners, {**extra, "refined": False})
-        return Detection(family, d.tag_id, corners, extra, edges=edges)
+        return Detection(family, d.tag_id, corners, extra, edges=crossings)
 
     def reset(self) -> None:
         """Forget the temporal state (previous poses used for flips): a new sequence."""

@@ -22,6 +22,7 @@ import numpy as np
 
 from edge import ConfigError, Frame, InputError, Intrinsics, PluginContext, Tracking
 from edge.markers import (
+    EDGES_MAX_SIDE_PX,
     REFINE_METHODS,
     Detection,
     EdgeSet,
@@ -278,7 +279,9 @@ class ArtoolkitTracker:
                 prev = best.get(found.marker_id)
                 if prev is None or found.confidence > prev.confidence:
                     best[found.marker_id] = found
-        if refine and self.edges:
+        if refine and self.edges and all(
+            side_length_px(d.corners) <= EDGES_MAX_SIDE_PX for d in best.values()
+        ):
             best = {k: self._with_edges(gray, d) for k, d in best.items()}
         elif refine and self.refine != "none":
             best = {

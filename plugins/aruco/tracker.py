@@ -17,6 +17,7 @@ import numpy as np
 
 from edge import ConfigError, Frame, InputError, Intrinsics, PluginContext, Tracking
 from edge.markers import (
+    EDGES_MAX_SIDE_PX,
     CellGrid,
     Detection,
     Rig,
@@ -79,7 +80,8 @@ class ArucoTracker:
     (:class:`edge.markers.tracking.RigTracker`; 0 turns it off). ``edges`` (with ``refine =
     "lines"``): measure every decoded marker's edge crossings — its outer edges and its
     interior cell boundaries — and refine the joint pose on them
-    (:func:`edge.markers.cells.element_edges`).
+    (:func:`edge.markers.cells.element_edges`), in frames where every quad is at most
+    :data:`edge.markers.cells.EDGES_MAX_SIDE_PX` wide.
     """
 
     def __init__(
@@ -148,7 +150,7 @@ class ArucoTracker:
                 f"aruco tracker: needs a grey uint8 image, got {gray.dtype} {gray.shape}"
             )
         corners, ids, rejected = self.detector.detectMarkers(gray)
-        out: list[Detection] = []
+        found: list[tuple[str, int, np.ndarray, dict]] = []  # family, id, quad, extra
         quads: list[np.ndarray] = []  # unrefined quads of decoded ArUco markers
         if ids is not None:
             # the same marker may come twice (contours from two threshold windows): keep
@@ -162,8 +164,7 @@ class ArucoTracker:
                 if any(_same_quad(c4, q) for q in quads):
                     continue
                 quads.append(c4)
-                mid = int(ids.ravel()[j])
-                out.append(self._refined(gray, c4, self.family, mid, {"level": "aruco"}))
+                found.append((self.family, int(ids.ravel()[j]), c4, {"level": "aruco"}))
         if self.want_nested:
             mode = self.outer_candidates
             cands: list[np.ndarray] = []
@@ -185,10 +186,14 @@ class ArucoTracker:
                     continue  # an inner ArUco marker read as an outer grid: not an outer
 
                 extra = {"level": "nested-outer", "bit_errors": od.bit_errors}
-                out.append(
-                    self._refined(gray, od.corners, self.nested_family, od.marker_id, extra)
-                )
-        return out
+                found.append((self.nested_family, od.marker_id, od.corners, extra))
+        # edge crossings only where they pay: all quads small enough (far from the
+        # camera the corners alone leave the pose noisy; near it they do not, and the
+        # crossings of a big quad cost the most)
+        edges = self.edges and all(
+            side_length_px(q) <= EDGES_MAX_SIDE_PX for _f, _i, q, _e in found
+        )
+        return [self._refined(gray, q, f, i, e, edges) for f, i, q, e in found]
 
     def _grid(self, family: str, marker_id: int) -> CellGrid:
         """The cell pattern of a decoded marker (cached)."""
@@ -202,10 +207,16 @@ class ArucoTracker:
         return self._grids[key]
 
     def _refined(
-        self, gray: np.ndarray, quad: np.ndarray, family: str, marker_id: int, extra: dict
+        self,
+        gray: np.ndarray,
+        quad: np.ndarray,
+        family: str,
+        marker_id: int,
+        extra: dict,
+        edges: bool,
     ) -> Detection:
         """A detection with refined corners and, with ``edges``, its edge crossings."""
-        if not self.edges:
+        if not edges:
             return Detection(family, marker_id, refine_corners(gray, quad, self.refine), extra)
         q, outer = refine_lines(gray, quad)
         edges = element_edges(gray, q, outer, self._grid(family, marker_id))
