@@ -76,9 +76,7 @@ class Artwork:
             # white paper to a multiple of 2^8 px on each axis, so that every halving is
             # exact (an odd size would rescale a level by (2n + 1) / 2n)
             h, w = img.shape
-            img = cv2.copyMakeBorder(
-                img, 0, -h % 256, 0, -w % 256, cv2.BORDER_CONSTANT, value=255
-            )
+            img = cv2.copyMakeBorder(img, 0, -h % 256, 0, -w % 256, cv2.BORDER_CONSTANT, value=255)
             self.levels = [(img, A)]
             while min(img.shape) > 64:
                 img = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
@@ -162,7 +160,9 @@ def render(
     # warp only the bounding box of the page (the rest of the image is the table), from
     # the part of the page that lands there
     sh, sw = img.shape
-    edge = np.array([[-0.5, -0.5, 1], [sw - 0.5, -0.5, 1], [sw - 0.5, sh - 0.5, 1], [-0.5, sh - 0.5, 1]])
+    edge = np.array(
+        [[-0.5, -0.5, 1], [sw - 0.5, -0.5, 1], [sw - 0.5, sh - 0.5, 1], [-0.5, sh - 0.5, 1]]
+    )
     q = edge @ H.T
     q = q[:, :2] / q[:, 2:]
     x0, y0 = (max(0, int(np.floor(v / ss)) * ss - ss) for v in q.min(axis=0))
@@ -188,7 +188,9 @@ def render(
         )
         grey = np.where(big < 0, BACKGROUND, INK + (PAPER - INK) * big / 255.0)
         out[y0 // ss : y1 // ss, x0 // ss : x1 // ss] = cv2.resize(
-            grey.astype(np.float32), ((x1 - x0) // ss, (y1 - y0) // ss), interpolation=cv2.INTER_AREA
+            grey.astype(np.float32),
+            ((x1 - x0) // ss, (y1 - y0) // ss),
+            interpolation=cv2.INTER_AREA,
         )
     if blur_px > 0:
         out = cv2.GaussianBlur(out, (0, 0), blur_px)
@@ -234,7 +236,10 @@ def ippe(corners: np.ndarray, side_m: float, intr: Intrinsics):
     h = side_m / 2
     obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
     ok, rvec, tvec = cv2.solvePnP(
-        obj, np.asarray(corners, np.float64).reshape(4, 2), intr.K, intr.dist,
+        obj,
+        np.asarray(corners, np.float64).reshape(4, 2),
+        intr.K,
+        intr.dist,
         flags=cv2.SOLVEPNP_IPPE_SQUARE,
     )
     if not ok:
@@ -360,8 +365,11 @@ def evaluate(
         for d, errs in by_d.items():
             ok = np.array([e for e in errs if e is not None]).reshape(-1, 2)
             table[name][d] = Row(
-                len(errs), sum(e is None for e in errs), int(np.sum(ok[:, 1] > 10.0)),
-                ok[:, 0], ok[:, 1],
+                len(errs),
+                sum(e is None for e in errs),
+                int(np.sum(ok[:, 1] > 10.0)),
+                ok[:, 0],
+                ok[:, 1],
             )
     return table
 
@@ -369,8 +377,11 @@ def evaluate(
 def pooled(rows: dict[float, Row], upto: float = np.inf) -> Row:
     sel = [r for d, r in rows.items() if d <= upto]
     return Row(
-        sum(r.views for r in sel), sum(r.misses for r in sel), sum(r.wrong for r in sel),
-        np.concatenate([r.pos for r in sel]), np.concatenate([r.rot for r in sel]),
+        sum(r.views for r in sel),
+        sum(r.misses for r in sel),
+        sum(r.wrong for r in sel),
+        np.concatenate([r.pos for r in sel]),
+        np.concatenate([r.rot for r in sel]),
     )
 
 
@@ -398,10 +409,12 @@ def print_table(title: str, table: dict[str, dict[float, Row]]) -> None:
 
 
 def single_rig(family: str, marker_id, params: dict | None = None) -> Rig:
-    return Rig("single", (RigElement("tag", family, marker_id, SINGLE_SIDE_M, params=params or {}),))
+    return Rig(
+        "single", (RigElement("tag", family, marker_id, SINGLE_SIDE_M, params=params or {}),)
+    )
 
 
-def bench_single(host: PluginHost, views: int) -> dict:
+def bench_single(host: PluginHost, views: int, raw: bool = True) -> dict:
     A = cv2.aruco
     art_aruco = opencv_marker(A.DICT_4X4_50, 0, SINGLE_SIDE_M)
     art_tag = opencv_marker(A.DICT_APRILTAG_36h11, 0, SINGLE_SIDE_M)
@@ -456,6 +469,8 @@ def bench_single(host: PluginHost, views: int) -> dict:
         ),
     }
     for title, (art, methods) in sets.items():
+        if not raw:
+            methods = {k: v for k, v in methods.items() if "tracker" in k}
         table = evaluate(art, methods, SINGLE_DISTANCES, views, seed=14)
         print_table(f"single {title}: position error % of distance median/p95 (mN = misses)", table)
         out[title] = {
@@ -566,8 +581,18 @@ def bench_hiro(host: PluginHost) -> dict:
     image = cv2.imread(str(HIRO_DIR / "320x240ABGR.png"), cv2.IMREAD_COLOR)
     gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     cam = HIRO_DIR / "camera_para4.dat"
-    rig = Rig("hiro", (RigElement("hiro", "artoolkit", "hiro", HIRO_SIDE_M,
-                                  params={"pattern": str(HIRO_DIR / "patt.hiro")}),))
+    rig = Rig(
+        "hiro",
+        (
+            RigElement(
+                "hiro",
+                "artoolkit",
+                "hiro",
+                HIRO_SIDE_M,
+                params={"pattern": str(HIRO_DIR / "patt.hiro")},
+            ),
+        ),
+    )
     scaled = load_camera_param(cam, (320, 240))
     crop = load_camera_param(cam, crop=(320, 240))
     models = {
@@ -594,8 +619,10 @@ def bench_hiro(host: PluginHost) -> dict:
     frac = np.concatenate([fo, fi])
     out = {}
     print("\n== the real Hiro photo (nyartoolkit_hiro/320x240ABGR, 80 mm marker)")
-    print(f"{'camera model':52s} {'corners':>8s} {'edges flat':>10s} {'edges folded':>12s} "
-          f"{'fold':>6s} {'distance':>9s}  tracker: rig RMS, reliability")
+    print(
+        f"{'camera model':52s} {'corners':>8s} {'edges flat':>10s} {'edges folded':>12s} "
+        f"{'fold':>6s} {'distance':>9s}  tracker: rig RMS, reliability"
+    )
     for name, intr in models.items():
         P = cv2.undistortPoints(
             np.vstack([po, pi]).reshape(-1, 1, 2), intr.K, intr.dist, P=intr.K
@@ -608,7 +635,8 @@ def bench_hiro(host: PluginHost) -> dict:
         for phi in np.radians(np.arange(0.0, 180.0, 15.0)):
             for alpha in np.radians((-15.0, 15.0)):
                 fit = least_squares(
-                    _folded_residuals, np.concatenate([flat.x, [phi, 0.0, alpha]]),
+                    _folded_residuals,
+                    np.concatenate([flat.x, [phi, 0.0, alpha]]),
                     args=(model, intr.K, True),
                 )
                 if best is None or fit.cost < best.cost:
@@ -626,10 +654,12 @@ def bench_hiro(host: PluginHost) -> dict:
             "edge_crossings": len(P),
         }
         out[name] = row
-        print(f"{name:52s} {row['corners_rms_px']:8.2f} {row['edges_flat_rms_px']:10.3f} "
-              f"{row['edges_folded_rms_px']:12.3f} {row['fold_deg']:5.1f}° "
-              f"{row['distance_mm']:7.1f}mm  {row['tracker_rms_px']:.2f} px, "
-              f"{row['tracker_reliability']:.2f}")
+        print(
+            f"{name:52s} {row['corners_rms_px']:8.2f} {row['edges_flat_rms_px']:10.3f} "
+            f"{row['edges_folded_rms_px']:12.3f} {row['fold_deg']:5.1f}° "
+            f"{row['distance_mm']:7.1f}mm  {row['tracker_rms_px']:.2f} px, "
+            f"{row['tracker_reliability']:.2f}"
+        )
     return out
 
 
@@ -637,14 +667,22 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--only", choices=["single", "nest", "hiro"], action="append")
     p.add_argument("--quick", action="store_true", help="6 views per distance (smoke run)")
+    p.add_argument(
+        "--no-raw", action="store_true", help="single: the trackers only (an A/B of them)"
+    )
     p.add_argument("--views", type=int, default=24, help="views per distance")
     p.add_argument("--json", metavar="FILE", help="write all figures as JSON")
     p.add_argument(
-        "--tracker", action="append", choices=["aruco", "apriltag", "artoolkit"],
+        "--tracker",
+        action="append",
+        choices=["aruco", "apriltag", "artoolkit"],
         help="nest: only these trackers (default all three)",
     )
     p.add_argument(
-        "--compare", action="append", default=[], metavar="KEY=JSON",
+        "--compare",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
         help="nest: also run each tracker with this option (same views)",
     )
     args = p.parse_args(argv)
@@ -654,7 +692,7 @@ def main(argv: list[str] | None = None) -> int:
     parts = args.only or ["single", "nest", "hiro"]
     result: dict = {"views_per_distance": views}
     if "single" in parts:
-        result["single"] = bench_single(host, views)
+        result["single"] = bench_single(host, views, raw=not args.no_raw)
     if "nest" in parts:
         trackers = args.tracker or ["aruco", "apriltag", "artoolkit"]
         result["nest"] = bench_nest(host, views, trackers, compare)

@@ -9,9 +9,9 @@ import pytest
 
 from edge.errors import InputError
 from edge.markers import cells, pose, refine
-from edge.markers.synth import add_noise, artwork_homography, look_at_pose, render_elements
+from edge.markers.synth import add_noise, look_at_pose, render_elements
 from edge.rig import RigElement, nestmarker, square_corners
-from edge.types import Intrinsics
+from edge.types import Frame, Intrinsics
 from plugins.aruco.families import ArucoFamily, NestedArucoFamily, aruco_grid, get_dictionary
 from plugins.aruco.tracker import ArucoTracker
 
@@ -67,17 +67,21 @@ def test_boundary_crossings_lie_on_the_grid_lines(distance: float) -> None:
     assert len(pts) >= 20 and set(np.unique(ax)) == {0, 1}
     # distance of each crossing to its true grid line, and the normals point dark → light
     g0 = np.where(ax[:, None] == 0, np.column_stack([kk, 0 * kk]), np.column_stack([0 * kk, kk]))
-    g1 = np.where(ax[:, None] == 0, np.column_stack([kk, 6 + 0 * kk]), np.column_stack([6 + 0 * kk, kk]))
+    g1 = np.where(
+        ax[:, None] == 0, np.column_stack([kk, 6 + 0 * kk]), np.column_stack([6 + 0 * kk, kk])
+    )
     a = project(GRID.grid_to_element(g0, 0.1), R, t)
     b = project(GRID.grid_to_element(g1, 0.1), R, t)
     d = b - a
     n = np.column_stack([-d[:, 1], d[:, 0]]) / np.hypot(d[:, 0], d[:, 1])[:, None]
     r = np.sum((pts - a) * n, axis=1)
     assert np.median(np.abs(r)) < 0.02 and np.abs(r).max() < 0.08, (np.median(np.abs(r)), r.max())
-    dark = cv2.remap(img.astype(np.float32), (pts - 1.0 * nrm).astype(np.float32)[None], None,
-                     cv2.INTER_LINEAR)
-    light = cv2.remap(img.astype(np.float32), (pts + 1.0 * nrm).astype(np.float32)[None], None,
-                      cv2.INTER_LINEAR)
+    dark = cv2.remap(
+        img.astype(np.float32), (pts - 1.0 * nrm).astype(np.float32)[None], None, cv2.INTER_LINEAR
+    )
+    light = cv2.remap(
+        img.astype(np.float32), (pts + 1.0 * nrm).astype(np.float32)[None], None, cv2.INTER_LINEAR
+    )
     assert np.all(light > dark)
 
 
@@ -168,8 +172,6 @@ def test_nested_marker_edges_improve_the_rig_pose_at_range() -> None:
         img = add_noise(cv2.GaussianBlur(img, (0, 0), 0.7), 2.0, rng)
         for edges, tr in ((True, with_edges), (False, without)):
             tr.rig_tracker.reset()
-            from edge.types import Frame
-
             rp = tr.track(Frame(img, 0, INTR, "test", k)).rig_pose
             errs[edges].append(np.linalg.norm(-rp.R.T @ rp.t + R.T @ t))
     assert np.median(errs[True]) < np.median(errs[False]), errs

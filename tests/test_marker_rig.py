@@ -13,8 +13,12 @@ from edge.rig import Rig
 def test_artoolkit_pattern_rig(tmp_path: Path, shared_data: Path, capsys) -> None:
     patt = shared_data / "real-markers/artoolkitx_patt/hiro.patt"
     out = tmp_path / "hiro.json"
-    assert main(["marker", "rig", "--family", f"artoolkit:{patt}", "--size-mm", "80",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            ["marker", "rig", "--family", f"artoolkit:{patt}", "--size-mm", "80", "--out", str(out)]
+        )
+        == 0
+    )
     assert "hiro" in capsys.readouterr().out
     rig = Rig.load(out)
     (e,) = rig.elements
@@ -26,11 +30,41 @@ def test_artoolkit_pattern_rig(tmp_path: Path, shared_data: Path, capsys) -> Non
 
 def test_builtin_pattern_and_other_families(tmp_path: Path) -> None:
     out = tmp_path / "r.json"
-    assert main(["marker", "rig", "--family", "artoolkit:nest_small", "--size-mm", "40",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "marker",
+                "rig",
+                "--family",
+                "artoolkit:nest_small",
+                "--size-mm",
+                "40",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert Rig.load(out).elements[0].params == {"pattern": "nest_small"}
-    assert main(["marker", "rig", "--family", "aruco:DICT_4X4_50", "--id", "7",
-                 "--size-mm", "50", "--name", "tool", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "marker",
+                "rig",
+                "--family",
+                "aruco:DICT_4X4_50",
+                "--id",
+                "7",
+                "--size-mm",
+                "50",
+                "--name",
+                "tool",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rig = Rig.load(out)
     e = rig.elements[0]
     assert (rig.name, e.family, e.marker_id, e.size_m) == ("tool", "aruco:DICT_4X4_50", 7, 0.05)

@@ -195,9 +195,7 @@ def boundary_crossings(
     if levels[1] - levels[0] < 10.0:
         return None
     src = np.array([[a, a], [b, a], [b, b], [a, b]], dtype=np.float64)
-    H = cv2.getPerspectiveTransform(src.astype(np.float32), c.astype(np.float32)).astype(
-        np.float64
-    )
+    H = cv2.getPerspectiveTransform(src.astype(np.float32), c.astype(np.float32)).astype(np.float64)
     segs, dark_side, runs = grid.boundaries()
     if len(segs) == 0:
         return None
@@ -298,7 +296,7 @@ class EdgeSet:
     line_of: np.ndarray
 
     def __len__(self) -> int:
-        return int(len(self.points_px))
+        return len(self.points_px)
 
 
 # The quad's corners in quad units (TL, TR, BR, BL), as edge.rig.square_corners(1).
@@ -349,6 +347,4 @@ def element_edges(
             line_of.append(4 + idx.reshape(-1))
     if not pts:
         return None
-    return EdgeSet(
-        np.vstack(pts), np.vstack(nrms), np.concatenate(lines), np.concatenate(line_of)
-    )
+    return EdgeSet(np.vstack(pts), np.vstack(nrms), np.concatenate(lines), np.concatenate(line_of))

@@ -439,4 +439,10 @@ class RigTracker:
                 self.flips_resolved_by_history += 1
             else:
                 self._switch_votes = 0
-        return best[0], best[1], best[2], ambiguity, deltas[next(i for i, c in enumerate(cands) if c is best)]
+        return (
+            best[0],
+            best[1],
+            best[2],
+            ambiguity,
+            deltas[next(i for i, c in enumerate(cands) if c is best)],
+        )

@@ -279,8 +279,10 @@ class ArtoolkitTracker:
                 prev = best.get(found.marker_id)
                 if prev is None or found.confidence > prev.confidence:
                     best[found.marker_id] = found
-        if refine and self.edges and all(
-            side_length_px(d.corners) <= EDGES_MAX_SIDE_PX for d in best.values()
+        if (
+            refine
+            and self.edges
+            and all(side_length_px(d.corners) <= EDGES_MAX_SIDE_PX for d in best.values())
         ):
             best = {k: self._with_edges(gray, d) for k, d in best.items()}
         elif refine and self.refine != "none":
