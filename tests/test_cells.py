@@ -176,3 +176,25 @@ def test_nested_marker_edges_improve_the_rig_pose_at_range() -> None:
             errs[edges].append(np.linalg.norm(-rp.R.T @ rp.t + R.T @ t))
     assert np.median(errs[True]) < np.median(errs[False]), errs
     assert np.median(errs[True]) < 0.004 * 1.8
+
+
+def test_reversed_border_tag_crossings_reach_beyond_the_quad() -> None:
+    """tagCustom48h12: the detected quad is the border square (cells 2–8 of 10); the data
+    ring outside it has its boundaries measured too, on their true grid lines."""
+    from plugins.apriltag.families import AprilTagFamily, cell_grid
+
+    el = RigElement("tag", "apriltag:tagCustom48h12", 3, 0.1)
+    grid = cell_grid("tagCustom48h12", 3, nested_child=False, has_child=False)
+    R, t = look_at_pose(0.7, 30.0, azimuth_deg=15.0, roll_deg=8.0)
+    img = render_elements([el], AprilTagFamily().artwork, R, t, INTR, 255, supersample=4)
+    img = cv2.GaussianBlur(img, (0, 0), 0.7)
+    quad = project(square_corners(0.06), R, t)
+    corners, outer = refine.refine_lines(img, quad, light_inside=True)
+    edges = cells.element_edges(img, corners, outer, grid)
+    seg = project((edges.lines.reshape(-1, 3) * 0.06), R, t).reshape(-1, 2, 2)[edges.line_of]
+    d = seg[:, 1] - seg[:, 0]
+    n = np.column_stack([-d[:, 1], d[:, 0]]) / np.hypot(d[:, 0], d[:, 1])[:, None]
+    r = np.sum((edges.points_px - seg[:, 0]) * n, axis=1)
+    outside = np.abs(edges.lines[edges.line_of][:, :, :2]).min(axis=1).max(axis=1) > 0.5
+    assert outside.sum() >= 10  # crossings on the data ring beyond the quad
+    assert np.median(np.abs(r)) < 0.03 and np.percentile(np.abs(r), 95) < 0.1

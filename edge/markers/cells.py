@@ -233,7 +233,11 @@ def boundary_crossings(
     step = refine.PROFILE_STEP_PX
     n_steps = int(np.ceil(float(half_len.max()) / step))
     offs = np.arange(-n_steps, n_steps + 1) * step  # px; masked beyond each half_len
-    img, origin = _roi(gray, c, 8.0)
+    # the whole grid's neighbourhood (a reversed-border AprilTag's grid reaches 2 cells
+    # beyond its quad)
+    n = grid.n
+    extent = proj(np.array([0.0, n, n, 0.0]), np.array([0.0, 0.0, n, n]))
+    img, origin = _roi(gray, extent, 8.0)
     grid_xy = (p0 - origin)[:, None, :] + offs[None, :, None] * nrm[:, None, :]
     prof = cv2.remap(
         img,
