@@ -195,6 +195,8 @@ def test_reversed_border_tag_crossings_reach_beyond_the_quad() -> None:
     d = seg[:, 1] - seg[:, 0]
     n = np.column_stack([-d[:, 1], d[:, 0]]) / np.hypot(d[:, 0], d[:, 1])[:, None]
     r = np.sum((edges.points_px - seg[:, 0]) * n, axis=1)
-    outside = np.abs(edges.lines[edges.line_of][:, :, :2]).min(axis=1).max(axis=1) > 0.5
-    assert outside.sum() >= 10  # crossings on the data ring beyond the quad
+    L = edges.lines[edges.line_of]  # each line's fixed coordinate (x or y, quad units)
+    fixed = np.where(L[:, 0, 0] == L[:, 1, 0], L[:, 0, 0], L[:, 0, 1])
+    outside = np.abs(fixed) > 0.5
+    assert outside.sum() >= 60  # the data ring beyond the quad (117 here; 17 when it was cut)
     assert np.median(np.abs(r)) < 0.03 and np.percentile(np.abs(r), 95) < 0.1
