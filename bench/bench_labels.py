@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -56,7 +57,11 @@ SINGLE_DISTANCES = (0.3, 0.5, 0.8, 1.2, 1.7, 2.5)
 NEST_DISTANCES = (0.3, 0.5, 0.8, 1.2, 1.6, 2.0, 2.5, 3.0, 4.0)
 MAX_TILT = 55.0
 PAGE_MM = (210.0, 297.0)  # A4: the sheet is printed on it
-HIRO_PATT = Path(__file__).resolve().parents[1] / "../shared/data/real-markers/artoolkitx_patt"
+# ../shared/data next to the repository (as the tests find it), or WATCHPOSE_SHARED_DATA
+SHARED_DATA = Path(
+    os.environ.get("WATCHPOSE_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared/data")
+)
+HIRO_PATT = SHARED_DATA / "real-markers/artoolkitx_patt"
 
 
 @dataclass

@@ -26,6 +26,7 @@ pixel-centre convention.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -88,7 +89,8 @@ class CellGrid:
         return np.column_stack([(p[:, 0] - c) * s, (c - p[:, 1]) * s, np.zeros(len(p))])
 
     def boundaries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every cell boundary where dark meets light: ``(segments, dark_side, runs)``.
+        """Every cell boundary where dark meets light: ``(segments, dark_side, runs)``
+        (computed once per grid: :attr:`_boundaries`).
 
         ``segments`` is M×3 int ``(axis, k, j)``: axis 0 = on the vertical grid line
         ``column = k`` between rows ``j`` and ``j + 1``; axis 1 = on the horizontal line
@@ -99,6 +101,10 @@ class CellGrid:
         crossing, whose blurred half level stays on the line), and ends at the run's ends
         (an edge corner, which blur rounds off). The quad's own edges are left out (they
         are refined on their own)."""
+        return self._boundaries
+
+    @functools.cached_property
+    def _boundaries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         c = np.asarray(self.cells, dtype=np.int8)
         n = c.shape[0]
         pad = np.full((n + 2, n + 2), self.outside, np.int8)
