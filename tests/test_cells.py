@@ -157,9 +157,10 @@ def test_light_inside_refinement_of_a_light_square_in_a_dark_frame() -> None:
 
 
 def test_nested_marker_edges_improve_the_rig_pose_at_range() -> None:
-    """The nested ArUco Nestmarker at 1.8 m, 6 views: the rig pose refined on the edge
-    crossings (outer edges and the ring's cell boundaries) is closer to the truth than
-    the corner solution, in the median."""
+    """The nested ArUco Nestmarker 42 px wide (640×480 at 1.2 m: as 2 m at 1024×768), 6
+    views: the rig pose refined on the edge crossings (outer edges and the ring's cell
+    boundaries) is closer to the truth than the corner solution, in the median."""
+    intr = Intrinsics.from_fov(640, 480, 65.0)
     rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0)
     fams = {"aruco": ArucoFamily(), "nested-aruco": NestedArucoFamily()}
     art = lambda e, ppm: fams[e.family_name].artwork(e, ppm)  # noqa: E731
@@ -167,15 +168,15 @@ def test_nested_marker_edges_improve_the_rig_pose_at_range() -> None:
     errs = {True: [], False: []}
     rng = np.random.default_rng(8)
     for k in range(6):
-        R, t = look_at_pose(1.8, 15.0 + 6 * k, azimuth_deg=60.0 * k, roll_deg=11.0 * k)
-        img = render_elements(rig.elements, art, R, t, INTR, background=255, supersample=4)
+        R, t = look_at_pose(1.2, 15.0 + 6 * k, azimuth_deg=60.0 * k, roll_deg=11.0 * k)
+        img = render_elements(rig.elements, art, R, t, intr, background=255, supersample=3)
         img = add_noise(cv2.GaussianBlur(img, (0, 0), 0.7), 2.0, rng)
         for edges, tr in ((True, with_edges), (False, without)):
             tr.rig_tracker.reset()
-            rp = tr.track(Frame(img, 0, INTR, "test", k)).rig_pose
+            rp = tr.track(Frame(img, 0, intr, "test", k)).rig_pose
             errs[edges].append(np.linalg.norm(-rp.R.T @ rp.t + R.T @ t))
     assert np.median(errs[True]) < np.median(errs[False]), errs
-    assert np.median(errs[True]) < 0.004 * 1.8
+    assert np.median(errs[True]) < 0.004 * 1.2
 
 
 def test_reversed_border_tag_crossings_reach_beyond_the_quad() -> None:
@@ -186,7 +187,7 @@ def test_reversed_border_tag_crossings_reach_beyond_the_quad() -> None:
     el = RigElement("tag", "apriltag:tagCustom48h12", 3, 0.1)
     grid = cell_grid("tagCustom48h12", 3, nested_child=False, has_child=False)
     R, t = look_at_pose(0.7, 30.0, azimuth_deg=15.0, roll_deg=8.0)
-    img = render_elements([el], AprilTagFamily().artwork, R, t, INTR, 255, supersample=4)
+    img = render_elements([el], AprilTagFamily().artwork, R, t, INTR, 255, supersample=2)
     img = cv2.GaussianBlur(img, (0, 0), 0.7)
     quad = project(square_corners(0.06), R, t)
     corners, outer = refine.refine_lines(img, quad, light_inside=True)

@@ -10,6 +10,13 @@ from edge.cli import main
 from edge.rig import Rig
 
 
+@pytest.fixture(autouse=True)
+def _two_plugins(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The CLI as users run it, with only the marker families these tests use loaded
+    (loading every plugin costs seconds per call)."""
+    monkeypatch.setenv("WATCHPOSE_LOAD_PLUGINS", "aruco,artoolkit")
+
+
 def test_artoolkit_pattern_rig(tmp_path: Path, shared_data: Path, capsys) -> None:
     patt = shared_data / "real-markers/artoolkitx_patt/hiro.patt"
     out = tmp_path / "hiro.json"
