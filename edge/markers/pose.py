@@ -513,6 +513,7 @@ def _edges_gauss_newton(
     H = np.zeros((free, free))
     for _ in range(EDGE_POLISH_ITERATIONS):
         r, J = _edge_residuals(R, t, delta, pts, nrm, *lines, Kinv_T, True)
+        assert J is not None  # asked for
         Jf = J[:, :free]
         H = Jf.T @ Jf
         g = Jf.T @ r

@@ -276,7 +276,7 @@ def refine_lines(
     cur = c - origin
     steps = np.arange(-r_in, r_out + 0.5 * PROFILE_STEP_PX, PROFILE_STEP_PX)
     out = cur
-    used = None
+    used: tuple[np.ndarray, np.ndarray, float, float] | None = None
     for k_pass in range(LINE_PASSES):
         # the passes before the last only re-centre the profiles: half the density will do
         n_samples = n_full if k_pass == LINE_PASSES - 1 else max(6, n_full // 2)
@@ -302,6 +302,7 @@ def refine_lines(
             return c, None
         out = nxt
         used = (edge_pts, keep, float(np.median(dark)), float(np.median(light)))
+    assert used is not None  # LINE_PASSES >= 1
     edge_pts, keep, d, lt = used
     levels = (255.0 - lt, 255.0 - d) if light_inside else (d, lt)
     idx = np.nonzero(keep)

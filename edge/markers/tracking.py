@@ -303,12 +303,14 @@ class RigTracker:
         when ``erosion_max_px`` > 0: ``(R, t, edge RMS px, δ px)`` — or ``None`` if some
         element has no crossings or the refinement failed or moved the rotation by more
         than :data:`EDGE_POLISH_MAX_DEG` (a different minimum, not a polish)."""
-        if not known or any(s.det.edges is None for s in known):
+        if not known:
             return None
         pts, nrm, lines, line_of = [], [], [], []
         n_lines = 0
         for s in known:
             e = s.det.edges
+            if e is None:
+                return None
             el = s.element
             L = e.lines.reshape(-1, 3) * el.size_m @ np.asarray(el.R).T + np.asarray(el.t)
             pts.append(e.points_px)
@@ -404,9 +406,10 @@ class RigTracker:
         best_err = min(c[2] for c in cands)
         cands = [c for c in cands if c[2] <= max(5.0 * best_err, best_err + 0.5)]
         polished = [self._edge_polished(known, intr, R, t) for R, t, _e in cands]
-        if all(p is not None for p in polished):
-            cands = [(p[0], p[1], p[2]) for p in polished]
-            deltas = [p[3] for p in polished]
+        done = [p for p in polished if p is not None]
+        if len(done) == len(polished):
+            cands = [(p[0], p[1], p[2]) for p in done]
+            deltas = [p[3] for p in done]
         order = sorted(range(len(cands)), key=lambda i: cands[i][2])
         kept: list[int] = []
         for i in order:  # polishing may bring two starts to one pose: keep it once
