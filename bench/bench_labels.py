@@ -668,6 +668,65 @@ def bench_hiro(host: PluginHost) -> dict:
     return out
 
 
+def _cell(r: dict) -> str:
+    """One markdown cell of a row dict (``Row.as_dict``): position median / p95 (% of the
+    distance), rotation median (°), misses and > 10° errors when there are any."""
+    if "pos_median_pct" not in r:
+        return f"— m{r['misses']}"
+    out = f"{r['pos_median_pct']:.3f} / {r['pos_p95_pct']:.2f}, {r['rot_median_deg']:.3f}°"
+    if r["misses"]:
+        out += f" **m{r['misses']}**"
+    if r["wrong_over_10deg"]:
+        out += f" w{r['wrong_over_10deg']}"
+    return out
+
+
+def _pooled_cell(r: dict) -> str:
+    return (
+        f"{r['pos_median_pct']:.3f} / {r['pos_p95_pct']:.2f} %, "
+        f"{r['rot_median_deg']:.3f} / {r['rot_p95_deg']:.2f}°, "
+        f"m{r['misses']} w{r['wrong_over_10deg']} of {r['views']}"
+    )
+
+
+def markdown(result: dict) -> str:
+    """The tables of docs/trackers.md from a ``--json`` result: per method and distance
+    ``position median / p95 % of distance, rotation median °`` (mN misses, wN rotation
+    errors over 10°), and the pooled figures."""
+    lines: list[str] = []
+    for part, pooled_key in (("single", "all"), ("nest", "upto_3m")):
+        if part not in result:
+            continue
+        groups = result[part].items() if part == "single" else [("Nestmarker", result[part])]
+        for title, methods in groups:
+            dists = [k for k in next(iter(methods.values())) if k not in ("all", "upto_3m")]
+            label = "all distances" if pooled_key == "all" else "pooled ≤ 3 m"
+            lines += [
+                "",
+                f"**{title}**" if part == "single" else "**Nestmarker (printed sheet)**",
+                "",
+                f"| method | {' | '.join(f'{float(d):g} m' for d in dists)} | {label} |",
+                "| --- " * (len(dists) + 2) + "|",
+            ]
+            for name, rows in methods.items():
+                cells = [_cell(rows[d]) for d in dists]
+                lines.append(f"| {name} | {' | '.join(cells)} | {_pooled_cell(rows[pooled_key])} |")
+    if "hiro" in result:
+        lines += [
+            "",
+            "| camera model | 4 corners RMS px | edges, flat square RMS px | edges, folded "
+            "RMS px (fold) | tracker: rig RMS px, reliability |",
+            "| --- | --- | --- | --- | --- |",
+        ]
+        for name, r in result["hiro"].items():
+            lines.append(
+                f"| {name} | {r['corners_rms_px']:.2f} | {r['edges_flat_rms_px']:.3f} | "
+                f"{r['edges_folded_rms_px']:.3f} ({r['fold_deg']:.1f}°) | "
+                f"{r['tracker_rms_px']:.2f}, {r['tracker_reliability']:.2f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--only", choices=["single", "nest", "hiro"], action="append")
@@ -690,7 +749,15 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KEY=JSON",
         help="nest: also run each tracker with this option (same views)",
     )
+    p.add_argument(
+        "--markdown",
+        metavar="JSON",
+        help="print the docs/trackers.md tables of a --json result (no run)",
+    )
     args = p.parse_args(argv)
+    if args.markdown:
+        print(markdown(json.loads(Path(args.markdown).read_text())), end="")
+        return 0
     compare = [(k, json.loads(v)) for k, v in (c.split("=", 1) for c in args.compare)]
     views = 6 if args.quick else args.views
     host = PluginHost()

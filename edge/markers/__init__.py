@@ -12,6 +12,7 @@ axes, metres); corners are pixels, TL, TR, BR, BL.
 
 from edge.markers.cells import (
     EDGES_MAX_SIDE_PX,
+    EDGES_OFF_SQUARE_PX,
     CellGrid,
     EdgeSet,
     element_edges,
@@ -42,6 +43,7 @@ from edge.rig import RIG_FORMAT, Rig, RigElement, nestmarker, square_corners
 __all__ = [
     "DEFAULT_REFINE",
     "EDGES_MAX_SIDE_PX",
+    "EDGES_OFF_SQUARE_PX",
     "REFINE_METHODS",
     "RIG_FORMAT",
     "CellGrid",

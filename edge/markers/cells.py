@@ -52,6 +52,12 @@ RUN_END_CELLS = 0.2
 # (px): nearer, the corners alone are already at ~0.01 % of the distance and the crossings
 # of a big quad cost the most (docs/trackers.md).
 EDGES_MAX_SIDE_PX = 120.0
+# ... or where a quad's refined corners miss the image of a square by more than this (px
+# RMS, :func:`edge.markers.pose.square_fit_rms`): a sheet that is not flat or a camera
+# model that does not fit; there 4 corners mislead and the many crossings do better (the
+# real Hiro photo: 1.19 px from its corners, 0.82 px from its edges). Flat markers' lines
+# corners fit a square to ≤ 0.1 px on the bench's views.
+EDGES_OFF_SQUARE_PX = 0.5
 # Profiles are not used below this many pixels per cell (the pattern is not resolved).
 MIN_CELL_PX = 2.5
 

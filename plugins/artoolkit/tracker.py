@@ -23,6 +23,7 @@ import numpy as np
 from edge import ConfigError, Frame, InputError, Intrinsics, PluginContext, Tracking
 from edge.markers import (
     EDGES_MAX_SIDE_PX,
+    EDGES_OFF_SQUARE_PX,
     REFINE_METHODS,
     Detection,
     EdgeSet,
@@ -34,6 +35,7 @@ from edge.markers import (
     refine_lines,
     side_length_px,
     square_corners,
+    square_fit_rms,
 )
 from plugins.artoolkit.detect import detect_quads, parse_threshold
 from plugins.artoolkit.family import (
@@ -279,12 +281,8 @@ class ArtoolkitTracker:
                 prev = best.get(found.marker_id)
                 if prev is None or found.confidence > prev.confidence:
                     best[found.marker_id] = found
-        if (
-            refine
-            and self.edges
-            and all(side_length_px(d.corners) <= EDGES_MAX_SIDE_PX for d in best.values())
-        ):
-            best = {k: self._with_edges(gray, d) for k, d in best.items()}
+        if refine and self.edges:
+            best = self._with_edges(gray, best, intr)
         elif refine and self.refine != "none":
             best = {
                 k: replace(d, corners=refine_corners(gray, d.corners, self.refine))
@@ -293,10 +291,24 @@ class ArtoolkitTracker:
         return sorted(best.values(), key=lambda d: -d.confidence)
 
     @staticmethod
-    def _with_edges(gray: np.ndarray, d: PatternDetection) -> PatternDetection:
-        """``d`` with ``lines``-refined corners and their outer edge crossings."""
-        corners, outer = refine_lines(gray, d.corners)
-        return replace(d, corners=corners, edges=element_edges(gray, corners, outer))
+    def _with_edges(
+        gray: np.ndarray, best: dict[str, PatternDetection], intr: Intrinsics | None
+    ) -> dict[str, PatternDetection]:
+        """Every match with ``lines``-refined corners and, where they pay, their outer
+        edge crossings: all quads at most :data:`~edge.markers.EDGES_MAX_SIDE_PX` wide, or
+        some quad's refined corners off a square by more than
+        :data:`~edge.markers.EDGES_OFF_SQUARE_PX` (a bent sheet: the real Hiro photo)."""
+        refined = {k: refine_lines(gray, d.corners) for k, d in best.items()}
+        small = all(side_length_px(c) <= EDGES_MAX_SIDE_PX for c, _o in refined.values())
+        off = intr is not None and any(
+            square_fit_rms(c, intr) > EDGES_OFF_SQUARE_PX for c, _o in refined.values()
+        )
+        return {
+            k: replace(
+                best[k], corners=c, edges=element_edges(gray, c, o) if small or off else None
+            )
+            for k, (c, o) in refined.items()
+        }
 
     # -- Tracker protocol ------------------------------------------------------------
 
