@@ -104,7 +104,8 @@ def test_dataset_poses_match_ground_truth(session):
         f"median rotation error {np.median(rot):.3f} deg"
     )
     # issue 14 (edges in the joint solve): 1.93 → 1.37 mm at the 1 m shell, 3.95 → 1.95 mm
-    # at the 2 m shell (same session, same frames kept)
+    # at the 2 m shell (same session, same frames kept); 1.26 / 2.12 mm after rebasing on
+    # main 435f564 (docs/trackers.md)
     assert med_1m <= 1.93
     assert len(errors.get(2.0, [])) >= 4
     assert med_2m <= 3.0
