@@ -181,6 +181,19 @@ def error_ratio(best: float, second: float) -> float:
     return _clip01(b / s, 1e-6) if s > 0 else 1.0
 
 
+def square_fit_rms(corners_px: np.ndarray, intrinsics: Intrinsics) -> float:
+    """How far 4 corners (px) are from the perspective image of a square: the RMS error
+    (px) of the better ``SOLVEPNP_IPPE_SQUARE`` solution (unrefined; independent of the
+    square's size). ``inf`` for a degenerate quad."""
+    img = check_points(corners_px, 4, "square_fit_rms corners")
+    n, _r, _t, errs = cv2.solvePnPGeneric(
+        square_corners(1.0), img, intrinsics.K, intrinsics.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE
+    )
+    if n == 0 or errs is None or not np.all(np.isfinite(np.asarray(errs))):
+        return float("inf")
+    return float(np.min(errs)) * math.sqrt(2.0)  # per-coordinate → per-point RMS
+
+
 def solve_square(
     corners_px: np.ndarray,
     size_m: float,
@@ -315,3 +328,209 @@ def solve_rig(
         R, t, err = solve_rig_candidates(obj, img, intrinsics)[0]
         return R, t, err
     return _refine_lm(obj, img, intrinsics, initial[0], initial[1])
+
+
+# Edge polish: at most this many Gauss–Newton steps; crossings farther than this many
+# robust sigmas (and 0.5 px) from their model line are dropped after the first solve.
+EDGE_POLISH_ITERATIONS = 6
+EDGE_OUTLIER_SIGMAS = 4.0
+# A Gauss–Newton step smaller than this (rad, m: 0.2 µrad, 0.2 µm) ends the iterations.
+EDGE_STEP_TOL = 2e-7
+# Noise (px) of one edge crossing, at least (the robust spread of the residuals once
+# known), and the prior spread (px) of the common erosion δ solved with the pose.
+EDGE_NOISE_PX = 0.03
+EROSION_PRIOR_PX = 0.5
+# δ is solved only where the edges alone give it to this spread (px, 1 σ).
+EROSION_MAX_SPREAD_PX = 0.1
+_E66 = np.zeros((7, 7))
+_E66[6, 6] = 1.0
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` over the last axis (length 3), broadcasting; ~10× cheaper than
+    ``np.cross`` on the small arrays here."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+_AXES = np.eye(3)
+
+
+def _edge_residuals(
+    R: np.ndarray,
+    t: np.ndarray,
+    delta: float,
+    points: np.ndarray,
+    normals: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    line_of: np.ndarray,
+    Kinv_T: np.ndarray,
+    with_jacobian: bool,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Signed distances (px) of the crossings ``points + δ·normals`` (ideal pixels) to the
+    images of their model lines ``A[line_of] → B[line_of]`` (U distinct lines, MCS, m)
+    under ``T_cam←MCS = (R, t)``, and optionally their Jacobian (N×7) for the update
+    ``R ← exp([ω]×)·R, t ← t + dt`` and ``δ`` (columns ω, dt, δ). The lines are projected
+    once each: most crossings share one (an edge holds dozens)."""
+    RA, RB = A @ R.T, B @ R.T
+    Ac, Bc = RA + t, RB + t
+    lin = _cross(Ac, Bc) @ Kinv_T.T  # U image lines (a, b, c): a·u + b·v + c = 0
+    li = lin[line_of]
+    s = np.sqrt(li[:, 0] ** 2 + li[:, 1] ** 2)
+    p = points + delta * normals
+    num = li[:, 0] * p[:, 0] + li[:, 1] * p[:, 1] + li[:, 2]
+    r = num / s
+    if not with_jacobian:
+        return r, None
+    # d(A_c × B_c) for the 6 pose directions (6 × U × 3): rotation ω_k moves X_c by
+    # e_k × (R X), translation by e_k
+    e = _AXES[:, None, :]
+    dm = np.concatenate(
+        [
+            _cross(_cross(e, RA[None]), Bc[None]) + _cross(Ac[None], _cross(e, RB[None])),
+            _cross(e, (Bc - Ac)[None]),
+        ]
+    )
+    # per line: dl/s and (l₀·dl₀ + l₁·dl₁)/s² (6 × U), so that per crossing
+    # dr = (dl·p̃)/s − r·(l₀·dl₀ + l₁·dl₁)/s²
+    dl = dm @ Kinv_T.T
+    s_u = np.sqrt(lin[:, 0] ** 2 + lin[:, 1] ** 2)
+    dl_s = dl / s_u[None, :, None]
+    g = (lin[None, :, 0] * dl[..., 0] + lin[None, :, 1] * dl[..., 1]) / (s_u * s_u)[None]
+    d = dl_s[:, line_of]  # 6 × N × 3
+    J = np.empty((len(r), 7))
+    J[:, :6] = (d[..., 0] * p[:, 0] + d[..., 1] * p[:, 1] + d[..., 2] - r * g[:, line_of]).T
+    J[:, 6] = (li[:, 0] * normals[:, 0] + li[:, 1] * normals[:, 1]) / s
+    return r, J
+
+
+def refine_on_edges(
+    R: np.ndarray,
+    t: np.ndarray,
+    points_px: np.ndarray,
+    normals: np.ndarray,
+    lines_mcs: np.ndarray,
+    intrinsics: Intrinsics,
+    erosion_max_px: float = 0.0,
+    line_of: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, float, float] | None:
+    """``T_cam←MCS`` refined on edge crossings rather than corners: least squares over
+    the distances (px) of every crossing ``points_px[i]`` (N×2, observed pixels) to the
+    image of the straight model line it lies on — ``lines_mcs[line_of[i]]`` (U×2×3: two
+    points of each line in the MCS, metres; without ``line_of`` one line per crossing) —
+    by Gauss–Newton from ``(R, t)``.
+
+    Each crossing is one measurement of one edge (the ``lines`` refinement's outer edges,
+    a marker's interior cell boundaries: :mod:`edge.markers.cells`), so an unweighted sum
+    weighs every element by how much edge it shows. With ``erosion_max_px`` > 0 a common
+    shift ``δ`` of every edge along ``normals`` (unit, image, from the dark side to the
+    light one: over-exposure erodes every dark area by about the same amount) is solved
+    too, clipped to ±``erosion_max_px``; it is observable from edges of both polarities
+    (interior boundaries) or of two element sizes, and a Gaussian prior of
+    :data:`EROSION_PRIOR_PX` keeps it near 0 where it is not (it would trade against the
+    distance). Distortion: the crossings are
+    undistorted first (model lines stay straight). Crossings more than
+    :data:`EDGE_OUTLIER_SIGMAS` robust sigmas (and 0.5 px) off after the first solve are
+    dropped. Returns ``(R, t, δ px, rms px)`` — the RMS distance over every crossing, the
+    dropped ones included — or ``None`` (too few crossings, a singular system, behind the
+    camera)."""
+    pts = check_points(points_px, None, "refine_on_edges points")
+    L = np.asarray(lines_mcs, dtype=np.float64).reshape(-1, 2, 3)
+    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
+    idx = np.arange(len(L)) if line_of is None else np.asarray(line_of, dtype=np.int64)
+    if len(pts) < 12 or idx.shape != (len(pts),) or nrm.shape[0] != len(pts):
+        return None
+    if idx.min() < 0 or idx.max() >= len(L):
+        raise InputError("refine_on_edges: a crossing names a line that is not given")
+    if np.any(intrinsics.dist != 0):
+        pts = cv2.undistortPoints(
+            pts.reshape(-1, 1, 2), intrinsics.K, intrinsics.dist, P=intrinsics.K
+        ).reshape(-1, 2)
+    Kinv_T = np.linalg.inv(intrinsics.K).T
+    R0 = np.asarray(R, dtype=np.float64)
+    t0 = np.asarray(t, dtype=np.float64).reshape(3)
+    lines = (L[:, 0], L[:, 1], idx)
+    free = 7 if erosion_max_px > 0 else 6
+    first = _edges_gauss_newton(
+        R0, t0, free, pts, nrm, lines, Kinv_T, EDGE_NOISE_PX, erosion_max_px
+    )
+    if first is None:
+        return None
+    R1, t1, delta, H = first
+    r, _ = _edge_residuals(R1, t1, delta, pts, nrm, *lines, Kinv_T, False)
+    noise = max(1.4826 * float(np.median(np.abs(r))), EDGE_NOISE_PX)
+    if H.shape[0] == 7:
+        # the edges must pin δ on their own (its spread without the prior): else hold δ
+        # at 0 rather than let the noise pick it (it would trade against the distance)
+        prior = (EDGE_NOISE_PX / EROSION_PRIOR_PX) ** 2
+        try:
+            spread = noise * float(np.sqrt(np.linalg.inv(H - prior * _E66)[6, 6]))
+        except np.linalg.LinAlgError:
+            spread = np.inf
+        if not spread <= EROSION_MAX_SPREAD_PX:
+            free, R1, t1 = 6, R0, t0
+    keep = np.abs(r) <= max(0.5, EDGE_OUTLIER_SIGMAS * noise)
+    if keep.sum() < 12:
+        keep[:] = True
+    if keep.all() and free == H.shape[0]:
+        R, t = R1, t1  # nothing dropped, δ kept: the first solve is the answer
+    else:
+        kept = (lines[0], lines[1], lines[2][keep])
+        second = _edges_gauss_newton(
+            R1, t1, free, pts[keep], nrm[keep], kept, Kinv_T, noise, erosion_max_px
+        )
+        if second is None:
+            return None
+        R, t, delta, _H = second
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))) or t[2] <= 0:
+        return None
+    # the RMS over every crossing, the dropped ones too: a misfit is not hidden
+    r, _ = _edge_residuals(R, t, delta, pts, nrm, *lines, Kinv_T, False)
+    return R, t, delta, float(np.sqrt(np.mean(r * r)))
+
+
+def _edges_gauss_newton(
+    R: np.ndarray,
+    t: np.ndarray,
+    free: int,
+    pts: np.ndarray,
+    nrm: np.ndarray,
+    lines: tuple[np.ndarray, np.ndarray, np.ndarray],
+    Kinv_T: np.ndarray,
+    noise: float,
+    erosion_max_px: float,
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray] | None:
+    """Gauss–Newton of :func:`refine_on_edges` from ``(R, t)`` with δ = 0: the pose (6
+    unknowns) or the pose and δ (``free`` = 7; δ held at ±``erosion_max_px`` once it
+    reaches it), δ with its prior for crossings of noise ``noise`` px; ``lines`` = the
+    distinct model lines' two points and each crossing's line. Stops when a step moves
+    the pose by under :data:`EDGE_STEP_TOL` (rad and m). Returns ``(R, t, δ, normal
+    matrix)`` or ``None`` if singular."""
+    prior = (noise / EROSION_PRIOR_PX) ** 2
+    delta = 0.0
+    H = np.zeros((free, free))
+    for _ in range(EDGE_POLISH_ITERATIONS):
+        r, J = _edge_residuals(R, t, delta, pts, nrm, *lines, Kinv_T, True)
+        assert J is not None  # asked for
+        Jf = J[:, :free]
+        H = Jf.T @ Jf
+        g = Jf.T @ r
+        if free == 7:
+            H[6, 6] += prior
+            g[6] += prior * delta
+        try:
+            dx = np.linalg.solve(H, -g)
+        except np.linalg.LinAlgError:
+            return None
+        R = geometry.rodrigues(dx[:3]) @ R
+        t = t + dx[3:6]
+        if free == 7:
+            delta += float(dx[6])
+            if abs(delta) > erosion_max_px:
+                delta = float(np.clip(delta, -erosion_max_px, erosion_max_px))
+                free = 6
+        if float(np.max(np.abs(dx[:6]))) < EDGE_STEP_TOL:
+            break
+    return R, t, delta, H

@@ -14,7 +14,10 @@ Every tracker plugin detects squares its own way and hands a list of
 4. drops an element that disagrees with the joint pose (reprojection error above
    ``outlier_px`` and 3× the others'; or, when the joint error itself is above
    ``outlier_px``, the element with the largest error per pixel of side) and solves again;
-5. reports each element's own pose with the IPPE solution that agrees with the rig.
+5. refines that joint pose on the elements' edge crossings when the tracker measured them
+   (``Detection.edges``: outer edges and interior cell boundaries,
+   :func:`edge.markers.pose.refine_on_edges`), the common erosion solved with it;
+6. reports each element's own pose with the IPPE solution that agrees with the rig.
 
 Without a rig (or for a marker the rig does not list) each detection is posed alone with
 ``default_size_m``. Frames and units as in :mod:`edge.types`.
@@ -30,24 +33,31 @@ import numpy as np
 
 from edge import geometry
 from edge.markers import pose, refine
+from edge.markers.cells import EdgeSet
 from edge.rig import Rig, RigElement
 from edge.types import Intrinsics, MarkerObservation, RigPose, Tracking
 
 # Hysteresis only holds a rotation that is still this close (deg) to the previous frame's:
 # a camera that really turned that far is not held back.
 FLIP_HOLD_MAX_DEG = 15.0
+# The edge refinement may turn a corner solution by at most this (deg): a 20-px quad's
+# corners leave its tilt a few degrees off, its flip is twice the tilt away.
+EDGE_POLISH_MAX_DEG = 10.0
 
 
 @dataclass
 class Detection:
     """One square found by a detector: ``corners`` 4×2 px, TL, TR, BR, BL in the marker's
     upright reading; ``family`` as in rig files (``"aruco:DICT_4X4_50"``); ``extra`` holds
-    detector-specific data (bit errors, decision margin, …)."""
+    detector-specific data (bit errors, decision margin, …); ``edges`` the element's edge
+    crossings (:func:`edge.markers.cells.element_edges`, in quad units) when the tracker
+    measured them: the joint solve is then refined on them."""
 
     family: str
     marker_id: int | str
     corners: np.ndarray
     extra: dict[str, Any] = field(default_factory=dict)
+    edges: EdgeSet | None = None
 
 
 @dataclass
@@ -262,8 +272,10 @@ class RigTracker:
             break
         if result is None:
             return None
-        R, t, rms, ambiguity = result
-        if self.erosion_max_px > 0:
+        R, t, rms, ambiguity, delta = result
+        # solved on edge crossings (delta not None): rms is their RMS distance (px), the
+        # reprojection error of the correspondences the pose rests on
+        if delta is None and self.erosion_max_px > 0:
             R, t, rms = self._erosion_corrected(known, intr, R, t, rms)
         side = max(s.square.side_px for s in known)
         reliability = pose.reliability_score(rms, ambiguity, side)
@@ -281,6 +293,44 @@ class RigTracker:
             elements=tuple(s.element.name for s in known),
             tracker=self.tracker,
         )
+
+    def _edge_polished(
+        self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, float, float] | None:
+        """The joint pose ``(R, t)`` refined on every element's edge crossings
+        (:func:`edge.markers.pose.refine_on_edges`: outer edges and interior cell
+        boundaries, each crossing one measurement), with the common erosion ``δ`` solved
+        when ``erosion_max_px`` > 0: ``(R, t, edge RMS px, δ px)`` — or ``None`` if some
+        element has no crossings or the refinement failed or moved the rotation by more
+        than :data:`EDGE_POLISH_MAX_DEG` (a different minimum, not a polish)."""
+        if not known:
+            return None
+        pts, nrm, lines, line_of = [], [], [], []
+        n_lines = 0
+        for s in known:
+            e = s.det.edges
+            if e is None:
+                return None
+            el = s.element
+            L = e.lines.reshape(-1, 3) * el.size_m @ np.asarray(el.R).T + np.asarray(el.t)
+            pts.append(e.points_px)
+            nrm.append(e.normals)
+            lines.append(L.reshape(-1, 2, 3))
+            line_of.append(e.line_of + n_lines)
+            n_lines += len(e.lines)
+        out = pose.refine_on_edges(
+            R,
+            t,
+            np.vstack(pts),
+            np.vstack(nrm),
+            np.concatenate(lines),
+            intr,
+            self.erosion_max_px,
+            line_of=np.concatenate(line_of),
+        )
+        if out is None or pose.rotation_angle_deg(out[0], R) > EDGE_POLISH_MAX_DEG:
+            return None
+        return out[0], out[1], out[3], out[2]
 
     def _erosion_corrected(
         self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray, rms: float
@@ -348,7 +398,25 @@ class RigTracker:
             cands.append((R, t, err))
         if not cands:
             return None
-        cands.sort(key=lambda c: c[2])
+        # with edge crossings, rank (and refine) the candidates on them: far more
+        # measurements than 8 corners, so the image tells the flip apart more often
+        # (only the candidates that may compete: within 5× and 0.5 px of the best corner
+        # fit; the edges never turn a 5× worse one into the better one)
+        deltas: list[float | None] = [None] * len(cands)
+        best_err = min(c[2] for c in cands)
+        cands = [c for c in cands if c[2] <= max(5.0 * best_err, best_err + 0.5)]
+        polished = [self._edge_polished(known, intr, R, t) for R, t, _e in cands]
+        done = [p for p in polished if p is not None]
+        if len(done) == len(polished):
+            cands = [(p[0], p[1], p[2]) for p in done]
+            deltas = [p[3] for p in done]
+        order = sorted(range(len(cands)), key=lambda i: cands[i][2])
+        kept: list[int] = []
+        for i in order:  # polishing may bring two starts to one pose: keep it once
+            if all(pose.rotation_angle_deg(cands[i][0], cands[j][0]) >= 1.0 for j in kept):
+                kept.append(i)
+        cands = [cands[i] for i in kept]
+        deltas = [deltas[i] for i in kept]
         best = cands[0]
         second = cands[1] if len(cands) > 1 else None
         if second is None:  # every start converged to one pose: no second minimum
@@ -374,4 +442,10 @@ class RigTracker:
                 self.flips_resolved_by_history += 1
             else:
                 self._switch_votes = 0
-        return best[0], best[1], best[2], ambiguity
+        return (
+            best[0],
+            best[1],
+            best[2],
+            ambiguity,
+            deltas[next(i for i, c in enumerate(cands) if c is best)],
+        )

@@ -8,8 +8,8 @@ highest confidence wins) → per-element pose, joint rig pose ``T_cam←MCS`` an
 flip handling by :class:`edge.markers.tracking.RigTracker` (:mod:`edge.markers.pose` underneath).
 
 ``reliability`` of an observation = pose reliability (:func:`edge.markers.pose.reliability_score`)
-× ZNCC confidence; the rig's = its pose reliability × the mean confidence of its
-elements.
+× :func:`match_reliability` of its ZNCC confidence; the rig's = its pose reliability × the
+mean match reliability of its elements.
 """
 
 from __future__ import annotations
@@ -22,14 +22,20 @@ import numpy as np
 
 from edge import ConfigError, Frame, InputError, Intrinsics, PluginContext, Tracking
 from edge.markers import (
+    EDGES_MAX_SIDE_PX,
+    EDGES_OFF_SQUARE_PX,
     REFINE_METHODS,
     Detection,
+    EdgeSet,
     Rig,
     RigElement,
     RigTracker,
+    element_edges,
     refine_corners,
+    refine_lines,
     side_length_px,
     square_corners,
+    square_fit_rms,
 )
 from plugins.artoolkit.detect import detect_quads, parse_threshold
 from plugins.artoolkit.family import (
@@ -59,6 +65,23 @@ DEFAULT_MIN_CONFIDENCE = 0.6
 DEFAULT_MAX_SHAPE_ERROR = 0.04
 
 
+# ZNCC confidences at which a match counts as doubtful (0) and as sure (1), smoothstep in
+# between (bench/bench_artoolkit.py: false matches per frame in adversarial clutter 0.14 at
+# 0.5, 0.017 at 0.6, none at 0.7; right matches on synthetic views ≥ 0.88, the real Hiro
+# photo 0.64).
+MATCH_DOUBTFUL = 0.5
+MATCH_SURE = 0.7
+
+
+def match_reliability(confidence: float) -> float:
+    """Reliability in [0, 1] of a pattern match of ZNCC ``confidence``: smoothstep from
+    :data:`MATCH_DOUBTFUL` to :data:`MATCH_SURE` (the AprilTag tracker does the same with
+    its decision margin). Before issue 14 the confidence itself was the factor, so a sure
+    0.75 match capped the pose reliability at 0.75."""
+    s = min(1.0, max(0.0, (confidence - MATCH_DOUBTFUL) / (MATCH_SURE - MATCH_DOUBTFUL)))
+    return s * s * (3.0 - 2.0 * s)
+
+
 def shape_error(corners: np.ndarray, size_m: float, intr: Intrinsics) -> float:
     """How far a quad is from the perspective image of a square: the RMS reprojection
     error (px) of the better ``SOLVEPNP_IPPE_SQUARE`` solution over the quad's mean side
@@ -85,6 +108,7 @@ class PatternDetection:
     orientation: int
     second_confidence: float
     border_ratio: float
+    edges: EdgeSet | None = None
 
 
 @dataclass(frozen=True)
@@ -113,7 +137,10 @@ class ArtoolkitTracker:
     * ``rig`` — rig file; default: the session's rig, else the ARToolKit Nestmarker;
     * ``marker_size_m`` — outer side of markers given through ``patterns``, metres;
     * ``max_shape_error`` — largest RMS reprojection error of the square fit, as a share
-      of the quad's mean side, for a match to count (default 0.04).
+      of the quad's mean side, for a match to count (default 0.04);
+    * ``edges`` — with ``refine = "lines"``, refine the rig pose on the elements' outer
+      edge crossings rather than their corners (:func:`edge.markers.pose.refine_on_edges`;
+      the pattern inside is not a cell grid, so there are no interior boundaries).
     """
 
     def __init__(
@@ -129,6 +156,7 @@ class ArtoolkitTracker:
         rig: str = "",
         marker_size_m: float = 0.08,
         max_shape_error: float = DEFAULT_MAX_SHAPE_ERROR,
+        edges: bool = True,
     ) -> None:
         self.border_ratio = check_border_ratio(border_ratio)
         if not -1.0 <= min_confidence <= 1.0:
@@ -146,6 +174,7 @@ class ArtoolkitTracker:
                 f"tracker.artoolkit.refine: {refine!r}; valid: {', '.join(REFINE_METHODS)}"
             )
         self.refine = refine
+        self.edges = bool(edges) and refine == "lines"
         self.min_side_px = float(min_side_px)
         self.intrinsics: Intrinsics | None = getattr(ctx, "intrinsics", None)
         if rig:
@@ -252,12 +281,34 @@ class ArtoolkitTracker:
                 prev = best.get(found.marker_id)
                 if prev is None or found.confidence > prev.confidence:
                     best[found.marker_id] = found
-        if refine and self.refine != "none":
+        if refine and self.edges:
+            best = self._with_edges(gray, best, intr)
+        elif refine and self.refine != "none":
             best = {
                 k: replace(d, corners=refine_corners(gray, d.corners, self.refine))
                 for k, d in best.items()
             }
         return sorted(best.values(), key=lambda d: -d.confidence)
+
+    @staticmethod
+    def _with_edges(
+        gray: np.ndarray, best: dict[str, PatternDetection], intr: Intrinsics | None
+    ) -> dict[str, PatternDetection]:
+        """Every match with ``lines``-refined corners and, where they pay, their outer
+        edge crossings: all quads at most :data:`~edge.markers.EDGES_MAX_SIDE_PX` wide, or
+        some quad's refined corners off a square by more than
+        :data:`~edge.markers.EDGES_OFF_SQUARE_PX` (a bent sheet: the real Hiro photo)."""
+        refined = {k: refine_lines(gray, d.corners) for k, d in best.items()}
+        small = all(side_length_px(c) <= EDGES_MAX_SIDE_PX for c, _o in refined.values())
+        off = intr is not None and any(
+            square_fit_rms(c, intr) > EDGES_OFF_SQUARE_PX for c, _o in refined.values()
+        )
+        return {
+            k: replace(
+                best[k], corners=c, edges=element_edges(gray, c, o) if small or off else None
+            )
+            for k, (c, o) in refined.items()
+        }
 
     # -- Tracker protocol ------------------------------------------------------------
 
@@ -276,13 +327,14 @@ class ArtoolkitTracker:
         if img.ndim == 3 and img.shape[2] == 4:
             img = img[:, :, :3]
         found = self._detect(img, frame.gray, intr=intr)
-        confidence = {d.marker_id: d.confidence for d in found}
+        confidence = {d.marker_id: match_reliability(d.confidence) for d in found}
         detections = [
             Detection(
                 family=FAMILY,
                 marker_id=self._rig_id(d.marker_id),
                 corners=d.corners,
                 extra={"confidence": d.confidence, "orientation": d.orientation},
+                edges=d.edges,
             )
             for d in found
         ]
