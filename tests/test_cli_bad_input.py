@@ -220,6 +220,28 @@ CASES: list[tuple[list[str], str]] = [
     (["marker", "make", "--family", "aruco:DICT_4X4_50", "--size-mm", "-5", "--out", "m"], "-5"),
     (["marker", "make", "--family", "aruco:DICT_4X4_50", "--id", "abc", "--out", "m"], "abc"),
     (["marker", "make", "--out", "a-file/m"], "a-file/m"),
+    (["marker", "rig", "--family", "nosuch:x", "--size-mm", "80", "--out", "r.json"], "nosuch"),
+    (
+        ["marker", "rig", "--family", "aruco:DICT_4X4_50", "--size-mm", "-5", "--out", "r.json"],
+        "--size-mm must be positive",
+    ),
+    (
+        [
+            "marker",
+            "rig",
+            "--family",
+            "artoolkit:missing.patt",
+            "--size-mm",
+            "80",
+            "--out",
+            "r.json",
+        ],
+        "missing.patt",
+    ),
+    (
+        ["marker", "rig", "--family", "aruco:DICT_4X4_50", "--size-mm", "80", "--out", "a-file/r"],
+        "a-file/r",
+    ),
     (["sim", "render", "--out", "r", "--scene", "nosuch"], "nosuch"),
     (["sim", "render", "--out", "r", "--frames", "-1"], "frames"),
     (["sim", "render", "--out", "r", "--trajectory", "nosuch"], "nosuch"),
