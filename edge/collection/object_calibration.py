@@ -27,7 +27,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 
 from edge import geometry
 from edge.errors import InputError
@@ -127,6 +126,9 @@ def triangulate_points(
         norm = np.vstack([_undistort(v, np.asarray(v.points_px[name])) for v in seen])
         X = triangulate_dlt([v.projection() for v in seen], norm)
         if refine:
+            # imported here: scipy.optimize costs ~0.5 s, and every command imports this
+            # module (the processor) while only a calibration needs the solver
+            from scipy.optimize import least_squares
 
             def residuals(p: np.ndarray, seen=seen, name=name) -> np.ndarray:
                 return np.concatenate(
