@@ -49,7 +49,7 @@ import numpy as np
 from edge import ConfigError, Intrinsics, geometry
 from edge.markers import RigElement
 from plugins.sim import textures
-from plugins.sim.scene import Part, RigPlacement, Scene
+from plugins.sim.scene import Part, RigPlacement, Scene, Sheet
 
 PART_PX_PER_M = 600.0  # texture density of object parts (1.7 mm per texel)
 MAX_PART_TEXELS = 1024
@@ -354,20 +354,25 @@ def wall_faces(scene: Scene) -> list[Face]:
 
 
 def mat_textures(
-    placement: RigPlacement, host: Any, px_per_m: float, seed: int
+    placement: RigPlacement, host: Any, px_per_m: float, seed: int, sheet: Sheet | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The mat with its printed marker elements and the clean mat (BGR), ``px_per_m``
-    texels per metre. Elements are drawn largest first so nested children land on top.
+    """A sheet of the rig (default: the mat) with its printed marker elements, and the clean
+    sheet (BGR), ``px_per_m`` texels per metre. Elements are drawn largest first so nested
+    children land on top.
 
-    Texel ``(i, j)`` centre ↔ MCS point ``(-Lx/2 + (i+½)/ppm, Ly/2 - (j+½)/ppm, 0)``."""
-    lx, ly = placement.mat_size_m
+    Texel ``(i, j)`` centre ↔ sheet point ``(-Lx/2 + (i+½)/ppm, Ly/2 - (j+½)/ppm, 0)``
+    (``T_MCS←sheet`` maps it to the MCS; for the mat that is the identity)."""
+    if sheet is None:
+        sheet = placement.sheets()[0]
+    lx, ly = sheet.size_m
     w, h = round(lx * px_per_m), round(ly * px_per_m)
     rng = np.random.default_rng(seed)
     clean = textures.mat(rng, (w, h), placement.mat_colour_bgr)
     grey = np.full((h, w), 255, np.uint8)
     cover = np.zeros((h, w), np.uint8)
     sx, sy = w / lx, h / ly
-    for e in sorted(placement.rig.elements, key=lambda el: -el.size_m):
+    on_sheet = [e for e in placement.rig.elements if e.name in sheet.elements]
+    for e in sorted(on_sheet, key=lambda el: -el.size_m):
         try:
             family = host.marker_family(e.family)
         except Exception as exc:
@@ -385,9 +390,11 @@ def mat_textures(
             )
         s = e.size_m
         # artwork pixel centre (a, b) ↔ element-local (−s/2 + (a+½)s/n, s/2 − (b+½)s/n)
-        # ↔ MCS = R·local + t ↔ texel (x·sx + Lx·sx/2 − ½, Ly·sy/2 − y·sy − ½)
-        R = np.asarray(e.R)[:2, :2]
-        t = np.asarray(e.t)[:2]
+        # ↔ sheet = R·local + t ↔ texel (x·sx + Lx·sx/2 − ½, Ly·sy/2 − y·sy − ½)
+        R_se = sheet.R_mcs_sheet.T @ np.asarray(e.R)
+        t_se = sheet.R_mcs_sheet.T @ (np.asarray(e.t) - sheet.t_mcs_sheet)
+        R = R_se[:2, :2]
+        t = t_se[:2]
         A_local = np.array([[s / n, 0.0, -s / 2 + 0.5 * s / n], [0.0, -s / n, s / 2 - 0.5 * s / n]])
         M_mcs = np.eye(3)
         M_mcs[:2, :2] = R @ A_local[:, :2]
@@ -440,29 +447,37 @@ class SceneModel:
         elements: list[ElementTruth] = []
         mat_faces: dict[str, int] = {}
         for k, pl in enumerate(scene.rigs):
-            tex, clean = mat_textures(pl, host, marker_px_per_m, scene.seed * 31 + k)
-            n = pl.R_world_mcs[:, 2]
-            shade = _shade(scene, n)
-            lx, ly = pl.mat_size_m
-            face = _rect_face(
-                f"mat:{pl.rig.name}",
-                "mat",
-                pl.t_world_mcs,
-                pl.R_world_mcs[:, 0],
-                -pl.R_world_mcs[:, 1],
-                lx,
-                ly,
-                n,
-                _shaded(tex, shade),
-                clean=_shaded(clean, shade),
-            )
-            faces.append(face)
-            mat_faces[pl.rig.name] = len(faces) - 1
-            for e in pl.rig.elements:
-                R, t = geometry.compose(pl.R_world_mcs, pl.t_world_mcs, e.R, e.t)
-                elements.append(
-                    ElementTruth(f"{pl.rig.name}/{e.name}", pl.rig.name, e, R, t, len(faces) - 1)
+            by_name = {e.name: e for e in pl.rig.elements}
+            for j, sheet in enumerate(pl.sheets()):
+                seed = scene.seed * 31 + k + 1009 * j  # j = 0: the mat, seeded as before
+                tex, clean = mat_textures(pl, host, marker_px_per_m, seed, sheet)
+                R_ws, t_ws = geometry.compose(
+                    pl.R_world_mcs, pl.t_world_mcs, sheet.R_mcs_sheet, sheet.t_mcs_sheet
                 )
+                n = R_ws[:, 2]
+                shade = _shade(scene, n)
+                lx, ly = sheet.size_m
+                name = f"mat:{pl.rig.name}" + ("" if j == 0 else f"/{sheet.name}")
+                face = _rect_face(
+                    name, "mat", t_ws, R_ws[:, 0], -R_ws[:, 1], lx, ly, n,
+                    _shaded(tex, shade), clean=_shaded(clean, shade),
+                )  # fmt: skip
+                faces.append(face)
+                if j == 0:
+                    mat_faces[pl.rig.name] = len(faces) - 1
+                for en in sheet.elements:
+                    e = by_name[en]
+                    R, t = geometry.compose(pl.R_world_mcs, pl.t_world_mcs, e.R, e.t)
+                    elements.append(
+                        ElementTruth(
+                            f"{pl.rig.name}/{e.name}", pl.rig.name, e, R, t, len(faces) - 1
+                        )
+                    )
+        order = {
+            f"{pl.rig.name}/{e.name}": i for pl in scene.rigs for i, e in enumerate(pl.rig.elements)
+        }
+        rig_index = {pl.rig.name: k for k, pl in enumerate(scene.rigs)}
+        elements.sort(key=lambda el: (rig_index[el.rig], order[el.key]))
         return cls(scene, faces, elements, mat_faces)
 
 

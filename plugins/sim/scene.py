@@ -189,11 +189,47 @@ class Light:
     intensity: float
 
 
+@dataclass(frozen=True)
+class Sheet:
+    """A flat homogeneous sheet that rig elements are printed on: ``T_MCS←sheet``
+    (``R_mcs_sheet``, ``t_mcs_sheet``: the sheet's centre, its x and y axes along the sheet,
+    z out of its face), ``size_m`` along the sheet's x and y, and the names of the elements
+    printed on it."""
+
+    name: str
+    R_mcs_sheet: np.ndarray
+    t_mcs_sheet: np.ndarray
+    size_m: tuple[float, float]
+    elements: tuple[str, ...]
+
+
+def _on_sheet(e: Any, R_ms: np.ndarray, t_ms: np.ndarray, size: tuple[float, float]) -> str:
+    """``"in"`` if element ``e`` lies flat on the sheet (``T_MCS←sheet`` = ``R_ms, t_ms``)
+    inside it, ``"out"`` if it lies in the sheet's plane clear of it, ``"partly"`` if in the
+    plane overlapping its edge, ``"off"`` if out of the plane."""
+    c = (e.corners_mcs() - t_ms) @ R_ms  # corners in the sheet's frame
+    R_local = R_ms.T @ np.asarray(e.R)
+    if abs(R_local[2, 2] - 1.0) > 1e-9 or np.any(np.abs(c[:, 2]) > 1e-9):
+        return "off"
+    hx, hy = 0.5 * size[0], 0.5 * size[1]
+    if np.all(np.abs(c[:, 0]) <= hx + 1e-9) and np.all(np.abs(c[:, 1]) <= hy + 1e-9):
+        return "in"
+    if (c[:, 0].min() >= hx or c[:, 0].max() <= -hx) or (
+        c[:, 1].min() >= hy or c[:, 1].max() <= -hy
+    ):
+        return "out"
+    return "partly"
+
+
 @dataclass
 class RigPlacement:
-    """A marker rig lying face up on a mat: ``T_world←MCS = (R_world_mcs, t_world_mcs)``;
-    the mat (``mat_size_m`` in MCS x, y, centred on the MCS origin) is the flat homogeneous
-    sheet the elements are printed on."""
+    """A marker rig placed in the scene: ``T_world←MCS = (R_world_mcs, t_world_mcs)``, the
+    MCS lying face up on a surface. The elements are printed on flat homogeneous sheets
+    (:meth:`sheets`): the mat (``mat_size_m`` in MCS x, y, centred on the MCS origin) holds
+    every element that lies inside it in the MCS plane; every other element (an extra
+    marker elsewhere around the object, on another surface or upright) is printed on a
+    sheet of its own, :data:`MAT_MARGIN_M` wider than the element on every side, together
+    with the elements nested in it."""
 
     rig: Rig
     R_world_mcs: np.ndarray
@@ -204,6 +240,69 @@ class RigPlacement:
     @property
     def T_world_mcs(self) -> np.ndarray:
         return geometry.to_matrix(self.R_world_mcs, self.t_world_mcs)
+
+    def sheets(self) -> list[Sheet]:
+        """The sheets the elements are printed on, the mat first (see the class doc).
+        Raises :class:`ConfigError` for an element with an unknown pose, an element that
+        overlaps the mat's edge in its plane, or a nested element that does not lie on its
+        parent's sheet."""
+        els = self.rig.elements
+        for e in els:
+            if not e.known:
+                raise ConfigError(
+                    f"element {e.name!r} has an unknown pose; the simulator needs every "
+                    "element's pose to print it"
+                )
+        eye, zero = np.eye(3), np.zeros(3)
+        where = {e.name: _on_sheet(e, eye, zero, self.mat_size_m) for e in els}
+        for e in els:
+            if where[e.name] == "partly":
+                raise ConfigError(
+                    f"element {e.name!r} sticks out of the mat "
+                    f"({self.mat_size_m[0]} x {self.mat_size_m[1]} m)"
+                )
+        main = Sheet(
+            "mat", eye, zero, self.mat_size_m, tuple(e.name for e in els if where[e.name] == "in")
+        )
+        out = [main]
+        by_name = {e.name: e for e in els}
+
+        def sheet_of(name: str) -> str:
+            e = by_name[name]
+            return name if e.parent is None or where[name] == "in" else sheet_of(e.parent)
+
+        own: dict[str, list[str]] = {}
+        for e in els:
+            if where[e.name] != "in":
+                own.setdefault(sheet_of(e.name), []).append(e.name)
+        for root, names in own.items():
+            r = by_name[root]
+            if where[root] == "in":  # a nested element off its parent's sheet on the mat
+                bad = next(n for n in names if n != root)
+                raise ConfigError(f"element {bad!r} does not lie on its parent {root!r}'s sheet")
+            side = r.size_m + 2.0 * MAT_MARGIN_M
+            size = (side, side)
+            R_ms, t_ms = np.asarray(r.R, np.float64), np.asarray(r.t, np.float64)
+            for n in names:
+                if _on_sheet(by_name[n], R_ms, t_ms, size) != "in":
+                    raise ConfigError(
+                        f"element {n!r} does not lie on its parent {root!r}'s sheet "
+                        f"({side:g} x {side:g} m)"
+                    )
+            # the elements of the sheet in the rig's order (largest drawn first by the renderer)
+            out.append(Sheet(root, R_ms, t_ms, size, tuple(n for n in by_name if n in names)))
+        return out
+
+    def markers_world(self) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """``(centre, normal, side)`` in the world (m) of every element that no other
+        element of the rig contains (the squares an operator keeps in view)."""
+        out = []
+        for e in self.rig.elements:
+            if e.parent is not None:
+                continue
+            R = self.R_world_mcs @ np.asarray(e.R)
+            out.append((self.R_world_mcs @ np.asarray(e.t) + self.t_world_mcs, R[:, 2], e.size_m))
+        return out
 
 
 @dataclass
@@ -244,13 +343,18 @@ class Scene:
     def with_primary_rig(self, rig: Rig) -> Scene:
         """A copy whose primary rig (``rigs[0]``) is ``rig``, lying at the same place
         (same ``T_world←MCS``) on the same mat; the mat grows (centred on the MCS origin,
-        :data:`MAT_MARGIN_M` of sheet around the elements) if the rig does not fit it.
-        Other rigs are kept. Raises :class:`ConfigError` if an element is not flat in the
-        MCS plane or has an unknown pose, or if the rig shares its name with another rig of
-        the scene."""
+        :data:`MAT_MARGIN_M` of sheet around the elements) if the rig's elements in the MCS
+        plane do not fit it (elements out of that plane get sheets of their own).
+        The scene's own rig (equal elements, e.g. loaded from the same file) keeps the
+        scene's sheets. Other rigs are kept. Raises :class:`ConfigError` if an element
+        cannot be printed (:meth:`RigPlacement.sheets`: an unknown pose, a nested element
+        off its parent's sheet), or if the rig shares its name with another rig of the
+        scene."""
         if not rig.elements:
             raise ConfigError(f"scene {self.name!r}: the printed rig {rig.name!r} has no elements")
         old = self.primary
+        if rig.to_dict() == old.rig.to_dict():
+            return replace(self, rigs=[replace(old, rig=rig), *self.rigs[1:]])
         others = {pl.rig.name for pl in self.rigs[1:]}
         if rig.name in others:
             raise ConfigError(
@@ -258,8 +362,13 @@ class Scene:
                 "by another rig of the scene (truth is keyed by rig name)"
             )
         mat = old.mat_size_m
-        if all(e.known for e in rig.elements):  # unknown poses: check_rig_fits says so
-            corners = np.concatenate([e.corners_mcs() for e in rig.elements])
+        flat = [
+            e
+            for e in rig.elements
+            if e.known and _on_sheet(e, np.eye(3), np.zeros(3), (np.inf, np.inf)) == "in"
+        ]
+        if flat and all(e.known for e in rig.elements):  # unknown: check_rig_fits says so
+            corners = np.concatenate([e.corners_mcs() for e in flat])
             need = 2.0 * np.abs(corners[:, :2]).max(axis=0)
             if need[0] > mat[0] + 1e-9 or need[1] > mat[1] + 1e-9:
                 mat = (
@@ -304,6 +413,7 @@ class Scene:
             bounds_min=lo,
             bounds_max=hi,
             obstacles=self.obstacles(),
+            markers=self.primary.markers_world(),
             **kw,
         )
 
@@ -550,21 +660,9 @@ def _parse_rig(raw: dict[str, Any], where: str, base_dir: Path | None) -> RigPla
 
 
 def check_rig_fits(placement: RigPlacement, where: str) -> None:
-    """Every element must be printed flat on the mat (rotation about MCS z only) and lie
-    inside it."""
-    hx, hy = 0.5 * placement.mat_size_m[0], 0.5 * placement.mat_size_m[1]
-    for e in placement.rig.elements:
-        if not e.known:
-            raise ConfigError(
-                f"{where}: element {e.name!r} has an unknown pose; the simulator "
-                "needs every element's pose to print it"
-            )
-        R = np.asarray(e.R)
-        if abs(R[2, 2] - 1.0) > 1e-9 or abs(float(np.asarray(e.t)[2])) > 1e-9:
-            raise ConfigError(f"{where}: element {e.name!r} is not flat in the MCS plane z = 0")
-        c = e.corners_mcs()
-        if np.any(np.abs(c[:, 0]) > hx + 1e-9) or np.any(np.abs(c[:, 1]) > hy + 1e-9):
-            raise ConfigError(
-                f"{where}: element {e.name!r} sticks out of the mat "
-                f"({placement.mat_size_m[0]} x {placement.mat_size_m[1]} m)"
-            )
+    """Every element must be printed flat on a sheet (:meth:`RigPlacement.sheets`): on the
+    mat, or on a sheet of its own (a nested element on its parent's)."""
+    try:
+        placement.sheets()
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
