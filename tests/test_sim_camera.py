@@ -85,7 +85,12 @@ def test_effects_switch_and_are_seeded(host):  # noqa: F811
     noisy.open()
     n_img = noisy.read().image.astype(np.float64)
     resid = n_img - base
-    assert 1.0 < resid.std() < 8.0  # shot + read noise of a 6000 e⁻ sensor
+    # the output noise: isp_noise_factor of the shot + read noise of a 6000 e⁻ sensor, plus
+    # the 8-bit rounding (variance 1/12)
+    st = effects.EffectSettings()
+    g = 255.0 / st.full_well_e
+    var = st.isp_noise_factor**2 * (base * g + (st.read_noise_e * g) ** 2) + 1.0 / 12.0
+    assert resid.std() == pytest.approx(float(np.sqrt(var.mean())), rel=0.15)
     under = small(host, noise=False, motion_blur=False, auto_exposure=False, exposure_bias_ev=-1.0)
     under.open()
     assert under.read().image.mean() == pytest.approx(base.mean() / 2, rel=0.05)

@@ -32,7 +32,15 @@ class EffectSettings:
     the renders; ~2.8 px spacing reaches 12 %). ``defocus_px``: radius of the disc blur
     (pixels, 0 = sharp). ``noise``: shot noise (Poisson, approximated as Gaussian with
     variance = electrons) and read noise ``read_noise_e`` (electrons RMS) for a sensor whose
-    white level is ``full_well_e`` electrons. ``auto_exposure``: gain follows the metered
+    white level is ``full_well_e`` electrons, of which ``isp_noise_factor`` (σ) is left in
+    the frames the camera delivers: a webcam's image processor demosaics, denoises and
+    compresses before the frame leaves it. The factor is measured: the three real webcam
+    frames in ``../shared/data`` have σ 0.35, 0.46 and 0.50 grey levels in their flattest
+    half (Immerkær's estimator, mean 0.44); the raw sensor model gives 1.38 on the
+    simulator's benchmark view, a factor of 0.2 gives 0.44 (``bench/bench_blur.py``).
+    Pixel noise matters for the blur metric ρ: with the raw sensor noise a frame smeared
+    by 15 px still measured ρ 0.47 < 0.5 (noise gradients stand in for the lost edges), so
+    the ρ gate could never act; with 0.2 it measures 0.67. ``auto_exposure``: gain follows the metered
     mean brightness towards ``ae_target`` (fraction of white) with time constant
     ``ae_time_constant_s``, limited to ``ae_gain_range``; ``exposure_bias_ev`` multiplies
     the gain by ``2**bias`` (negative = under-, positive = over-exposed, clipped at white).
@@ -47,6 +55,7 @@ class EffectSettings:
     noise: bool = True
     full_well_e: float = 6000.0
     read_noise_e: float = 3.0
+    isp_noise_factor: float = 0.2
     auto_exposure: bool = True
     ae_target: float = 0.45
     ae_time_constant_s: float = 0.35
@@ -65,6 +74,10 @@ class EffectSettings:
             )
         if self.max_subframes < 1:
             raise ConfigError("sim camera: max_subframes must be ≥ 1")
+        if not 0.0 <= self.isp_noise_factor <= 1.0:
+            raise ConfigError(
+                f"sim camera: isp_noise_factor must be in [0, 1], got {self.isp_noise_factor}"
+            )
 
 
 def subexposure_times(t_mid_s: float, exposure_s: float, n: int) -> np.ndarray:
@@ -247,14 +260,16 @@ class NoiseBank:
 
 def sensor_noise(img: np.ndarray, z: np.ndarray, settings: EffectSettings) -> np.ndarray:
     """Shot + read noise: value ``v`` (0..255) holds ``e = v/255 · full_well`` electrons;
-    the noise has σ_e = √(e + read²) electrons, drawn as ``z · σ`` from the given standard
-    normal field ``z`` (same shape as ``img``). float32, clipped to 0..255."""
+    the sensor's noise has σ_e = √(e + read²) electrons, of which ``isp_noise_factor`` is
+    left in the output, drawn as ``z · σ`` from the given standard normal field ``z`` (same
+    shape as ``img``). float32, clipped to 0..255."""
     if z.shape != img.shape:
         raise ValueError(f"sensor_noise: noise field {z.shape} does not match image {img.shape}")
-    # in image units: σ² = v·255/full_well + (read·255/full_well)²
+    # in image units: σ² = k²·(v·255/full_well + (read·255/full_well)²), k = isp_noise_factor
     gain = 255.0 / settings.full_well_e
+    k2 = settings.isp_noise_factor**2
     src = _flat(img.astype(np.float32, copy=False))
-    out = cv2.addWeighted(src, gain, src, 0.0, (settings.read_noise_e * gain) ** 2)  # σ²
+    out = cv2.addWeighted(src, k2 * gain, src, 0.0, k2 * (settings.read_noise_e * gain) ** 2)  # σ²
     cv2.sqrt(out, dst=out)
     out3 = out.reshape(img.shape)
     np.multiply(out3, z, out=out3)  # z may be a strided window of a larger bank
