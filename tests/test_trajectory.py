@@ -109,8 +109,8 @@ def test_camera_stays_in_free_space_and_looks_at_target(kind: str, room: str) ->
         in_swing = any(a - 0.05 <= t <= b + 0.05 for a, b in swings)
         if not in_swing:
             aim = layout.target_world
-            if kind == "guided":  # the operator aims between the object and the marker
-                aim = traj.aim_point(p, aim)
+            if kind == "guided":  # the operator aims between the object and a marker
+                aim = traj.look_point(t)
             to_target = (aim - p) / np.linalg.norm(aim - p)
             off = math.degrees(math.acos(min(1.0, float(R[:, 2] @ to_target))))
             assert off < 8.0, f"{kind}/{room}: looks {off:.1f}° off the target at t={t:.2f}"
@@ -225,30 +225,42 @@ def test_guided_operator_walks_to_the_hinted_position() -> None:
 
 @pytest.mark.parametrize("room", ["pump-room", "narrow-bay"])
 def test_guided_operator_keeps_the_marker_in_view_close_up(room: str) -> None:
-    """Wandering on the 0.5 m shell (no hint), the operator keeps the marker within
-    MARKER_AIM_CONE_RAD of the view's centre (plus hand tremor and aim jitter); a fixed aim
-    halfway to the marker put it up to 28° off in pump-room, where a 100 mm marker at
-    0.5 m no longer fits in a 65° webcam's ±25° vertical field."""
+    """Wandering on the 0.5 m shell (no hint), the operator looks at the object and keeps a
+    marker it can see within MARKER_AIM_CONE_RAD of the view's centre (plus hand tremor and
+    aim jitter), and the object's centre near it, wherever both can be seen: in pump-room the Nestmarker lies next to the pump
+    and two extra markers of the rig cover the views where it is hidden or too steep
+    (issue 10)."""
     from plugins.sim.scene import Scene
+    from plugins.sim.trajectory.guided import MARKER_MAX_TILT_RAD
 
     layout = Scene.load(room).layout()
     traj = make_trajectory("guided", layout, seed=2, start_shell_m=0.5)
-    marker = layout.T_world_mcs[:3, 3]
     swings = traj.swing_times(60.0)
-    off, off_halfway = [], []
+    off_marker, off_object = [], []
     for t in np.arange(0.0, 60.0, 0.1):
         if any(a - 0.05 <= t <= b + 0.05 for a, b in swings):
             continue
         R, p = traj.pose(float(t))
-        to_marker = (marker - p) / np.linalg.norm(marker - p)
-        off.append(math.degrees(math.acos(min(1.0, float(R[:, 2] @ to_marker)))))
-        halfway = layout.target_world + 0.5 * (marker - layout.target_world) - p
-        cos_h = float(halfway @ to_marker) / float(np.linalg.norm(halfway))
-        off_halfway.append(math.degrees(math.acos(min(1.0, cos_h))))
+        best = 180.0
+        for centre, normal, _ in layout.markers:
+            v = p - centre
+            seen = float(v @ normal) / float(np.linalg.norm(v)) >= math.cos(MARKER_MAX_TILT_RAD)
+            if seen and not layout.occluded(p, centre + 0.01 * normal):
+                cos_m = float(R[:, 2] @ (-v)) / float(np.linalg.norm(v))
+                best = min(best, math.degrees(math.acos(min(1.0, cos_m))))
+        if best == 180.0 or layout.occluded(p, layout.target_world):
+            continue  # no marker, or not the object's centre, can be seen from here
+        off_marker.append(best)
+        to_obj = layout.target_world - p
+        cos_o = float(R[:, 2] @ to_obj) / float(np.linalg.norm(to_obj))
+        off_object.append(math.degrees(math.acos(min(1.0, cos_o))))
+    assert len(off_marker) > 0.5 * 600  # the check is not vacuous
     cone = math.degrees(MARKER_AIM_CONE_RAD)
-    assert np.percentile(off, 95) < cone + 6.0, f"{room}: marker {np.percentile(off, 95):.1f}°"
-    if room == "pump-room":  # the old fixed aim put it near the edge of the field (±25° high)
-        assert np.percentile(off_halfway, 95) > cone + 10.0
+    m95, o95 = np.percentile(off_marker, 95), np.percentile(off_object, 95)
+    assert m95 < cone + 6.0, f"{room}: marker {m95:.1f}° off the view's centre"
+    # the object's centre stays inside the central 60 % of a 65° webcam's ±25° vertical field
+    assert o95 < 15.0, f"{room}: object {o95:.1f}° off the view's centre"
+    print(f"{room}: 95th percentile marker {m95:.1f}°, object {o95:.1f}° off the centre")
 
 
 def test_scripted_passes_waypoints_and_pauses(tmp_path) -> None:

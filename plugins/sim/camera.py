@@ -91,6 +91,8 @@ class SimCamera:
     ``watchpose calibrate-object`` (set by ``--from-sim``; the
     :class:`edge.host.interfaces.ReferencePointSource` methods below), with
     ``click_noise_px`` of Gaussian noise per axis (:mod:`plugins.sim.reference_points`).
+    ``rush_prob`` (guided only): the share of the operator's moves made in a hurry
+    (:class:`plugins.sim.trajectory.GuidedOperator`), 0 = never.
     """
 
     live = False
@@ -123,6 +125,7 @@ class SimCamera:
         hint_lag_frames: int = 3,
         reference_clicks: bool = False,
         click_noise_px: float = 0.3,
+        rush_prob: float = 0.0,
     ) -> None:
         if width < 16 or height < 16:
             raise ConfigError(f"sim camera: width and height must be ≥ 16 px, got {width}×{height}")
@@ -148,6 +151,13 @@ class SimCamera:
         self.seed = int(seed)
         self.render_clean = bool(render_clean)
         self.speed_mps = float(speed_mps)
+        if not 0.0 <= rush_prob <= 1.0:
+            raise ConfigError(f"sim camera: rush_prob must be in [0, 1], got {rush_prob}")
+        if rush_prob > 0 and trajectory != "guided":
+            raise ConfigError(
+                f"sim camera: rush_prob is an option of the guided operator, not of {trajectory!r}"
+            )
+        self.rush_prob = float(rush_prob)
         self.print_rig: Rig | None = load_rig(rig) if rig.strip() else getattr(ctx, "rig", None)
         if click_noise_px < 0:
             raise ConfigError(f"sim camera: click_noise_px must be ≥ 0, got {click_noise_px}")
@@ -250,6 +260,8 @@ class SimCamera:
                 kw["path"] = self.path
             elif self.trajectory_kind == "scripted":
                 raise ConfigError("sim camera: trajectory 'scripted' needs path = <waypoint file>")
+            if self.rush_prob > 0:
+                kw["rush_prob"] = self.rush_prob
             self.trajectory = make_trajectory(
                 self.trajectory_kind,
                 scene.layout(),

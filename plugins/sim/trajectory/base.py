@@ -65,7 +65,10 @@ class SceneLayout:
     ``target_world`` is the object reference point (the virtual balls' centre);
     ``T_world_mcs`` the 4×4 pose of the primary rig's MCS; the camera must stay inside the
     axis-aligned box ``bounds_min``–``bounds_max`` and out of every ``obstacles`` box
-    ``(min_corner, max_corner)``; ``shells_m`` are the distance shells (ball radii).
+    ``(min_corner, max_corner)``; ``shells_m`` are the distance shells (ball radii);
+    ``markers`` the primary rig's outermost squares as ``(centre, face normal, side)``
+    (world, m) — an operator keeps one of them in view; empty = one 100 mm square at the
+    MCS origin facing MCS +z.
     """
 
     target_world: np.ndarray
@@ -74,6 +77,7 @@ class SceneLayout:
     bounds_max: np.ndarray
     obstacles: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
     shells_m: tuple[float, ...] = (0.5, 1.0, 2.0)
+    markers: list[tuple[np.ndarray, np.ndarray, float]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.target_world = np.asarray(self.target_world, dtype=np.float64).reshape(3)
@@ -88,6 +92,12 @@ class SceneLayout:
             for lo, hi in self.obstacles
         ]
         self.shells_m = tuple(float(s) for s in self.shells_m)
+        if not self.markers:
+            self.markers = [(self.T_world_mcs[:3, 3].copy(), self.T_world_mcs[:3, 2].copy(), 0.1)]
+        self.markers = [
+            (np.asarray(c, np.float64).reshape(3), np.asarray(n, np.float64).reshape(3), float(s))
+            for c, n, s in self.markers
+        ]
         if np.any(self.bounds_max <= self.bounds_min):
             raise ConfigError(
                 f"scene layout: bounds_max {self.bounds_max.tolist()} must exceed "
@@ -108,6 +118,26 @@ class SceneLayout:
             not (np.all(p > lo - margin_m) and np.all(p < hi + margin_m))
             for lo, hi in self.obstacles
         )
+
+    def occluded(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether the segment from ``a`` to ``b`` (world, m) passes through an obstacle box
+        (slab test; the boxes are the parts' bounding boxes, so this errs towards hidden)."""
+        a = np.asarray(a, np.float64)
+        d = np.asarray(b, np.float64) - a
+        for lo, hi in self.obstacles:
+            t0, t1 = 0.0, 1.0
+            for i in range(3):
+                if abs(d[i]) < 1e-12:
+                    if a[i] < lo[i] or a[i] > hi[i]:
+                        break
+                    continue
+                u, v = (lo[i] - a[i]) / d[i], (hi[i] - a[i]) / d[i]
+                t0, t1 = max(t0, min(u, v)), min(t1, max(u, v))
+                if t0 > t1:
+                    break
+            else:
+                return True
+        return False
 
     def mcs_to_world(self, x_mcs: np.ndarray) -> np.ndarray:
         """A point in MCS coordinates (m) to world coordinates (m)."""

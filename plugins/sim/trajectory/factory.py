@@ -34,7 +34,7 @@ def make_trajectory(
     traditional ``fps`` (2), ``elevation_deg``, ``height_variation_deg``, ``shells_m``;
     random ``n_views`` (200), ``fps`` (1), ``distance_m``, ``elevation_deg``,
     ``aim_jitter_deg``, ``roll_jitter_deg``; guided ``fps``, ``max_step_deg``,
-    ``start_shell_m`` (and ``hint_source``); scripted ``waypoints`` (list) or ``path``
+    ``start_shell_m``, ``aim_marker``, ``rush_prob``, ``rush_factor`` (and ``hint_source``); scripted ``waypoints`` (list) or ``path``
     (TOML/JSON file), ``interp``, ``frame``, ``fps``. ``layout`` may be None only for
     scripted paths. An unknown kind or keyword raises :class:`ConfigError`.
     """
@@ -60,7 +60,15 @@ def make_trajectory(
             "roll_jitter_deg",
             "margin_m",
         },
-        "guided": {"fps", "max_step_deg", "start_shell_m", "margin_m"},
+        "guided": {
+            "fps",
+            "max_step_deg",
+            "start_shell_m",
+            "margin_m",
+            "aim_marker",
+            "rush_prob",
+            "rush_factor",
+        },
         "scripted": {"waypoints", "path", "interp", "frame", "fps", "margin_m"},
     }[kind]
     bad = sorted(set(kw) - allowed)

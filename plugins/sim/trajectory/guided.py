@@ -3,6 +3,7 @@ asks, keeping the marker in view."""
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable
 
@@ -14,12 +15,17 @@ from plugins.sim.trajectory.base import (
     MoveChain,
     SceneLayout,
     cart_to_sph,
+    minimum_jerk,
     sph_to_cart,
 )
 
-# the guided operator keeps the marker within this angle of the view's centre (rad; the
-# paper's webcam: 32.5° half the horizontal field, ~25° half the vertical one)
-MARKER_AIM_CONE_RAD = math.radians(15.0)
+# the guided operator keeps a marker within this angle of the view's centre (rad; the
+# paper's webcam: 32.5° half the horizontal field, ~25° half the vertical one, and a 100 mm
+# marker 0.4 m away spans ±10°)
+MARKER_AIM_CONE_RAD = math.radians(14.0)
+# a marker whose face is turned further than this from the operator is not one to keep in
+# view (seen that obliquely a square marker is barely tracked)
+MARKER_MAX_TILT_RAD = math.radians(70.0)
 _SMOOTH_MAX_WIDTH = 0.05  # of the smooth maximum in GuidedOperator.aim_point
 
 
@@ -30,11 +36,17 @@ class GuidedOperator(MoveChain):
     :meth:`set_hint`): an :class:`edge.types.NavigationHint` in MCS coordinates, turned into
     world coordinates with ``layout.T_world_mcs``. It then walks around the object towards
     ``hint.position_m`` at ``speed_mps``, at most ``max_step_deg`` of arc per move, looking at
-    the target (``aim_marker`` of the way towards the marker, so that the marker stays in
-    view; close up further, see :meth:`aim_point`). With no hint (or a hint it cannot
-    reach) it wanders around the object on the nearest shell. ``pose(t)`` must be called
-    with (nearly) non-decreasing ``t``: moves are planned lazily, the past stays available
-    for derivatives and motion blur.
+    the object and keeping a marker in view (:meth:`aim_point`; at least ``aim_marker`` of
+    the way towards it). Which marker: for every move, the one it will see best from where
+    the move ends (:meth:`marker_for`); the aim glides from the previous one with the
+    move. With no hint (or a hint it cannot reach) it wanders around the object on the
+    nearest shell. ``pose(t)`` must be called with (nearly) non-decreasing ``t``: moves are
+    planned lazily, the past stays available for derivatives and motion blur.
+
+    ``rush_prob`` > 0 makes an operator who sometimes hurries: each move is, with that
+    probability, made ``rush_factor`` times faster than the walking speed and turn rate
+    allow (a hand that jerks the camera to the next view; with the simulator's 1/120 s
+    exposure a rushed turn smears the image by several pixels). Seeded like the rest.
     """
 
     def __init__(
@@ -47,12 +59,23 @@ class GuidedOperator(MoveChain):
         fps: float = 30.0,
         max_step_deg: float = 45.0,
         start_shell_m: float | None = None,
-        aim_marker: float = 0.5,
+        aim_marker: float = 0.0,
+        rush_prob: float = 0.0,
+        rush_factor: float = 4.0,
     ) -> None:
         super().__init__(layout, motion, seed, margin_m)
         if not 0.0 <= aim_marker <= 1.0:
             raise ConfigError(f"guided trajectory: aim_marker must be in [0, 1], got {aim_marker}")
+        if not 0.0 <= rush_prob <= 1.0:
+            raise ConfigError(f"guided trajectory: rush_prob must be in [0, 1], got {rush_prob}")
+        if not rush_factor >= 1.0:
+            raise ConfigError(f"guided trajectory: rush_factor must be ≥ 1, got {rush_factor}")
         self.aim_marker = float(aim_marker)
+        self.rush_prob = float(rush_prob)
+        self.rush_factor = float(rush_factor)
+        self._rush_rng = np.random.default_rng([self.seed, 5])
+        self.rushed_moves = 0
+        self._aims: list[np.ndarray] = []  # the marker kept in view at the end of each move
         self.fps = float(fps)
         self.hint_source = hint_source
         self._pushed: NavigationHint | None = None
@@ -77,25 +100,79 @@ class GuidedOperator(MoveChain):
     def _hint(self) -> NavigationHint | None:
         return self.hint_source() if self.hint_source is not None else self._pushed
 
-    def _base(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        p, c = super()._base(t)
-        return p, self.aim_point(p, c)
-
-    def aim_point(self, position: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Where the operator at ``position`` looks (world, m): a point on the segment from
-        the object's reference point ``target`` to the marker, keeping the marker in view as
-        the live view's virtual box asks.
-
-        At least ``aim_marker`` of the way (0 = at the object, 1 = at the marker), and
-        close up as far towards the marker as keeps it within :data:`MARKER_AIM_CONE_RAD`
-        of the view's centre: looking at ``target + f·(marker − target)`` puts the marker
-        ≈ ``(1 − f)·s/r`` rad off the axis (``s`` the object–marker separation, ``r`` the
-        camera–marker distance), so ``f ≥ 1 − α·r/s``. The two are joined by a smooth
-        maximum, which keeps the motion C². In a 1500-frame guided session (pump-room,
-        640×480) a marker element was wholly in view on 40 % of the frames near the 0.5 m
-        shell with a fixed ``f`` = 0.5, and on 99 % with this aim."""
+    def _append(self, b: np.ndarray, duration: float) -> None:
+        moving = bool(self._moves) and not np.allclose(self._moves[-1].b, b)
+        if moving and self.rush_prob > 0 and self._rush_rng.uniform() < self.rush_prob:
+            duration /= self.rush_factor
+            self.rushed_moves += 1
+        super()._append(b, duration)
         assert self.layout is not None
-        marker = self.layout.T_world_mcs[:3, 3]
+        self._aims.append(self.marker_for(sph_to_cart(self.layout.target_world, b)))
+
+    def _base(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        p, c = super()._base(t)  # plans the moves up to t
+        return p, self.aim_point(p, c, self._marker_at(t))
+
+    def look_point(self, t: float) -> np.ndarray:
+        """The point the operator looks at at time ``t`` (world, m), before hand tremor, aim
+        jitter and swings."""
+        return self._base(float(t))[1]
+
+    def _marker_at(self, t: float) -> np.ndarray:
+        """The marker kept in view at ``t``: during a move it glides from the previous
+        move's to this move's with the move's own minimum-jerk profile (C², like the path)."""
+        i = max(0, min(bisect.bisect_right(self._starts, t) - 1, len(self._moves) - 1))
+        mv = self._moves[i]
+        a, b = self._aims[max(0, i - 1)], self._aims[i]
+        if mv.t1 <= mv.t0 or np.array_equal(a, b):
+            return b
+        return a + (b - a) * minimum_jerk((t - mv.t0) / (mv.t1 - mv.t0))
+
+    def marker_for(self, position: np.ndarray) -> np.ndarray:
+        """The centre (world, m) of the marker the operator at ``position`` keeps in view:
+        among the markers it can see there (face turned towards it by at most
+        :data:`MARKER_MAX_TILT_RAD`, no obstacle box in between) the one that needs the
+        least turn away from the object (:meth:`aim_point`); if it sees none, the one
+        facing it most."""
+        assert self.layout is not None
+        lay = self.layout
+        c = lay.target_world
+        best: np.ndarray | None = None
+        best_key: tuple[bool, float, float] | None = None
+        for centre, normal, _side in lay.markers:
+            v = position - centre
+            dist = float(np.linalg.norm(v))
+            facing = float(v @ normal) / max(dist, 1e-9)
+            seen = facing >= math.cos(MARKER_MAX_TILT_RAD) and not lay.occluded(
+                position, centre + 0.01 * normal
+            )
+            sep = float(np.linalg.norm(centre - c))
+            need = 1.0 - MARKER_AIM_CONE_RAD * dist / sep if sep > 1e-6 else 0.0
+            key = (seen, -max(0.0, need), facing)
+            if best_key is None or key > best_key:
+                best, best_key = centre, key
+        assert best is not None
+        return best
+
+    def aim_point(
+        self, position: np.ndarray, target: np.ndarray, marker: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Where the operator at ``position`` looks (world, m): a point on the segment from
+        the object's reference point ``target`` to ``marker`` (default: the primary rig's
+        MCS origin), keeping the marker in view as the live view's virtual box asks.
+
+        At least ``aim_marker`` of the way (0 = at the object, the default, 1 = at the
+        marker), and close up as far towards the marker as keeps it within
+        :data:`MARKER_AIM_CONE_RAD` of the view's centre: looking at
+        ``target + f·(marker − target)`` puts the marker ≈ ``(1 − f)·s/r`` rad off the
+        axis (``s`` the object–marker separation, ``r`` the camera–marker distance), so
+        ``f ≥ 1 − α·r/s``. The two are joined by a smooth maximum, which keeps the motion
+        C². With the marker next to the object (pump-room: 0.18 m) the operator looks at
+        the object from the 1 and 2 m shells and turns about halfway to the marker on the
+        0.5 m shell."""
+        assert self.layout is not None
+        if marker is None:
+            marker = self.layout.T_world_mcs[:3, 3]
         sep = float(np.linalg.norm(marker - target))
         f = self.aim_marker
         if sep > 1e-6:
