@@ -16,7 +16,8 @@ extend):
   numpy brute-force nearest search, per query, with 500 / 5 000 / 50 000 kept viewpoints;
 * ``processor`` — :meth:`edge.collection.processor.CollectionProcessor.process` per frame at 1280×720
   with 5 000 kept viewpoints on the current ball (tracking excluded): the typical reject
-  path (λ), untracked frames, the accept path (all gates incl. blur) and the overlay.
+  path (λ), untracked frames, the accept path (all gates incl. blur) and the overlay;
+* ``gates`` — each gate alone on one candidate (the cost that orders the chain).
 
 ``--study FRAMES`` runs :func:`coverage_study` instead: coverage reached against frames
 seen for the guided and the traditional simulator trajectory with λ ∈ {0, 0.2, 0.4},
@@ -40,6 +41,7 @@ from bench.harness import Bench
 from edge import geometry
 from edge.collection.balls import SphereGrid, nearest_brute_force
 from edge.collection.blur import BlurMeter, blur_effect
+from edge.collection.gates import Candidate
 from edge.collection.processor import CollectConfig, CollectionProcessor
 from edge.host.loop import TrackingOnly
 from edge.host.session_info import FrameResult
@@ -196,6 +198,32 @@ def bench_processor(args: argparse.Namespace) -> Bench:
     return b
 
 
+def bench_gates(args: argparse.Namespace) -> Bench:
+    """Each gate alone on one candidate (1280×720, 5 000 kept viewpoints on the ball), the
+    cost that orders the chain (cheapest first)."""
+    b = Bench(f"one gate alone, per call, {W}x{H}, {args.kept} kept viewpoints")
+    proc = _prefilled_processor(args.kept, 0.01)
+    g = proc.gates
+    image = cv2.cvtColor(textured(H, W, 5), cv2.COLOR_GRAY2BGR)
+    tr = tracking_at(1.0 * proc.balls.balls[1].kept()[0])
+    c = Candidate(frame=Frame(image, 0, INTR, "bench", 0, exposure_s=0.004), tracking=tr)
+    g.pose_motion.update(-30_000_000, np.eye(3), np.zeros(3))  # a previous pose: pose speeds
+    g.shell_gate(c)
+    g.pose_motion.update(0, c.pose.rotation_world_cam(), c.pose.position)
+    base = b.time("tracking", lambda: g.tracking_gate(c), repeat=args.repeat * 10)
+    b.time("shell (pose to the ball frame, locate)", lambda: g.shell_gate(c),
+           repeat=args.repeat * 10, baseline=base)  # fmt: skip
+    b.time("object in view (project the object's centre)", lambda: g.object_view_gate(c),
+           repeat=args.repeat * 10, baseline=base)  # fmt: skip
+    b.time("lambda (nearest kept viewpoint)", lambda: g.lambda_gate(c),
+           repeat=args.repeat * 10, baseline=base)  # fmt: skip
+    b.time("motion (pose-based speeds and blur)", lambda: g.motion_gate(c),
+           repeat=args.repeat * 10, baseline=base)  # fmt: skip
+    b.time("blur (Crete metric at 1024 wide)", lambda: g.blur_gate(c), repeat=args.repeat,
+           baseline=base)  # fmt: skip
+    return b
+
+
 def make_pictures(out_dir: str, frames: int = 150) -> list[str]:
     """The docs' overlay picture: the AR view of the last tracked simulator frame (sim
     camera + aruco tracker through the real processor). Not a benchmark; run with
@@ -347,6 +375,7 @@ SECTIONS: dict[str, Callable[[argparse.Namespace], Bench]] = {
     "blur": bench_blur,
     "nn": bench_nn,
     "processor": bench_processor,
+    "gates": bench_gates,
 }
 
 

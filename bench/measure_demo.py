@@ -71,7 +71,9 @@ def ball_centre(dataset: Dataset) -> np.ndarray:
     MCS ``ball_centre_m``), metres."""
     cal = dataset.object_calibration
     if cal is not None:
-        return ObjectCalibration.from_dict(cal, source=f"{dataset.root} manifest").ball_centre_object
+        return ObjectCalibration.from_dict(
+            cal, source=f"{dataset.root} manifest"
+        ).ball_centre_object
     return np.asarray(dataset.gates.get("ball_centre_m", [0.0, 0.0, 0.0]), np.float64)
 
 
@@ -89,12 +91,10 @@ def measure(out_dir: str | Path, box: float = 0.6) -> dict[str, Any]:
     rows = []
     for rec in ds:
         s = rec.sample
-        px, depth = object_centre_px(s, centre, intr)
+        px, _ = object_centre_px(s, centre, intr)
         w, h = intr.size
         inside = (
-            bool(np.all(np.isfinite(px)))
-            and -0.5 <= px[0] <= w - 0.5
-            and -0.5 <= px[1] <= h - 0.5
+            bool(np.all(np.isfinite(px))) and -0.5 <= px[0] <= w - 0.5 and -0.5 <= px[1] <= h - 0.5
         )
         central = in_central_box(px, intr.size, box)
         key = f"{s.shell_m:.1f}m"

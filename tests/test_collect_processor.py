@@ -328,3 +328,50 @@ def test_every_refusal_has_advice() -> None:
     from edge.collection.gates import REJECT_ADVICE, REJECT_REASONS
 
     assert set(REJECT_ADVICE) == set(REJECT_REASONS)
+
+
+def test_object_gate_in_counts_status_and_summary(tmp_path) -> None:
+    """Issue 10: frames whose object centre (the calibrated ball centre) is off the central
+    box are rejected as object_out_of_view, counted, shown in the status line and the
+    overlay (the object's box in cyan, the centre's cross red)."""
+    calib = ObjectCalibration(
+        t_mcs_object=np.array([0.5, 0.0, 0.1]),
+        ball_centre_mcs=np.array([0.5, 0.0, 0.1]),
+        points={"a": np.array([0.4, -0.1, 0.0]), "b": np.array([0.65, 0.1, 0.3])},
+    )
+    path = tmp_path / "object.json"
+    calib.save(path)
+    proc = make_processor(object_calibration=str(path), object_view_box=0.6)
+    # the box of the reference points in the object frame
+    np.testing.assert_allclose(proc.object_box, [[-0.1, -0.1, -0.1], [0.15, 0.1, 0.2]])
+    centre = np.array([0.5, 0.0, 0.1])
+    eye = centre + [0.0, 0.3, 0.5]
+    looking = tracking_at(eye)  # looks at the MCS origin: the object 37° aside
+    rp = looking.rig_pose
+    R_wc = geometry.look_at(eye, centre, up=(0.0, 1.0, 0.0))
+    at_object = Tracking(rig_pose=RigPose("nest", R_wc.T, -R_wc.T @ eye, 0.3, 0.95, ("big",), "t"))
+    img = cv2.cvtColor(SHARP, cv2.COLOR_GRAY2BGR)
+    r1 = proc.process(Frame(img, 0, INTR, "test", 0), at_object)
+    assert r1.sample is not None
+    x_cam = rp.R @ centre + rp.t
+    u = INTR.fx * x_cam[0] / x_cam[2] + INTR.K[0, 2]
+    assert abs(u - 319.5) > 0.3 * 640  # off the central 60 %
+    r2 = proc.process(Frame(img, 10**9, INTR, "test", 1), looking)
+    assert r2.rejected == "object_out_of_view" and r2.sample is None
+    assert proc.rejected["object_out_of_view"] == 1
+    assert proc.summary_extra()["object_view_evaluations"] == 2
+    assert proc.object_view_share() == pytest.approx(0.5)
+    assert "object in view 50%" in proc.status()
+    assert "object in view 50%" in proc.status_text(r2)[0]
+    out = proc.draw_overlay(Frame(img, 10**9, INTR, "test", 1), r2)
+    cross = out[round(INTR.K[1, 1] * x_cam[1] / x_cam[2] + INTR.K[1, 2]), round(u)]
+    assert cross[2] > 200 and cross[1] < 80  # the centre's cross is red: outside the box
+    cyan = (out[..., 0] > 200) & (out[..., 1] > 180) & (out[..., 2] < 60)
+    assert cyan.sum() > 200  # the object's box is drawn
+    off = make_processor(object_calibration=str(path), object_view_box=0.0)
+    assert off.process(Frame(img, 0, INTR, "test", 0), looking).sample is not None
+    assert "object in view" not in off.status()
+    with pytest.raises(ConfigError, match="object_view_box"):
+        edge_config.from_dict({"collect": {"object_view_box": 1.5}})
+    with pytest.raises(ConfigError, match="object_box_m"):
+        edge_config.from_dict({"collect": {"object_box_m": [[0, 0, 0], [1, -1, 1]]}})

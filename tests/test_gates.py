@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -223,5 +224,50 @@ def test_lost_tracking_resets_pose_motion() -> None:
 
 def test_describe_records_where_rho_applies() -> None:
     d = make_gates().describe()
-    assert d["order"] == ["tracking", "shell", "lambda", "motion", "blur"]
+    assert d["order"] == ["tracking", "shell", "object_view", "lambda", "motion", "blur"]
     assert d["rho"] == 0.5 and d["blur"]["working_width_px"] == "native"
+
+
+def test_object_gate_keeps_the_object_in_the_central_box_before_lambda_and_blur() -> None:
+    """Issue 10: the object's centre (the ball centre, here the MCS origin) must project
+    into the central object_view_box of the image; checked right after the shell gate, so a
+    frame that shows no object costs neither the λ query nor the blur metric."""
+    g = make_gates(object_view_box=0.6)
+    eye = np.array([0.0, 0.3, 1.0])
+    assert run(g, frame(), tracking_at(eye))[0] is None  # looking at it: kept
+    # turned by 25° about the camera's y axis: the centre lands tan 25°·fx = 213 px off
+    # the middle of a 640 px image, outside the central 60 % (±192 px), inside 80 % (±256)
+    tr = tracking_at(eye + [0.0, 0.01, 0.0])
+    rp = tr.rig_pose
+    turn = geometry.rodrigues(np.array([0.0, math.radians(25.0), 0.0]))
+    away = Tracking(rig_pose=RigPose("nest", turn @ rp.R, turn @ rp.t, 0.3, 0.95, ("big",), "t"))
+    before = dict(g.counters)
+    reason, c = run(g, frame(BLURRY, t_ns=10**9), away)
+    assert reason == "object_out_of_view"
+    u = c.object_px[0] - (640 - 1) / 2
+    assert abs(u) == pytest.approx(INTR.fx * math.tan(math.radians(25.0)), rel=1e-6)
+    assert g.counters["lambda"] == before["lambda"] and g.counters["blur"] == before["blur"]
+    wide = make_gates(object_view_box=0.8)
+    assert run(wide, frame(SHARP), away)[0] is None
+    off = make_gates(object_view_box=0.0)
+    assert run(off, frame(SHARP), away)[0] is None
+    # behind the camera: out of view
+    back = Tracking(rig_pose=RigPose("nest", rp.R, rp.t * np.array([1, 1, -1]), 0.3, 0.95,
+                                     ("big",), "t"))  # fmt: skip
+    g2 = make_gates()
+    c2 = Candidate(frame=frame(), tracking=back)
+    assert g2.object_view_gate(c2) == "object_out_of_view" and c2.object_px is None
+    assert "object_out_of_view" in REJECT_REASONS
+
+
+def test_object_gate_projects_through_the_lens_distortion() -> None:
+    dist = Intrinsics(K=INTR.K, dist=np.array([-0.25, 0.08, 0.001, 0.0, 0.0]), size=INTR.size)
+    g = Gates(GateLimits(), VirtualBalls(n_targets=100), BlurMeter(0),
+              object_centre_mcs=np.array([0.12, -0.05, 0.02]))  # fmt: skip
+    tr = tracking_at((0.0, 0.3, 0.8))
+    c = Candidate(frame=Frame(SHARP, 0, dist, "test", 0), tracking=tr)
+    g.object_view_gate(c)
+    rvec, _ = cv2.Rodrigues(tr.rig_pose.R)
+    want, _ = cv2.projectPoints(np.array([[0.12, -0.05, 0.02]]), rvec, tr.rig_pose.t, dist.K,
+                                dist.dist)  # fmt: skip
+    np.testing.assert_allclose(c.object_px, want.reshape(2), atol=1e-9)

@@ -5,8 +5,13 @@ A frame becomes a sample only if it passes, in this order:
 1. **tracking** — the rig is tracked, its reprojection error ≤ max (pixels), its
    reliability ≥ min, and (if a list is given) one of the allowed elements produced it;
 2. **shell** — the camera's distance from the ball centre lies in a shell's interval;
-3. **λ** — its viewpoint is at least λ (chord) from every kept viewpoint on that ball;
-4. **motion** — angular speed, acceleration excess and predicted motion-blur length
+3. **object in view** — the object's centre (the ball centre, from the object calibration)
+   projects, with the frame's pose, in front of the camera and inside the central
+   ``object_view_box`` share of the image's width and height: a training image shows the
+   object it is for (issue 10). One 3-vector transformed and projected (undistorted
+   pinhole; OpenCV's distortion model only when the lens has one);
+4. **λ** — its viewpoint is at least λ (chord) from every kept viewpoint on that ball;
+5. **motion** — angular speed, acceleration excess and predicted motion-blur length
    (pixels at the native resolution) under their limits. With a motion monitor (IMU)
    attached and not stale, the speeds are the IMU's and the blur is the monitor's
    ``blur_px``: the net image motion of the object (at the marker distance ``d``) over the
@@ -17,7 +22,11 @@ A frame becomes a sample only if it passes, in this order:
    (:func:`edge.geometry.centre_shift_px`) with the angular and linear velocity from
    consecutive tracked poses; with a monitor that has no blur figure, the bound
    ``(ω + v/d) · exposure · f`` (``f`` = fx);
-5. **blur** — the Crete blur metric at the working width ≤ ρ (the most expensive: last).
+6. **blur** — the Crete blur metric at the working width ≤ ρ (the most expensive: last).
+
+The order is by cost per evaluation (``python -m bench.bench_collect --only gates``,
+docs/collection.md): the shell and object gates cost a few µs, the λ query tens of µs,
+the motion gate more, the blur metric milliseconds.
 
 Each gate returns ``None`` to pass or a reason string (the keys of
 :data:`REJECT_REASONS`), so the hot path stops at the first refusal and never computes
@@ -30,6 +39,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import cv2
 import numpy as np
 
 from edge import geometry
@@ -45,6 +55,7 @@ REJECT_REASONS = {
     "reliability": "rig pose reliability below the minimum",
     "element": "the pose came from an element not in collect.elements",
     "out_of_shell": "camera distance outside every distance shell",
+    "object_out_of_view": "the object's centre outside the central box of the image",
     "lambda": "viewpoint closer than lambda to a kept viewpoint on its ball",
     "motion_speed": "angular speed above the maximum",
     "motion_accel": "acceleration (minus gravity) above the maximum",
@@ -61,6 +72,7 @@ REJECT_ADVICE = {
     "reliability": "come closer to the marker or face it more squarely",
     "element": "the element in view is not in collect.elements",
     "out_of_shell": "move to one of the shell distances ({shells} m from the object)",
+    "object_out_of_view": "aim the camera at the object (its centre in the middle of the view)",
     "lambda": "move to a part of the ball not covered yet (follow the hint arrow)",
     "motion_speed": "turn the camera more slowly",
     "motion_accel": "move the camera more smoothly",
@@ -105,6 +117,7 @@ class Candidate:
     viewpoint: np.ndarray | None = None
     distance_m: float = float("nan")
     nearest_chord: float | None = None
+    object_px: np.ndarray | None = None  # the object's centre in the image (px), if in front
     blur: float | None = None
     motion: dict[str, float] = field(default_factory=dict)
 
@@ -121,6 +134,34 @@ class GateLimits:
     default_exposure_s: float = 0.01
     max_pose_gap_s: float = 0.25
     rho: float = 0.5
+    object_view_box: float = 0.6  # share of the image's width and height; 0 = gate off
+
+
+def project_point(x_cam: np.ndarray, intrinsics: Any) -> np.ndarray | None:
+    """Pixel of a camera-frame point (m) with K and distortion, or None behind the camera.
+    Without lens distortion a plain pinhole in Python floats (~1 µs); with it
+    ``cv2.projectPoints``."""
+    x, y, z = (float(v) for v in x_cam)
+    if z <= 1e-6:
+        return None
+    dist = intrinsics.dist
+    if dist is not None and dist.any():
+        px, _ = cv2.projectPoints(
+            np.array([[[x, y, z]]]), np.zeros(3), np.zeros(3), intrinsics.K, dist
+        )
+        return px.reshape(2)
+    K = intrinsics.K
+    return np.array([K[0, 0] * x / z + K[0, 2], K[1, 1] * y / z + K[1, 2]])
+
+
+def in_central_box(px: np.ndarray | None, size: tuple[int, int], share: float) -> bool:
+    """Whether pixel ``px`` lies in the central ``share`` of an image of ``size`` (w, h)
+    (pixel centres at integers: the image spans −0.5 … w − 0.5)."""
+    if px is None:
+        return False
+    w, h = size
+    u, v = px.tolist()
+    return abs(u - 0.5 * (w - 1)) <= 0.5 * share * w and abs(v - 0.5 * (h - 1)) <= 0.5 * share * h
 
 
 class PoseMotion:
@@ -175,7 +216,7 @@ class Gates:
     computations), which the tests use to show that the expensive gates are skipped.
     """
 
-    ORDER = ("tracking", "shell", "lambda", "motion", "blur")
+    ORDER = ("tracking", "shell", "object_view", "lambda", "motion", "blur")
 
     def __init__(
         self,
@@ -184,15 +225,27 @@ class Gates:
         blur_meter: BlurMeter,
         to_ball_frame: Any = None,
         motion_monitor: MotionMonitorLike | None = None,
+        *,
+        object_centre_mcs: np.ndarray | None = None,
     ) -> None:
+        """``object_centre_mcs``: the object's centre in the MCS (m) for the object gate;
+        None = the ball centre when the balls are in the MCS (no ``to_ball_frame``), else
+        the object gate is off."""
         self.limits = limits
         self.balls = balls
+        if object_centre_mcs is None and to_ball_frame is None:
+            object_centre_mcs = np.asarray(balls.centre, np.float64)
+        self.object_centre_mcs = (
+            None if object_centre_mcs is None else np.asarray(object_centre_mcs, np.float64)
+        )
         self.blur_meter = blur_meter
         self.to_ball_frame = to_ball_frame  # CameraPose(MCS) -> CameraPose(ball frame)
         self.motion_monitor = motion_monitor
         self._set_velocity = getattr(motion_monitor, "set_velocity", None)
         self.pose_motion = PoseMotion(limits.max_pose_gap_s)
         self.counters = dict.fromkeys(self.ORDER, 0)
+        self._pinhole_of: Any = None
+        self._pinhole: tuple[float, float, float, float, bool] = (1.0, 1.0, 0.0, 0.0, False)
         self.imu_stale = False
 
     # -- individual gates --------------------------------------------------------------
@@ -220,6 +273,30 @@ class Gates:
         shell, viewpoint, dist = self.balls.locate(pose.position)
         c.shell, c.viewpoint, c.distance_m = shell, viewpoint, dist
         return "out_of_shell" if shell is None else None
+
+    def object_view_gate(self, c: Candidate) -> str | None:
+        share = self.limits.object_view_box
+        centre = self.object_centre_mcs
+        intr = c.frame.intrinsics
+        if share <= 0 or centre is None or intr is None:
+            return None
+        rp = c.tracking.rig_pose
+        assert rp is not None
+        if self._pinhole_of is not intr:  # per camera: K as floats, whether it distorts
+            K = intr.K
+            has_dist = intr.dist is not None and bool(np.any(intr.dist))
+            self._pinhole = (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
+                             has_dist)  # fmt: skip
+            self._pinhole_of = intr
+        fx, fy, cx, cy, has_dist = self._pinhole
+        x, y, z = (rp.R @ centre + rp.t).tolist()
+        if z <= 1e-6:
+            c.object_px = None
+        elif has_dist:
+            c.object_px = project_point(np.array([x, y, z]), intr)
+        else:
+            c.object_px = np.array([fx * x / z + cx, fy * y / z + cy])
+        return None if in_central_box(c.object_px, intr.size, share) else "object_out_of_view"
 
     def lambda_gate(self, c: Candidate) -> str | None:
         assert c.shell is not None and c.viewpoint is not None
@@ -319,6 +396,10 @@ class Gates:
         self.pose_motion.update(c.frame.t_ns, c.pose.rotation_world_cam(), c.pose.position)
         if reason is not None:
             return reason
+        k["object_view"] += 1
+        reason = self.object_view_gate(c)
+        if reason is not None:
+            return reason
         k["lambda"] += 1
         reason = self.lambda_gate(c)
         if reason is not None:
@@ -343,6 +424,10 @@ class Gates:
             "max_motion_blur_px": lim.motion.max_motion_blur_px,
             "default_exposure_s": lim.default_exposure_s,
             "rho": lim.rho,
+            "object_view_box": lim.object_view_box,
+            "object_centre_mcs": (
+                None if self.object_centre_mcs is None else self.object_centre_mcs.tolist()
+            ),
             "blur": self.blur_meter.describe(),
             "motion_monitor": self.motion_monitor is not None,
         }

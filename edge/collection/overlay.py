@@ -2,8 +2,12 @@
 
 * **Virtual box** on each tracked rig element: the element's square extruded along its
   face normal by its own edge length, projected with the camera's K and distortion.
-  Colour tells the element, as in the paper's Figure 4c: blue = small, red = big, other
-  elements green.
+  Colour tells the element, as in the paper's Figure 4c: blue = small, red = big (also
+  for extra elements named ``…-small`` / ``…-big``), other elements green.
+* **Object box** (cyan): the object's box from the object calibration (``object_box_m``,
+  ball frame), projected with the tracked pose — the paper's AR check that the object is
+  where the labels say — with the object's centre as a cross (green inside the object
+  gate's central box, drawn thin grey, red outside it).
 * **Ball inset** (top-right corner): the current shell's ball turned to the current view —
   a wireframe sphere rotated by ``R_cam←ball`` and drawn orthographically (image x right,
   y down, so the inset shows the ball as the camera sees it; the current viewpoint sits
@@ -42,9 +46,21 @@ DARK = (40, 40, 40)
 ELEMENT_COLOURS = {"small": BLUE, "big": RED}
 
 
+CYAN = (230, 210, 0)
+
+
 def element_colour(name: str) -> tuple[int, int, int]:
-    """BGR colour of a rig element's virtual box (paper: blue small, red big)."""
-    return ELEMENT_COLOURS.get(name, GREEN)
+    """BGR colour of a rig element's virtual box (paper: blue small, red big; an extra
+    element named ``…-small`` / ``…-big`` like its kind)."""
+    return ELEMENT_COLOURS.get(name, ELEMENT_COLOURS.get(name.rsplit("-", 1)[-1], GREEN))
+
+
+def box_corners(box: np.ndarray) -> np.ndarray:
+    """The 8 corners of an axis-aligned box ``[[x0, y0, z0], [x1, y1, z1]]`` in the order of
+    :data:`BOX_EDGES` (bottom face z0 then top face z1, each counter-clockwise)."""
+    (x0, y0, z0), (x1, y1, z1) = np.asarray(box, dtype=np.float64).reshape(2, 3)
+    base = [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
+    return np.array([[x, y, z0] for x, y in base] + [[x, y, z1] for x, y in base])
 
 
 def box_points_mcs(corners_mcs: np.ndarray, normal: np.ndarray, height_m: float) -> np.ndarray:
@@ -296,6 +312,47 @@ class OverlayRenderer:
             cv2.LINE_AA,
         )
 
+    def draw_object(
+        self,
+        img: np.ndarray,
+        box: np.ndarray | None,
+        centre: np.ndarray,
+        R: np.ndarray,
+        t: np.ndarray,
+        intrinsics: Intrinsics,
+        view_box: float,
+    ) -> bool | None:
+        """The object's box and centre (ball frame, metres) with ``T_cam←ball`` = ``R, t``,
+        and the object gate's central box (``view_box`` share of the image; 0 = none).
+        Returns whether the centre lies in that box (None when it is behind the camera).
+        Box edges with an end behind the camera are left out."""
+        h, w = img.shape[:2]
+        if view_box > 0:
+            x0, y0 = round((w - 1) / 2 - view_box * w / 2), round((h - 1) / 2 - view_box * h / 2)
+            x1, y1 = round((w - 1) / 2 + view_box * w / 2), round((h - 1) / 2 + view_box * h / 2)
+            cv2.rectangle(img, (x0, y0), (x1, y1), GREY, 1, cv2.LINE_AA)
+        R = np.asarray(R, dtype=np.float64)
+        t = np.asarray(t, dtype=np.float64).reshape(3)
+        if box is not None:
+            pts = box_corners(box)
+            front = (pts @ R.T + t)[:, 2] > 1e-3
+            px = project_points(pts, R, t, intrinsics)
+            segs = [np.array([px[a], px[b]]) for a, b in BOX_EDGES if front[a] and front[b]]
+            if segs:
+                cv2.polylines(img, [np.rint(s * 16).astype(np.int32) for s in segs], False,
+                              CYAN, 2, cv2.LINE_AA, shift=4)  # fmt: skip
+        c = np.asarray(centre, dtype=np.float64).reshape(3)
+        if (R @ c + t)[2] <= 1e-3:
+            return None
+        ((u, v),) = project_points(c.reshape(1, 3), R, t, intrinsics)
+        inside = view_box <= 0 or (
+            abs(u - (w - 1) / 2) <= view_box * w / 2 and abs(v - (h - 1) / 2) <= view_box * h / 2
+        )
+        if abs(u) < 4 * w and abs(v) < 4 * h:
+            cv2.drawMarker(img, (round(u), round(v)), GREEN if inside else RED,
+                           cv2.MARKER_CROSS, 22, 2, cv2.LINE_AA)  # fmt: skip
+        return bool(inside)
+
     @staticmethod
     def draw_status(img: np.ndarray, lines: list[str]) -> None:
         """Status lines on a dark band at the bottom-left."""
@@ -332,14 +389,24 @@ class OverlayRenderer:
         calibration: Any = None,
         status: list[str] | None = None,
         hint: Any = None,
+        object_box: np.ndarray | None = None,
+        object_centre: np.ndarray | None = None,
+        object_view_box: float = 0.0,
     ) -> np.ndarray:
         """The overlay for one frame as a new BGR image. ``hint`` is the navigation hint in
         the ball frame (default: ``result.hint``, which is in the MCS — the same without an
-        object calibration)."""
+        object calibration); ``object_box`` / ``object_centre`` the object's box and centre
+        in the ball frame (metres), ``object_view_box`` the object gate's central share."""
         img = frame.image
         img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
         rp = result.tracking.rig_pose
         intr = frame.intrinsics
+        if rp is not None and intr is not None and object_centre is not None:
+            R_cb, t_cb = np.asarray(rp.R), np.asarray(rp.t).reshape(3)
+            if calibration is not None:  # T_cam←object = T_cam←MCS · T_MCS←object
+                t_cb = R_cb @ calibration.t_mcs_object + t_cb
+                R_cb = R_cb @ calibration.R_mcs_object
+            self.draw_object(img, object_box, object_centre, R_cb, t_cb, intr, object_view_box)
         if rp is not None and intr is not None and rig is not None:
             self.draw_boxes(img, rig, rp.R, rp.t, tuple(rp.elements), intr)
         if rp is None:

@@ -71,6 +71,11 @@ class CollectConfig:
       are then in the object frame, centred on its ball centre;
     * ``rho`` — blur threshold; ``blur_width`` — working width (px) at which ρ applies
       (0 = native); ``blur_h_size`` — the metric's re-blur filter size;
+    * ``object_view_box`` — the object gate: the object's centre (the ball centre) must
+      project inside this central share of the image's width and height (0 = off);
+      ``object_box_m`` — the object's box ``[[x0, y0, z0], [x1, y1, z1]]`` in the ball's
+      frame (object frame once calibrated, else the MCS), metres, drawn in the AR view;
+      empty = the box of the calibration's reference points (none without calibration);
     * ``max_reprojection_error_px``, ``min_reliability``, ``elements`` (allowed rig
       elements; empty = any);
     * ``max_angular_speed_rad_s``, ``max_accel_excess_mps2``, ``max_motion_blur_px``
@@ -97,6 +102,8 @@ class CollectConfig:
     object_id: str = ""
     object_calibration: str = ""
     rho: float = 0.5
+    object_view_box: float = 0.6
+    object_box_m: list[list[float]] = field(default_factory=list)
     blur_width: int = 1024
     blur_h_size: int = 11
     max_reprojection_error_px: float = 2.0
@@ -120,6 +127,18 @@ class CollectConfig:
             raise ConfigError(
                 f"collect.blur_width must be 0 (native) or ≥ 16 px, got {self.blur_width}"
             )
+        if not 0.0 <= self.object_view_box <= 1.0:
+            raise ConfigError(
+                f"collect.object_view_box is a share of the image in [0, 1] (0 = off), "
+                f"got {self.object_view_box}"
+            )
+        if self.object_box_m:
+            box = np.asarray(self.object_box_m, dtype=np.float64)
+            if box.shape != (2, 3) or not np.all(np.isfinite(box)) or np.any(box[1] <= box[0]):
+                raise ConfigError(
+                    "collect.object_box_m must be [[x0, y0, z0], [x1, y1, z1]] metres with "
+                    f"x1 > x0, y1 > y0, z1 > z0, got {self.object_box_m}"
+                )
         if self.blur_h_size < 1:
             raise ConfigError(f"collect.blur_h_size must be ≥ 1, got {self.blur_h_size}")
         if self.n_targets < 10:
@@ -192,6 +211,7 @@ class CollectConfig:
             default_exposure_s=self.default_exposure_s,
             max_pose_gap_s=self.max_pose_gap_s,
             rho=self.rho,
+            object_view_box=self.object_view_box,
         )
 
 
@@ -229,15 +249,23 @@ class CollectionProcessor:
         if self.calibration is not None:
             self.pose_frame = "object"
             centre = self.calibration.ball_centre_object
+            centre_mcs = np.asarray(self.calibration.ball_centre_mcs, dtype=np.float64)
             to_ball: Callable | None = self.calibration.to_object
         else:
             self.pose_frame = "mcs"
             centre = np.asarray(config_section.ball_centre_m, dtype=np.float64)
+            centre_mcs = centre
             to_ball = None
         self.balls = config_section.build_balls(centre)
+        self.object_box = object_box(config_section, self.calibration)
         self.blur_meter = BlurMeter(config_section.blur_width, config_section.blur_h_size)
         self.gates = Gates(
-            config_section.limits(), self.balls, self.blur_meter, to_ball, motion_monitor
+            config_section.limits(),
+            self.balls,
+            self.blur_meter,
+            to_ball,
+            motion_monitor,
+            object_centre_mcs=centre_mcs,
         )
         self.frames = 0
         self.kept = 0
@@ -545,6 +573,9 @@ class CollectionProcessor:
             calibration=self.calibration,
             hint=hint_ball,
             status=self.status_text(result),
+            object_box=self.object_box,
+            object_centre=self.balls.centre,
+            object_view_box=self.config.object_view_box,
         )
 
     @staticmethod
@@ -599,6 +630,9 @@ class CollectionProcessor:
         shell = f"{self.balls.balls[cur].radius_m:g} m" if cur is not None else "-"
         cov = " ".join(f"{k} {v:.0%}" for k, v in self.coverage().items())
         lines = [f"shell {shell} | coverage {cov}"]
+        share = self.object_view_share()
+        if share is not None:
+            lines[0] += f" | object in view {share:.0%}"
         main = self.rejected.most_common(1)
         reason = f" (mostly {main[0][0]})" if main else ""
         last = "KEPT" if result.sample is not None else (result.rejected or "")
@@ -611,10 +645,22 @@ class CollectionProcessor:
         """Coverage share (0 … 1) per shell, keyed like ``"1.0m"``."""
         return {shell_key(b.radius_m): b.coverage for b in self.balls.balls}
 
+    def object_view_share(self) -> float | None:
+        """Share of the frames that reached the object gate with the object's centre in the
+        central box (None before any did, or with the gate off)."""
+        n = self.gates.counters["object_view"]
+        if n == 0 or self.config.object_view_box <= 0:
+            return None
+        return 1.0 - self.rejected["object_out_of_view"] / n
+
     def status(self) -> str:
-        """The status line's part: coverage per shell (``coverage 0.5m:80% …``) and, after
+        """The status line's part: coverage per shell, how often the object is in view
+        (``coverage 0.5m:80% 1.0m:83% 2.0m:91%, object in view 96%``) and, after
         :data:`STALL_FRAMES` frames in a row without a kept sample, why and what to do."""
         text = "coverage " + " ".join(f"{k}:{v:.0%}" for k, v in self.coverage().items())
+        share = self.object_view_share()
+        if share is not None:
+            text += f", object in view {share:.0%}"
         text += " (paused)" if self.paused else ""
         stall = self.stall_reason()
         return f"{text}; {stall}" if stall else text
@@ -643,6 +689,7 @@ class CollectionProcessor:
             "seeded": self.seeded,
             "rejection_shares": {k: round(v / total, 4) for k, v in self.rejected.most_common()},
             "blur_evaluations": self.gates.counters["blur"],
+            "object_view_evaluations": self.gates.counters["object_view"],
             "pose_frame": self.pose_frame,
             **({"motion_alerts": dict(self.motion_alert_counts)} if self.motion_monitor else {}),
         }
@@ -654,6 +701,25 @@ class CollectionProcessor:
             "balls": self.balls.coverage(),
             "pose_frame": self.pose_frame,
         }
+
+
+def object_box(cfg: CollectConfig, calibration: ObjectCalibration | None) -> np.ndarray | None:
+    """The object's box (2×3: min and max corner, metres, ball frame) for the AR view:
+    ``object_box_m``, else the bounding box of the calibration's reference points in the
+    object frame (each side at least 0.1 m, centred where a side is shorter), else None."""
+    if cfg.object_box_m:
+        return np.asarray(cfg.object_box_m, dtype=np.float64).reshape(2, 3)
+    if calibration is None or not calibration.points:
+        return None
+    pts = np.array(
+        [
+            calibration.R_mcs_object.T @ (np.asarray(p) - calibration.t_mcs_object)
+            for p in calibration.points.values()
+        ]
+    )
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid, half = 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), 0.05)
+    return np.stack([mid - half, mid + half])
 
 
 def _seed_from_dataset(out_dir: Path | None) -> list[Sample]:
