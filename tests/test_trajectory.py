@@ -263,6 +263,39 @@ def test_guided_operator_keeps_the_marker_in_view_close_up(room: str) -> None:
     print(f"{room}: 95th percentile marker {m95:.1f}°, object {o95:.1f}° off the centre")
 
 
+def test_hurried_operator_moves_faster_and_jerks_between_frames() -> None:
+    """rush_prob: the same path as the calm operator (same seed), hurried moves
+    rush_factor times shorter, each ending in a jerk (listed with the swings) whose peak
+    rate is ~3.75·amplitude/duration; at 10 frames per second the poses of consecutive
+    frames miss some of the smear it makes — the case the blur gate ρ is for (issue 10)."""
+    layout = open_room()
+    calm = make_trajectory("guided", layout, seed=4, pause_prob=0.0)
+    rushed = make_trajectory("guided", layout, seed=4, pause_prob=0.0, rush_prob=1.0)
+    for traj in (calm, rushed):
+        traj.pose(30.0)  # plan 30 s of moves
+    n = min(len(calm.moves()), len(rushed.moves())) - 1
+    d_calm = [b - a for a, b, _ in calm.moves()[1:n]]
+    d_rush = [b - a for a, b, _ in rushed.moves()[1:n]]
+    np.testing.assert_allclose(np.array(d_calm) / np.array(d_rush), rushed.rush_factor)
+    assert rushed.rushed_moves == len(rushed.moves()) - 1 and calm.rushed_moves == 0
+    jerks = [(a, b) for a, b in rushed.swing_times(30.0) if b - a == rushed.rush_jerk_s]
+    assert len(jerks) >= n - 1
+    a, b = jerks[3]
+    peak = max(float(np.linalg.norm(rushed.kinematics(t).omega_cam))
+               for t in np.linspace(a, b, 41))  # fmt: skip
+    assert peak > 0.8 * 3.75 * rushed.rush_jerk_rad / rushed.rush_jerk_s
+    f_px, exposure, fps = 804.0, 1.0 / 120.0, 10.0
+    missed = 0
+    prev = rushed.pose(0.0)[0]
+    for k in range(1, int(30 * fps)):
+        R = rushed.pose(k / fps)[0]
+        smear = float(np.linalg.norm(rushed.kinematics(k / fps).omega_cam)) * f_px * exposure
+        seen = float(np.linalg.norm(geometry.axis_angle(prev.T @ R))) * fps * f_px * exposure
+        missed += smear > 8.0 and seen < 3.0
+        prev = R
+    assert missed >= 1
+
+
 def test_scripted_passes_waypoints_and_pauses(tmp_path) -> None:
     path = tmp_path / "path.toml"
     path.write_text(

@@ -34,7 +34,8 @@ def make_trajectory(
     traditional ``fps`` (2), ``elevation_deg``, ``height_variation_deg``, ``shells_m``;
     random ``n_views`` (200), ``fps`` (1), ``distance_m``, ``elevation_deg``,
     ``aim_jitter_deg``, ``roll_jitter_deg``; guided ``fps``, ``max_step_deg``,
-    ``start_shell_m``, ``aim_marker``, ``rush_prob``, ``rush_factor`` (and ``hint_source``); scripted ``waypoints`` (list) or ``path``
+    ``start_shell_m``, ``aim_marker``, ``rush_prob``, ``rush_factor``, ``rush_jerk_rad``, ``rush_jerk_s``
+    (and ``hint_source``); scripted ``waypoints`` (list) or ``path``
     (TOML/JSON file), ``interp``, ``frame``, ``fps``. ``layout`` may be None only for
     scripted paths. An unknown kind or keyword raises :class:`ConfigError`.
     """
@@ -68,6 +69,8 @@ def make_trajectory(
             "aim_marker",
             "rush_prob",
             "rush_factor",
+            "rush_jerk_rad",
+            "rush_jerk_s",
         },
         "scripted": {"waypoints", "path", "interp", "frame", "fps", "margin_m"},
     }[kind]

@@ -45,8 +45,12 @@ class GuidedOperator(MoveChain):
 
     ``rush_prob`` > 0 makes an operator who sometimes hurries: each move is, with that
     probability, made ``rush_factor`` times faster than the walking speed and turn rate
-    allow (a hand that jerks the camera to the next view; with the simulator's 1/120 s
-    exposure a rushed turn smears the image by several pixels). Seeded like the rest.
+    allow, and the camera jerks as the hand stops: a pan of ``rush_jerk_rad`` away and
+    back in ``rush_jerk_s`` centred on the move's end (peak ≈ 3.75·amplitude/duration,
+    2.25 rad/s by default: ~15 px of smear in a 1/120 s exposure at f = 804 px). Frames
+    10 Hz apart straddle such a jerk, so poses of consecutive frames hardly see it — what
+    the blur gate is for when no IMU is attached. Seeded like the rest; the jerks are
+    listed by :meth:`swing_times`.
     """
 
     def __init__(
@@ -62,6 +66,8 @@ class GuidedOperator(MoveChain):
         aim_marker: float = 0.0,
         rush_prob: float = 0.0,
         rush_factor: float = 4.0,
+        rush_jerk_rad: float = 0.15,
+        rush_jerk_s: float = 0.25,
     ) -> None:
         super().__init__(layout, motion, seed, margin_m)
         if not 0.0 <= aim_marker <= 1.0:
@@ -70,6 +76,14 @@ class GuidedOperator(MoveChain):
             raise ConfigError(f"guided trajectory: rush_prob must be in [0, 1], got {rush_prob}")
         if not rush_factor >= 1.0:
             raise ConfigError(f"guided trajectory: rush_factor must be ≥ 1, got {rush_factor}")
+        if rush_jerk_rad < 0 or not rush_jerk_s > 0:
+            raise ConfigError(
+                "guided trajectory: rush_jerk_rad must be ≥ 0 and rush_jerk_s > 0, got "
+                f"{rush_jerk_rad}, {rush_jerk_s}"
+            )
+        self.rush_jerk_rad = float(rush_jerk_rad)
+        self.rush_jerk_s = float(rush_jerk_s)
+        self._jerks: list[tuple[float, np.ndarray]] = []  # (start s, rotation vector rad)
         self.aim_marker = float(aim_marker)
         self.rush_prob = float(rush_prob)
         self.rush_factor = float(rush_factor)
@@ -105,9 +119,40 @@ class GuidedOperator(MoveChain):
         if moving and self.rush_prob > 0 and self._rush_rng.uniform() < self.rush_prob:
             duration /= self.rush_factor
             self.rushed_moves += 1
+            if self.rush_jerk_rad > 0:
+                ang = self._rush_rng.uniform(0.0, 2.0 * np.pi)
+                axis = np.array([0.35 * math.sin(ang), math.cos(ang), 0.0])  # mostly a pan
+                t_end = self._end_time() + duration
+                self._jerks.append(
+                    (
+                        t_end - 0.5 * self.rush_jerk_s,
+                        axis / np.linalg.norm(axis) * self.rush_jerk_rad,
+                    )
+                )
         super()._append(b, duration)
         assert self.layout is not None
         self._aims.append(self.marker_for(sph_to_cart(self.layout.target_world, b)))
+
+    def _swing(self, t: float) -> np.ndarray:
+        rot = super()._swing(t)
+        d = self.rush_jerk_s
+        for t0, vec in reversed(self._jerks):
+            if t0 + d <= t - 5.0:
+                break  # planned in time order: the rest are long past
+            tau = (t - t0) / d
+            if 0.0 < tau < 1.0:
+                rot = rot + vec * (
+                    minimum_jerk(2 * tau) if tau < 0.5 else minimum_jerk(2 - 2 * tau)
+                )
+        return rot
+
+    def swing_times(self, t_end: float) -> list[tuple[float, float]]:
+        """The fast swings (:class:`HandheldTrajectory`) and the hurried operator's jerks,
+        ``(start, end)`` seconds, of those starting before ``t_end`` — jerks only of the
+        moves planned so far (moves are planned as ``pose`` reaches them: this does not
+        plan ahead, which would follow today's hint instead of the one then)."""
+        jerks = [(t0, t0 + self.rush_jerk_s) for t0, _ in self._jerks if t0 < t_end]
+        return sorted(super().swing_times(t_end) + jerks)
 
     def _base(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         p, c = super()._base(t)  # plans the moves up to t
