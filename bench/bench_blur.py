@@ -304,6 +304,21 @@ def print_table(res: dict[str, Any]) -> None:
         print(f"| {n} | " + " | ".join(row) + " |")
     print("defocus radius px -> rho: " + ", ".join(
         f"{r:g}: {v:.3f}" for r, v in zip(res["defocus_radius_px"], res["sim_defocus"])))  # fmt: skip
+
+    def crossing(xs: list[float], ys: list[float], level: float = 0.5) -> str:
+        for (x0, y0), (x1, y1) in itertools.pairwise(zip(xs, ys)):
+            if y0 <= level < y1:
+                return f"{x0 + (level - y0) / (y1 - y0) * (x1 - x0):.1f} px"
+        return "never"
+
+    xs = [float(x) for x in res["lengths_px"]]
+    pub = res["published"]
+    print("rho crosses 0.5 at: sim motion " + crossing(xs, res["sim_motion"])
+          + ", sim defocus radius " + crossing(res["defocus_radius_px"], res["sim_defocus"])
+          + ", sim with the raw sensor noise " + crossing(xs, res["sim_motion_raw_sensor_noise"])
+          + ", published (filter size) " + crossing(pub["filter_size_px"], pub["rho"])
+          + ", real photos " + ", ".join(crossing(xs, r["line_kernel_native"])
+                                         for r in res["real"]))  # fmt: skip
     for r in res["real"]:
         print(f"real {r['photo']} {r['size'][0]}x{r['size'][1]}: rho {r['rho_native']:.3f} native, "
               f"{r['rho_working_width']:.3f} at 1024 px")  # fmt: skip

@@ -224,28 +224,44 @@ def bench_gates(args: argparse.Namespace) -> Bench:
     return b
 
 
-def make_pictures(out_dir: str, frames: int = 150) -> list[str]:
+def make_pictures(out_dir: str, frames: int = 300) -> list[str]:
     """The docs' overlay picture: the AR view of the last tracked simulator frame (sim
-    camera + aruco tracker through the real processor). Not a benchmark; run with
+    camera + aruco tracker through the real processor, the main job's settings). Not a benchmark; run with
     ``--pictures DIR``. (The coverage picture comes from ``watchpose coverage``.)"""
+    import tempfile
     from pathlib import Path
 
+    from edge.collection.object_calibration import ObjectCalibration
     from edge.collection.processor import processor_factory
     from edge.host import config as edge_config
     from edge.host.parts import build_parts
     from edge.host.registry import PluginHost
     from edge.host.session_info import SessionInfo
+    from plugins.sim.scene import Scene
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     host = PluginHost()
+    # the main job's settings (three-marker rig, object box, region), its object calibration
+    # taken from the simulator's truth, a traditional walk at 1280×720
+    scene = Scene.load("pump-room")
+    T = np.linalg.inv(scene.primary.T_world_mcs) @ scene.T_world_object
+    cal = ObjectCalibration(R_mcs_object=T[:3, :3], t_mcs_object=T[:3, 3],
+                            ball_centre_mcs=T[:3, 3])  # fmt: skip
+    cal_path = Path(tempfile.mkdtemp()) / "object.json"
+    cal.save(cal_path)
+    repo = Path(__file__).resolve().parents[1]
     cfg = edge_config.load(
-        None,
+        repo / "configs" / "demo.toml",
         [
             "camera.sim.width=1280",
             "camera.sim.height=720",
             f"camera.sim.frames={frames}",
+            'camera.sim.trajectory="traditional"',
+            "camera.sim.rush_prob=0",
             "collect.lambdas=[0.15]",
+            f'collect.object_calibration="{cal_path}"',
+            f'session.rig="{repo / "plugins/sim/scenes/pump-room-rig.json"}"',
         ],
         **{"session.camera": "sim", "session.tracker": "aruco"},
     )
@@ -262,14 +278,16 @@ def make_pictures(out_dir: str, frames: int = 150) -> list[str]:
             if fr is None:
                 break
             res = proc.process(fr, parts.tracker.track(fr))
-            if res.tracking.tracked and res.hint is not None:
-                best = (fr, res)
+            d = res.metrics.get("distance_m")
+            candidate = res.tracking.tracked and res.hint is not None and d is not None
+            if candidate and (best is None or abs(d - 1.0) < best[2]):  # the view nearest 1 m
+                best = (fr, res, abs(d - 1.0))
     finally:
         parts.camera.close()
     written = []
     if best is not None:
         path = out / "collection-overlay.jpg"
-        cv2.imwrite(str(path), proc.draw_overlay(*best))
+        cv2.imwrite(str(path), proc.draw_overlay(best[0], best[1]))
         written.append(str(path))
     print("coverage after", frames, "frames:", proc.coverage(), proc.summary_extra())
     return written
