@@ -63,7 +63,7 @@ def in_central_box(px: np.ndarray, size: tuple[int, int], share: float) -> bool:
         return False
     half_w, half_h = 0.5 * share * w, 0.5 * share * h
     cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
-    return abs(px[0] - cx) <= half_w and abs(px[1] - cy) <= half_h
+    return bool(abs(px[0] - cx) <= half_w and abs(px[1] - cy) <= half_h)
 
 
 def ball_centre(dataset: Dataset) -> np.ndarray:
@@ -104,7 +104,10 @@ def measure(out_dir: str | Path, box: float = 0.6) -> dict[str, Any]:
         d["outside"] += int(not inside)
         if s.blur is not None:
             d["blur"].append(float(s.blur))
-        rows.append({"index": s.index, "shell": key, "px": px.tolist(), "central": central})
+        rows.append({
+            "index": s.index, "shell": key, "central": bool(central),
+            "px": [float(v) if np.isfinite(v) else None for v in px],
+        })  # fmt: skip
     coverage = summary.get("coverage", {})
     shells = {}
     for key in sorted(per_shell, key=lambda k: float(k[:-1])):
@@ -176,7 +179,7 @@ def contact_sheet(
             bx0, by0 = round((0.5 - box / 2) * thumb_w), round((0.5 - box / 2) * thumb_h)
             bx1, by1 = round((0.5 + box / 2) * thumb_w), round((0.5 + box / 2) * thumb_h)
             cv2.rectangle(t, (bx0, by0), (bx1, by1), (170, 170, 170), 1)
-            px = np.asarray(row["px"], float)
+            px = np.array([np.nan if v is None else v for v in row["px"]], float)
             if np.all(np.isfinite(px)):
                 colour = (0, 220, 0) if row["central"] else (0, 0, 255)
                 cv2.drawMarker(t, (round(px[0] * s), round(px[1] * s)), colour,
