@@ -5,7 +5,7 @@ root::
     .venv/bin/python -m bench.bench_blur                               # table
     .venv/bin/python -m bench.bench_blur --plot docs/img/blur-rho-vs-length.png --json r.json
 
-One view of the ``pump-room`` scene (1024×768, 65°, exposure locked, the camera 1.0 m from
+One view of the ``pump-plinth`` scene (the main job's) (1024×768, 65°, exposure locked, the camera 1.0 m from
 the object looking at it, as a kept sample of the 1 m shell) is rendered
 
 * with **motion blur** of 0–15 px: the camera pans about its y axis during the 1/120 s
@@ -105,11 +105,11 @@ class Pan:
 
 
 def sim_camera(host: PluginHost, **options: Any) -> tuple[SimCamera, Pan]:
-    scene = Scene.load("pump-room")
+    scene = Scene.load("pump-plinth")
     c = scene.reference_m
     eye = c + np.asarray(VIEW_OFFSET_M)
     pan = Pan(look_at_fast(eye, c), eye)
-    opts = {"trajectory": "guided", "auto_exposure": False, **options}
+    opts = {"trajectory": "guided", "auto_exposure": False, "isp_noise_factor": 0.2, **options}
     cam = SimCamera.with_scene(PluginContext(host=host), scene, pan, **opts)
     cam.open()
     return cam, pan

@@ -244,15 +244,16 @@ def make_pictures(out_dir: str, frames: int = 300) -> list[str]:
     host = PluginHost()
     # the main job's settings (three-marker rig, object box, region), its object calibration
     # taken from the simulator's truth, a traditional walk at 1280×720
-    scene = Scene.load("pump-room")
+    repo = Path(__file__).resolve().parents[1]
+    demo = repo / "configs" / "demo.toml"
+    scene = Scene.load(edge_config.load(demo).options("camera", "sim")["scene"])
     T = np.linalg.inv(scene.primary.T_world_mcs) @ scene.T_world_object
     cal = ObjectCalibration(R_mcs_object=T[:3, :3], t_mcs_object=T[:3, 3],
                             ball_centre_mcs=T[:3, 3])  # fmt: skip
     cal_path = Path(tempfile.mkdtemp()) / "object.json"
     cal.save(cal_path)
-    repo = Path(__file__).resolve().parents[1]
     cfg = edge_config.load(
-        repo / "configs" / "demo.toml",
+        demo,
         [
             "camera.sim.width=1280",
             "camera.sim.height=720",
@@ -261,7 +262,7 @@ def make_pictures(out_dir: str, frames: int = 300) -> list[str]:
             "camera.sim.rush_prob=0",
             "collect.lambdas=[0.15]",
             f'collect.object_calibration="{cal_path}"',
-            f'session.rig="{repo / "plugins/sim/scenes/pump-room-rig.json"}"',
+            f'session.rig="{repo / "plugins/sim/scenes/pump-plinth-rig.json"}"',
         ],
         **{"session.camera": "sim", "session.tracker": "aruco"},
     )

@@ -13,7 +13,7 @@ frames="${DEMO_FRAMES:-3000}"
 mkdir -p "$out"
 wp=.venv/bin/watchpose
 echo "== 1/3 object calibration on the simulator"
-$wp --log-level warning calibrate-object --from-sim pump-room --tracker aruco \
+$wp --log-level warning calibrate-object --from-sim pump-plinth --tracker aruco \
   --output "$out/object_calibration.json"
 echo "== 2/3 collection: guided operator, $frames frames"
 $wp collect --config configs/demo.toml --out "$out/dataset" --max-frames "$frames" \

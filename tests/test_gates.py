@@ -48,11 +48,12 @@ def frame(image=SHARP, t_ns: int = 0, index: int = 0, exposure_s: float | None =
 MOTION_KEYS = {"max_angular_speed_rad_s", "max_accel_excess_mps2", "max_motion_blur_px"}
 
 
-def make_gates(monitor=None, **limits) -> Gates:
+def make_gates(monitor=None, object_centre=None, **limits) -> Gates:
     balls = VirtualBalls(lambdas=(0.2,), n_targets=500)
     motion = MotionLimits(**{k: limits.pop(k) for k in MOTION_KEYS & set(limits)})
     lim = GateLimits(motion=motion, **limits)
-    return Gates(lim, balls, BlurMeter(working_width=0), None, monitor)
+    return Gates(lim, balls, BlurMeter(working_width=0), None, monitor,
+                 object_centre_mcs=object_centre)  # fmt: skip
 
 
 @dataclass
@@ -229,10 +230,12 @@ def test_describe_records_where_rho_applies() -> None:
 
 
 def test_object_gate_keeps_the_object_in_the_central_box_before_lambda_and_blur() -> None:
-    """Issue 10: the object's centre (the ball centre, here the MCS origin) must project
-    into the central object_view_box of the image; checked right after the shell gate, so a
+    """Issue 10: the object's centre (from the object calibration, here the MCS origin) must
+    project into the central object_view_box of the image; checked right after the shell gate, so a
     frame that shows no object costs neither the λ query nor the blur metric."""
-    g = make_gates(object_view_box=0.6)
+    origin = np.zeros(3)
+    assert make_gates(object_view_box=0.6).object_centre_mcs is None  # not known: off
+    g = make_gates(object_view_box=0.6, object_centre=origin)
     eye = np.array([0.0, 0.3, 1.0])
     assert run(g, frame(), tracking_at(eye))[0] is None  # looking at it: kept
     # turned by 25° about the camera's y axis: the centre lands tan 25°·fx = 213 px off
@@ -247,14 +250,16 @@ def test_object_gate_keeps_the_object_in_the_central_box_before_lambda_and_blur(
     u = c.object_px[0] - (640 - 1) / 2
     assert abs(u) == pytest.approx(INTR.fx * math.tan(math.radians(25.0)), rel=1e-6)
     assert g.counters["lambda"] == before["lambda"] and g.counters["blur"] == before["blur"]
-    wide = make_gates(object_view_box=0.8)
+    wide = make_gates(object_view_box=0.8, object_centre=origin)
     assert run(wide, frame(SHARP), away)[0] is None
-    off = make_gates(object_view_box=0.0)
+    off = make_gates(object_view_box=0.0, object_centre=origin)
     assert run(off, frame(SHARP), away)[0] is None
+    unknown = make_gates(object_view_box=0.6)
+    assert run(unknown, frame(SHARP), away)[0] is None
     # behind the camera: out of view
     back = Tracking(rig_pose=RigPose("nest", rp.R, rp.t * np.array([1, 1, -1]), 0.3, 0.95,
                                      ("big",), "t"))  # fmt: skip
-    g2 = make_gates()
+    g2 = make_gates(object_centre=origin)
     c2 = Candidate(frame=frame(), tracking=back)
     assert g2.object_view_gate(c2) == "object_out_of_view" and c2.object_px is None
     assert "object_out_of_view" in REJECT_REASONS

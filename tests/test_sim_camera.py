@@ -91,6 +91,12 @@ def test_effects_switch_and_are_seeded(host):  # noqa: F811
     g = 255.0 / st.full_well_e
     var = st.isp_noise_factor**2 * (base * g + (st.read_noise_e * g) ** 2) + 1.0 / 12.0
     assert resid.std() == pytest.approx(float(np.sqrt(var.mean())), rel=0.15)
+    # the delivered frame keeps isp_noise_factor of it (0.2: what real webcam frames show)
+    quiet = small(host, noise=True, motion_blur=False, auto_exposure=False, isp_noise_factor=0.2)
+    quiet.open()
+    q_resid = quiet.read().image.astype(np.float64) - base
+    var_q = 0.04 * (base * g + (st.read_noise_e * g) ** 2) + 1.0 / 12.0
+    assert q_resid.std() == pytest.approx(float(np.sqrt(var_q.mean())), rel=0.15)
     under = small(host, noise=False, motion_blur=False, auto_exposure=False, exposure_bias_ev=-1.0)
     under.open()
     assert under.read().image.mean() == pytest.approx(base.mean() / 2, rel=0.05)

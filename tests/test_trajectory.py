@@ -223,11 +223,11 @@ def test_guided_operator_walks_to_the_hinted_position() -> None:
     assert np.ptp([traj.pose(t + 0.1 * k)[1][0] for k in range(300)]) > 0.3
 
 
-@pytest.mark.parametrize("room", ["pump-room", "narrow-bay"])
+@pytest.mark.parametrize("room", ["pump-plinth", "narrow-bay"])
 def test_guided_operator_keeps_the_marker_in_view_close_up(room: str) -> None:
     """Wandering on the 0.5 m shell (no hint), the operator looks at the object and keeps a
     marker it can see within MARKER_AIM_CONE_RAD of the view's centre (plus hand tremor and
-    aim jitter), and the object's centre near it, wherever both can be seen: in pump-room the Nestmarker lies next to the pump
+    aim jitter), and the object's centre near it, wherever both can be seen: in pump-plinth the Nestmarker lies next to the pump
     and two extra markers of the rig cover the views where it is hidden or too steep
     (issue 10)."""
     from plugins.sim.scene import Scene

@@ -8,7 +8,8 @@ A frame becomes a sample only if it passes, in this order:
 3. **object in view** — the object's centre (the ball centre, from the object calibration)
    projects, with the frame's pose, in front of the camera and inside the central
    ``object_view_box`` share of the image's width and height: a training image shows the
-   object it is for (issue 10). One 3-vector transformed and projected (undistorted
+   object it is for (issue 10). Without an object calibration the object is not known and
+   the gate passes every frame. One 3-vector transformed and projected (undistorted
    pinhole; OpenCV's distortion model only when the lens has one);
 4. **λ** — its viewpoint is at least λ (chord) from every kept viewpoint on that ball;
 5. **motion** — angular speed, acceleration excess and predicted motion-blur length
@@ -228,13 +229,10 @@ class Gates:
         *,
         object_centre_mcs: np.ndarray | None = None,
     ) -> None:
-        """``object_centre_mcs``: the object's centre in the MCS (m) for the object gate;
-        None = the ball centre when the balls are in the MCS (no ``to_ball_frame``), else
-        the object gate is off."""
+        """``object_centre_mcs``: the object's centre in the MCS (m) for the object gate, as
+        the object calibration gives it; None = the object is not known, the gate is off."""
         self.limits = limits
         self.balls = balls
-        if object_centre_mcs is None and to_ball_frame is None:
-            object_centre_mcs = np.asarray(balls.centre, np.float64)
         self.object_centre_mcs = (
             None if object_centre_mcs is None else np.asarray(object_centre_mcs, np.float64)
         )

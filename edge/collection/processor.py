@@ -71,8 +71,9 @@ class CollectConfig:
       are then in the object frame, centred on its ball centre;
     * ``rho`` — blur threshold; ``blur_width`` — working width (px) at which ρ applies
       (0 = native); ``blur_h_size`` — the metric's re-blur filter size;
-    * ``object_view_box`` — the object gate: the object's centre (the ball centre) must
-      project inside this central share of the image's width and height (0 = off);
+    * ``object_view_box`` — the object gate: with an object calibration, the object's
+      centre (the ball centre) must project inside this central share of the image's width
+      and height (0 = off; no calibration: off);
       ``object_box_m`` — the object's box ``[[x0, y0, z0], [x1, y1, z1]]`` in the ball's
       frame (object frame once calibrated, else the MCS), metres, drawn in the AR view;
       empty = the box of the calibration's reference points (none without calibration);
@@ -249,12 +250,14 @@ class CollectionProcessor:
         if self.calibration is not None:
             self.pose_frame = "object"
             centre = self.calibration.ball_centre_object
-            centre_mcs = np.asarray(self.calibration.ball_centre_mcs, dtype=np.float64)
+            centre_mcs: np.ndarray | None = np.asarray(
+                self.calibration.ball_centre_mcs, dtype=np.float64
+            )
             to_ball: Callable | None = self.calibration.to_object
         else:
             self.pose_frame = "mcs"
             centre = np.asarray(config_section.ball_centre_m, dtype=np.float64)
-            centre_mcs = centre
+            centre_mcs = None  # the object is not known: no object gate
             to_ball = None
         self.balls = config_section.build_balls(centre)
         self.object_box = object_box(config_section, self.calibration)

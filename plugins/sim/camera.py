@@ -92,7 +92,9 @@ class SimCamera:
     :class:`edge.host.interfaces.ReferencePointSource` methods below), with
     ``click_noise_px`` of Gaussian noise per axis (:mod:`plugins.sim.reference_points`).
     ``rush_prob`` (guided only): the share of the operator's moves made in a hurry
-    (:class:`plugins.sim.trajectory.GuidedOperator`), 0 = never.
+    (:class:`plugins.sim.trajectory.GuidedOperator`), 0 = never. ``isp_noise_factor``: the
+    share (σ) of the raw sensor noise left in the delivered frames
+    (:class:`plugins.sim.effects.EffectSettings`; 0.2 measured on real webcam frames).
     """
 
     live = False
@@ -126,6 +128,7 @@ class SimCamera:
         reference_clicks: bool = False,
         click_noise_px: float = 0.3,
         rush_prob: float = 0.0,
+        isp_noise_factor: float = 1.0,
     ) -> None:
         if width < 16 or height < 16:
             raise ConfigError(f"sim camera: width and height must be ≥ 16 px, got {width}×{height}")
@@ -171,6 +174,7 @@ class SimCamera:
             auto_exposure=auto_exposure,
             exposure_bias_ev=float(exposure_bias_ev),
             jpeg_quality=int(jpeg_quality),
+            isp_noise_factor=float(isp_noise_factor),
         )
         base = Intrinsics.from_fov(width, height, hfov_deg)
         self.intrinsics = Intrinsics(K=base.K, dist=_parse_distortion(distortion), size=base.size)

@@ -34,13 +34,16 @@ class EffectSettings:
     variance = electrons) and read noise ``read_noise_e`` (electrons RMS) for a sensor whose
     white level is ``full_well_e`` electrons, of which ``isp_noise_factor`` (σ) is left in
     the frames the camera delivers: a webcam's image processor demosaics, denoises and
-    compresses before the frame leaves it. The factor is measured: the three real webcam
-    frames in ``../shared/data`` have σ 0.35, 0.46 and 0.50 grey levels in their flattest
-    half (Immerkær's estimator, mean 0.44); the raw sensor model gives 1.38 on the
-    simulator's benchmark view, a factor of 0.2 gives 0.44 (``bench/bench_blur.py``).
-    Pixel noise matters for the blur metric ρ: with the raw sensor noise a frame smeared
-    by 15 px still measured ρ 0.47 < 0.5 (noise gradients stand in for the lost edges), so
-    the ρ gate could never act; with 0.2 it measures 0.67. ``auto_exposure``: gain follows the metered
+    compresses before the frame leaves it. The measured factor is 0.2: the three real
+    webcam frames in ``../shared/data`` have σ 0.35, 0.46 and 0.50 grey levels in their
+    flattest half (Immerkær's estimator, mean 0.44); the raw sensor model gives 1.40 on the
+    main job's benchmark view, a factor of 0.2 gives 0.46 (``bench/bench_blur.py``). Pixel
+    noise matters for the blur metric ρ: with the raw sensor noise a frame smeared by 15 px
+    measured ρ 0.47–0.52, so the ρ = 0.5 gate hardly ever acted; with 0.2 it measures 0.70.
+    The default stays 1 (the raw sensor noise) because the shipped localization model
+    (``models/registry/pump-room``) was trained and its card measured on such frames
+    (with 0.2 its median error on the card's test views rises from 80 to 92 mm); the main
+    job sets 0.2 (``configs/demo.toml``). ``auto_exposure``: gain follows the metered
     mean brightness towards ``ae_target`` (fraction of white) with time constant
     ``ae_time_constant_s``, limited to ``ae_gain_range``; ``exposure_bias_ev`` multiplies
     the gain by ``2**bias`` (negative = under-, positive = over-exposed, clipped at white).
@@ -55,7 +58,7 @@ class EffectSettings:
     noise: bool = True
     full_well_e: float = 6000.0
     read_noise_e: float = 3.0
-    isp_noise_factor: float = 0.2
+    isp_noise_factor: float = 1.0
     auto_exposure: bool = True
     ae_target: float = 0.45
     ae_time_constant_s: float = 0.35

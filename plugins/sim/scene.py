@@ -7,6 +7,8 @@ axis, its MCS x axis is the world x axis turned by ``yaw_deg`` about z.
 
 Scene file (TOML), every key documented in ``docs/simulator.md``::
 
+    base = "pump-room"                     # optional: start from another scene, replace
+                                           # the top-level keys / tables given here
     name = "pump-room"
     description = "..."
     ambient = 0.45                         # shading: ambient share (0..1)
@@ -421,23 +423,12 @@ class Scene:
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> Scene:
-        """A built-in scene by name (``pump-room``, ``narrow-bay``) or a TOML file path."""
-        text = str(name_or_path)
-        builtins = builtin_scenes()
-        if text in builtins:
-            path = builtins[text]
-        else:
-            path = Path(text)
-            if not path.is_file():
-                raise ConfigError(
-                    f"scene {text!r}: not a built-in scene ({', '.join(builtins)}) and no such file"
-                )
-        try:
-            data = tomllib.loads(path.read_text())
-        except OSError as exc:
-            raise ConfigError(f"scene file {path}: cannot read: {exc.strerror}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"scene file {path}: not valid TOML: {exc}") from exc
+        """A built-in scene by name (``pump-room``, ``narrow-bay`` …) or a TOML file path.
+
+        A file with ``base = "<scene>"`` starts from that scene (a built-in name or a path
+        relative to the file) and replaces each top-level key or table it gives itself
+        (``[[rigs]]`` given: all the base's rigs are replaced)."""
+        data, path = _read_scene(name_or_path)
         return cls.from_dict(data, source=str(path), base_dir=path.parent)
 
     @classmethod
@@ -509,6 +500,48 @@ class Scene:
             source=source,
             **kw,
         )
+
+
+def _scene_path(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
+    text = str(name_or_path)
+    builtins = builtin_scenes()
+    if text in builtins:
+        return builtins[text]
+    path = Path(text)
+    if relative_to is not None and not path.is_absolute():
+        path = relative_to / path
+    if not path.is_file():
+        raise ConfigError(
+            f"scene {text!r}: not a built-in scene ({', '.join(builtins)}) and no such file"
+        )
+    return path
+
+
+def _read_scene(
+    name_or_path: str | Path, relative_to: Path | None = None, seen: tuple[Path, ...] = ()
+) -> tuple[dict[str, Any], Path]:
+    """The scene file's table with its ``base`` merged in (rig files of the base made
+    absolute, so they resolve against the base's folder), and the file's path."""
+    path = _scene_path(name_or_path, relative_to)
+    if path.resolve() in seen:
+        raise ConfigError(f"scene file {path}: its base chain comes back to it")
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"scene file {path}: cannot read: {exc.strerror}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"scene file {path}: not valid TOML: {exc}") from exc
+    base = data.pop("base", None)
+    if base is None:
+        return data, path
+    if not isinstance(base, str):
+        raise ConfigError(f"scene file {path}: base must be a scene name or file, got {base!r}")
+    merged, base_path = _read_scene(base, path.parent, (*seen, path.resolve()))
+    for rig in merged.get("rigs", []):
+        if isinstance(rig, dict) and "file" in rig and not Path(rig["file"]).is_absolute():
+            rig["file"] = str(base_path.parent / rig["file"])
+    merged.update(data)
+    return merged, path
 
 
 _TOP_KEYS = {
