@@ -34,6 +34,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from edge.collection.gates import in_central_box
 from edge.collection.object_calibration import ObjectCalibration
 from edge.dataset.format import Dataset
 from edge.errors import InputError
@@ -53,17 +54,6 @@ def object_centre_px(
         x_cam.reshape(1, 1, 3), np.zeros(3), np.zeros(3), intrinsics.K, intrinsics.dist
     )
     return px.reshape(2), float(x_cam[2])
-
-
-def in_central_box(px: np.ndarray, size: tuple[int, int], share: float) -> bool:
-    """Whether pixel ``px`` lies in the central ``share`` of the image's width and height
-    (pixel centres at integers: the image spans −0.5 … w − 0.5)."""
-    w, h = size
-    if not np.all(np.isfinite(px)):
-        return False
-    half_w, half_h = 0.5 * share * w, 0.5 * share * h
-    cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
-    return bool(abs(px[0] - cx) <= half_w and abs(px[1] - cy) <= half_h)
 
 
 def ball_centre(dataset: Dataset) -> np.ndarray:
@@ -96,7 +86,7 @@ def measure(out_dir: str | Path, box: float = 0.6) -> dict[str, Any]:
         inside = (
             bool(np.all(np.isfinite(px))) and -0.5 <= px[0] <= w - 0.5 and -0.5 <= px[1] <= h - 0.5
         )
-        central = in_central_box(px, intr.size, box)
+        central = in_central_box(px if np.all(np.isfinite(px)) else None, intr.size, box)
         key = f"{s.shell_m:.1f}m"
         d = per_shell.setdefault(key, {"kept": 0, "central": 0, "outside": 0, "blur": []})
         d["kept"] += 1
