@@ -54,7 +54,7 @@ def test_scene_names_in_help_are_real_scenes():
     """The sim plugin's flags list the built-in scenes, and every scene a help page names
     (``scene=NAME``, ``--scene NAME``, ``--from-sim NAME``) exists."""
     scenes = set(builtin_scenes())
-    assert scenes == {"pump-room", "narrow-bay"}
+    assert scenes == {"pump-room", "pump-plinth", "narrow-bay"}
     for command in ("collect", "config show"):
         assert f"built-in scene ({', '.join(builtin_scenes())})" in " ".join(HELP[command].split())
     named = set()
