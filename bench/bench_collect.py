@@ -16,7 +16,8 @@ extend):
   numpy brute-force nearest search, per query, with 500 / 5 000 / 50 000 kept viewpoints;
 * ``processor`` — :meth:`edge.collection.processor.CollectionProcessor.process` per frame at 1280×720
   with 5 000 kept viewpoints on the current ball (tracking excluded): the typical reject
-  path (λ), untracked frames, the accept path (all gates incl. blur) and the overlay.
+  path (λ), untracked frames, the accept path (all gates incl. blur) and the overlay;
+* ``gates`` — each gate alone on one candidate (the cost that orders the chain).
 
 ``--study FRAMES`` runs :func:`coverage_study` instead: coverage reached against frames
 seen for the guided and the traditional simulator trajectory with λ ∈ {0, 0.2, 0.4},
@@ -40,6 +41,7 @@ from bench.harness import Bench
 from edge import geometry
 from edge.collection.balls import SphereGrid, nearest_brute_force
 from edge.collection.blur import BlurMeter, blur_effect
+from edge.collection.gates import Candidate
 from edge.collection.processor import CollectConfig, CollectionProcessor
 from edge.host.loop import TrackingOnly
 from edge.host.session_info import FrameResult
@@ -196,28 +198,71 @@ def bench_processor(args: argparse.Namespace) -> Bench:
     return b
 
 
-def make_pictures(out_dir: str, frames: int = 150) -> list[str]:
+def bench_gates(args: argparse.Namespace) -> Bench:
+    """Each gate alone on one candidate (1280×720, 5 000 kept viewpoints on the ball), the
+    cost that orders the chain (cheapest first)."""
+    b = Bench(f"one gate alone, per call, {W}x{H}, {args.kept} kept viewpoints")
+    proc = _prefilled_processor(args.kept, 0.01)
+    g = proc.gates
+    image = cv2.cvtColor(textured(H, W, 5), cv2.COLOR_GRAY2BGR)
+    tr = tracking_at(1.0 * proc.balls.balls[1].kept()[0])
+    c = Candidate(frame=Frame(image, 0, INTR, "bench", 0, exposure_s=0.004), tracking=tr)
+    g.pose_motion.update(-30_000_000, np.eye(3), np.zeros(3))  # a previous pose: pose speeds
+    g.shell_gate(c)
+    g.pose_motion.update(0, c.pose.rotation_world_cam(), c.pose.position)
+    base = b.time("tracking", lambda: g.tracking_gate(c), repeat=args.repeat * 10)
+    b.time("shell (pose to the ball frame, locate)", lambda: g.shell_gate(c),
+           repeat=args.repeat * 10, baseline=base)  # fmt: skip
+    b.time("object in view (project the object's centre)", lambda: g.object_view_gate(c),
+           repeat=args.repeat * 10, baseline=base)  # fmt: skip
+    b.time("lambda (nearest kept viewpoint)", lambda: g.lambda_gate(c),
+           repeat=args.repeat * 10, baseline=base)  # fmt: skip
+    b.time("motion (pose-based speeds and blur)", lambda: g.motion_gate(c),
+           repeat=args.repeat * 10, baseline=base)  # fmt: skip
+    b.time("blur (Crete metric at 1024 wide)", lambda: g.blur_gate(c), repeat=args.repeat,
+           baseline=base)  # fmt: skip
+    return b
+
+
+def make_pictures(out_dir: str, frames: int = 300) -> list[str]:
     """The docs' overlay picture: the AR view of the last tracked simulator frame (sim
-    camera + aruco tracker through the real processor). Not a benchmark; run with
+    camera + aruco tracker through the real processor, the main job's settings). Not a benchmark; run with
     ``--pictures DIR``. (The coverage picture comes from ``watchpose coverage``.)"""
+    import tempfile
     from pathlib import Path
 
+    from edge.collection.object_calibration import ObjectCalibration
     from edge.collection.processor import processor_factory
     from edge.host import config as edge_config
     from edge.host.parts import build_parts
     from edge.host.registry import PluginHost
     from edge.host.session_info import SessionInfo
+    from plugins.sim.scene import Scene
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     host = PluginHost()
+    # the main job's settings (three-marker rig, object box, region), its object calibration
+    # taken from the simulator's truth, a traditional walk at 1280×720
+    repo = Path(__file__).resolve().parents[1]
+    demo = repo / "configs" / "demo.toml"
+    scene = Scene.load(edge_config.load(demo).options("camera", "sim")["scene"])
+    T = np.linalg.inv(scene.primary.T_world_mcs) @ scene.T_world_object
+    cal = ObjectCalibration(R_mcs_object=T[:3, :3], t_mcs_object=T[:3, 3],
+                            ball_centre_mcs=T[:3, 3])  # fmt: skip
+    cal_path = Path(tempfile.mkdtemp()) / "object.json"
+    cal.save(cal_path)
     cfg = edge_config.load(
-        None,
+        demo,
         [
             "camera.sim.width=1280",
             "camera.sim.height=720",
             f"camera.sim.frames={frames}",
+            'camera.sim.trajectory="traditional"',
+            "camera.sim.rush_prob=0",
             "collect.lambdas=[0.15]",
+            f'collect.object_calibration="{cal_path}"',
+            f'session.rig="{repo / "plugins/sim/scenes/pump-plinth-rig.json"}"',
         ],
         **{"session.camera": "sim", "session.tracker": "aruco"},
     )
@@ -234,14 +279,16 @@ def make_pictures(out_dir: str, frames: int = 150) -> list[str]:
             if fr is None:
                 break
             res = proc.process(fr, parts.tracker.track(fr))
-            if res.tracking.tracked and res.hint is not None:
-                best = (fr, res)
+            d = res.metrics.get("distance_m")
+            candidate = res.tracking.tracked and res.hint is not None and d is not None
+            if candidate and (best is None or abs(d - 1.0) < best[2]):  # the view nearest 1 m
+                best = (fr, res, abs(d - 1.0))
     finally:
         parts.camera.close()
     written = []
     if best is not None:
         path = out / "collection-overlay.jpg"
-        cv2.imwrite(str(path), proc.draw_overlay(*best))
+        cv2.imwrite(str(path), proc.draw_overlay(best[0], best[1]))
         written.append(str(path))
     print("coverage after", frames, "frames:", proc.coverage(), proc.summary_extra())
     return written
@@ -347,6 +394,7 @@ SECTIONS: dict[str, Callable[[argparse.Namespace], Bench]] = {
     "blur": bench_blur,
     "nn": bench_nn,
     "processor": bench_processor,
+    "gates": bench_gates,
 }
 
 

@@ -85,7 +85,18 @@ def test_effects_switch_and_are_seeded(host):  # noqa: F811
     noisy.open()
     n_img = noisy.read().image.astype(np.float64)
     resid = n_img - base
-    assert 1.0 < resid.std() < 8.0  # shot + read noise of a 6000 e⁻ sensor
+    # the output noise: isp_noise_factor of the shot + read noise of a 6000 e⁻ sensor, plus
+    # the 8-bit rounding (variance 1/12)
+    st = effects.EffectSettings()
+    g = 255.0 / st.full_well_e
+    var = st.isp_noise_factor**2 * (base * g + (st.read_noise_e * g) ** 2) + 1.0 / 12.0
+    assert resid.std() == pytest.approx(float(np.sqrt(var.mean())), rel=0.15)
+    # the delivered frame keeps isp_noise_factor of it (0.2: what real webcam frames show)
+    quiet = small(host, noise=True, motion_blur=False, auto_exposure=False, isp_noise_factor=0.2)
+    quiet.open()
+    q_resid = quiet.read().image.astype(np.float64) - base
+    var_q = 0.04 * (base * g + (st.read_noise_e * g) ** 2) + 1.0 / 12.0
+    assert q_resid.std() == pytest.approx(float(np.sqrt(var_q.mean())), rel=0.15)
     under = small(host, noise=False, motion_blur=False, auto_exposure=False, exposure_bias_ev=-1.0)
     under.open()
     assert under.read().image.mean() == pytest.approx(base.mean() / 2, rel=0.05)

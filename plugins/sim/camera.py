@@ -91,6 +91,10 @@ class SimCamera:
     ``watchpose calibrate-object`` (set by ``--from-sim``; the
     :class:`edge.host.interfaces.ReferencePointSource` methods below), with
     ``click_noise_px`` of Gaussian noise per axis (:mod:`plugins.sim.reference_points`).
+    ``rush_prob`` (guided only): the share of the operator's moves made in a hurry
+    (:class:`plugins.sim.trajectory.GuidedOperator`), 0 = never. ``isp_noise_factor``: the
+    share (σ) of the raw sensor noise left in the delivered frames
+    (:class:`plugins.sim.effects.EffectSettings`; 0.2 measured on real webcam frames).
     """
 
     live = False
@@ -123,6 +127,8 @@ class SimCamera:
         hint_lag_frames: int = 3,
         reference_clicks: bool = False,
         click_noise_px: float = 0.3,
+        rush_prob: float = 0.0,
+        isp_noise_factor: float = 1.0,
     ) -> None:
         if width < 16 or height < 16:
             raise ConfigError(f"sim camera: width and height must be ≥ 16 px, got {width}×{height}")
@@ -148,6 +154,13 @@ class SimCamera:
         self.seed = int(seed)
         self.render_clean = bool(render_clean)
         self.speed_mps = float(speed_mps)
+        if not 0.0 <= rush_prob <= 1.0:
+            raise ConfigError(f"sim camera: rush_prob must be in [0, 1], got {rush_prob}")
+        if rush_prob > 0 and trajectory != "guided":
+            raise ConfigError(
+                f"sim camera: rush_prob is an option of the guided operator, not of {trajectory!r}"
+            )
+        self.rush_prob = float(rush_prob)
         self.print_rig: Rig | None = load_rig(rig) if rig.strip() else getattr(ctx, "rig", None)
         if click_noise_px < 0:
             raise ConfigError(f"sim camera: click_noise_px must be ≥ 0, got {click_noise_px}")
@@ -161,6 +174,7 @@ class SimCamera:
             auto_exposure=auto_exposure,
             exposure_bias_ev=float(exposure_bias_ev),
             jpeg_quality=int(jpeg_quality),
+            isp_noise_factor=float(isp_noise_factor),
         )
         base = Intrinsics.from_fov(width, height, hfov_deg)
         self.intrinsics = Intrinsics(K=base.K, dist=_parse_distortion(distortion), size=base.size)
@@ -250,6 +264,8 @@ class SimCamera:
                 kw["path"] = self.path
             elif self.trajectory_kind == "scripted":
                 raise ConfigError("sim camera: trajectory 'scripted' needs path = <waypoint file>")
+            if self.rush_prob > 0:
+                kw["rush_prob"] = self.rush_prob
             self.trajectory = make_trajectory(
                 self.trajectory_kind,
                 scene.layout(),
