@@ -4,9 +4,9 @@ Run from the repository root::
 
     .venv/bin/python docs/make_pictures.py
 
-Writes ``docs/img/<scene>.png`` (overview, sharp, 1024×768, 65° horizontal field) and
-``docs/img/<scene>-marker.png`` (a close view of the Nestmarker next to the object); JPEG
-for the scenes in ``JPEG_SCENES`` (pictures added later, kept under 300 KB).
+Writes ``docs/img/<scene>.jpg`` (overview, sharp, 1024×768, 65° horizontal field) and
+``docs/img/<scene>-marker.jpg`` (a close view of the Nestmarker next to the object), JPEG
+quality 85 (each under 100 KB).
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ from edge.host.registry import PluginContext, PluginHost  # noqa: E402
 from plugins.sim.camera import SimCamera  # noqa: E402
 from plugins.sim.scene import builtin_scenes  # noqa: E402
 
-JPEG_SCENES = {"pump-plinth"}
 VIEWS = {  # (camera position offset from the reference point, metres)
     "pump-room": np.array([1.35, -1.55, 0.95]),
     "pump-plinth": np.array([1.35, -1.55, 0.95]),
@@ -59,12 +58,8 @@ def main() -> None:
             ),
         ):
             view = cam.renderer.render(geometry.look_at(eye, look), eye)
-            if name in JPEG_SCENES:
-                path = out / f"{name}{suffix}.jpg"
-                cv2.imwrite(str(path), view.image, [cv2.IMWRITE_JPEG_QUALITY, 85])
-            else:
-                path = out / f"{name}{suffix}.png"
-                cv2.imwrite(str(path), view.image, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+            path = out / f"{name}{suffix}.jpg"
+            cv2.imwrite(str(path), view.image, [cv2.IMWRITE_JPEG_QUALITY, 85])
             print("wrote", path.relative_to(ROOT))
         cam.close()
 
