@@ -226,7 +226,7 @@ def test_unplugged_camera_ends_cleanly_and_sinks_close(frames_dir):
 
 class AbortingSink(CountingSink):
     def on_frame(self, frame, result):
-        if frame.index == 3:
+        if frame.index >= 3:  # frame 3 itself may be dropped on a loaded machine
             raise SessionAbort("disk full: 0 bytes free in /tmp/x")
         super().on_frame(frame, result)
 
