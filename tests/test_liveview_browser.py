@@ -110,6 +110,7 @@ def test_live_view_page_in_chromium(tmp_path):
                 shutil.copy(shot, DOCS_IMG)
             # Stop needs a second tap (no dialog on a phone); the session then ends
             page.tap("#stop")
+            assert page.inner_text("#stop") == "tap again"  # armed, nothing sent yet
             page.tap("#stop")
             page.wait_for_selector("#ended:not(.hidden)", timeout=20_000)
             assert "stopped by command" in page.inner_text("#ended")

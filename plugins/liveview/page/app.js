@@ -385,11 +385,11 @@ function renderLauncher(l) {
 
 function confirmTap(button, action) {
   // a second tap within 3 s confirms (no dialog: it works the same on a phone)
-  let armed = 0;
+  let armed = -Infinity; // not 0: performance.now() starts at page load
   const label = button.textContent;
   button.addEventListener("click", () => {
     if (performance.now() - armed < 3000) {
-      armed = 0;
+      armed = -Infinity;
       button.textContent = label;
       action();
     } else {
