@@ -1,9 +1,10 @@
 """Reading and writing the project's small JSON files with one clear error naming the
-file."""
+file (atomically where a kill must never leave half a file)."""
 
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -56,3 +57,16 @@ def write_json(path: str | Path, data: Any, what: str, default: Callable[[Any], 
         Path(path).write_text(text)
     except OSError as exc:
         raise ConfigError(f"{what} {path}: cannot write: {exc.strerror or exc}") from exc
+
+
+def write_json_atomic(path: str | Path, data: Any) -> None:
+    """``path`` ← ``data`` as JSON through a temp file in the same folder, fsync, rename:
+    a reader (or a run killed with ``kill -9`` mid-write) sees the old file or the new
+    one, never half of one."""
+    path = Path(path)
+    tmp = path.with_name(f".tmp-{path.name}")
+    with open(tmp, "w") as fh:
+        fh.write(json.dumps(data, indent=2, allow_nan=False) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)

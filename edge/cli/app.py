@@ -36,6 +36,7 @@ HOST_COMMANDS = (
     "train",
     "eval",
     "localize",
+    "new_object",
 )
 
 LOG_LEVELS = ("debug", "info", "warning", "error")

@@ -72,9 +72,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def collect_settings(manifest: dict[str, Any], args: argparse.Namespace) -> CollectConfig:
     """The ``[collect]`` settings recorded in the manifest, with command-line overrides."""
-    recorded = manifest.get("gates") or {}
-    names = {f.name for f in dataclasses.fields(CollectConfig)}
-    kwargs = {k: v for k, v in recorded.items() if k in names and k != "object_calibration"}
+    kwargs = CollectConfig.recorded(manifest)
     if args.shells:
         try:
             kwargs["shells"] = [float(x) for x in args.shells.split(",") if x.strip()]
@@ -112,11 +110,8 @@ def rebuild_balls(dataset: Any, cfg: CollectConfig) -> tuple[VirtualBalls, dict[
     counts = {"samples": 0, "outside_shells": 0}
     for s in dataset.samples():
         counts["samples"] += 1
-        shell, vp, _ = balls.locate(s.pose.position)
-        if shell is None:
+        if not balls.add_position(s.pose.position):
             counts["outside_shells"] += 1
-            continue
-        balls.add(shell, vp)
     return balls, counts
 
 

@@ -5,10 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from edge.collection.object_calibration import ObjectCalibration
 from edge.errors import ConfigError
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
@@ -20,7 +23,7 @@ from edge.localization.evaluation import (
     table_rows,
 )
 from edge.localization.posedata import IMAGE_KINDS, open_labelled
-from edge.types import Frame
+from edge.types import CameraPose, Frame
 
 log = logging.getLogger("watchpose.eval")
 
@@ -82,21 +85,18 @@ def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
         )
     oid = data.object_id if objects is not None and data.object_id in objects else None
     model = est.model(oid) if hasattr(est, "model") else None
-    frame_of = getattr(est, "frame_of", None)
-    if callable(frame_of) and frame_of(oid) != data.frame:
-        raise ConfigError(
-            f"the model predicts in the {frame_of(oid)!r} frame, the dataset's poses are in "
-            f"{data.frame!r}"
-        )
+    to_mcs = _frame_map(est, oid, data.frame)
     preds = []
     for i in range(len(data)):
         frame = Frame(data.load(i), t_ns=i, intrinsics=data.intrinsics, source="eval", index=i)
         pose = est.estimate(frame, object_id=oid) if oid else est.estimate(frame)
-        preds.append(pose.as_vector("mm"))
+        preds.append((to_mcs(pose) if to_mcs else pose).as_vector("mm"))
     contract = getattr(model, "contract", None)
     base = getattr(contract, "mean_pose", None)
     if base is not None and contract is not None and contract.output.position_unit == "m":
         base = np.concatenate([base[:3] * 1000.0, base[3:]])
+    if base is not None and to_mcs is not None:  # the baseline in the images' frame too
+        base = to_mcs(CameraPose(position=base[:3] / 1000.0, quaternion=base[3:])).as_vector("mm")
     meta = {
         "model": str(getattr(model, "path", args.model)),
         "object_id": data.object_id,
@@ -106,6 +106,27 @@ def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
     }
     return Evaluation(truth=data.poses_mm, pred=np.stack(preds), baseline_pose=base,
                       names=list(data.names)), meta  # fmt: skip
+
+
+def _frame_map(est: Any, oid: str | None, data_frame: str) -> Callable | None:
+    """None when the model predicts in the dataset's frame; for an object-frame model on
+    MCS-labelled images (a simulator render) the map of its predictions to the MCS through
+    the object calibration on its card (then the error includes the calibration's);
+    :class:`ConfigError` otherwise."""
+    frame_of = getattr(est, "frame_of", None)
+    model_frame = frame_of(oid) if callable(frame_of) else data_frame
+    if model_frame == data_frame:
+        return None
+    cards = getattr(est, "cards", None) or {}
+    card = cards.get(oid or getattr(est, "current", None))
+    cal = getattr(card, "object_calibration", None)
+    if model_frame == "object" and data_frame == "mcs" and cal:
+        return ObjectCalibration.from_dict(cal, source=f"model card {card.path}").to_mcs
+    raise ConfigError(
+        f"the model predicts in the {model_frame!r} frame, the dataset's poses are in "
+        f"{data_frame!r}"
+        + (" (and its card has no object calibration)" if data_frame == "mcs" else "")
+    )
 
 
 def run(args: argparse.Namespace) -> int:

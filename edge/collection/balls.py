@@ -393,6 +393,15 @@ class VirtualBalls:
     def add(self, shell: int, viewpoint: np.ndarray) -> int:
         return self.balls[shell].add(viewpoint)
 
+    def add_position(self, position: np.ndarray) -> bool:
+        """Put an already-kept camera position's viewpoint on its ball (no λ gate: it
+        was kept before); False when the position lies outside every shell."""
+        shell, viewpoint, _ = self.locate(position)
+        if shell is None:
+            return False
+        self.add(shell, viewpoint)
+        return True
+
     def coverage(self) -> dict[str, dict[str, Any]]:
         """Per shell: coverage share, kept viewpoints, targets, λ and reach."""
         return {

@@ -188,6 +188,14 @@ class ObjectCalibration:
         Rwc = R.T @ pose.rotation_world_cam()
         return CameraPose(position=pos, quaternion=geometry.quat_from_matrix(Rwc))
 
+    def to_mcs(self, pose: CameraPose) -> CameraPose:
+        """A camera pose in the object frame expressed in the MCS (the inverse of
+        :meth:`to_object`)."""
+        R = self.R_mcs_object
+        pos = R @ pose.position + self.t_mcs_object
+        Rwc = R @ pose.rotation_world_cam()
+        return CameraPose(position=pos, quaternion=geometry.quat_from_matrix(Rwc))
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "format": FORMAT,

@@ -171,6 +171,15 @@ class CollectConfig:
         # shells, lambdas, reach, region: checked by building the balls once
         self.build_balls()
 
+    @staticmethod
+    def recorded(manifest: dict[str, Any]) -> dict[str, Any]:
+        """The ``[collect]`` settings a dataset's manifest recorded (``gates``) as keyword
+        arguments of this class; the calibration's path is left out (the manifest holds
+        the calibration itself)."""
+        names = {f.name for f in dataclasses.fields(CollectConfig)}
+        recorded = manifest.get("gates") or {}
+        return {k: v for k, v in recorded.items() if k in names and k != "object_calibration"}
+
     def region_spec(self) -> RegionSpec:
         x, y, z = self.region_axis
         return RegionSpec(self.region, (x, y, z), self.region_half_angle_deg)
@@ -306,11 +315,8 @@ class CollectionProcessor:
                     f"this session collects in {self.pose_frame!r}; use the same "
                     "collect.object_calibration as the first session"
                 )
-            shell, viewpoint, _ = self.balls.locate(s.pose.position)
-            if shell is None:
-                continue  # kept under other shell settings; outside the current shells
-            self.balls.add(shell, viewpoint)
-            n += 1
+            # a sample kept under other shell settings may lie outside the current shells
+            n += self.balls.add_position(s.pose.position)
         self.seeded += n
         self.balls_rev += 1
         return n

@@ -37,7 +37,7 @@ from edge.collection.object_calibration import ObjectCalibration
 from edge.collection.overlay import BLUE, GREEN, OverlayRenderer
 from edge.collection.processor import CollectConfig  # registers [collect]: the balls
 from edge.errors import ConfigError
-from edge.geometry import quat_from_matrix, rotation_error_deg
+from edge.geometry import rotation_error_deg
 from edge.host.config import register_section
 from edge.host.loop import TrackingOnly
 from edge.host.session_info import FrameResult, SessionInfo
@@ -168,11 +168,7 @@ class LocalizationProcessor(TrackingOnly):
                 )
                 self._warned_frame = True
             return None
-        R_mo, t_mo = cal.R_mcs_object, cal.t_mcs_object
-        return CameraPose(
-            position=R_mo @ pose.position + t_mo,
-            quaternion=quat_from_matrix(R_mo @ pose.rotation_world_cam()),
-        )
+        return cal.to_mcs(pose)
 
     def to_ball_frame(self, pose_mcs: CameraPose) -> CameraPose:
         cal = self.calibration or self._calibration()

@@ -1,0 +1,359 @@
+"""``watchpose new-object NAME``: from an object nobody has seen to a registered pose model
+and a live check, in one command, each stage timed and resumable.
+
+Stages (each one is an existing command, run in-process with the flags below; the state
+file ``WORK/state.json`` records which are done, so rerunning the same command after a
+stop — Ctrl-C, ``kill -9``, a crash — resumes at the stage that was running):
+
+1. ``calibrate`` — ``calibrate-object`` (scripted on the simulator: ``--from-sim SCENE``;
+   interactive on a real camera; or ``--object-calibration FILE``);
+2. ``collect`` — ``collect`` until every shell reaches the coverage goal (the
+   ``new-object-goal`` sink ends the session; on the simulator the guided operator
+   follows the hints unattended), at most ``--max-collect-frames``; resumed with
+   ``--resume``;
+3. ``postprocess`` — ``postprocess`` (marker inpainted, rotations × zooms);
+4. ``train`` — ``train`` (checkpoint per epoch; a rerun continues it with ``--resume``);
+5. ``register`` — the model and its card (with the object calibration) copied into the
+   registry as ``REGISTRY/NAME/``, atomically, then loaded through the ``onnx`` estimator;
+6. ``heldout`` — simulator only: ``sim render`` of random views 0.5–2 m never used in
+   training, ``eval`` on them without and with the marker;
+7. ``live`` — ``localize`` with the registered model and the marker tracker: the live
+   error against the marker and the model's latency;
+8. ``report`` — ``WORK/report.json`` and ``report.md``: coverage per shell, images kept,
+   label accuracy (simulator), errors held-out and live, where on the balls the model is
+   weak, the time per stage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import shlex
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+from edge.errors import ConfigError, WatchPoseError
+from edge.files import read_json, write_json_atomic
+from edge.pipeline import goal
+from edge.pipeline.report import build_report, write_report
+from edge.pipeline.state import STATE_NAME, RunState
+
+log = logging.getLogger("watchpose.new_object")
+
+STAGES = ("calibrate", "collect", "postprocess", "train", "register", "heldout", "live", "report")
+# what new-object gives `watchpose train` before --train-args (which may override any of it)
+TRAIN_DEFAULTS = ("--freeze-blocks", "15", "--epochs", "15", "--no-progress")
+HELDOUT_SEED = 7
+LIVE_SEED = 3
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "new-object",
+        help="from a new object to a registered pose model and a live check, in one command",
+        description=__doc__.split("\n\n", 1)[1]
+        + "\nExample on the simulator (unattended, about half an hour on 2 cores):\n"
+        "  watchpose new-object pump-42 --camera sim --scene pump-room --config "
+        "configs/demo.toml\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("name", metavar="NAME", help="the object's id (dataset object_id, registry key)")
+    g = p.add_argument_group("run")
+    g.add_argument("--work", type=Path, metavar="DIR",
+                   help="work folder with the state file (default runs/new-object/NAME)")  # fmt: skip
+    g.add_argument("--registry", type=Path, metavar="DIR",
+                   help="model registry to register into (default: the shipped models/registry)")  # fmt: skip
+    g.add_argument("--restart", action="store_true", help="discard WORK's state and start over")
+    g = p.add_argument_group("camera and collection")
+    g.add_argument("--camera", default="sim", help="camera plugin (default sim)")
+    g.add_argument("--scene", help="simulator scene (with --camera sim; default pump-room)")
+    g.add_argument("--tracker", default="aruco", help="marker tracker (default aruco)")
+    g.add_argument("--config", "-c", metavar="FILE", help="TOML config for collect and localize")
+    g.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="config override for collect and localize (repeatable)")  # fmt: skip
+    g.add_argument("--object-calibration", metavar="FILE",
+                   help="use this object calibration instead of running calibrate-object")  # fmt: skip
+    g.add_argument("--goal-coverage", type=float, default=0.8,
+                   help="coverage every shell must reach (default 0.8)")  # fmt: skip
+    g.add_argument("--max-collect-frames", type=int, default=3000,
+                   help="the collection ends here if the goal is not met (default 3000)")  # fmt: skip
+    g = p.add_argument_group("post-processing and training (the commands' own flags)")
+    g.add_argument("--postprocess-args", default="", metavar="ARGS",
+                   help="extra flags for `watchpose postprocess`, e.g. \"--zooms 2\"")  # fmt: skip
+    g.add_argument("--train-args", default="", metavar="ARGS",
+                   help="extra flags for `watchpose train` after new-object's "
+                   f"({' '.join(TRAIN_DEFAULTS)}), e.g. \"--epochs 30\"")  # fmt: skip
+    g = p.add_argument_group("checks")
+    g.add_argument("--heldout-views", type=int, default=200,
+                   help="random views 0.5-2 m for the held-out error (simulator; 0 = none)")  # fmt: skip
+    g.add_argument("--heldout-size", default="640x360", metavar="WxH",
+                   help="their render size (default 640x360)")  # fmt: skip
+    g.add_argument("--live-frames", type=int, default=60, help="frames of the live check")
+    g.add_argument("--live-size", default="1280x720", metavar="WxH",
+                   help="simulator frame size of the live check (default 1280x720)")  # fmt: skip
+    p.set_defaults(func=run)
+
+
+# -- running the stages' commands ----------------------------------------------------------
+
+
+def command(args: argparse.Namespace, argv: list[str]) -> None:
+    """Run ``watchpose ARGV`` in-process on this run's plugin host. A usage or config
+    error of the command surfaces as its own one-line :class:`ConfigError`; a failure
+    (exit 1) as :class:`WatchPoseError`."""
+    from edge.cli.app import build_parser
+
+    host = args.host
+    print(f"    $ watchpose {' '.join(shlex.quote(a) for a in argv)}", flush=True)
+    parser = build_parser(host)
+    try:
+        sub = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse already printed why
+        raise ConfigError(f"bad flags for `watchpose {argv[0]}` (see above)") from exc
+    sub.host = host
+    sub.argv = argv
+    rc = int(sub.func(sub) or 0)
+    if rc != 0:
+        raise WatchPoseError(f"`watchpose {argv[0]}` failed (exit {rc})")
+
+
+def _size(text: str, flag: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"{flag} must be WIDTHxHEIGHT, e.g. 1280x720; got {text!r}") from None
+    if w < 16 or h < 16:
+        raise ConfigError(f"{flag}: {w}x{h} is too small")
+    return w, h
+
+
+class Run:
+    """One new-object run: paths, settings and the stage bodies."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        from edge.dataset import check_object_id
+        from edge.localization import default_registry
+
+        self.args = args
+        self.name = check_object_id(args.name, "NAME")
+        self.sim = args.camera == "sim"
+        self.scene = args.scene or ("pump-room" if self.sim else None)
+        if args.scene and not self.sim:
+            raise ConfigError("--scene is for --camera sim")
+        if not 0.0 < args.goal_coverage <= 1.0:
+            raise ConfigError(f"--goal-coverage must be in (0, 1], got {args.goal_coverage}")
+        if args.max_collect_frames < 1 or args.live_frames < 1 or args.heldout_views < 0:
+            raise ConfigError("--max-collect-frames and --live-frames must be ≥ 1, "
+                              "--heldout-views ≥ 0")  # fmt: skip
+        self.heldout_size = _size(args.heldout_size, "--heldout-size")
+        self.live_size = _size(args.live_size, "--live-size")
+        if args.object_calibration and not Path(args.object_calibration).is_file():
+            raise ConfigError(f"--object-calibration {args.object_calibration}: no such file")
+        self.work = Path(args.work or Path("runs") / "new-object" / self.name)
+        self.registry = Path(args.registry or default_registry())
+        self.postprocess_args = shlex.split(args.postprocess_args)
+        self.train_args = [*TRAIN_DEFAULTS, *shlex.split(args.train_args)]
+        w = self.work
+        self.calibration = w / "object_calibration.json"
+        self.dataset = w / "dataset"
+        self.collect_summary = w / "collect_summary.json"
+        self.label_truth = w / "label_truth.jsonl"
+        self.train_data = w / "train_data"
+        self.model_dir = w / "model"
+        self.entry = self.registry / self.name
+        self.heldout = w / "heldout"
+        self.live_dir = w / "live"
+        self.live_summary = w / "live_summary.json"
+
+    def settings(self) -> dict[str, Any]:
+        """What must not change between a run and its resumption."""
+        a = self.args
+        return {
+            "camera": a.camera,
+            "scene": self.scene,
+            "tracker": a.tracker,
+            "config": a.config,
+            "overrides": list(a.overrides),
+            "object_calibration": a.object_calibration,
+            "goal_coverage": a.goal_coverage,
+            "max_collect_frames": a.max_collect_frames,
+            "postprocess_args": self.postprocess_args,
+            "train_args": self.train_args,
+            "heldout_views": a.heldout_views,
+            "heldout_size": list(self.heldout_size),
+            "live_frames": a.live_frames,
+            "live_size": list(self.live_size),
+            "registry": str(self.registry.resolve()),
+        }
+
+    def _session_flags(self) -> list[str]:
+        out = ["--camera", self.args.camera, "--tracker", self.args.tracker]
+        if self.args.config:
+            out += ["--config", self.args.config]
+        for o in self.args.overrides:
+            out += ["--set", o]
+        return out
+
+    # -- stages ------------------------------------------------------------------------
+
+    def calibrate(self) -> dict[str, Any]:
+        if self.args.object_calibration:
+            shutil.copyfile(self.args.object_calibration, self.calibration)
+            return {"object_calibration": str(self.calibration), "source": "given"}
+        argv = ["calibrate-object", "--tracker", self.args.tracker, "--output",
+                str(self.calibration)]  # fmt: skip
+        if self.sim:  # the scripted run on its own trajectory; --set still applies (size)
+            argv += ["--from-sim", str(self.scene)]
+        else:
+            argv += ["--camera", self.args.camera, "--work", str(self.work / "calibration-views")]
+            argv += ["--config", self.args.config] if self.args.config else []
+        for o in self.args.overrides:
+            argv += ["--set", o]
+        command(self.args, argv)
+        out: dict[str, Any] = {"object_calibration": str(self.calibration)}
+        check = self.calibration.with_suffix(".check.json")
+        if check.is_file():
+            out["check"] = read_json(check, "calibration check")
+        return out
+
+    def collect(self) -> dict[str, Any]:
+        goal.register(self.args.host)
+        resume = (self.dataset / "manifest.json").is_file()
+        argv = ["collect", *self._session_flags(), "--sink", "dataset", "--sink", goal.SINK_NAME,
+                "--out", str(self.dataset), "--max-frames", str(self.args.max_collect_frames),
+                "--summary-json", str(self.collect_summary),
+                "--set", f"collect.object_calibration={self.calibration}",
+                "--set", f"collect.object_id={self.name}",
+                "--set", f"collect.goal_coverage={self.args.goal_coverage}",
+                "--set", f"sink.{goal.SINK_NAME}.truth_file={self.label_truth}"]  # fmt: skip
+        if self.sim:
+            argv += ["--scene", str(self.scene), "--trajectory", "guided"]
+        if resume:
+            argv.append("--resume")
+        command(self.args, argv)
+        summary = read_json(self.collect_summary, "collect summary")
+        return {"dataset": str(self.dataset), "resumed": resume,
+                "goal": summary.get("goal"), "kept": summary.get("accepted")}  # fmt: skip
+
+    def postprocess(self) -> dict[str, Any]:
+        command(self.args, ["postprocess", str(self.dataset), "--out", str(self.train_data),
+                            "--no-progress", *self.postprocess_args])  # fmt: skip
+        return {"train_data": str(self.train_data)}
+
+    def train(self) -> dict[str, Any]:
+        from edge.cli.train import require_torch
+
+        require_torch()  # before anything runs: one line, exit 2
+        from models.train import CHECKPOINT
+
+        resume = (self.model_dir / CHECKPOINT).is_file()
+        argv = ["train", str(self.train_data), "--out", str(self.model_dir), *self.train_args]
+        command(self.args, [*argv, "--resume"] if resume else argv)
+        return {"model_dir": str(self.model_dir), "resumed_from_checkpoint": resume}
+
+    def register_model(self) -> dict[str, Any]:
+        """Copy model + card (with the object calibration and this run's provenance) into
+        ``REGISTRY/NAME`` through a temporary folder and a rename, then load it."""
+        from edge.host.hookspecs import PluginContext
+
+        src_card = self.model_dir / "card.json"
+        card = read_json(src_card, "model card")
+        if self.entry.exists():
+            old = self.entry / "card.json"
+            if not old.is_file() or "new_object" not in read_json(old, "model card"):
+                raise ConfigError(
+                    f"the registry {self.registry} already has {self.entry.name}/ not made by "
+                    "new-object; give another NAME or --registry"
+                )
+        self.registry.mkdir(parents=True, exist_ok=True)
+        tmp = self.registry / f".tmp-{self.name}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        shutil.copyfile(self.model_dir / card["model"], tmp / card["model"])
+        card["object_calibration"] = read_json(self.calibration, "object calibration")
+        card["new_object"] = {"work": str(self.work.resolve()), "registered_unix_s": time.time()}
+        write_json_atomic(tmp / "card.json", card)
+        if self.entry.exists():
+            trash = self.registry / f".old-{self.name}"
+            shutil.rmtree(trash, ignore_errors=True)
+            self.entry.rename(trash)
+            tmp.rename(self.entry)
+            shutil.rmtree(trash)
+        else:
+            tmp.rename(self.entry)
+        host = self.args.host
+        est = host.create("estimator", "onnx", PluginContext(host=host),
+                          {"model": str(self.entry / "card.json")})  # fmt: skip
+        loaded = est.model(self.name)
+        return {"entry": str(self.entry), "model_bytes": card.get("model_bytes"),
+                "loaded": str(getattr(loaded, "path", ""))}  # fmt: skip
+
+    def heldout_check(self) -> dict[str, Any]:
+        w, h = self.heldout_size
+        command(self.args, ["sim", "render", "--scene", str(self.scene), "--trajectory", "random",
+                            "--frames", str(self.args.heldout_views), "--seed", str(HELDOUT_SEED),
+                            "--width", str(w), "--height", str(h), "--clean",
+                            "--no-auto-exposure", "--force", "--out", str(self.heldout)])  # fmt: skip
+        card = str(self.entry / "card.json")
+        out = {}
+        for images, folder in (("clean", "eval-clean"), ("frames", "eval-marker")):
+            command(self.args, ["eval", card, str(self.heldout), "--images", images,
+                                "--out", str(self.work / folder)])  # fmt: skip
+            out[images] = str(self.work / folder)
+        return out
+
+    def live(self) -> dict[str, Any]:
+        argv = ["localize", *self._session_flags(), "--model", str(self.entry / "card.json"),
+                "--out", str(self.live_dir), "--max-frames", str(self.args.live_frames),
+                "--summary-json", str(self.live_summary),
+                "--set", f"collect.object_calibration={self.calibration}"]  # fmt: skip
+        if self.sim:
+            w, h = self.live_size
+            argv += ["--scene", str(self.scene), "--trajectory", "random",
+                     "--set", f"camera.sim.width={w}", "--set", f"camera.sim.height={h}",
+                     "--set", f"camera.sim.seed={LIVE_SEED}"]  # fmt: skip
+        command(self.args, argv)
+        return {"summary": str(self.live_summary)}
+
+
+def run(args: argparse.Namespace) -> int:
+    r = Run(args)
+    if args.restart and (r.work / STATE_NAME).exists():
+        (r.work / STATE_NAME).unlink()
+        for folder in (r.dataset, r.train_data, r.model_dir, r.heldout, r.live_dir):
+            shutil.rmtree(folder, ignore_errors=True)
+    state = RunState.open(r.work, r.name, STAGES, r.settings())
+    bodies = {
+        "calibrate": r.calibrate,
+        "collect": r.collect,
+        "postprocess": r.postprocess,
+        "train": r.train,
+        "register": r.register_model,
+        "heldout": r.heldout_check,
+        "live": r.live,
+    }
+    if (not r.sim or args.heldout_views == 0) and not state.is_finished("heldout"):
+        state.skip("heldout", "no ground truth off the simulator" if not r.sim else "0 views")
+    print(f"new-object {r.name}: work folder {r.work} (state {r.work / STATE_NAME})", flush=True)
+    for i, name in enumerate(STAGES, 1):
+        st = state.stages[name]
+        head = f"[{i}/{len(STAGES)}] {name}"
+        if state.is_finished(name):
+            what = f"skipped ({st.note})" if st.status == "skipped" else "done earlier"
+            print(f"{head}: {what} ({st.total_seconds:.1f} s)", flush=True)
+            continue
+        again = " (resuming an interrupted attempt)" if st.status == "running" else ""
+        print(f"{head}{again} …", flush=True)
+        with state.running(name) as rec:
+            if name == "report":
+                report = build_report(r.work, state, r.registry, r.name)
+                rec.outputs = {k: str(v) for k, v in write_report(r.work, report).items()}
+            else:
+                rec.outputs = bodies[name]()
+        print(f"{head}: done in {st.seconds:.1f} s", flush=True)
+    print((r.work / "report.md").read_text())
+    print(json.dumps({"report": str(r.work / "report.json")}))
+    return 0

@@ -1,0 +1,160 @@
+"""The collection stage's companion sink ``new-object-goal``: it ends the session once the
+coverage goal is met, and records how exact each kept sample's label is where the camera
+knows the truth (the simulator).
+
+* **Goal.** The sink keeps its own copy of the session's virtual balls (the ``[collect]``
+  settings, centred as the processor centres them: on the object calibration's ball
+  centre), re-seeded from the dataset on ``--resume`` and fed every kept sample. When every
+  shell's coverage reaches ``collect.goal_coverage``, or the hint has had nothing left to
+  point at for :data:`NOTHING_LEFT_FRAMES` tracked frames (the reachable part of the balls
+  is covered, the rest was given up as unreachable), it asks the session to stop through
+  its command channel (``stop``): the frames already queued are still processed.
+* **Label accuracy.** For each kept sample whose frame carries the simulator's truth
+  (``frame.truth["rigs"][rig]["camera_pose_mcs"]``), the truth in the sample's frame (the
+  object frame through the session's object calibration, as the processor maps the
+  tracked pose) against the stored pose: one JSON line per sample in ``truth_file``
+  (``frame_index``, ``shell_m``, ``position_error_mm``, ``rotation_error_deg``).
+
+Registered in-process by ``watchpose new-object`` (:func:`register`), not through an
+entry point: it is part of that command, not a plugin a user picks.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edge import geometry
+from edge.collection.object_calibration import ObjectCalibration
+from edge.collection.processor import CollectConfig
+from edge.host import config as config_mod
+from edge.host.control import Command
+from edge.host.hookspecs import PluginContext, Registration, hookimpl
+from edge.host.registry import PluginHost
+from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
+from edge.types import CameraPose, Frame, Sample
+
+log = logging.getLogger("watchpose.new_object")
+
+SINK_NAME = "new-object-goal"
+# tracked frames in a row with no hint (nothing left to cover) that end the session
+NOTHING_LEFT_FRAMES = 30
+
+
+class GoalSink:
+    """See the module doc. ``truth_file``: where the label errors go ('' = nowhere)."""
+
+    wants_frames = True
+    wants_overlay = False
+
+    def __init__(self, ctx: PluginContext, truth_file: str = "") -> None:
+        self.ctx = ctx
+        self.truth_file = Path(truth_file) if truth_file else None
+        self.settings: CollectConfig = config_mod.from_dict(ctx.config).section("collect")
+        cal_path = self.settings.object_calibration
+        self.calibration = ObjectCalibration.load(cal_path) if cal_path else None
+        centre = (
+            self.calibration.ball_centre_object
+            if self.calibration is not None
+            else np.asarray(self.settings.ball_centre_m, dtype=np.float64)
+        )
+        self.balls = self.settings.build_balls(centre)
+        self.rig_name: str | None = None
+        self.no_hint = 0
+        self.reason: str | None = None
+        self.labels = 0
+        self._fh: Any = None
+
+    # -- sink --------------------------------------------------------------------------
+
+    def open(self, info: SessionInfo) -> None:
+        self.rig_name = info.rig.name if info.rig is not None else None
+        if info.resume and info.out_dir is not None:
+            from edge.dataset import MANIFEST_NAME, Dataset
+
+            if (Path(info.out_dir) / MANIFEST_NAME).exists():
+                for s in Dataset.open(info.out_dir).samples():
+                    self.balls.add_position(s.pose.position)
+        if self.truth_file is not None:
+            self.truth_file.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(self.truth_file, "a" if info.resume else "w")  # noqa: SIM115 (closed in close)
+        self._check()
+
+    def on_frame(self, frame: Frame, result: FrameResult) -> None:
+        if self.reason is not None or not result.tracking.tracked:
+            return
+        self.no_hint = self.no_hint + 1 if result.hint is None else 0
+        if self.no_hint >= NOTHING_LEFT_FRAMES:
+            self._stop("nothing reachable left to cover")
+
+    def on_sample(self, sample: Sample, frame: Frame) -> None:
+        self.balls.add_position(sample.pose.position)
+        self._record_label(sample, frame)
+        self._check()
+
+    def close(self, summary: SessionSummary) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+        summary.extra["goal"] = self.reason or "not reached"
+
+    # -- goal --------------------------------------------------------------------------
+
+    def coverage(self) -> dict[str, float]:
+        """Coverage (0 … 1) per shell key, as this sink counts it."""
+        return {k: v["coverage"] for k, v in self.balls.coverage().items()}
+
+    def _check(self) -> None:
+        goal = self.settings.goal_coverage
+        if self.reason is None and all(b.coverage >= goal for b in self.balls.balls):
+            self._stop(f"coverage goal {goal:g} reached on every shell")
+
+    def _stop(self, reason: str) -> None:
+        self.reason = reason
+        log.info("new-object: %s (%s); ending the collection", reason, self.coverage())
+        if self.ctx.control is not None:
+            self.ctx.control.submit(Command("stop", source=SINK_NAME))
+
+    # -- labels ------------------------------------------------------------------------
+
+    def _record_label(self, sample: Sample, frame: Frame) -> None:
+        truth = (frame.truth or {}).get("rigs", {}).get(self.rig_name or "", {})
+        vec = truth.get("camera_pose_mcs") if isinstance(truth, dict) else None
+        if self._fh is None or vec is None:
+            return
+        v = np.asarray(vec, dtype=np.float64)
+        true = CameraPose(position=v[:3], quaternion=v[3:])
+        if sample.pose_frame == "object" and self.calibration is not None:
+            true = self.calibration.to_object(true)
+        rec = {
+            "frame_index": sample.frame_index,
+            "shell_m": sample.shell_m,
+            "position_error_mm": 1000.0
+            * geometry.translation_error(sample.pose.position, true.position),
+            "rotation_error_deg": geometry.rotation_error_deg(
+                sample.pose.quaternion, true.quaternion
+            ),
+        }
+        self._fh.write(json.dumps(rec) + "\n")
+        self._fh.flush()
+        self.labels += 1
+
+
+def goal_sink(ctx: PluginContext, truth_file: str = "") -> GoalSink:
+    return GoalSink(ctx, truth_file=truth_file)
+
+
+@hookimpl
+def watchpose_register_sinks() -> list[Registration]:
+    return [Registration(SINK_NAME, goal_sink, "ends a new-object collection at its goal")]
+
+
+def register(host: PluginHost) -> None:
+    """Make the ``new-object-goal`` sink (this module's hook) available on ``host``."""
+    if SINK_NAME not in host.available("sink"):
+        host.register(sys.modules[__name__], name=SINK_NAME)

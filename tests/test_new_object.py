@@ -1,0 +1,154 @@
+"""``watchpose new-object`` end to end in miniature, on the simulator: every stage runs for
+real (tiny frames, a tiny CNN, few views), the run is killed with SIGKILL while it trains
+and resumes at training; the model lands in the registry and loads in onnxruntime; the
+report's figures are there and finite; a rerun skips every stage."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from edge.cli import main  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+EPOCHS = 30
+MINI = ["--config", str(ROOT / "configs" / "demo.toml"),
+        "--set", "camera.sim.width=320", "--set", "camera.sim.height=240",
+        "--max-collect-frames", "40",
+        "--postprocess-args", "--rotations=5 --zooms 0 --workers 1",
+        "--train-args", f"--backbone small --width 64 --height 36 --epochs {EPOCHS} --batch 8",
+        "--heldout-views", "8", "--heldout-size", "160x90",
+        "--live-frames", "8", "--live-size", "320x180"]  # fmt: skip
+BEFORE_TRAINING = ("calibrate", "collect", "postprocess")
+
+
+def _state(work: Path) -> dict:
+    try:
+        return json.loads((work / "state.json").read_text())
+    except (OSError, ValueError):  # not written yet (atomic: never half a file)
+        return {}
+
+
+def _kill_during_training(argv: list[str], work: Path) -> None:
+    """Run ``watchpose ARGV`` in a child and SIGKILL it once it has checkpointed an epoch."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "edge.cli", "--log-level", "warning", *argv],
+                            cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 240
+    try:
+        while time.monotonic() < deadline:
+            st = _state(work).get("stages", {}).get("train", {})
+            if st.get("status") == "running" and (work / "model" / "checkpoint.pt").exists():
+                proc.send_signal(signal.SIGKILL)
+                break
+            assert proc.poll() is None, "the run ended before it could be killed in training"
+            time.sleep(0.02)
+        else:
+            pytest.fail("the run did not reach training in time")
+    finally:
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+
+
+def _finite(x) -> bool:
+    return isinstance(x, int | float) and math.isfinite(x)
+
+
+@pytest.fixture(scope="module")
+def killed_and_resumed(tmp_path_factory) -> dict:
+    root = tmp_path_factory.mktemp("newobj")
+    work, reg = root / "work", root / "registry"
+    argv = ["new-object", "mini", "--work", str(work), "--registry", str(reg), *MINI]
+    _kill_during_training(argv, work)
+    killed = _state(work)
+    assert main(argv) == 0
+    return {"argv": argv, "work": work, "registry": reg, "killed": killed, "state": _state(work)}
+
+
+def test_kill_during_training_resumes_at_training(killed_and_resumed) -> None:
+    killed, state = killed_and_resumed["killed"], killed_and_resumed["state"]
+    assert killed["stages"]["train"]["status"] == "running"
+    assert all(killed["stages"][s]["status"] == "done" for s in BEFORE_TRAINING)
+    stages = state["stages"]
+    assert all(s["status"] == "done" for s in stages.values()), stages
+    assert all(stages[s]["attempts"] == 1 for s in BEFORE_TRAINING)  # not redone
+    train = stages["train"]
+    assert train["attempts"] == 2 and train["interrupted_seconds"] > 0
+    assert train["outputs"]["resumed_from_checkpoint"] is True
+    hist = json.loads((killed_and_resumed["work"] / "model" / "training.json").read_text())
+    assert [h["epoch"] for h in hist["history"]] == list(range(1, EPOCHS + 1))
+
+
+def test_the_model_is_registered_and_runs_in_onnxruntime(killed_and_resumed) -> None:
+    import onnxruntime as ort
+
+    entry = killed_and_resumed["registry"] / "mini"
+    card = json.loads((entry / "card.json").read_text())
+    assert card["object_id"] == "mini" and card["frame"] == "object"
+    assert card["object_calibration"]["format"].startswith("watchpose-object-calibration")
+    sess = ort.InferenceSession(str(entry / card["model"]), providers=["CPUExecutionProvider"])
+    meta = sess.get_modelmeta().custom_metadata_map
+    assert meta["watchpose.object"] == "mini"
+    out = sess.run(None, {"image": np.zeros((2, 3, 36, 64), np.float32)})[0]
+    assert out.shape == (2, 7) and np.isfinite(out).all()
+
+
+def test_the_report_has_every_figure(killed_and_resumed) -> None:
+    r = json.loads((killed_and_resumed["work"] / "report.json").read_text())
+    t = r["time"]
+    assert all(_finite(s["seconds"]) and s["seconds"] > 0 for s in t["stages"].values()
+               if s["status"] == "done" and s is not t["stages"]["report"])  # fmt: skip
+    assert _finite(t["seconds_to_registered_model"]) and t["slowest_stage_to_model"]
+    assert _finite(r["calibration"]["origin_error_mm"])
+    cov = r["collection"]["coverage"]
+    assert set(cov) == {"0.5m", "1.0m", "2.0m"} and all(0 <= v <= 1 for v in cov.values())
+    kept = r["images"]["samples_kept"]
+    assert kept == r["collection"]["accepted"] > 0
+    assert r["images"]["training_images"] == 2 * kept  # inpainted + one rotation
+    assert r["labels"]["all"]["n"] == kept  # every kept sample's label checked
+    assert _finite(r["labels"]["all"]["position_mm"]["median"])
+    for kind in ("without_marker", "with_marker"):
+        m = r["heldout"][kind]["model"]
+        assert m["n"] == 8 and _finite(m["position_mm"]["mean"]) and _finite(m["rotation_deg"]["mean"])
+    weak = r["heldout"]["without_marker"]["weak_spots"]
+    assert sum(w["n"] for w in weak) == 8 and all(_finite(w["mean_mm"]) for w in weak)
+    live = r["live"]
+    assert live["frames"] == 8 and _finite(live["model_fps"]) and live["model_fps"] > 0
+    assert set(r["goals"]) == {"minutes_to_model", "heldout_mean_mm", "heldout_mean_deg",
+                               "model_fps"}  # fmt: skip
+    assert "| calibrate | done | 1 |" in (killed_and_resumed["work"] / "report.md").read_text()
+
+
+def test_a_rerun_skips_every_stage_and_changed_settings_are_refused(
+    killed_and_resumed, capsys
+) -> None:
+    argv, work = killed_and_resumed["argv"], killed_and_resumed["work"]
+    before = _state(work)
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.count("done earlier") == 8
+    after = _state(work)
+    assert {k: v["attempts"] for k, v in after["stages"].items()} == {
+        k: v["attempts"] for k, v in before["stages"].items()
+    }
+    assert main([*argv, "--goal-coverage", "0.5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "goal_coverage" in err[0] and "--restart" in err[0]
+
+
+def test_a_bad_name_is_one_line(capsys, tmp_path) -> None:
+    assert main(["new-object", "no spaces!", "--work", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "NAME" in err[0]
