@@ -27,7 +27,7 @@ MINI = ["--config", str(ROOT / "configs" / "demo.toml"),
         "--set", "camera.sim.width=320", "--set", "camera.sim.height=240",
         "--max-collect-frames", "40",
         "--postprocess-args", "--rotations=5 --zooms 0 --workers 1",
-        "--train-args", f"--backbone small --width 64 --height 36 --epochs {EPOCHS} --batch 8",
+        "--train-args", f"--backbone small --width 64 --height 36 --epochs {EPOCHS} --batch 8 --no-progress",
         "--heldout-views", "8", "--heldout-size", "160x90",
         "--live-frames", "8", "--live-size", "320x180"]  # fmt: skip
 BEFORE_TRAINING = ("calibrate", "collect", "postprocess")

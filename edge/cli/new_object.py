@@ -45,7 +45,7 @@ log = logging.getLogger("watchpose.new_object")
 
 STAGES = ("calibrate", "collect", "postprocess", "train", "register", "heldout", "live", "report")
 # what new-object gives `watchpose train` before --train-args (which may override any of it)
-TRAIN_DEFAULTS = ("--freeze-blocks", "15", "--epochs", "15", "--no-progress")
+TRAIN_DEFAULTS = ("--freeze-blocks", "15", "--epochs", "15")
 HELDOUT_SEED = 7
 LIVE_SEED = 3
 
