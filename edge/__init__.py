@@ -17,6 +17,8 @@ The wings of the package, in the order of the pipeline::
                       AR overlay, object calibration, the per-frame collection processor
     edge/dataset/     the on-disk dataset format and its reader
     edge/localization/  pose models: ONNX contract, registry, errors, the live processor
+    edge/pipeline/    the new-object run: its resumable state file, the collection's goal
+                      sink, the report (``watchpose new-object`` runs the stages)
     edge/cli/         the ``watchpose`` command line, which wires the wings together
 
 Conventions (frames, units, the 7-D pose) are in :mod:`edge.types`.

@@ -35,7 +35,8 @@ WING_DEPENDS = {
     "collection": {"host", "markers", "dataset"},
     "postprocess": {"markers", "dataset"},
     "localization": {"host", "markers", "dataset", "collection"},
-    "cli": {"host", "markers", "dataset", "collection", "postprocess", "localization"},
+    "pipeline": {"host", "markers", "dataset", "collection", "localization"},
+    "cli": {"host", "markers", "dataset", "collection", "postprocess", "localization", "pipeline"},
 }
 
 

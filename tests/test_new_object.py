@@ -22,7 +22,7 @@ torch = pytest.importorskip("torch")
 from edge.cli import main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-EPOCHS = 30
+EPOCHS = 10
 MINI = ["--config", str(ROOT / "configs" / "demo.toml"),
         "--set", "camera.sim.width=320", "--set", "camera.sim.height=240",
         "--max-collect-frames", "40",
@@ -121,7 +121,9 @@ def test_the_report_has_every_figure(killed_and_resumed) -> None:
     assert _finite(r["labels"]["all"]["position_mm"]["median"])
     for kind in ("without_marker", "with_marker"):
         m = r["heldout"][kind]["model"]
-        assert m["n"] == 8 and _finite(m["position_mm"]["mean"]) and _finite(m["rotation_deg"]["mean"])
+        assert (
+            m["n"] == 8 and _finite(m["position_mm"]["mean"]) and _finite(m["rotation_deg"]["mean"])
+        )
     weak = r["heldout"]["without_marker"]["weak_spots"]
     assert sum(w["n"] for w in weak) == 8 and all(_finite(w["mean_mm"]) for w in weak)
     live = r["live"]
@@ -152,3 +154,65 @@ def test_a_bad_name_is_one_line(capsys, tmp_path) -> None:
     assert main(["new-object", "no spaces!", "--work", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "NAME" in err[0]
+
+
+# -- the goal sink on its own (fast) ---------------------------------------------------------
+
+
+def _goal_sink(tmp_path: Path, **collect):
+    from edge.host.control import ControlChannel
+    from edge.host.hookspecs import PluginContext
+    from edge.host.registry import PluginHost
+    from edge.host.session_info import SessionInfo
+    from edge.pipeline.goal import GoalSink
+
+    ctx = PluginContext(host=PluginHost(entry_points=False),
+                        config={"collect": {"shells": [1.0], "region": "full", **collect}},
+                        control=ControlChannel())  # fmt: skip
+    sink = GoalSink(ctx, truth_file=str(tmp_path / "truth.jsonl"), stall_frames=5)
+    info = SessionInfo("s", 0.0, "sim", "aruco", [], None, None, None, {})
+    sink.open(info)
+    return sink, ctx.control
+
+
+def _commands(control) -> list[str]:
+    names: list[str] = []
+    control.drain(lambda c: names.append(c.name) or "ok", 0)
+    return names
+
+
+def _sample(position, shell_m: float = 1.0):
+    from edge.types import CameraPose, Sample
+
+    pose = CameraPose(position=np.asarray(position, float), quaternion=np.array([1.0, 0, 0, 0]))
+    return Sample(frame_index=0, t_ns=0, pose=pose, shell_m=shell_m)
+
+
+def _frame(truth=None):
+    from edge.types import Frame
+
+    return Frame(np.zeros((4, 4), np.uint8), 0, None, "test", 0, truth=truth)
+
+
+def test_the_goal_sink_stops_the_session_once_every_shell_reaches_the_goal(tmp_path) -> None:
+    sink, control = _goal_sink(tmp_path, goal_coverage=0.05)
+    sink.on_sample(_sample([0.0, 0.0, 1.0]), _frame())
+    assert _commands(control) == []  # one viewpoint covers less than 5 % of the ball
+    for p in ([1.0, 0, 0], [0, 1.0, 0], [-1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]):
+        sink.on_sample(_sample(p), _frame())
+        if sink.reason:
+            break
+    assert sink.coverage()["1.0m"] >= 0.05 and "coverage goal" in sink.reason
+    assert _commands(control) == ["stop"]
+
+
+def test_the_goal_sink_ends_a_stalled_collection(tmp_path) -> None:
+    from edge.host.session_info import FrameResult
+    from edge.types import Tracking
+
+    sink, control = _goal_sink(tmp_path)
+    for _ in range(4):
+        sink.on_frame(_frame(), FrameResult(tracking=Tracking()))
+    assert _commands(control) == []
+    sink.on_frame(_frame(), FrameResult(tracking=Tracking()))
+    assert _commands(control) == ["stop"] and "no new sample in 5 frames" in sink.reason

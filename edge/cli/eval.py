@@ -121,7 +121,8 @@ def _frame_map(est: Any, oid: str | None, data_frame: str) -> Callable | None:
     card = cards.get(oid or getattr(est, "current", None))
     cal = getattr(card, "object_calibration", None)
     if model_frame == "object" and data_frame == "mcs" and cal:
-        return ObjectCalibration.from_dict(cal, source=f"model card {card.path}").to_mcs
+        where = f"model card {getattr(card, 'path', '')}"
+        return ObjectCalibration.from_dict(cal, source=where).to_mcs
     raise ConfigError(
         f"the model predicts in the {model_frame!r} frame, the dataset's poses are in "
         f"{data_frame!r}"

@@ -78,8 +78,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="use this object calibration instead of running calibrate-object")  # fmt: skip
     g.add_argument("--goal-coverage", type=float, default=0.8,
                    help="coverage every shell must reach (default 0.8)")  # fmt: skip
-    g.add_argument("--max-collect-frames", type=int, default=3000,
-                   help="the collection ends here if the goal is not met (default 3000)")  # fmt: skip
+    g.add_argument(
+        "--max-collect-frames",
+        type=int,
+        default=3000,
+        help="the collection ends here if the goal is not met (default 3000)",
+    )
+    g.add_argument("--stall-frames", type=int, default=600,
+                   help="or after this many frames without a new sample (default 600; 0 = never)")  # fmt: skip
     g = p.add_argument_group("post-processing and training (the commands' own flags)")
     g.add_argument("--postprocess-args", default="", metavar="ARGS",
                    help="extra flags for `watchpose postprocess`, e.g. \"--zooms 2\"")  # fmt: skip
@@ -145,9 +151,10 @@ class Run:
             raise ConfigError("--scene is for --camera sim")
         if not 0.0 < args.goal_coverage <= 1.0:
             raise ConfigError(f"--goal-coverage must be in (0, 1], got {args.goal_coverage}")
-        if args.max_collect_frames < 1 or args.live_frames < 1 or args.heldout_views < 0:
-            raise ConfigError("--max-collect-frames and --live-frames must be ≥ 1, "
-                              "--heldout-views ≥ 0")  # fmt: skip
+        if args.max_collect_frames < 1 or args.live_frames < 1:
+            raise ConfigError("--max-collect-frames and --live-frames must be ≥ 1")
+        if args.heldout_views < 0 or args.stall_frames < 0:
+            raise ConfigError("--heldout-views and --stall-frames must be ≥ 0")
         self.heldout_size = _size(args.heldout_size, "--heldout-size")
         self.live_size = _size(args.live_size, "--live-size")
         if args.object_calibration and not Path(args.object_calibration).is_file():
@@ -180,6 +187,7 @@ class Run:
             "object_calibration": a.object_calibration,
             "goal_coverage": a.goal_coverage,
             "max_collect_frames": a.max_collect_frames,
+            "stall_frames": a.stall_frames,
             "postprocess_args": self.postprocess_args,
             "train_args": self.train_args,
             "heldout_views": a.heldout_views,
@@ -228,7 +236,8 @@ class Run:
                 "--set", f"collect.object_calibration={self.calibration}",
                 "--set", f"collect.object_id={self.name}",
                 "--set", f"collect.goal_coverage={self.args.goal_coverage}",
-                "--set", f"sink.{goal.SINK_NAME}.truth_file={self.label_truth}"]  # fmt: skip
+                "--set", f"sink.{goal.SINK_NAME}.truth_file={self.label_truth}",
+                "--set", f"sink.{goal.SINK_NAME}.stall_frames={self.args.stall_frames}"]  # fmt: skip
         if self.sim:
             argv += ["--scene", str(self.scene), "--trajectory", "guided"]
         if resume:

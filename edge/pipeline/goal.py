@@ -4,11 +4,14 @@ knows the truth (the simulator).
 
 * **Goal.** The sink keeps its own copy of the session's virtual balls (the ``[collect]``
   settings, centred as the processor centres them: on the object calibration's ball
-  centre), re-seeded from the dataset on ``--resume`` and fed every kept sample. When every
-  shell's coverage reaches ``collect.goal_coverage``, or the hint has had nothing left to
-  point at for :data:`NOTHING_LEFT_FRAMES` tracked frames (the reachable part of the balls
-  is covered, the rest was given up as unreachable), it asks the session to stop through
-  its command channel (``stop``): the frames already queued are still processed.
+  centre), re-seeded from the dataset on ``--resume`` and fed every kept sample. It asks
+  the session to stop through its command channel (``stop``; the frames already queued
+  are still processed) when every shell's coverage reaches ``collect.goal_coverage``;
+  when the hint has had nothing left to point at for :data:`NOTHING_LEFT_FRAMES` frames
+  with a located camera (the processor hints until the hinted ball is full, so this means
+  every target it could still send the operator to is covered); or when ``stall_frames``
+  frames in a row (0 = never) brought no new kept sample (the operator is being sent to
+  targets nobody can reach: behind a wall, where the marker is hidden).
 * **Label accuracy.** For each kept sample whose frame carries the simulator's truth
   (``frame.truth["rigs"][rig]["camera_pose_mcs"]``), the truth in the sample's frame (the
   object frame through the session's object calibration, as the processor maps the
@@ -47,14 +50,18 @@ NOTHING_LEFT_FRAMES = 30
 
 
 class GoalSink:
-    """See the module doc. ``truth_file``: where the label errors go ('' = nowhere)."""
+    """See the module doc. ``truth_file``: where the label errors go ('' = nowhere);
+    ``stall_frames``: processed frames without a new sample that end the session."""
 
     wants_frames = True
     wants_overlay = False
+    drop_frames = False  # every frame counts for the stall and nothing-left rules
 
-    def __init__(self, ctx: PluginContext, truth_file: str = "") -> None:
+    def __init__(self, ctx: PluginContext, truth_file: str = "", stall_frames: int = 0) -> None:
         self.ctx = ctx
         self.truth_file = Path(truth_file) if truth_file else None
+        self.stall_frames = int(stall_frames)
+        self.since_sample = 0
         self.settings: CollectConfig = config_mod.from_dict(ctx.config).section("collect")
         cal_path = self.settings.object_calibration
         self.calibration = ObjectCalibration.load(cal_path) if cal_path else None
@@ -86,11 +93,16 @@ class GoalSink:
         self._check()
 
     def on_frame(self, frame: Frame, result: FrameResult) -> None:
-        if self.reason is not None or not result.tracking.tracked:
+        if self.reason is not None:
+            return
+        self.since_sample = 0 if result.sample is not None else self.since_sample + 1
+        if 0 < self.stall_frames <= self.since_sample:
+            self._stop(f"no new sample in {self.stall_frames} frames")
+        if "distance_m" not in result.metrics:  # no located camera: the hint says nothing
             return
         self.no_hint = self.no_hint + 1 if result.hint is None else 0
         if self.no_hint >= NOTHING_LEFT_FRAMES:
-            self._stop("nothing reachable left to cover")
+            self._stop("nothing left to cover that the hint could point at")
 
     def on_sample(self, sample: Sample, frame: Frame) -> None:
         self.balls.add_position(sample.pose.position)
@@ -145,8 +157,8 @@ class GoalSink:
         self.labels += 1
 
 
-def goal_sink(ctx: PluginContext, truth_file: str = "") -> GoalSink:
-    return GoalSink(ctx, truth_file=truth_file)
+def goal_sink(ctx: PluginContext, truth_file: str = "", stall_frames: int = 0) -> GoalSink:
+    return GoalSink(ctx, truth_file=truth_file, stall_frames=stall_frames)
 
 
 @hookimpl

@@ -285,12 +285,12 @@ def markdown(r: dict[str, Any]) -> str:
                 lines.append(f"| {w['shell']} | {a0:.0f}–{a1:.0f} | {w['n']} | "
                              f"{_f(w['mean_mm'])} | {_f(w['mean_deg'], 2)} | "
                              f"{w['in_region_share']:.0%} |")  # fmt: skip
-    lv = r.get("live") or {}
+    lv: dict[str, Any] = r.get("live") or {}
     if lv:
-        le = lv.get("live_error") or {}
-        pos, rot = le.get("position_mm") or {}, le.get("rotation_deg") or {}
+        err: dict[str, Any] = lv.get("live_error") or {}
+        pos, rot = err.get("position_mm") or {}, err.get("rotation_deg") or {}
         lines += ["", f"Live check: {lv.get('frames')} frames, marker tracked on "
-                  f"{le.get('frames')}; live error mean {_f(pos.get('mean'))} mm, "
+                  f"{err.get('frames')}; live error mean {_f(pos.get('mean'))} mm, "
                   f"{_f(rot.get('mean'), 2)}° (median {_f(pos.get('median'))} mm, "
                   f"{_f(rot.get('median'), 2)}°); model latency median "
                   f"{_f((lv.get('latency_ms') or {}).get('median'))} ms = "
