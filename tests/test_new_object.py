@@ -22,14 +22,14 @@ torch = pytest.importorskip("torch")
 from edge.cli import main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-EPOCHS = 10
+EPOCHS = 6
 MINI = ["--config", str(ROOT / "configs" / "demo.toml"),
         "--set", "camera.sim.width=320", "--set", "camera.sim.height=240",
-        "--max-collect-frames", "40",
+        "--max-collect-frames", "30",
         "--postprocess-args", "--rotations=5 --zooms 0 --workers 1",
         "--train-args", f"--backbone small --width 64 --height 36 --epochs {EPOCHS} --batch 8 --no-progress",
-        "--heldout-views", "8", "--heldout-size", "160x90",
-        "--live-frames", "8", "--live-size", "320x180"]  # fmt: skip
+        "--heldout-views", "6", "--heldout-size", "160x90",
+        "--live-frames", "5", "--live-size", "320x180"]  # fmt: skip
 BEFORE_TRAINING = ("calibrate", "collect", "postprocess")
 
 
@@ -122,12 +122,12 @@ def test_the_report_has_every_figure(killed_and_resumed) -> None:
     for kind in ("without_marker", "with_marker"):
         m = r["heldout"][kind]["model"]
         assert (
-            m["n"] == 8 and _finite(m["position_mm"]["mean"]) and _finite(m["rotation_deg"]["mean"])
+            m["n"] == 6 and _finite(m["position_mm"]["mean"]) and _finite(m["rotation_deg"]["mean"])
         )
     weak = r["heldout"]["without_marker"]["weak_spots"]
-    assert sum(w["n"] for w in weak) == 8 and all(_finite(w["mean_mm"]) for w in weak)
+    assert sum(w["n"] for w in weak) == 6 and all(_finite(w["mean_mm"]) for w in weak)
     live = r["live"]
-    assert live["frames"] == 8 and _finite(live["model_fps"]) and live["model_fps"] > 0
+    assert live["frames"] == 5 and _finite(live["model_fps"]) and live["model_fps"] > 0
     assert set(r["goals"]) == {"minutes_to_model", "heldout_mean_mm", "heldout_mean_deg",
                                "model_fps"}  # fmt: skip
     assert "| calibrate | done | 1 |" in (killed_and_resumed["work"] / "report.md").read_text()

@@ -114,7 +114,9 @@ def command(args: argparse.Namespace, argv: list[str]) -> None:
 
     host = args.host
     print(f"    $ watchpose {' '.join(shlex.quote(a) for a in argv)}", flush=True)
-    parser = build_parser(host)
+    parser = getattr(args, "stage_parser", None)
+    if parser is None:  # built once per run (≈ 1 s: every command and plugin flag)
+        parser = args.stage_parser = build_parser(host)
     try:
         sub = parser.parse_args(argv)
     except SystemExit as exc:  # argparse already printed why
