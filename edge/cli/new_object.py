@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from edge.collection.object_calibration import ObjectCalibration
 from edge.errors import ConfigError, WatchPoseError
 from edge.files import read_json, write_json_atomic
 from edge.pipeline import goal
@@ -117,10 +118,7 @@ def command(args: argparse.Namespace, argv: list[str]) -> None:
     parser = getattr(args, "stage_parser", None)
     if parser is None:  # built once per run (≈ 1 s: every command and plugin flag)
         parser = args.stage_parser = build_parser(host)
-    try:
-        sub = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse already printed why
-        raise ConfigError(f"bad flags for `watchpose {argv[0]}` (see above)") from exc
+    sub = parser.parse_args(argv)  # bad flags (--train-args …): one line, exit 2
     sub.host = host
     sub.argv = argv
     rc = int(sub.func(sub) or 0)
@@ -211,6 +209,7 @@ class Run:
 
     def calibrate(self) -> dict[str, Any]:
         if self.args.object_calibration:
+            ObjectCalibration.load(self.args.object_calibration)  # a bad file: one line
             shutil.copyfile(self.args.object_calibration, self.calibration)
             return {"object_calibration": str(self.calibration), "source": "given"}
         argv = ["calibrate-object", "--tracker", self.args.tracker, "--output",
