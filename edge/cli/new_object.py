@@ -37,7 +37,7 @@ from typing import Any
 
 from edge.collection.object_calibration import ObjectCalibration
 from edge.errors import ConfigError, WatchPoseError
-from edge.files import read_json, write_json_atomic
+from edge.files import check_creatable, read_json, write_json_atomic
 from edge.pipeline import goal
 from edge.pipeline.report import build_report, write_report
 from edge.pipeline.state import STATE_NAME, RunState
@@ -161,6 +161,8 @@ class Run:
             raise ConfigError(f"--object-calibration {args.object_calibration}: no such file")
         self.work = Path(args.work or Path("runs") / "new-object" / self.name)
         self.registry = Path(args.registry or default_registry())
+        check_creatable(self.work, "--work", folder=True)
+        check_creatable(self.registry, "--registry", folder=True)
         self.postprocess_args = shlex.split(args.postprocess_args)
         self.train_args = [*TRAIN_DEFAULTS, *shlex.split(args.train_args)]
         w = self.work
@@ -329,8 +331,19 @@ class Run:
         return {"summary": str(self.live_summary)}
 
 
+def check_stage_flags(args: argparse.Namespace, r: Run) -> None:
+    """Parse the flags passed through to ``postprocess`` and ``train`` now, so that a typo
+    in them is one line before anything runs, not after the collection."""
+    from edge.cli.app import build_parser
+
+    parser = args.stage_parser = build_parser(args.host)
+    parser.parse_args(["postprocess", "DATASET", "--out", "OUT", *r.postprocess_args])
+    parser.parse_args(["train", "DATASET", "--out", "OUT", *r.train_args])
+
+
 def run(args: argparse.Namespace) -> int:
     r = Run(args)
+    check_stage_flags(args, r)
     if args.restart and (r.work / STATE_NAME).exists():
         (r.work / STATE_NAME).unlink()
         for folder in (r.dataset, r.train_data, r.model_dir, r.heldout, r.live_dir):
