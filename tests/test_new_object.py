@@ -176,9 +176,8 @@ def _goal_sink(tmp_path: Path, **collect):
 
 
 def _commands(control) -> list[str]:
-    names: list[str] = []
-    control.drain(lambda c: names.append(c.name) or "ok", 0)
-    return names
+    """The names of the commands queued on ``control`` (drained, as the loop would)."""
+    return [ack.command.name for ack in control.drain(lambda c: "ok", 0)]
 
 
 def _sample(position, shell_m: float = 1.0):
