@@ -70,7 +70,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--restart", action="store_true", help="discard WORK's state and start over")
     g = p.add_argument_group("camera and collection")
     g.add_argument("--camera", default="sim", help="camera plugin (default sim)")
-    g.add_argument("--scene", help="simulator scene (with --camera sim; default pump-room)")
+    g.add_argument(
+        "--scene", help="simulator scene (with --camera sim; default: the config's, else pump-room)"
+    )
     g.add_argument("--tracker", default="aruco", help="marker tracker (default aruco)")
     g.add_argument("--config", "-c", metavar="FILE", help="TOML config for collect and localize")
     g.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -126,6 +128,14 @@ def command(args: argparse.Namespace, argv: list[str]) -> None:
         raise WatchPoseError(f"`watchpose {argv[0]}` failed (exit {rc})")
 
 
+def _config_scene(path: str | None) -> str:
+    """The simulator scene the config names (``[camera.sim] scene``), else pump-room."""
+    from edge.host.config import read_file
+
+    scene = ((read_file(path).get("camera") or {}).get("sim") or {}).get("scene") if path else None
+    return str(scene or "pump-room")
+
+
 def _size(text: str, flag: str) -> tuple[int, int]:
     try:
         w, h = (int(x) for x in text.lower().split("x"))
@@ -146,7 +156,7 @@ class Run:
         self.args = args
         self.name = check_object_id(args.name, "NAME")
         self.sim = args.camera == "sim"
-        self.scene = args.scene or ("pump-room" if self.sim else None)
+        self.scene = args.scene or (_config_scene(args.config) if self.sim else None)
         if args.scene and not self.sim:
             raise ConfigError("--scene is for --camera sim")
         if not 0.0 < args.goal_coverage <= 1.0:
@@ -199,9 +209,9 @@ class Run:
             "registry": str(self.registry.resolve()),
         }
 
-    def _session_flags(self) -> list[str]:
+    def _session_flags(self, config: bool = True) -> list[str]:
         out = ["--camera", self.args.camera, "--tracker", self.args.tracker]
-        if self.args.config:
+        if config and self.args.config:
             out += ["--config", self.args.config]
         for o in self.args.overrides:
             out += ["--set", o]
@@ -318,7 +328,10 @@ class Run:
         return out
 
     def live(self) -> dict[str, Any]:
-        argv = ["localize", *self._session_flags(), "--model", str(self.entry / "card.json"),
+        # on the simulator the check uses static random views: the config's camera table
+        # (the guided operator's options) does not apply to them, so it is left out
+        flags = self._session_flags(config=not self.sim)
+        argv = ["localize", *flags, "--model", str(self.entry / "card.json"),
                 "--out", str(self.live_dir), "--max-frames", str(self.args.live_frames),
                 "--summary-json", str(self.live_summary),
                 "--set", f"collect.object_calibration={self.calibration}"]  # fmt: skip
