@@ -381,7 +381,7 @@ class Session:
         if self._motion_waits_failed >= MOTION_WAIT_GIVE_UP:
             self._motion_pacing = False
             log.warning(
-                "motion source %r: the IMU stopped short of the frame clock (no new sample for %g s) "
+                "motion source %r: no IMU sample reached the frame clock within %g s "
                 "%d times in a row (another clock, or the stream stopped); frames no "
                 "longer wait for it",
                 feed.name,

@@ -143,16 +143,10 @@ class MotionFeed:
 
     def wait_until(self, t_ns: int, timeout_s: float) -> bool:
         """Wait until a sample at or after ``t_ns`` was pushed (True), or the feed ended or
-        went ``timeout_s`` without a new sample (False). The timeout is a stall timeout,
-        not a deadline: a feed that keeps delivering (slowly, on a loaded machine) is
-        waited for, so a paced source gives every frame the same IMU state run to run."""
+        ``timeout_s`` passed (False)."""
+        deadline = time.monotonic() + timeout_s
         with self._cond:
-            seen = self.samples
-            deadline = time.monotonic() + timeout_s
             while self.latest_t_ns is None or self.latest_t_ns < t_ns:
-                if self.samples != seen:
-                    seen = self.samples
-                    deadline = time.monotonic() + timeout_s
                 left = deadline - time.monotonic()
                 if left <= 0 or self.error is not None or not self._thread.is_alive():
                     return False
