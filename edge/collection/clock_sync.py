@@ -25,7 +25,7 @@ within 1 ms.
 
 When the two clocks have different epochs (an IMU counting from its power-on), the
 first camera frame sets a prior: the newest IMU sample's time minus the frame's, if that
-exceeds 2 s (the residual is then found by the search, as long as the reader's lag is
+exceeds 60 s (the residual is then found by the search, as long as the reader's lag is
 below ``search_s``).
 """
 
@@ -40,7 +40,12 @@ import numpy as np
 from edge.geometry import axis_angle
 from edge.types import ImuSample
 
-EPOCH_GAP_NS = 2_000_000_000  # clocks further apart than this count from other epochs
+# Clocks further apart than this count from other epochs (a device's time since its boot
+# against the host's): the search then starts at the first gap seen. It is well above how
+# far a paced source's IMU may run ahead of the frame being processed (a replay camera
+# reads up to a queue of frames ahead: 8 s with one-second frames), so the same clock is
+# never taken for another epoch.
+EPOCH_GAP_NS = 60_000_000_000
 
 
 class ClockSync:
@@ -118,6 +123,10 @@ class ClockSync:
             window = [c for c in self._cam if c[0] >= t - self.window_ns]
             times = np.array(self._t, dtype=np.int64)
             cum = np.array(self._cum, dtype=np.float64)
+        # only the IMU samples up to this frame's time: those the loop has waited for, so
+        # the estimate does not depend on how far the IMU's thread happened to run ahead
+        n = int(np.searchsorted(times, t, side="right"))
+        times, cum = times[:n], cum[:n]
         est = self._estimate_window(window, times, cum)
         if est is not None:
             with self._lock:
