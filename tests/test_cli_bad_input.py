@@ -343,6 +343,8 @@ CASES: list[tuple[list[str], str]] = [
     (["localize", "--threads", "0", "--max-frames", "3"], "threads must be ≥ 1, got 0"),
     (["localize", "--max-frames", "-5"], "session.max_frames (--max-frames) must be ≥ 0"),
     (["new-object", "no spaces!"], "NAME must be 1-64 characters of letters, digits"),
+    (["new-object", "n", "--camera", "nosuch"], "no camera plugin named 'nosuch'"),
+    (["new-object", "n", "--tracker", "nosuch"], "no tracker plugin named 'nosuch'"),
     (["new-object", "n", "--goal-coverage", "2"], "--goal-coverage must be in (0, 1], got 2.0"),
     (["new-object", "n", "--max-collect-frames", "0"], "--max-collect-frames and --live-fra"),
     (["new-object", "n", "--stall-frames", "-1"], "--heldout-views and --stall-frames must"),

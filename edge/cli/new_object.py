@@ -349,6 +349,8 @@ def check_stage_flags(args: argparse.Namespace, r: Run) -> None:
     in them is one line before anything runs, not after the collection."""
     from edge.cli.app import build_parser
 
+    args.host.registration("camera", args.camera)  # a wrong name: one line, nothing written
+    args.host.registration("tracker", args.tracker)
     parser = args.stage_parser = build_parser(args.host)
     parser.parse_args(["postprocess", "DATASET", "--out", "OUT", *r.postprocess_args])
     parser.parse_args(["train", "DATASET", "--out", "OUT", *r.train_args])
