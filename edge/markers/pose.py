@@ -373,7 +373,26 @@ def _edge_residuals(
     images of their model lines ``A[line_of] → B[line_of]`` (U distinct lines, MCS, m)
     under ``T_cam←MCS = (R, t)``, and optionally their Jacobian (N×7) for the update
     ``R ← exp([ω]×)·R, t ← t + dt`` and ``δ`` (columns ω, dt, δ). The lines are projected
-    once each: most crossings share one (an edge holds dozens)."""
+    once each: most crossings share one (an edge holds dozens). A line whose image
+    degenerates (it passes through the camera centre) gives non-finite values, without
+    a warning: the caller treats them as a singular system."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _edge_residuals_of(R, t, delta, points, normals, A, B, line_of, Kinv_T,
+                                  with_jacobian)  # fmt: skip
+
+
+def _edge_residuals_of(
+    R: np.ndarray,
+    t: np.ndarray,
+    delta: float,
+    points: np.ndarray,
+    normals: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    line_of: np.ndarray,
+    Kinv_T: np.ndarray,
+    with_jacobian: bool,
+) -> tuple[np.ndarray, np.ndarray | None]:
     RA, RB = A @ R.T, B @ R.T
     Ac, Bc = RA + t, RB + t
     lin = _cross(Ac, Bc) @ Kinv_T.T  # U image lines (a, b, c): a·u + b·v + c = 0
@@ -488,7 +507,8 @@ def refine_on_edges(
         return None
     # the RMS over every crossing, the dropped ones too: a misfit is not hidden
     r, _ = _edge_residuals(R, t, delta, pts, nrm, *lines, Kinv_T, False)
-    return R, t, delta, float(np.sqrt(np.mean(r * r)))
+    rms = float(np.sqrt(np.mean(r * r)))
+    return (R, t, delta, rms) if np.isfinite(rms) else None
 
 
 def _edges_gauss_newton(
@@ -514,6 +534,8 @@ def _edges_gauss_newton(
     for _ in range(EDGE_POLISH_ITERATIONS):
         r, J = _edge_residuals(R, t, delta, pts, nrm, *lines, Kinv_T, True)
         assert J is not None  # asked for
+        if not (np.isfinite(r).all() and np.isfinite(J).all()):
+            return None  # a model line seen edge-on through the camera centre
         Jf = J[:, :free]
         H = Jf.T @ Jf
         g = Jf.T @ r
