@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import collections
 import re
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -59,7 +60,7 @@ class Reject(Exception):
         self.message = message
 
 
-class StreamCodec:
+class StreamCodec(ABC):
     """Base of the byte-stream decoders (see the module docstring).
 
     A subclass sets ``name`` and ``sync`` and implements :meth:`parse_at`.
@@ -87,12 +88,12 @@ class StreamCodec:
 
     # -- what a subclass provides -------------------------------------------------------
 
+    @abstractmethod
     def parse_at(self, buf: bytearray, i: int) -> tuple[int, Any]:
         """Try a frame starting at ``buf[i]`` (which is one of the sync bytes).
 
         Return ``(0, None)`` when more bytes are needed to decide, ``(n, frame)`` for a
         valid frame of ``n`` bytes, or raise :class:`Reject`."""
-        raise NotImplementedError
 
     # -- the shared machinery -----------------------------------------------------------
 
@@ -162,7 +163,7 @@ class StreamCodec:
         }
 
 
-class ReportCodec:
+class ReportCodec(ABC):
     """Base of the decoders for discrete reports (HID): one :meth:`feed` call is one report.
 
     A report of the wrong id, length or CRC is rejected whole and its bytes count as bad
@@ -182,9 +183,9 @@ class ReportCodec:
         self.frame_ends: list[int] = []
         self.problems: collections.deque[Problem] = collections.deque(maxlen=max_problems)
 
+    @abstractmethod
     def parse(self, report: bytes) -> Any:
         """One frame from one report, or raise :class:`Reject`."""
-        raise NotImplementedError
 
     def feed(self, report: bytes | bytearray | list[int]) -> list[Any]:
         data = bytes(report)

@@ -357,6 +357,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 _AXES = np.eye(3)
 
 
+@np.errstate(divide="ignore", invalid="ignore")
 def _edge_residuals(
     R: np.ndarray,
     t: np.ndarray,
@@ -376,23 +377,6 @@ def _edge_residuals(
     once each: most crossings share one (an edge holds dozens). A line whose image
     degenerates (it passes through the camera centre) gives non-finite values, without
     a warning: the caller treats them as a singular system."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return _edge_residuals_of(R, t, delta, points, normals, A, B, line_of, Kinv_T,
-                                  with_jacobian)  # fmt: skip
-
-
-def _edge_residuals_of(
-    R: np.ndarray,
-    t: np.ndarray,
-    delta: float,
-    points: np.ndarray,
-    normals: np.ndarray,
-    A: np.ndarray,
-    B: np.ndarray,
-    line_of: np.ndarray,
-    Kinv_T: np.ndarray,
-    with_jacobian: bool,
-) -> tuple[np.ndarray, np.ndarray | None]:
     RA, RB = A @ R.T, B @ R.T
     Ac, Bc = RA + t, RB + t
     lin = _cross(Ac, Bc) @ Kinv_T.T  # U image lines (a, b, c): a·u + b·v + c = 0
