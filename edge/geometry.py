@@ -182,3 +182,25 @@ def look_at(
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return np.stack([x, y, z], axis=1)
+
+
+def clip_near(poly: np.ndarray, near: float) -> np.ndarray:
+    """Sutherland–Hodgman clip of a closed polygon (n×3, camera frame, m) to ``z ≥ near``
+    (m): what of it lies in front of the camera's near plane, as a k×3 polygon (k = 0
+    when none does)."""
+    z = poly[:, 2]
+    if np.all(z >= near):
+        return poly
+    if np.all(z < near):
+        return poly[:0]
+    out = []
+    n = len(poly)
+    for i in range(n):
+        a, b = poly[i], poly[(i + 1) % n]
+        ina, inb = a[2] >= near, b[2] >= near
+        if ina:
+            out.append(a)
+        if ina != inb:
+            s = (near - a[2]) / (b[2] - a[2])
+            out.append(a + s * (b - a))
+    return np.asarray(out).reshape(-1, 3)

@@ -52,28 +52,13 @@ def cam_from_mcs(
     return geometry.compose(R_cf, t_cf, R_fm, t_fm)
 
 
-def _clip_near(poly: np.ndarray) -> np.ndarray:
-    """Sutherland–Hodgman clip of a closed polygon (n×3, camera frame) to ``z ≥ NEAR_M``."""
-    out = []
-    n = len(poly)
-    for i in range(n):
-        a, b = poly[i], poly[(i + 1) % n]
-        ina, inb = a[2] >= NEAR_M, b[2] >= NEAR_M
-        if ina:
-            out.append(a)
-        if ina != inb:
-            s = (NEAR_M - a[2]) / (b[2] - a[2])
-            out.append(a + s * (b - a))
-    return np.asarray(out).reshape(-1, 3)
-
-
 def element_outline_cam(element, R_cm: np.ndarray, t_cm: np.ndarray, margin_m: float):
     """The grown square of one rig element as a dense closed polygon in the camera frame."""
     corners = square_corners(element.size_m + 2.0 * margin_m)
     s = np.linspace(0.0, 1.0, EDGE_SAMPLES, endpoint=False)[:, None]
     dense = np.concatenate([corners[i] + s * (corners[(i + 1) % 4] - corners[i]) for i in range(4)])
     mcs = dense @ np.asarray(element.R).T + np.asarray(element.t)
-    return _clip_near(mcs @ R_cm.T + t_cm)
+    return geometry.clip_near(mcs @ R_cm.T + t_cm, NEAR_M)
 
 
 def marker_mask(

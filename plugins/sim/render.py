@@ -481,26 +481,6 @@ class SceneModel:
         return cls(scene, faces, elements, mat_faces)
 
 
-def clip_near(poly: np.ndarray, near: float) -> np.ndarray:
-    """Sutherland–Hodgman clip of a polygon (n×3, camera frame) against ``z ≥ near``."""
-    z = poly[:, 2]
-    if np.all(z >= near):
-        return poly
-    if np.all(z < near):
-        return poly[:0]
-    out = []
-    n = len(poly)
-    for i in range(n):
-        a, b = poly[i], poly[(i + 1) % n]
-        ina, inb = a[2] >= near, b[2] >= near
-        if ina:
-            out.append(a)
-        if ina != inb:
-            s = (near - a[2]) / (b[2] - a[2])
-            out.append(a + s * (b - a))
-    return np.array(out)
-
-
 @dataclass
 class RenderOutput:
     """One rendered view. ``image`` BGR uint8 at the camera's size (distorted if the
@@ -771,7 +751,7 @@ class Renderer:
         s0, cnt = self._starts[index], self._counts[index]
         clipped = bool(vf.needs_clip[index])
         if clipped:
-            poly = clip_near(vf.Vc[s0 : s0 + cnt], self.near_m)
+            poly = geometry.clip_near(vf.Vc[s0 : s0 + cnt], self.near_m)
             if len(poly) < 3:
                 return None
             uvw = poly @ self.canvas_K.T
