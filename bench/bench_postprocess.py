@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import signal
@@ -43,6 +44,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -62,28 +64,47 @@ METHODS = ["telea", "ns", "exemplar", "patchmatch"]
 TRACKERS = ("aruco", "apriltag", "artoolkit")
 
 
-def views_dataset(work: Path, per_distance: int, host: PluginHost) -> tuple[Dataset, Path]:
-    root, truth = work / "views", work / "views-truth"
+SPARE_VIEWS = 1.6  # candidates rendered per wanted view: some are not tracked at 1-2 m
+
+
+def views_dataset(
+    work: Path, per_distance: int, host: PluginHost
+) -> tuple[Dataset, Path, list[tuple[int, Any, float]]]:
+    """The benchmark's views: ``(dataset, truth folder, [(i, record, distance m)])``, the
+    first ``per_distance`` *tracked* views at each distance (more candidates are rendered
+    than wanted, since the tracker misses some at 1-2 m as collection would)."""
+    root, truth = work / f"views-{per_distance}", work / f"views-{per_distance}-truth"
     if not (root / "manifest.json").exists():
         make_dataset(
             root,
             DISTANCES,
-            per_distance,
+            math.ceil(per_distance * SPARE_VIEWS),
             width=1024,
             height=768,
             truth_dir=truth,
             host=host,
             seed=7,
         )
-    return Dataset.open(root), truth
-
-
-def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
-    ds, truth = views_dataset(work, args.views, host)
+    ds = Dataset.open(root)
     dist = {
         o["index"]: o["distance_m"]
         for o in map(json.loads, (truth / "truth.jsonl").read_text().splitlines())
     }
+    chosen: list[tuple[int, Any, float]] = []
+    count: dict[float, int] = {}
+    for i, rec in enumerate(ds):
+        d = dist[rec.index]
+        if count.get(d, 0) < per_distance:
+            count[d] = count.get(d, 0) + 1
+            chosen.append((i, rec, d))
+    short = {d: n for d, n in count.items() if n < per_distance}
+    if short or len(count) < len(DISTANCES):
+        raise SystemExit(f"tracked views per distance {count}: fewer than {per_distance}")
+    return ds, truth, chosen
+
+
+def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
+    ds, truth, chosen = views_dataset(work, args.views, host)
     trackers = {
         n: host.create("tracker", n, PluginContext(host=host, intrinsics=ds.intrinsics), {})
         for n in TRACKERS
@@ -94,8 +115,7 @@ def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
     rows: dict[tuple[str, float], dict[str, list]] = {}
     pictures: dict[str, list] = {}
     count: dict[float, int] = {}
-    for i, rec in enumerate(ds):
-        d = dist[rec.index]
+    for i, rec, d in chosen:
         count[d] = count.get(d, 0) + 1
         img = ds.load_image(i)
         clean = cv2.imread(str(truth / "clean" / f"{rec.index:06d}.png"))
@@ -128,7 +148,7 @@ def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
             pictures[f"{d:g}"].append(("clean render", clean, mask))
     for trk in trackers.values():
         trk.close()
-    print(f"\n== inpainting inside the marker mask vs the marker-free render ({len(ds)} views)")
+    print(f"\n== inpainting inside the marker mask vs the marker-free render ({len(chosen)} views)")
     print(
         f"{'method':<11}{'dist m':>7}{'views':>6}{'PSNR dB':>9}{'SSIM':>7}{'ms/img':>8}{'markers found':>15}"
     )
@@ -153,14 +173,10 @@ def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
 
 def bench_pictures(args, work: Path, host: PluginHost) -> dict:
     """Only the sample pictures of ``inpaint`` (the first view at each distance)."""
-    ds, truth = views_dataset(work, args.views, host)
-    dist = {
-        o["index"]: o["distance_m"]
-        for o in map(json.loads, (truth / "truth.jsonl").read_text().splitlines())
-    }
+    ds, truth, chosen = views_dataset(work, args.views, host)
     pictures: dict[str, list] = {}
-    for i, rec in enumerate(ds):
-        key = f"{dist[rec.index]:g}"
+    for i, rec, d in chosen:
+        key = f"{d:g}"
         if key in pictures:
             continue
         img = ds.load_image(i)
@@ -216,7 +232,7 @@ def write_pictures(folder: Path, pictures: dict[str, list]) -> None:
 
 
 def bench_zoom(args, work: Path, host: PluginHost) -> dict:
-    ds, _ = views_dataset(work, args.views, host)
+    ds, _, chosen = views_dataset(work, args.views, host)
     big = ds.rig.element("big").corners_mcs()
     K = ds.intrinsics
     zooms = [1.0 / 0.9, 1.25, 1.0 / 0.7, 1.0 / 0.6]
@@ -227,7 +243,7 @@ def bench_zoom(args, work: Path, host: PluginHost) -> dict:
     )
     for s in zooms:
         rot, pos, pct, gap = [], [], [], []
-        for rec in ds:
+        for _, rec, _ in chosen:
             pose = rec.sample.pose
             depth = object_depth(pose, ball_centre(ds.manifest, rec.sample.pose_frame))
             R, t = pose.as_cam_marker()
@@ -274,22 +290,18 @@ def bench_zoom(args, work: Path, host: PluginHost) -> dict:
 def bench_retrack(args, work: Path, host: PluginHost) -> dict:
     """Rotation labels against re-tracking, per distance (the tracker's repeatability on a
     resampled image is what limits the agreement at 1-2 m)."""
-    ds, truth = views_dataset(work, args.views, host)
-    dist = {
-        o["index"]: o["distance_m"]
-        for o in map(json.loads, (truth / "truth.jsonl").read_text().splitlines())
-    }
+    ds, _, chosen = views_dataset(work, args.views, host)
     trk = host.create(
         "tracker", "aruco", PluginContext(host=host, rig=ds.rig, intrinsics=ds.intrinsics), {}
     )
     by_d: dict[float, dict[str, list]] = {}
-    for i, rec in enumerate(ds):
+    for i, rec, d in chosen:
         view = View(ds.load_image(i), ds.intrinsics, rec.sample.pose)
         for angle in (-10.0, -5.0, 5.0, 10.0):
             out = augment(view, angle)
             trk.rig_tracker.reset()
             tk = trk.track(Frame(out.image, 0, out.intrinsics, "bench", 0))
-            r = by_d.setdefault(dist[rec.index], {"rot": [], "pos": [], "lost": []})
+            r = by_d.setdefault(d, {"rot": [], "pos": [], "lost": []})
             if tk.rig_pose is None:
                 r["lost"].append(1)
                 continue

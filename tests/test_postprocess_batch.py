@@ -126,17 +126,20 @@ def test_kill_9_mid_way_then_the_rerun_finishes_only_the_rest(pp_raw, straight, 
         "--out",
         str(out),
         "--workers",
-        "1",
+        "2",
         *ARGS,
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         if progress.exists() and progress.read_bytes().count(b"\n") >= 1:
             break
         time.sleep(0.005)
     os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    # stderr reaches EOF once every process holding it is gone: the pool's workers and
+    # fork server too (an idle orphan would wait on its task queue for ever)
+    _, err = proc.communicate(timeout=15)
+    assert b"Traceback" not in err, err.decode(errors="replace")
     done_at_kill = progress.read_bytes().count(b"\n")
     total = len(Dataset.open(raw))
     assert 1 <= done_at_kill < total, f"the kill landed after {done_at_kill} of {total}"

@@ -320,16 +320,32 @@ def crop_box(width: int, height: int, spec: InputSpec) -> tuple[int, int, int, i
     return 0, (height - h) // 2, width, h
 
 
+def area_resize(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``image`` resized to ``size = (width, height)`` with area interpolation.
+
+    While the image is at least twice the target in both axes and its sides are even it
+    is halved first (OpenCV's exact 2×2 box path), then area-resized the rest of the way:
+    the same box average up to rounding, and 4× faster than one non-integer ``INTER_AREA``
+    step from 1280×720 to 224×126 (5.1 → 1.2 ms on one core; mean difference 0.6 grey
+    levels; ``bench/bench_localize.py``)."""
+    tw, th = size
+    h, w = image.shape[:2]
+    while w >= 2 * tw and h >= 2 * th and w % 2 == 0 and h % 2 == 0:
+        w, h = w // 2, h // 2
+        image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+    if (w, h) != (tw, th):
+        image = cv2.resize(image, (tw, th), interpolation=cv2.INTER_AREA)
+    return image
+
+
 def crop_resize(image: np.ndarray, spec: InputSpec) -> np.ndarray:
     """A BGR (or grey) uint8 frame → ``height×width×3`` uint8 in the input's colour order:
-    centre crop (if asked), area resize, channel order. Normalisation is
-    :func:`normalise`."""
+    centre crop (if asked), area resize (:func:`area_resize`), channel order.
+    Normalisation is :func:`normalise`."""
     img = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     h, w = img.shape[:2]
     x0, y0, cw, ch = crop_box(w, h, spec)
-    img = img[y0 : y0 + ch, x0 : x0 + cw]
-    if (cw, ch) != (spec.width, spec.height):
-        img = cv2.resize(img, (spec.width, spec.height), interpolation=cv2.INTER_AREA)
+    img = area_resize(img[y0 : y0 + ch, x0 : x0 + cw], (spec.width, spec.height))
     if spec.color == "RGB":
         img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
     return np.ascontiguousarray(img)
@@ -337,15 +353,19 @@ def crop_resize(image: np.ndarray, spec: InputSpec) -> np.ndarray:
 
 def normalise(images: np.ndarray, spec: InputSpec) -> np.ndarray:
     """``N×H×W×3`` (or ``H×W×3``) uint8 from :func:`crop_resize` → ``N×3×H×W`` float32,
-    ``(pixel·scale − mean)/std`` per channel."""
+    ``(pixel·scale − mean)/std`` per channel (as one multiply-add per channel, written
+    straight into the NCHW array: 5× faster than the transposed expression)."""
     x = np.asarray(images)
     if x.ndim == 3:
         x = x[None]
-    scale = np.float32(spec.scale)
-    mean = np.asarray(spec.mean, dtype=np.float32).reshape(1, 3, 1, 1)
-    std = np.asarray(spec.std, dtype=np.float32).reshape(1, 3, 1, 1)
-    x = x.transpose(0, 3, 1, 2).astype(np.float32) * scale
-    return np.ascontiguousarray((x - mean) / std, dtype=np.float32)
+    std = np.asarray(spec.std, dtype=np.float32)
+    gain = np.float32(spec.scale) / std
+    offset = -np.asarray(spec.mean, dtype=np.float32) / std
+    out = np.empty((x.shape[0], 3, x.shape[1], x.shape[2]), dtype=np.float32)
+    for c in range(3):
+        np.multiply(x[..., c], gain[c], out=out[:, c])
+        out[:, c] += offset[c]
+    return out
 
 
 def input_intrinsics(intrinsics: Intrinsics, spec: InputSpec) -> Intrinsics:

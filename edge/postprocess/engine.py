@@ -31,6 +31,8 @@ import hashlib
 import json
 import logging
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -106,6 +108,34 @@ def _init_worker(ctx: Context) -> None:
     _CTX = ctx
 
 
+def _init_pool_worker(ctx: Context) -> None:
+    """A pool worker: :func:`_init_worker`, and gone as soon as the run that owns it.
+
+    A run killed with SIGKILL cannot stop its pool. A worker busy with a task then dies
+    quietly of SIGPIPE on writing its result (Python ignores SIGPIPE; restored here) instead
+    of printing a ``BrokenPipeError`` traceback on the user's terminal; an idle one, blocked
+    on a task queue whose write end it holds itself, would wait for ever: a watchdog thread
+    ends it when the owner's sentinel (a pipe multiprocessing keeps open in the owner)
+    closes. The run's files are safe either way: a sample counts only once the driver has
+    journalled it."""
+    _init_worker(ctx)
+    if hasattr(signal, "SIGPIPE"):
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    threading.Thread(target=_exit_with_owner, daemon=True).start()
+
+
+def _exit_with_owner() -> None:
+    """End this process (no clean-up: the owner is gone) once the process that started
+    it has exited."""
+    import multiprocessing as mp
+    from multiprocessing.connection import wait
+
+    owner = mp.parent_process()
+    if owner is not None:
+        wait([owner.sentinel])
+        os._exit(1)
+
+
 def _run_task(task: Task) -> TaskResult:
     assert _CTX is not None
     return process_sample(_CTX, *task)
@@ -128,7 +158,9 @@ def run_local(ctx: Context, tasks: Iterable[Task], workers: int) -> Iterator[Tas
     # forkserver (spawn where there is none): a forked child of a process whose OpenCV or
     # tqdm threads already ran can deadlock on their locks (seen here with fork)
     method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-    with mp.get_context(method).Pool(workers, initializer=_init_worker, initargs=(ctx,)) as pool:
+    with mp.get_context(method).Pool(
+        workers, initializer=_init_pool_worker, initargs=(ctx,)
+    ) as pool:
         yield from pool.imap_unordered(_run_task, tasks, chunksize=1)
 
 
