@@ -2,6 +2,8 @@
 
 * **Inference per frame** (a 1280×720 BGR frame → pose, preprocessing included):
   onnxruntime with 1 and 2 threads against the same network in torch (1 and 2 threads),
+  and the one-thread figure split into the graph and the preprocessing (against the
+  one-step ``INTER_AREA`` resize it replaced),
   measured in one run with the variants interleaved round by round, medians of the rounds
   and ratios to onnxruntime on one thread (target ≤ 10 ms on one core). torch needs the
   ``train`` extra; the network is rebuilt from the model card's architecture (latency does
@@ -22,6 +24,7 @@ import argparse
 import json
 import time
 
+import cv2
 import numpy as np
 
 from edge.host import config as config_mod
@@ -29,7 +32,7 @@ from edge.host.hookspecs import PluginContext
 from edge.host.loop import Session
 from edge.host.parts import build_parts
 from edge.host.registry import PluginHost
-from edge.localization import crop_resize, default_registry, normalise
+from edge.localization import crop_box, crop_resize, default_registry, normalise
 from edge.localization.processor import processor_factory
 
 MODEL = default_registry() / "pump-room"
@@ -49,11 +52,26 @@ def inference(host: PluginHost, rounds: int, per_round: int) -> dict:
     from plugins.onnx_pose.model import OnnxPoseModel
 
     img = frame_1280(host)
+    cv2_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)  # one core: OpenCV's resize must not borrow the second
     variants = {
         f"onnxruntime {n} thread(s)": OnnxPoseModel(MODEL / "model.onnx", n) for n in (1, 2)
     }
     fns = {k: (lambda m=m: m.estimate(img)) for k, m in variants.items()}
-    spec = next(iter(variants.values())).contract.input
+    ort1 = variants["onnxruntime 1 thread(s)"]
+    spec = ort1.contract.input
+    x = normalise(crop_resize(img, spec), spec)
+    fns["  of which the graph (1 thread)"] = lambda: ort1.run(x)
+    fns["  of which preprocessing"] = lambda: normalise(crop_resize(img, spec), spec)
+    box = crop_box(img.shape[1], img.shape[0], spec)
+
+    def one_step() -> None:  # before: one non-integer INTER_AREA step (5x slower)
+        x0, y0, w, h = box
+        small = cv2.resize(img[y0 : y0 + h, x0 : x0 + w], (spec.width, spec.height),
+                           interpolation=cv2.INTER_AREA)  # fmt: skip
+        normalise(cv2.cvtColor(small, cv2.COLOR_BGR2RGB), spec)
+
+    fns["  preprocessing, one INTER_AREA step"] = one_step
     try:
         import torch
 
@@ -82,6 +100,7 @@ def inference(host: PluginHost, rounds: int, per_round: int) -> dict:
             for _ in range(per_round):
                 f()
             times[k].append((time.perf_counter() - t0) / per_round * 1000.0)
+    cv2.setNumThreads(cv2_threads)
     med = {k: float(np.median(v)) for k, v in times.items()}
     ref = med["onnxruntime 1 thread(s)"]
     return {k: {"median_ms": v, "ratio_to_ort_1": v / ref} for k, v in med.items()}

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -21,6 +22,7 @@ from edge.localization import (  # noqa: E402
     InputSpec,
     OutputSpec,
     PoseModelContract,
+    area_resize,
     crop_box,
     crop_resize,
     input_intrinsics,
@@ -119,6 +121,38 @@ def test_the_preprocessing_is_the_contract_s(tmp_path: Path) -> None:
     np.testing.assert_allclose(pose.position, (rgb * 1000.0 + BIAS[:3]) / 1000.0, atol=1e-6)
     x = normalise(crop_resize(img, SPEC), SPEC)
     assert x.shape == (1, 3, 36, 64) and x.dtype == np.float32
+
+
+@pytest.mark.parametrize("size", [(1280, 720), (1281, 721), (640, 360), (300, 170)])
+def test_area_resize_is_the_one_step_area_average(size: tuple[int, int]) -> None:
+    """Halving first (even sides, ≥ 2× the target) then area: still a box average, exact on
+    a flat image; on blob texture (σ = 4 px, full contrast) within 2.5 grey levels of the
+    one-step area resize on average (the halved blocks that straddle an output pixel's
+    edge widen the kernel slightly); odd sides go in one step, bit for bit."""
+    w, h = size
+    rng = np.random.default_rng(3)
+    noise = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    textured = cv2.normalize(cv2.GaussianBlur(noise, (0, 0), 4), None, 0, 255, cv2.NORM_MINMAX)
+    direct = cv2.resize(textured, (224, 126), interpolation=cv2.INTER_AREA)
+    got = area_resize(textured, (224, 126))
+    assert got.shape == direct.shape and got.dtype == np.uint8
+    assert np.abs(got.astype(float) - direct).mean() < 2.5
+    flat = np.full((h, w, 3), 77, np.uint8)
+    assert np.all(area_resize(flat, (224, 126)) == 77)
+    if w % 2:  # no halving step for odd sides: the one-step result itself
+        assert np.array_equal(got, direct)
+
+
+def test_normalise_is_the_contract_s_formula() -> None:
+    spec = InputSpec(width=8, height=4, scale=1 / 255, mean=(0.485, 0.456, 0.406),
+                     std=(0.229, 0.224, 0.225))  # fmt: skip
+    img = np.random.default_rng(0).integers(0, 256, (2, 4, 8, 3), dtype=np.uint8)
+    want = (img.transpose(0, 3, 1, 2) / 255.0 - np.array(spec.mean)[:, None, None]) / np.array(
+        spec.std
+    )[:, None, None]
+    got = normalise(img, spec)
+    assert got.dtype == np.float32 and got.shape == (2, 3, 4, 8) and got.flags.c_contiguous
+    np.testing.assert_allclose(got, want, atol=1e-5)
 
 
 def test_the_training_camera_is_checked(tmp_path: Path, caplog) -> None:

@@ -324,10 +324,12 @@ def area_resize(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """``image`` resized to ``size = (width, height)`` with area interpolation.
 
     While the image is at least twice the target in both axes and its sides are even it
-    is halved first (OpenCV's exact 2×2 box path), then area-resized the rest of the way:
-    the same box average up to rounding, and 4× faster than one non-integer ``INTER_AREA``
-    step from 1280×720 to 224×126 (5.1 → 1.2 ms on one core; mean difference 0.6 grey
-    levels; ``bench/bench_localize.py``)."""
+    is halved first (OpenCV's exact 2×2 box path), then area-resized the rest of the way.
+    Still a box average over the same footprint, but the halved blocks that straddle an
+    output pixel's edge widen the kernel slightly: on a rendered 1280×720 frame it differs
+    from one non-integer ``INTER_AREA`` step by 0.6 grey levels on average (1.8 on
+    full-contrast blob texture), and it is 4× faster (5.1 → 1.2 ms to 224×126 on one
+    core). Training and inference share it, so a model sees what it was trained on."""
     tw, th = size
     h, w = image.shape[:2]
     while w >= 2 * tw and h >= 2 * th and w % 2 == 0 and h % 2 == 0:
