@@ -287,45 +287,93 @@ def bench_zoom(args, work: Path, host: PluginHost) -> dict:
     return {"zoom": out}
 
 
+ROLLS_DEG = (-10.0, -5.0, 5.0, 10.0)
+
+
+def rolled_renders(
+    chosen: list[tuple[int, Any, float]], per_distance: int, host: PluginHost
+) -> dict[tuple[int, float], np.ndarray]:
+    """The simulator's render of every chosen view with the camera itself rolled about its
+    optical axis by each of :data:`ROLLS_DEG` (``R_world←cam · Rz(+θ)``, what
+    :func:`augment` claims its output is): the same scene, camera and noise settings as
+    :func:`views_dataset`. Keyed ``(dataset index, angle)``."""
+    from bench.simdata import MarkerViews, marker_views
+    from plugins.sim.camera import SimCamera
+    from plugins.sim.scene import Scene, load_rig
+
+    sc = Scene.load("pump-room").with_primary_rig(load_rig("aruco"))
+    views = marker_views(sc.layout(), DISTANCES, math.ceil(per_distance * SPARE_VIEWS), seed=7)
+    poses, keys = [], []
+    for i, rec, _ in chosen:
+        R, p, _ = views[rec.sample.frame_index]
+        for angle in ROLLS_DEG:
+            poses.append((R @ geometry.rodrigues([0.0, 0.0, math.radians(angle)]), p))
+            keys.append((i, angle))
+    cam = SimCamera.with_scene(PluginContext(host=host), sc, MarkerViews(poses), width=1024,
+                               height=768, auto_exposure=False, noise=True, seed=7)  # fmt: skip
+    cam.open()
+    out = {}
+    try:
+        for key in keys:
+            out[key] = cam.read().image
+    finally:
+        cam.close()
+    return out
+
+
 def bench_retrack(args, work: Path, host: PluginHost) -> dict:
-    """Rotation labels against re-tracking, per distance (the tracker's repeatability on a
-    resampled image is what limits the agreement at 1-2 m)."""
+    """Rotation labels against re-tracking, per distance: the augmented image, and — the
+    floor — the simulator's render of the camera really rolled by the same angle, both
+    tracked and compared with the same label (the augmentation applied to the tracked
+    pose of the original). Where the two agree equally badly, the limit is the tracker's
+    repeatability on another pixel grid, not the label."""
     ds, _, chosen = views_dataset(work, args.views, host)
     trk = host.create(
         "tracker", "aruco", PluginContext(host=host, rig=ds.rig, intrinsics=ds.intrinsics), {}
     )
-    by_d: dict[float, dict[str, list]] = {}
+    real = rolled_renders(chosen, args.views, host)
+
+    def disagreement(image: np.ndarray, label: Any) -> tuple[float, float] | None:
+        trk.rig_tracker.reset()
+        tk = trk.track(Frame(image, 0, ds.intrinsics, "bench", 0))
+        if tk.rig_pose is None:
+            return None
+        got = tk.rig_pose.camera_pose()
+        rot = geometry.rotation_error_deg(got.quaternion, label.quaternion)
+        dist = float(np.linalg.norm(label.position))
+        return rot, 100 * geometry.translation_error(got.position, label.position) / dist
+
+    by_d: dict[float, dict[str, dict[str, list]]] = {}
     for i, rec, d in chosen:
         view = View(ds.load_image(i), ds.intrinsics, rec.sample.pose)
-        for angle in (-10.0, -5.0, 5.0, 10.0):
+        for angle in ROLLS_DEG:
             out = augment(view, angle)
-            trk.rig_tracker.reset()
-            tk = trk.track(Frame(out.image, 0, out.intrinsics, "bench", 0))
-            r = by_d.setdefault(d, {"rot": [], "pos": [], "lost": []})
-            if tk.rig_pose is None:
-                r["lost"].append(1)
-                continue
-            got = tk.rig_pose.camera_pose()
-            r["rot"].append(geometry.rotation_error_deg(got.quaternion, out.pose.quaternion))
-            r["pos"].append(
-                100
-                * geometry.translation_error(got.position, out.pose.position)
-                / float(np.linalg.norm(out.pose.position))
-            )
+            for kind, image in (("augmented", out.image), ("real roll", real[(i, angle)])):
+                r = by_d.setdefault(d, {}).setdefault(kind, {"rot": [], "pos": [], "lost": []})
+                e = disagreement(image, out.pose)
+                if e is None:
+                    r["lost"].append(1)
+                    continue
+                r["rot"].append(e[0])
+                r["pos"].append(e[1])
     trk.close()
-    print("\n== rotation labels vs re-tracking the rotated image (aruco; ±5°, ±10°)")
-    print(
-        f"{'dist m':>7}{'images':>7}{'rot° med':>9}{'rot° p90':>9}{'pos % med':>10}{'pos % p90':>10}{'lost':>6}"
-    )
+    print("\n== rotation labels vs re-tracking (aruco; ±5°, ±10°): the augmented image, and the"
+          " camera really rolled (simulator)")  # fmt: skip
+    print(f"{'dist m':>7} {'image':<10}{'images':>7}{'rot° med':>9}{'rot° p90':>9}"
+          f"{'pos % med':>10}{'pos % p90':>10}{'lost':>6}")  # fmt: skip
     rows = []
-    for d, r in sorted(by_d.items()):
-        rot, pos = sorted(r["rot"]), sorted(r["pos"])
-        p90 = lambda v: v[min(len(v) - 1, int(0.9 * len(v)))]  # noqa: E731
-        row = {"distance_m": d, "images": len(rot), "rotation_deg_median": statistics.median(rot), "rotation_deg_p90": p90(rot),
-               "position_pct_median": statistics.median(pos), "position_pct_p90": p90(pos), "lost": len(r["lost"])}  # fmt: skip
-        rows.append(row)
-        print(f"{d:>7g}{len(rot):>7}{row['rotation_deg_median']:>9.3f}{row['rotation_deg_p90']:>9.3f}"
-              f"{row['position_pct_median']:>10.3f}{row['position_pct_p90']:>10.3f}{row['lost']:>6}")  # fmt: skip
+    p90 = lambda v: v[min(len(v) - 1, int(0.9 * len(v)))]  # noqa: E731
+    for d, kinds in sorted(by_d.items()):
+        for kind, r in kinds.items():
+            rot, pos = sorted(r["rot"]), sorted(r["pos"])
+            row = {"distance_m": d, "image": kind, "images": len(rot),
+                   "rotation_deg_median": statistics.median(rot), "rotation_deg_p90": p90(rot),
+                   "position_pct_median": statistics.median(pos), "position_pct_p90": p90(pos),
+                   "lost": len(r["lost"])}  # fmt: skip
+            rows.append(row)
+            print(f"{d:>7g} {kind:<10}{len(rot):>7}{row['rotation_deg_median']:>9.3f}"
+                  f"{row['rotation_deg_p90']:>9.3f}{row['position_pct_median']:>10.3f}"
+                  f"{row['position_pct_p90']:>10.3f}{row['lost']:>6}")  # fmt: skip
     return {"retrack": rows}
 
 
