@@ -6,7 +6,7 @@ frame area-resized), trains a regressor, exports it with the contract (the comma
 and the training data's hash in its metadata), and evaluates it on 200 random views never
 used in training (another seed), rendered without the marker and with it::
 
-    nice -n 10 .venv/bin/python -m models.build_shipped            # the shipped settings
+    .venv/bin/python -m models.build_shipped            # the shipped settings (~48 min, 2 cores)
     .venv/bin/python -m models.build_shipped --views 300 --epochs 3 --out /tmp/reg   # quick
 
 The evaluation is written into the card (``evaluation``); ``tests/test_shipped_model.py``
@@ -69,15 +69,15 @@ def evaluate(onnx_path: Path, views: simdata.RenderedViews, mean_pose: np.ndarra
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--views", type=int, default=2400, help="training views (each twice)")
+    p.add_argument("--views", type=int, default=6000, help="training views (each twice)")
     p.add_argument("--backbone", default="efficientnet-lite0")
-    p.add_argument("--freeze-blocks", type=int, default=11)
+    p.add_argument("--freeze-blocks", type=int, default=14)
     p.add_argument("--rotation", default="6d")
     p.add_argument("--loss", default="learned")
-    p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--epochs", type=int, default=36)
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", type=Path, default=REGISTRY / SCENE)
     p.add_argument("--work", type=Path, default=Path("runs/build_shipped"), help="checkpoints")
     args = p.parse_args(argv)
