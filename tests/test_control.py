@@ -11,7 +11,7 @@ import pytest
 
 from edge.collection.processor import CollectionProcessor
 from edge.host import config as config_mod
-from edge.host.control import Ack, Command, ControlChannel
+from edge.host.control import Ack, Command, CommandRefused, ControlChannel
 from edge.host.hookspecs import hookimpl
 from edge.host.loop import Session
 from edge.host.parts import build_parts
@@ -153,6 +153,17 @@ def test_commands_from_another_thread_are_applied_between_frames() -> None:
     assert len(acks) == 50 and applied == ["pause"] * 50
     assert all(f.result(timeout=0).frame == 3 for f in futures)
     assert len(channel.acks) == 50
+
+
+def test_skip_shell_sends_the_hint_to_another_shell(scripted_run) -> None:
+    _, proc, _ = scripted_run
+    cur = proc._hint_ball()
+    shell = proc.balls.balls[cur].radius_m
+    msg = proc.apply(Command("skip_shell", {"shell_m": shell}))
+    assert "skipped" in msg and proc.hint_skipped[cur].all()
+    assert proc.balls.balls[proc._hint_ball()].radius_m != shell
+    with pytest.raises(CommandRefused, match="no shell of 3.3 m"):
+        proc.apply(Command("skip_shell", {"shell_m": 3.3}))
 
 
 def test_reset_shell_forgets_its_viewpoints(scripted_run) -> None:

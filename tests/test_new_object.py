@@ -215,3 +215,23 @@ def test_the_goal_sink_ends_a_stalled_collection(tmp_path) -> None:
     assert _commands(control) == []
     sink.on_frame(_frame(), FrameResult(tracking=Tracking()))
     assert _commands(control) == ["stop"] and "no new sample in 5 frames" in sink.reason
+
+
+def test_a_stall_sends_the_operator_to_the_next_shell_before_it_ends(tmp_path) -> None:
+    """Shells 0.5 / 1 m, both below the goal, the hint on 0.5 m: the first stall gives up
+    the hinted shell (``skip_shell``), the second — with no other shell left — stops."""
+    from edge.host.session_info import FrameResult
+    from edge.types import NavigationHint, Tracking
+
+    sink, control = _goal_sink(tmp_path, shells=[0.5, 1.0])
+    hint = NavigationHint(0.5, np.array([0, 0, 1.0]), np.array([0, 0, 0.5]), 0.3, 0.1)
+    stalled = FrameResult(tracking=Tracking(), hint=hint)
+    for _ in range(5):
+        sink.on_frame(_frame(), stalled)
+    acks = control.drain(lambda c: "ok", 0)
+    assert [(a.command.name, a.command.args) for a in acks] == [("skip_shell", {"shell_m": 0.5})]
+    assert sink.reason is None and sink.since_sample == 0
+    hint_1m = NavigationHint(1.0, np.array([0, 0, 1.0]), np.array([0, 0, 1.0]), 0.3, 0.1)
+    for _ in range(5):
+        sink.on_frame(_frame(), FrameResult(tracking=Tracking(), hint=hint_1m))
+    assert _commands(control) == ["stop"] and "no new sample in 5 frames" in sink.reason

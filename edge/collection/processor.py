@@ -235,7 +235,7 @@ class CollectionProcessor:
     a dataset (``--resume``): their viewpoints re-seed the balls.
 
     Commands (:mod:`edge.host.control`) it carries out between frames: ``pause``,
-    ``resume``, ``reset_shell``, ``set_lambda``, ``set_rho``.
+    ``resume``, ``reset_shell``, ``skip_shell``, ``set_lambda``, ``set_rho``.
     """
 
     def __init__(
@@ -452,6 +452,15 @@ class CollectionProcessor:
             ball.reset()
             self.balls_rev += 1
             return f"shell {ball.radius_m:g} m reset: its kept viewpoints are forgotten"
+        if name == "skip_shell":
+            ball = self._ball(command.number("shell_m"))
+            i = next(k for k, b in enumerate(self.balls.balls) if b is ball)
+            self.hint_skipped[i][:] = True
+            self._hint_key = None
+            return (
+                f"shell {ball.radius_m:g} m skipped: the hint goes on to the nearest shell "
+                "still below the goal"
+            )
         if name == "set_lambda":
             value = command.number("value")
             assert value is not None

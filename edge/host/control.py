@@ -18,6 +18,10 @@ name             args                                         effect
 ``reset_shell``  ``shell_m`` (float, m)                       forget the kept viewpoints of
                                                               that ball (the dataset keeps
                                                               its samples)
+``skip_shell``   ``shell_m`` (float, m)                       the hint gives up that ball's
+                                                              remaining targets and sends
+                                                              the operator to the nearest
+                                                              shell still below the goal
 ``set_lambda``   ``value`` (chord); ``shell_m`` (optional)   λ of one shell, or all
 ``set_rho``      ``value`` (Crete blur, (0, 1])               the blur gate's threshold
 ===============  ==========================================  ==============================
@@ -38,7 +42,7 @@ from edge.errors import WatchPoseError
 
 log = logging.getLogger("watchpose.control")
 
-COMMANDS = ("pause", "resume", "stop", "reset_shell", "set_lambda", "set_rho")
+COMMANDS = ("pause", "resume", "stop", "reset_shell", "skip_shell", "set_lambda", "set_rho")
 
 
 class CommandRefused(WatchPoseError):

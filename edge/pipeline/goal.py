@@ -11,7 +11,10 @@ knows the truth (the simulator).
   with a located camera (the processor hints until the hinted ball is full, so this means
   every target it could still send the operator to is covered); or when ``stall_frames``
   frames in a row (0 = never) brought no new kept sample (the operator is being sent to
-  targets nobody can reach: behind a wall, where the marker is hidden).
+  targets nobody can reach: behind a wall, where the marker is hidden) *and* no other shell
+  is left below the goal. While one is, a stall first gives up the hinted shell instead
+  (``skip_shell``: the hint goes on to the nearest shell below the goal) and the count
+  starts again — without it a session could end with a shell never entered.
 * **Label accuracy.** For each kept sample whose frame carries the simulator's truth
   (``frame.truth["rigs"][rig]["camera_pose_mcs"]``), the truth in the sample's frame (the
   object frame through the session's object calibration, as the processor maps the
@@ -73,6 +76,8 @@ class GoalSink:
         self.balls = self.settings.build_balls(centre)
         self.rig_name: str | None = None
         self.no_hint = 0
+        self.hinted_shell_m: float | None = None  # the shell the last hint pointed into
+        self.skipped_shells: list[float] = []
         self.reason: str | None = None
         self.labels = 0
         self._fh: Any = None
@@ -96,7 +101,9 @@ class GoalSink:
         if self.reason is not None:
             return
         self.since_sample = 0 if result.sample is not None else self.since_sample + 1
-        if 0 < self.stall_frames <= self.since_sample:
+        if result.hint is not None:
+            self.hinted_shell_m = float(result.hint.shell_m)
+        if 0 < self.stall_frames <= self.since_sample and not self._skip_stalled_shell():
             self._stop(f"no new sample in {self.stall_frames} frames")
         if "distance_m" not in result.metrics:  # no located camera: the hint says nothing
             return
@@ -125,6 +132,23 @@ class GoalSink:
         goal = self.settings.goal_coverage
         if self.reason is None and all(b.coverage >= goal for b in self.balls.balls):
             self._stop(f"coverage goal {goal:g} reached on every shell")
+
+    def _skip_stalled_shell(self) -> bool:
+        """On a stall: give up the hinted shell if another one is still below the goal
+        (and not given up before); True if it did (the stall count starts again)."""
+        stalled = self.hinted_shell_m
+        goal = self.settings.goal_coverage
+        others = [b.radius_m for b in self.balls.balls
+                  if b.coverage < goal and b.radius_m != stalled
+                  and b.radius_m not in self.skipped_shells]  # fmt: skip
+        if stalled is None or not others or self.ctx.control is None:
+            return False
+        self.skipped_shells.append(stalled)
+        self.since_sample = 0
+        log.info("new-object: no new sample in %d frames on the %g m shell; sending the "
+                 "operator on (%s)", self.stall_frames, stalled, self.coverage())  # fmt: skip
+        self.ctx.control.submit(Command("skip_shell", {"shell_m": stalled}, source=SINK_NAME))
+        return True
 
     def _stop(self, reason: str) -> None:
         self.reason = reason
