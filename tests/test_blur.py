@@ -122,3 +122,9 @@ def test_meter_measures_at_working_width() -> None:
     half = BlurMeter(working_width=640)
     area = cv2.resize(img, (640, 360), interpolation=cv2.INTER_AREA)
     assert half.measure(img) == pytest.approx(sk_blur_effect(area), abs=TOL)
+    # a narrower frame is measured at its own size, never upscaled (which would add blur)
+    assert meter.working_size(640, 480) == (640, 480)
+    assert meter.measure(area) == pytest.approx(sk_blur_effect(area), abs=TOL)
+    assert meter.measure(area) < sk_blur_effect(
+        cv2.resize(area, (1024, 576), interpolation=cv2.INTER_LINEAR)
+    )

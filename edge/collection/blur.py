@@ -24,7 +24,10 @@ value differs from skimage's float64 result only by rounding (≈1e-12). Colour 
 inputs run a float64 OpenCV path.
 
 The metric depends on resolution (the same scene photographed at half the size looks
-sharper), so :class:`BlurMeter` evaluates it at a fixed working width and records it.
+sharper), so :class:`BlurMeter` evaluates frames wider than a working width at that width
+and records it. Narrower frames are measured at their own size: upscaling adds the
+interpolation's blur, which is not in the scene (a sharp real 640×480 webcam frame
+measures 0.35 natively and 0.49 upscaled to 1024, at the edge of ρ = 0.5).
 """
 
 from __future__ import annotations
@@ -222,11 +225,13 @@ def blur_effect(image: np.ndarray, h_size: int = 11) -> float:
 
 @dataclass(frozen=True)
 class BlurMeter:
-    """The ρ gate's measurement: blur effect of the grey frame at a fixed working width.
+    """The ρ gate's measurement: blur effect of the grey frame at most a working width wide.
 
-    ``working_width`` (pixels) is the width at which ρ applies: frames of another width
-    are resized (``INTER_LINEAR``, aspect kept) before measuring; 0 measures at the native
-    resolution. (``INTER_AREA`` would be the textbook downscale but costs ~12 ms for
+    ``working_width`` (pixels) is the width at which ρ applies to larger frames: a wider
+    frame is downscaled to it (``INTER_LINEAR``, aspect kept) before measuring; a frame no
+    wider is measured as it is (never upscaled: interpolation blur would count as the
+    scene's — at 640×480 on pump-plinth half the sharp frames failed ρ = 0.5 upscaled to
+    1024, 7 % at native size); 0 always measures at the native resolution. (``INTER_AREA`` would be the textbook downscale but costs ~12 ms for
     1280 → 1024 here against ~0.6 ms; integer factors 2, 4 … use ``INTER_AREA``, which is
     fast for them.) The grey conversion is OpenCV's (``cv2.COLOR_BGR2GRAY``, as
     :attr:`edge.types.Frame.gray`), so the value equals ``skimage.measure.blur_effect`` of
@@ -242,7 +247,7 @@ class BlurMeter:
 
     def working_size(self, width: int, height: int) -> tuple[int, int]:
         """``(width, height)`` at which an image of this size is measured."""
-        if self.working_width == 0 or self.working_width == width:
+        if self.working_width == 0 or width <= self.working_width:
             return width, height
         return self.working_width, max(MIN_SIZE, round(height * self.working_width / width))
 
@@ -272,6 +277,7 @@ class BlurMeter:
             "metric": "crete2007-blur-effect (skimage.measure.blur_effect)",
             "h_size": self.h_size,
             "working_width_px": self.working_width or "native",
+            "narrower_frames": "native size (never upscaled)",
             "grey": "cv2.COLOR_BGR2GRAY",
             "resize": "cv2.INTER_AREA for integer factors, else cv2.INTER_LINEAR",
         }

@@ -23,7 +23,7 @@ A frame becomes a sample only if it passes, in this order:
    (:func:`edge.geometry.centre_shift_px`) with the angular and linear velocity from
    consecutive tracked poses; with a monitor that has no blur figure, the bound
    ``(ω + v/d) · exposure · f`` (``f`` = fx);
-6. **blur** — the Crete blur metric at the working width ≤ ρ (the most expensive: last).
+6. **blur** — the Crete blur metric (at most the working width) ≤ ρ (the most expensive: last).
 
 The order is by cost per evaluation (``python -m bench.bench_collect --only gates``,
 docs/collection.md): the shell and object gates cost a few µs, the λ query tens of µs,

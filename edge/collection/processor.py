@@ -69,8 +69,9 @@ class CollectConfig:
     * ``ball_centre_m`` — the ball centre in the MCS when there is no object calibration;
       ``object_calibration`` — JSON from ``watchpose calibrate-object``: poses and balls
       are then in the object frame, centred on its ball centre;
-    * ``rho`` — blur threshold; ``blur_width`` — working width (px) at which ρ applies
-      (0 = native); ``blur_h_size`` — the metric's re-blur filter size;
+    * ``rho`` — blur threshold; ``blur_width`` — working width (px) at which ρ applies to
+      wider frames (narrower ones are measured at their own size, never upscaled; 0 =
+      always native); ``blur_h_size`` — the metric's re-blur filter size;
     * ``object_view_box`` — the object gate: with an object calibration, the object's
       centre (the ball centre) must project inside this central share of the image's width
       and height (0 = off; no calibration: off);
