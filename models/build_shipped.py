@@ -71,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--views", type=int, default=6000, help="training views (each twice)")
     p.add_argument("--backbone", default="efficientnet-lite0")
+    p.add_argument("--width", type=int, default=224, help="network input width (px)")
+    p.add_argument("--height", type=int, default=126, help="network input height (px)")
     p.add_argument("--freeze-blocks", type=int, default=14)
     p.add_argument("--rotation", default="6d")
     p.add_argument("--loss", default="learned")
@@ -86,9 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         shlex.quote(a) for a in ["python", "-m", "models.build_shipped", *sys.argv[1:]]
     )
     host = PluginHost()
-    net = NetConfig(
-        backbone=args.backbone, freeze_blocks=args.freeze_blocks, rotation=args.rotation
-    )
+    net = NetConfig(backbone=args.backbone, width=args.width, height=args.height,
+                    freeze_blocks=args.freeze_blocks, rotation=args.rotation)  # fmt: skip
     spec = input_spec(net)
     t0 = time.monotonic()
     cached = args.work / f"views-{args.views}-{spec.width}x{spec.height}.pkl"

@@ -65,7 +65,7 @@ def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | P
     for q in quiet:  # the exporter's passes log every step at INFO
         q.setLevel(logging.WARNING)
     try:
-        proto = _export(model, x, spec.name, contract.output.name, path)
+        proto = export_module(model, x, spec.name, contract.output.name, path)
     finally:
         for q, lvl in zip(quiet, levels):
             q.setLevel(lvl)
@@ -78,11 +78,12 @@ def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | P
     return path
 
 
-def _export(
-    model: PoseRegressor, x: torch.Tensor, input_name: str, output_name: str, path: Path
+def export_module(
+    model: torch.nn.Module, x: torch.Tensor, input_name: str, output_name: str, path: Path
 ) -> onnx.ModelProto:
-    """The exported graph, read back from ``path`` (which the caller overwrites with the
-    graph and its metadata)."""
+    """Export ``model`` (eval mode, one input, one output, batch axis symbolic) to
+    ``path`` and return the graph read back (the caller may add metadata and save it
+    again)."""
     import contextlib
     import io
     import warnings

@@ -7,7 +7,8 @@ resume (torch; never imported at run time).
   (stored in the network, so its output is in millimetres again), quaternion labels on
   one hemisphere (w ≥ 0, the dataset's convention);
 * where the backbone has a frozen prefix, its features are computed once for every image
-  and cached (float16); each step then runs only the trainable blocks and the head;
+  (by onnxruntime, several times faster than torch here: :mod:`models.features`) and
+  cached (float16); each step then runs only the trainable blocks and the head;
 * Adam with a cosine learning-rate decay; after every epoch the validation errors
   (median/mean mm and degrees, :mod:`edge.localization.evaluation`) and a checkpoint
   (``OUT/checkpoint.pt``: model, optimiser, loss weights, epoch, history, RNG states);
@@ -102,20 +103,21 @@ def _labels(poses: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor
 
 
 class Inputs:
-    """Network inputs by index: cached prefix features, or images normalised per batch."""
+    """Network inputs by index: cached prefix features (computed once, by onnxruntime:
+    :mod:`models.features`), or images normalised per batch."""
 
-    def __init__(self, model: PoseRegressor, images: np.ndarray, spec: InputSpec, chunk: int = 64):
+    def __init__(
+        self, model: PoseRegressor, images: np.ndarray, spec: InputSpec, progress: bool = False
+    ):
         self.images = images
         self.spec = spec
         self.feats: torch.Tensor | None = None
         if model.has_prefix:
-            out = []
-            model.prefix.eval()
-            with torch.no_grad():
-                for i in range(0, len(images), chunk):
-                    x = torch.from_numpy(normalise(images[i : i + chunk], spec))
-                    out.append(model.prefix(x).to(torch.float16))
-            self.feats = torch.cat(out)
+            from models.features import prefix_features
+
+            self.feats = prefix_features(
+                model.prefix, images, spec, torch.get_num_threads(), progress=progress
+            )
 
     def __call__(self, idx: np.ndarray) -> torch.Tensor:
         if self.feats is not None:
@@ -198,7 +200,7 @@ def fit(
         rng.bit_generator.state = ck["numpy_rng"]
         log.info("resumed from %s after epoch %d", ckpt_path, ck["epoch"] + 1)
     t0 = time.monotonic()
-    inputs = Inputs(model, train.images, spec)
+    inputs = Inputs(model, train.images, spec, progress)
     val_inputs = Inputs(model, val.images, spec) if val is not None and len(val) else None
     cache_s = time.monotonic() - t0
     epoch_times = []
