@@ -25,7 +25,7 @@ import torch
 
 from bench.harness import Bench, Timing
 from edge.localization import InputSpec, normalise
-from models.features import prefix_session
+from models.features import INPUT, prefix_session
 from models.nets import NetConfig, PoseRegressor
 
 BATCH = 64
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
                 prefix(torch.from_numpy(x))
 
         def run_ort(sess=sess) -> None:
-            sess.run(None, {"x": x})
+            sess.run(None, {INPUT: x})
 
         run_torch(), run_ort()  # warm-up
         samples: dict[str, list[float]] = {"torch": [], "onnxruntime": []}

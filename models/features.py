@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -22,10 +23,15 @@ from torch import nn
 
 from edge.localization import InputSpec, normalise
 
+if TYPE_CHECKING:
+    import onnxruntime
+
 INPUT, OUTPUT = "x", "features"
 
 
-def prefix_session(prefix: nn.Module, spec: InputSpec, threads: int):
+def prefix_session(
+    prefix: nn.Module, spec: InputSpec, threads: int
+) -> onnxruntime.InferenceSession:
     """An onnxruntime session of ``prefix`` (eval mode) for inputs of ``spec``'s size, on
     ``threads`` intra-op threads; the ONNX file is temporary (the session holds the graph)."""
     import onnxruntime as ort
