@@ -6,7 +6,7 @@ frame area-resized), trains a regressor, exports it with the contract (the comma
 and the training data's hash in its metadata), and evaluates it on 200 random views never
 used in training (another seed), rendered without the marker and with it::
 
-    .venv/bin/python -m models.build_shipped            # the shipped settings (~48 min, 2 cores)
+    .venv/bin/python -m models.build_shipped            # the shipped settings (~58 min, 2 cores)
     .venv/bin/python -m models.build_shipped --views 300 --epochs 3 --out /tmp/reg   # quick
 
 The evaluation is written into the card (``evaluation``); ``tests/test_shipped_model.py``
@@ -71,9 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--views", type=int, default=6000, help="training views (each twice)")
     p.add_argument("--backbone", default="efficientnet-lite0")
-    p.add_argument("--width", type=int, default=224, help="network input width (px)")
-    p.add_argument("--height", type=int, default=126, help="network input height (px)")
-    p.add_argument("--freeze-blocks", type=int, default=14)
+    p.add_argument("--width", type=int, default=192, help="network input width (px)")
+    p.add_argument("--height", type=int, default=108, help="network input height (px)")
+    p.add_argument("--freeze-blocks", type=int, default=13)
     p.add_argument("--rotation", default="6d")
     p.add_argument("--loss", default="learned")
     p.add_argument("--epochs", type=int, default=36)
