@@ -81,8 +81,8 @@ def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | P
 def export_module(
     model: torch.nn.Module, x: torch.Tensor, input_name: str, output_name: str, path: Path
 ) -> onnx.ModelProto:
-    """Export ``model`` (eval mode, one input, one output, batch axis symbolic) to
-    ``path`` and return the graph read back (the caller may add metadata and save it
+    """Export ``model`` (in eval mode; one input, one output, the batch axis symbolic)
+    to ``path`` and return the graph read back (the caller may add metadata and save it
     again)."""
     import contextlib
     import io

@@ -7,7 +7,7 @@ resume (torch; never imported at run time).
   (stored in the network, so its output is in millimetres again), quaternion labels on
   one hemisphere (w ≥ 0, the dataset's convention);
 * where the backbone has a frozen prefix, its features are computed once for every image
-  (by onnxruntime, several times faster than torch here: :mod:`models.features`) and
+  (by onnxruntime, about 10× faster than torch here: :mod:`models.features`) and
   cached (float16); each step then runs only the trainable blocks and the head;
 * Adam with a cosine learning-rate decay; after every epoch the validation errors
   (median/mean mm and degrees, :mod:`edge.localization.evaluation`) and a checkpoint

@@ -231,9 +231,9 @@ class BlurMeter:
     frame is downscaled to it (``INTER_LINEAR``, aspect kept) before measuring; a frame no
     wider is measured as it is (never upscaled: interpolation blur would count as the
     scene's — at 640×480 on pump-plinth half the sharp frames failed ρ = 0.5 upscaled to
-    1024, 7 % at native size); 0 always measures at the native resolution. (``INTER_AREA`` would be the textbook downscale but costs ~12 ms for
-    1280 → 1024 here against ~0.6 ms; integer factors 2, 4 … use ``INTER_AREA``, which is
-    fast for them.) The grey conversion is OpenCV's (``cv2.COLOR_BGR2GRAY``, as
+    1024, 7 % at native size); 0 always measures at the native resolution.
+    (``INTER_AREA`` would be the textbook downscale but costs ~12 ms for 1280 → 1024 here
+    against ~0.6 ms; integer factors 2, 4 … use ``INTER_AREA``, which is fast for them.) The grey conversion is OpenCV's (``cv2.COLOR_BGR2GRAY``, as
     :attr:`edge.types.Frame.gray`), so the value equals ``skimage.measure.blur_effect`` of
     that grey image at that size.
     """
