@@ -454,8 +454,8 @@ class CollectionProcessor:
             self.balls_rev += 1
             return f"shell {ball.radius_m:g} m reset: its kept viewpoints are forgotten"
         if name == "skip_shell":
-            ball = self._ball(command.number("shell_m"))
-            i = next(k for k, b in enumerate(self.balls.balls) if b is ball)
+            i = self._ball_index(command.number("shell_m"))
+            ball = self.balls.balls[i]
             self.hint_skipped[i][:] = True
             self._hint_key = None
             return (
@@ -486,9 +486,12 @@ class CollectionProcessor:
         raise CommandRefused(f"{name}: not a collection command")
 
     def _ball(self, shell_m: float | None) -> Any:
-        for b in self.balls.balls:
+        return self.balls.balls[self._ball_index(shell_m)]
+
+    def _ball_index(self, shell_m: float | None) -> int:
+        for i, b in enumerate(self.balls.balls):
             if shell_m is not None and abs(b.radius_m - shell_m) < 1e-9:
-                return b
+                return i
         raise CommandRefused(
             f"no shell of {shell_m:g} m; shells: "
             + ", ".join(f"{b.radius_m:g}" for b in self.balls.balls)
