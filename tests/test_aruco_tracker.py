@@ -184,6 +184,51 @@ def test_flip_held_by_history_on_a_static_far_camera() -> None:
     assert flips_held < flips_fresh / 5
 
 
+def _pair_detections(rig, R, t, rng=None, sigma_px: float = 0.0) -> list[Detection]:
+    """Every element of ``rig`` projected from ``T_cam←MCS = (R, t)``, with corner noise."""
+    out = []
+    for e in rig.elements:
+        c = cv2.projectPoints(e.corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K, INTR.dist)[0]
+        c = c.reshape(4, 2) + (rng.normal(0, sigma_px, (4, 2)) if rng is not None else 0.0)
+        out.append(Detection(e.family, e.marker_id, c))
+    return out
+
+
+def test_a_flip_held_by_history_is_no_label() -> None:
+    """The previous frame's rotation holds the nested pair on its flip branch (hysteresis)
+    although the image now fits the other branch better: the held pose is reported, but
+    its reliability is below the collection gate (0.5) — the image does not back it; a
+    fresh tracker on the same frame finds the true pose, reliably. (Before, the held flip,
+    40° off, kept reliability 0.92 and went into the dataset.)"""
+    rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0)
+    R, t = look_at_pose(2.0, 20.0, azimuth_deg=15.0)
+    big = rig.element("big")
+    R_flip, t_flip = pose.solve_square(
+        _pair_detections(rig, R, t)[0].corners, big.size_m, INTR
+    ).alternative
+    assert pose.rotation_angle_deg(R_flip, R) > 35.0
+    tracker = RigTracker(rig, "test")
+    tracker.update(_pair_detections(rig, R_flip, t_flip), INTR, t_ns=0)  # the flip, exactly
+    dets = _pair_detections(rig, R, t, np.random.default_rng(0), 0.05)
+    held = tracker.update(dets, INTR, t_ns=33_000_000).rig_pose
+    fresh = RigTracker(rig, "test").update(dets, INTR).rig_pose
+    assert held is not None and fresh is not None
+    assert pose.rotation_angle_deg(held.R, R_flip) < 2.0  # still on the flip branch
+    assert held.reliability < 0.5
+    assert pose.rotation_angle_deg(fresh.R, R) < 1.0 and fresh.reliability > 0.9
+
+
+def test_flip_noise_grows_below_its_reference_side() -> None:
+    """Small squares' flips need a wider gap: 1× the noise at the reference side and above,
+    1.5× at two thirds of it."""
+    ref = pose.FLIP_NOISE_SIDE_PX
+    assert pose.flip_noise_px(2 * ref) == pose.FLIP_NOISE_PX == pose.flip_noise_px(ref)
+    assert pose.flip_noise_px(ref * 2 / 3) == pytest.approx(1.5 * pose.FLIP_NOISE_PX)
+    gap = 1.8 * pose.FLIP_NOISE_PX  # decisive enough for a large square, not a small one
+    assert pose.flip_margin_factor(0.05, 0.05 + gap, pose.flip_noise_px(ref)) > 0.9
+    assert pose.flip_margin_factor(0.05, 0.05 + gap, pose.flip_noise_px(ref / 2)) == 0.2
+
+
 def test_without_rig_observations_use_default_size() -> None:
     R, t = look_at_pose(0.5, 20.0)
     e = RigElement("m", "aruco:DICT_4X4_50", 5, 0.05)

@@ -8,7 +8,9 @@ each sample's trajectory time from a second sim camera with the same options.
 Tolerances were measured on this exact setup (pump-room, ``random`` static views, seed 3,
 640×480, 65° FOV, sensor noise on, auto exposure off; no motion blur since the views are
 static): 12 frames, 4 tracked and 3 kept per tracker, at 0.95–1.42 m (the big element about
-40 px wide). Worst position error as a share of the camera–marker distance (measured
+40 px wide). Now 24 frames: since the flip margin's noise grows below 48 px
+(docs/trackers.md), the AprilTag's 23 px quad at 1.25–1.46 m is refused as a label, and in
+12 frames it kept one sample. Worst position error as a share of the camera–marker distance (measured
 13 Dec 2026 02:03 UTC; the renderer and ``edge/markers/pose.py`` were changing, which moved these
 by a few tenths of a per cent between runs): aruco 0.31 %, apriltag 1.78 % (its detected
 quad is the inner 60 mm of the 100 mm tag), artoolkit 1.09 %; worst rotation error 0.87°
@@ -41,7 +43,7 @@ from plugins.sim.scene import Scene, builtin_rigs
 
 REPO = Path(__file__).resolve().parents[1]
 TRACKERS = ("aruco", "apriltag", "artoolkit")
-FRAMES = 12
+FRAMES = 24
 SIM_OPTIONS = {
     "scene": "pump-room",
     "trajectory": "random",

@@ -36,6 +36,10 @@ ERROR_FLOOR_PX = 0.05
 # Corner noise (px RMS) of refined corners on real-looking frames: two IPPE solutions whose
 # reprojection errors differ by less than this cannot be told apart (see flip_margin_factor).
 FLIP_NOISE_PX = 0.1
+# ... for squares of at least this mean side (px); smaller ones are noisier in inverse
+# proportion to their side (flip_noise_px): on the simulator at 640×480, 24 px squares at
+# 2 m fitted their wrong IPPE branch better by up to 0.27 px (docs/trackers.md).
+FLIP_NOISE_SIDE_PX = 48.0
 # Ambiguity reported when both IPPE solutions refine to the same pose (one minimum).
 MERGED_AMBIGUITY = 0.01
 
@@ -158,18 +162,29 @@ def reliability_score(reprojection_error_px: float, ambiguity: float, side_px: f
     return _clip01(fit * amb * size)
 
 
-def flip_margin_factor(best_error_px: float, alternative_error_px: float) -> float:
-    """How safely the image tells a square's two IPPE branches apart, in [0.2, 1].
+def flip_noise_px(side_px: float) -> float:
+    """Corner noise (px RMS) that a flip decision must beat for a square of mean side
+    ``side_px`` (px): :data:`FLIP_NOISE_PX` down to :data:`FLIP_NOISE_SIDE_PX`, growing in
+    inverse proportion to the side below it."""
+    return FLIP_NOISE_PX * max(1.0, FLIP_NOISE_SIDE_PX / max(float(side_px), 1.0))
+
+
+def flip_margin_factor(
+    best_error_px: float, alternative_error_px: float, noise_px: float = FLIP_NOISE_PX
+) -> float:
+    """How safely the image tells a pose's two flip branches apart, in [0.2, 1].
 
     ``best_error_px`` / ``alternative_error_px``: RMS reprojection errors (px) of the chosen
-    and of the other branch. Their gap is compared with the corner noise
-    :data:`FLIP_NOISE_PX`: 0.2 up to a gap of 1× the noise (the branch was picked by noise:
-    a flip is as likely as not), smoothstep to 1 at 2× (``inf`` alternative, one minimum:
-    1). Small or far squares have the smallest gaps, so this is what keeps their flips out
-    of collected data (the ``[collect] min_reliability`` gate, 0.5 by default)."""
+    and of the other branch. Their gap is compared with the corner noise ``noise_px``
+    (:func:`flip_noise_px` of the square's side): 0.2 up to a gap of 1× the noise (the
+    branch was picked by noise: a flip is as likely as not) and for a chosen branch that
+    fits *worse* (one held by the previous frame's rotation), smoothstep to 1 at 2× (``inf``
+    alternative, one minimum: 1). Small or far squares have the smallest gaps, so this is
+    what keeps their flips out of collected data (the ``[collect] min_reliability`` gate,
+    0.5 by default)."""
     if not np.isfinite(alternative_error_px):
         return 1.0
-    x = (alternative_error_px - best_error_px) / FLIP_NOISE_PX
+    x = (alternative_error_px - best_error_px) / noise_px
     s = _clip01(x - 1.0)
     return 0.2 + 0.8 * s * s * (3.0 - 2.0 * s)
 

@@ -17,7 +17,11 @@ Every tracker plugin detects squares its own way and hands a list of
 5. refines that joint pose on the elements' edge crossings when the tracker measured them
    (``Detection.edges``: outer edges and interior cell boundaries,
    :func:`edge.markers.pose.refine_on_edges`), the common erosion solved with it;
-6. reports each element's own pose with the IPPE solution that agrees with the rig.
+6. scales the rig pose's reliability by how clearly the image backs its flip branch
+   against the best competing candidate (:meth:`RigTracker._flip_margin`): a pose the
+   previous frame's rotation held against a better-fitting rival is reported, but it is
+   no label (reliability ≤ 0.2);
+7. reports each element's own pose with the IPPE solution that agrees with the rig.
 
 Without a rig (or for a marker the rig does not list) each detection is posed alone with
 ``default_size_m``. Frames and units as in :mod:`edge.types`.
@@ -272,18 +276,14 @@ class RigTracker:
             break
         if result is None:
             return None
-        R, t, rms, ambiguity, delta = result
+        R, t, rms, ambiguity, delta, rival = result
+        side = max(s.square.side_px for s in known)
+        margin = self._flip_margin(known, intr, (R, t), rival, side)
         # solved on edge crossings (delta not None): rms is their RMS distance (px), the
         # reprojection error of the correspondences the pose rests on
         if delta is None and self.erosion_max_px > 0:
             R, t, rms = self._erosion_corrected(known, intr, R, t, rms)
-        side = max(s.square.side_px for s in known)
-        reliability = pose.reliability_score(rms, ambiguity, side)
-        if len(known) == 1:
-            # one square alone: its flip rests on the gap between its two IPPE branches,
-            # however the joint solve's candidates (the previous pose among them) came out
-            sq = known[0].square
-            reliability *= pose.flip_margin_factor(sq.reprojection_error, sq.alternative_error)
+        reliability = pose.reliability_score(rms, ambiguity, side) * margin
         return RigPose(
             rig=self.rig.name,
             R=R,
@@ -293,6 +293,31 @@ class RigTracker:
             elements=tuple(s.element.name for s in known),
             tracker=self.tracker,
         )
+
+    @staticmethod
+    def _flip_margin(
+        known: list[_Solved],
+        intr: Intrinsics,
+        chosen: tuple[np.ndarray, np.ndarray],
+        rival: tuple[np.ndarray, np.ndarray] | None,
+        side_px: float,
+    ) -> float:
+        """How clearly the image backs the chosen joint pose's flip branch against the
+        best-fitting competing pose ``rival`` (None: every start converged to one pose,
+        1.0): :func:`edge.markers.pose.flip_margin_factor` of the two poses' RMS errors on
+        every element's corners (px; both poses as the joint solve left them, polished on
+        the edges where it was), with the noise of the largest square (``side_px``). A
+        coplanar rig (one square, the nested pair) has a flip the image may hardly tell
+        apart; a pose that fits worse than its rival was held by the previous frame's
+        rotation (hysteresis or ambiguity) and gets 0.2: the image does not back it, so it
+        is no label."""
+        if rival is None:
+            return 1.0
+        obj = np.vstack([s.element.corners_mcs() for s in known])
+        img = np.vstack([np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known])
+        e_chosen = pose.reprojection_rms(obj, img, chosen[0], chosen[1], intr)
+        e_rival = pose.reprojection_rms(obj, img, rival[0], rival[1], intr)
+        return pose.flip_margin_factor(e_chosen, e_rival, pose.flip_noise_px(side_px))
 
     def _edge_polished(
         self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray
@@ -442,10 +467,7 @@ class RigTracker:
                 self.flips_resolved_by_history += 1
             else:
                 self._switch_votes = 0
-        return (
-            best[0],
-            best[1],
-            best[2],
-            ambiguity,
-            deltas[next(i for i, c in enumerate(cands) if c is best)],
-        )
+        i_best = next(i for i, c in enumerate(cands) if c is best)
+        rivals = [c for c in cands if c is not best]  # best fit first
+        rival = (rivals[0][0], rivals[0][1]) if rivals else None
+        return best[0], best[1], best[2], ambiguity, deltas[i_best], rival
