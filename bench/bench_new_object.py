@@ -32,9 +32,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NAME = "bench-object"
-# the collection at 640×480 (the model sees 224×126 anyway); everything else the defaults
-GOAL_SETTINGS = ["--config", "configs/demo.toml",
-                 "--set", "camera.sim.width=640", "--set", "camera.sim.height=480"]  # fmt: skip
+# the main job's config and camera (1024×768): at 640×480 the 100 mm squares at 2 m are
+# too small to tell their flip, so the 2 m shell never reaches the goal (new-object.md,
+# runs 10–11); everything else the command's defaults
+GOAL_SETTINGS = ["--config", "configs/demo.toml"]
 REDUCED = ["--max-collect-frames", "400", "--postprocess-args", "--rotations=-10,10 --zooms 1",
            "--train-args", "--epochs 6", "--heldout-views", "60", "--live-frames", "30"]  # fmt: skip
 
