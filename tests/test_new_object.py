@@ -156,6 +156,19 @@ def test_a_bad_name_is_one_line(capsys, tmp_path) -> None:
     assert len(err) == 1 and "NAME" in err[0]
 
 
+def test_lambda_is_checked_before_any_stage_and_not_set_twice(capsys, tmp_path) -> None:
+    """A bad ``--lambda`` is refused before calibrating; ``--set collect.lambdas`` would be
+    overridden by new-object's own ``--lambda``, so it is refused, naming the flag."""
+    assert main(["new-object", "x", "--work", str(tmp_path), "--lambda", "abc"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--lambda" in err[0] and "abc" in err[0]
+    argv = ["new-object", "x", "--work", str(tmp_path), "--set", "collect.lambdas=[0.3]"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "collect.lambdas" in err[0] and "--lambda" in err[0]
+    assert not (tmp_path / "state.json").exists()
+
+
 # -- the goal sink on its own (fast) ---------------------------------------------------------
 
 

@@ -62,7 +62,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _floats(text: str | None, flag: str) -> list[float] | None:
+def parse_floats(text: str | None, flag: str) -> list[float] | None:
     """``"0.5,1,2"`` → ``[0.5, 1.0, 2.0]``; one ConfigError naming ``flag`` otherwise."""
     if text is None:
         return None
@@ -79,9 +79,9 @@ def collection_flags(args: argparse.Namespace) -> dict:
     """The collection flags as dotted config keys (plugins map their own flags)."""
     flags: dict = {}
     if args.shells is not None:
-        flags["collect.shells"] = _floats(args.shells, "--shells")
+        flags["collect.shells"] = parse_floats(args.shells, "--shells")
     if args.lam is not None:
-        flags["collect.lambdas"] = _floats(args.lam, "--lambda")
+        flags["collect.lambdas"] = parse_floats(args.lam, "--lambda")
     if args.rho is not None:
         flags["collect.rho"] = args.rho
     return flags

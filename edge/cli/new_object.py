@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from edge.cli.collect import parse_floats
 from edge.collection.object_calibration import ObjectCalibration
 from edge.errors import ConfigError, WatchPoseError
 from edge.files import check_creatable, read_json, write_json_atomic
@@ -45,6 +46,11 @@ from edge.pipeline.state import STATE_NAME, RunState
 log = logging.getLogger("watchpose.new_object")
 
 STAGES = ("calibrate", "collect", "postprocess", "train", "register", "heldout", "live", "report")
+# the collection's goal and density: measured against collect's λ 0.2 and goal 0.8 in three
+# pairs of runs, the denser collection was 10–34 % better inside the collected region
+# (docs/new-object.md, runs 6–12)
+GOAL_COVERAGE = 0.9
+LAMBDA = "0.1"
 # what new-object gives `watchpose train` before --train-args (which may override any of it)
 TRAIN_DEFAULTS = ("--freeze-blocks", "15", "--epochs", "15")
 HELDOUT_SEED = 7
@@ -79,8 +85,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="config override for collect and localize (repeatable)")  # fmt: skip
     g.add_argument("--object-calibration", metavar="FILE",
                    help="use this object calibration instead of running calibrate-object")  # fmt: skip
-    g.add_argument("--goal-coverage", type=float, default=0.8,
-                   help="coverage every shell must reach (default 0.8)")  # fmt: skip
+    g.add_argument("--goal-coverage", type=float, default=GOAL_COVERAGE,
+                   help=f"coverage every shell must reach (default {GOAL_COVERAGE:g})")  # fmt: skip
+    g.add_argument("--lambda", dest="lam", default=LAMBDA, metavar="L[,L,...]",
+                   help=f"viewpoint density λ per shell (default {LAMBDA}, denser than collect's "
+                        "0.2; it replaces the config's collect.lambdas)")  # fmt: skip
     g.add_argument(
         "--max-collect-frames",
         type=int,
@@ -161,6 +170,9 @@ class Run:
             raise ConfigError("--scene is for --camera sim")
         if not 0.0 < args.goal_coverage <= 1.0:
             raise ConfigError(f"--goal-coverage must be in (0, 1], got {args.goal_coverage}")
+        parse_floats(args.lam, "--lambda")  # a bad value is refused now, not after calibrating
+        if any(o.split("=", 1)[0].strip() == "collect.lambdas" for o in args.overrides):
+            raise ConfigError("--set collect.lambdas: give new-object's --lambda instead")
         if args.max_collect_frames < 1 or args.live_frames < 1:
             raise ConfigError("--max-collect-frames and --live-frames must be ≥ 1")
         if args.heldout_views < 0 or args.stall_frames < 0:
@@ -198,6 +210,7 @@ class Run:
             "overrides": list(a.overrides),
             "object_calibration": a.object_calibration,
             "goal_coverage": a.goal_coverage,
+            "lambda": a.lam,
             "max_collect_frames": a.max_collect_frames,
             "stall_frames": a.stall_frames,
             "postprocess_args": self.postprocess_args,
@@ -249,6 +262,7 @@ class Run:
                 "--set", f"collect.object_calibration={self.calibration}",
                 "--set", f"collect.object_id={self.name}",
                 "--set", f"collect.goal_coverage={self.args.goal_coverage}",
+                "--lambda", self.args.lam,
                 "--set", f"sink.{goal.SINK_NAME}.truth_file={self.label_truth}",
                 "--set", f"sink.{goal.SINK_NAME}.stall_frames={self.args.stall_frames}"]  # fmt: skip
         if self.sim:

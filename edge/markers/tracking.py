@@ -82,6 +82,13 @@ class _Loose:
     square: pose.SquarePose
 
 
+def _correspondences(known: list[_Solved]) -> tuple[np.ndarray, np.ndarray]:
+    """Every element's corners, element by element: ``(N×3 in the MCS, metres; N×2 px)``."""
+    obj = np.vstack([s.element.corners_mcs() for s in known])
+    img = np.vstack([np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known])
+    return obj, img
+
+
 def _to_mcs(R_ce: np.ndarray, t_ce: np.ndarray, el: RigElement) -> tuple[np.ndarray, np.ndarray]:
     """``T_cam←MCS = T_cam←element · T_element←MCS``."""
     R_em, t_em = geometry.invert(el.R, el.t)
@@ -313,8 +320,7 @@ class RigTracker:
         is no label."""
         if rival is None:
             return 1.0
-        obj = np.vstack([s.element.corners_mcs() for s in known])
-        img = np.vstack([np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known])
+        obj, img = _correspondences(known)
         e_chosen = pose.reprojection_rms(obj, img, chosen[0], chosen[1], intr)
         e_rival = pose.reprojection_rms(obj, img, rival[0], rival[1], intr)
         return pose.flip_margin_factor(e_chosen, e_rival, pose.flip_noise_px(side_px))
@@ -379,11 +385,8 @@ class RigTracker:
         sizes = {round(s.element.size_m, 6) for s in known}
         if len(known) < 2 or len(sizes) < 2:
             return R, t, rms
-        obj = np.vstack([s.element.corners_mcs() for s in known])
+        obj, q0 = _correspondences(known)
         try:
-            q0 = np.vstack(
-                [np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known]
-            )
             dq = np.vstack([refine.offset_quad(s.det.corners, 1.0) for s in known]) - q0
             delta, predicted = _erosion_vertex(obj, q0, dq, R, t, intr, self.erosion_max_px)
             # the linear model is accurate to a few % here; refit only where it can pay
@@ -397,8 +400,7 @@ class RigTracker:
         return R, t, rms
 
     def _joint(self, known: list[_Solved], intr: Intrinsics, prev):
-        obj = np.vstack([s.element.corners_mcs() for s in known])
-        img = np.vstack([np.asarray(s.det.corners, dtype=np.float64).reshape(4, 2) for s in known])
+        obj, img = _correspondences(known)
         starts = []
         for s in known:
             starts.append(_to_mcs(s.square.R, s.square.t, s.element))
