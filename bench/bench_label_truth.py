@@ -35,6 +35,7 @@ from edge import geometry
 from edge.host.hookspecs import PluginContext, Registration, hookimpl
 from edge.host.registry import PluginHost
 from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
+from edge.pipeline.goal import true_camera_pose
 from edge.types import Frame, Sample
 
 SINK_NAME = "label-trace"
@@ -61,18 +62,17 @@ class LabelTrace:
 
     def on_frame(self, frame: Frame, result: FrameResult) -> None:
         rp = result.tracking.rig_pose
-        truth = (frame.truth or {}).get("rigs", {}).get(self.rig, {}).get("camera_pose_mcs")
-        if rp is None or truth is None:
+        true = true_camera_pose(frame, self.rig)
+        if rp is None or true is None:
             return
-        v = np.asarray(truth, dtype=np.float64)
         cam = rp.camera_pose()
         rec = {
             "frame_index": frame.index,
-            "distance_m": float(np.linalg.norm(v[:3])),
+            "distance_m": float(np.linalg.norm(true.position)),
             "elements": list(rp.elements),
             "reliability": rp.reliability,
-            "position_error_mm": 1000.0 * geometry.translation_error(cam.position, v[:3]),
-            "rotation_error_deg": geometry.rotation_error_deg(cam.quaternion, v[3:]),
+            "position_error_mm": 1000.0 * geometry.translation_error(cam.position, true.position),
+            "rotation_error_deg": geometry.rotation_error_deg(cam.quaternion, true.quaternion),
             "rejected": result.rejected,
             "kept": result.sample is not None,
         }
@@ -166,7 +166,10 @@ def main(argv: list[str] | None = None) -> int:
     min_reliability = float(manifest["gates"]["min_reliability"])
     summary = summarise(rows, min_reliability)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(json.dumps(summary, indent=2)) if args.json else _print(summary)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        _print(summary)
     return 0
 
 

@@ -159,12 +159,9 @@ class GoalSink:
     # -- labels ------------------------------------------------------------------------
 
     def _record_label(self, sample: Sample, frame: Frame) -> None:
-        truth = (frame.truth or {}).get("rigs", {}).get(self.rig_name or "", {})
-        vec = truth.get("camera_pose_mcs") if isinstance(truth, dict) else None
-        if self._fh is None or vec is None:
+        true = true_camera_pose(frame, self.rig_name or "")
+        if self._fh is None or true is None:
             return
-        v = np.asarray(vec, dtype=np.float64)
-        true = CameraPose(position=v[:3], quaternion=v[3:])
         if sample.pose_frame == "object" and self.calibration is not None:
             true = self.calibration.to_object(true)
         rec = {
@@ -179,6 +176,17 @@ class GoalSink:
         self._fh.write(json.dumps(rec) + "\n")
         self._fh.flush()
         self.labels += 1
+
+
+def true_camera_pose(frame: Frame, rig: str) -> CameraPose | None:
+    """The camera's true pose in rig ``rig``'s MCS (metres), where the frame's source knows
+    it (the simulator: ``frame.truth["rigs"][rig]["camera_pose_mcs"]``); None otherwise."""
+    truth = (frame.truth or {}).get("rigs", {}).get(rig, {})
+    vec = truth.get("camera_pose_mcs") if isinstance(truth, dict) else None
+    if vec is None:
+        return None
+    v = np.asarray(vec, dtype=np.float64)
+    return CameraPose(position=v[:3], quaternion=v[3:])
 
 
 def goal_sink(ctx: PluginContext, truth_file: str = "", stall_frames: int = 0) -> GoalSink:
