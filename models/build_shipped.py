@@ -29,7 +29,7 @@ import numpy as np
 from edge.host.registry import PluginHost
 from edge.localization import Evaluation
 from models import simdata
-from models.data import concat
+from models.data import TrainData, concat
 from models.export import contract_for, export_onnx, parity, write_card
 from models.nets import NetConfig
 from models.train import TrainConfig, fit, input_spec
@@ -39,6 +39,23 @@ SCENE = "pump-room"
 TEST_SEED = 7  # the test views; training seeds start at TRAIN_SEED
 TRAIN_SEED = 1001
 TEST_VIEWS = 200
+
+
+MARKER_CHOICES = ("both", "either")
+
+
+def training_images(views: simdata.RenderedViews, marker: str) -> TrainData:
+    """The training images of ``views``: ``both`` twins of every view (with and without
+    the marker), or ``either`` one per view, with the marker on a random half (seeded), so
+    the same number of images spans twice the viewpoints."""
+    assert views.clean is not None
+    if marker == "both":
+        return concat([views.marker, views.clean])
+    shown = np.random.default_rng(TRAIN_SEED).random(len(views.marker)) < 0.5
+    out = views.marker.subset(np.arange(len(views.marker)))
+    out.images[~shown] = views.clean.images[~shown]
+    out.sources = [{**views.marker.sources[0], "images": "marker on a random half"}]
+    return out
 
 
 def test_views(host: PluginHost, spec, n: int = TEST_VIEWS) -> simdata.RenderedViews:
@@ -69,7 +86,10 @@ def evaluate(onnx_path: Path, views: simdata.RenderedViews, mean_pose: np.ndarra
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--views", type=int, default=6000, help="training views (each twice)")
+    p.add_argument("--views", type=int, default=6000, help="training views")
+    p.add_argument("--marker", choices=MARKER_CHOICES, default="both",
+                   help="both: each view with and without the marker (two images); either: one "
+                   "image per view, the marker on a seeded random half")  # fmt: skip
     p.add_argument("--backbone", default="efficientnet-lite0")
     p.add_argument("--width", type=int, default=192, help="network input width (px)")
     p.add_argument("--height", type=int, default=108, help="network input height (px)")
@@ -92,13 +112,13 @@ def main(argv: list[str] | None = None) -> int:
                     freeze_blocks=args.freeze_blocks, rotation=args.rotation)  # fmt: skip
     spec = input_spec(net)
     t0 = time.monotonic()
-    cached = args.work / f"views-{args.views}-{spec.width}x{spec.height}.pkl"
+    cached = args.work / f"views-{args.views}-{args.marker}-{spec.width}x{spec.height}.pkl"
     if cached.exists():  # a rerun with other training settings reuses the renders
         train, test = pickle.loads(cached.read_bytes())
     else:
         train_views = simdata.render(host, spec, scene=SCENE, trajectory="random", n=args.views,
                                      seed=TRAIN_SEED, progress=True)  # fmt: skip
-        train = concat([train_views.marker, train_views.clean])
+        train = training_images(train_views, args.marker)
         test = test_views(host, spec)
         args.work.mkdir(parents=True, exist_ok=True)
         cached.write_bytes(pickle.dumps((train, test)))

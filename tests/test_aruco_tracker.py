@@ -10,7 +10,7 @@ from edge import geometry
 from edge.errors import ConfigError
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
-from edge.markers import pose, refine
+from edge.markers import pose, refine, tracking
 from edge.markers.synth import add_noise, look_at_pose, render_elements
 from edge.markers.tracking import Detection, RigTracker
 from edge.rig import RigElement, nestmarker
@@ -216,6 +216,55 @@ def test_a_flip_held_by_history_is_no_label() -> None:
     assert pose.rotation_angle_deg(held.R, R_flip) < 2.0  # still on the flip branch
     assert held.reliability < 0.5
     assert pose.rotation_angle_deg(fresh.R, R) < 1.0 and fresh.reliability > 0.9
+
+
+def _half_hidden_pair(cut: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Nestmarker at 0.8 m on white paper, its left ``cut`` (share of the big square's
+    width) hidden behind a plain grey part (grey 100, like the pump's red volute): the image
+    and the true ``T_cam←MCS``."""
+    rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0)
+    R, t = look_at_pose(0.8, 25.0, azimuth_deg=30.0)
+    img = render_elements(rig.elements, art, R, t, INTR, background=240)
+    px = cv2.projectPoints(rig.element("big").corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K,
+                           INTR.dist)[0].reshape(4, 2)  # fmt: skip
+    left, right = px[:, 0].min(), px[:, 0].max()
+    img[:, : int(left + cut * (right - left))] = 100
+    return add_noise(img, 2.0, np.random.default_rng(0)), R, t
+
+
+def test_a_quad_an_occluder_bounds_is_no_observation(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A marker partly hidden behind a part of the object is still decoded, its quad bounded
+    on that side by the occluder's edge: that edge's contrast (grey 100 against the ink)
+    is under half the others' (white paper), so the big square is no observation and the
+    inner marker alone gives the pose. Without the rule the tracker kept the wrong quad and
+    dropped the right one (the new-object run's frame 132: 253 mm off, reliability 0.59)."""
+    rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0)
+    img, R, t = _half_hidden_pair(0.08)
+    dets = ArucoTracker(None).detect(img)
+    by_family = {d.family.split(":")[0]: d for d in dets}
+    assert set(by_family) == {"aruco", "nested-aruco"}
+    outer, inner = by_family["nested-aruco"], by_family["aruco"]
+    assert outer.occluded and not inner.occluded
+    assert outer.edge_contrast is not None and inner.edge_contrast is not None
+    assert min(outer.edge_contrast) / max(outer.edge_contrast) < 0.45
+    assert min(inner.edge_contrast) / max(inner.edge_contrast) > 0.9
+    rp = RigTracker(rig, "test").update(dets, INTR).rig_pose
+    assert rp is not None and rp.elements == ("small",)
+    assert cam_pos_err_mm(rp.R, rp.t, R, t) < 15.0 and rp.reliability > 0.9
+    monkeypatch.setattr(tracking, "EDGE_SUPPORT_MIN", 0.0)  # the rule off: the defect
+    rp = RigTracker(rig, "test").update(dets, INTR).rig_pose
+    assert rp is not None and rp.elements == ("big",) and rp.reliability > 0.5
+    assert cam_pos_err_mm(rp.R, rp.t, R, t) > 50.0
+
+
+def test_edge_support_is_not_judged_on_small_quads() -> None:
+    """Under :data:`~edge.markers.tracking.EDGE_SUPPORT_MIN_SIDE_PX` the profiles end in
+    the blur: an uneven contrast there does not make a quad occluded."""
+    c = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]])
+    assert not Detection("f", 0, c, edge_contrast=(50.0, 200.0, 200.0, 200.0)).occluded
+    assert Detection("f", 0, 2 * c, edge_contrast=(50.0, 200.0, 200.0, 200.0)).occluded
+    assert not Detection("f", 0, 2 * c, edge_contrast=(120.0, 200.0, 200.0, 200.0)).occluded
+    assert not Detection("f", 0, 2 * c).occluded  # not measured
 
 
 def test_flip_noise_grows_below_its_reference_side() -> None:

@@ -225,12 +225,15 @@ class QuadEdges:
     and ``edge`` (M ints): point ``j`` lies on the quad's edge ``edge[j]``, from corner
     ``edge[j]`` to corner ``edge[j] + 1`` (TL→TR, TR→BR, BR→BL, BL→TL); ``light_inside``
     as given to :func:`refine_lines`; ``levels`` the medians of the profiles' dark and
-    light plateau levels (grey levels of the image, ink and paper)."""
+    light plateau levels (grey levels of the image, ink and paper); ``contrast`` the
+    median edge contrast (grey levels, light side minus dark side) of each of the 4 edges.
+    """
 
     points: np.ndarray
     edge: np.ndarray
     light_inside: bool = False
     levels: tuple[float, float] | None = None
+    contrast: tuple[float, float, float, float] | None = None
 
 
 def refine_lines(
@@ -276,7 +279,7 @@ def refine_lines(
     cur = c - origin
     steps = np.arange(-r_in, r_out + 0.5 * PROFILE_STEP_PX, PROFILE_STEP_PX)
     out = cur
-    used: tuple[np.ndarray, np.ndarray, float, float] | None = None
+    used: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
     for k_pass in range(LINE_PASSES):
         # the passes before the last only re-centre the profiles: half the density will do
         n_samples = n_full if k_pass == LINE_PASSES - 1 else max(6, n_full // 2)
@@ -301,13 +304,21 @@ def refine_lines(
         if float(np.max(np.sum(moved * moved, axis=1))) > lim * lim:
             return c, None
         out = nxt
-        used = (edge_pts, keep, float(np.median(dark)), float(np.median(light)))
+        used = (edge_pts, keep, dark, light)
     assert used is not None  # LINE_PASSES >= 1
-    edge_pts, keep, d, lt = used
+    edge_pts, keep, dark, light = used
+    d, lt = float(np.median(dark)), float(np.median(light))
+    # each edge's light plateau (a dark neighbour beyond a narrow gap does not count) over
+    # its ink: the upper median of its profiles
+    per_edge = np.sort((light - dark).reshape(4, -1), axis=1)[:, edge_pts.shape[1] // 2]
     levels = (255.0 - lt, 255.0 - d) if light_inside else (d, lt)
     idx = np.nonzero(keep)
     return out + origin, QuadEdges(
-        edge_pts[idx] + origin, idx[0].astype(np.int64), light_inside, levels
+        edge_pts[idx] + origin,
+        idx[0].astype(np.int64),
+        light_inside,
+        levels,
+        tuple(float(v) for v in per_edge),  # type: ignore[arg-type]
     )
 
 

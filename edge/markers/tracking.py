@@ -4,7 +4,8 @@ Every tracker plugin detects squares its own way and hands a list of
 :class:`Detection` (family, id, corners in px — TL, TR, BR, BL upright — and extras) to
 :class:`RigTracker.update`, which
 
-1. matches detections to rig elements (``rig.find(family, id)``);
+1. matches detections to rig elements (``rig.find(family, id)``), skipping a quad that an
+   occluder bounds on one side (:attr:`Detection.occluded`);
 2. solves every element alone with :func:`edge.markers.pose.solve_square` (both IPPE solutions);
 3. solves the rig jointly, ``T_cam←MCS``, with :func:`edge.markers.pose.solve_rig` over the
    corners of every visible element of known pose, started from each element's two
@@ -44,6 +45,16 @@ from edge.types import Intrinsics, MarkerObservation, RigPose, Tracking
 # Hysteresis only holds a rotation that is still this close (deg) to the previous frame's:
 # a camera that really turned that far is not held back.
 FLIP_HOLD_MAX_DEG = 15.0
+# A quad edge with less than this share of the contrast (light plateau over ink) of the
+# quad's best edge is not the marker's own: a marker half hidden behind a part of the
+# object is still detected, bounded there by the occluder's edge (measured on the kept
+# images of four collections: 0.37–0.43 where the pump's volute hides a marker, 0.65 and
+# more for every whole marker of at least the side below; docs/trackers.md) ...
+EDGE_SUPPORT_MIN = 0.5
+# ... on quads at least this wide (px): the profiles across a smaller one's edges end
+# within the blur (2 px outside), and a nested inner marker's 5 mm gap, foreshortened,
+# never shows its light level there (whole 13–20 px inner markers measured 0.50–0.58).
+EDGE_SUPPORT_MIN_SIDE_PX = 24.0
 # The edge refinement may turn a corner solution by at most this (deg): a 20-px quad's
 # corners leave its tilt a few degrees off, its flip is twice the tilt away.
 EDGE_POLISH_MAX_DEG = 10.0
@@ -55,13 +66,29 @@ class Detection:
     upright reading; ``family`` as in rig files (``"aruco:DICT_4X4_50"``); ``extra`` holds
     detector-specific data (bit errors, decision margin, …); ``edges`` the element's edge
     crossings (:func:`edge.markers.cells.element_edges`, in quad units) when the tracker
-    measured them: the joint solve is then refined on them."""
+    measured them: the joint solve is then refined on them; ``edge_contrast`` the median
+    contrast (grey levels) across each of the quad's 4 edges when the corner refinement
+    measured it (:attr:`edge.markers.refine.QuadEdges.contrast`)."""
 
     family: str
     marker_id: int | str
     corners: np.ndarray
     extra: dict[str, Any] = field(default_factory=dict)
     edges: EdgeSet | None = None
+    edge_contrast: tuple[float, float, float, float] | None = None
+
+    @property
+    def occluded(self) -> bool:
+        """True when one edge of a quad at least :data:`EDGE_SUPPORT_MIN_SIDE_PX` wide has
+        less than :data:`EDGE_SUPPORT_MIN` of the contrast of its best edge: that edge is
+        not the marker's (ink against paper) but an occluder's against the ink, and the
+        quad's corners there are wrong."""
+        c = self.edge_contrast
+        return (
+            c is not None
+            and min(c) < EDGE_SUPPORT_MIN * max(c)
+            and pose.side_length_px(self.corners) >= EDGE_SUPPORT_MIN_SIDE_PX
+        )
 
 
 @dataclass
@@ -200,6 +227,8 @@ class RigTracker:
         solved: dict[str, _Solved] = {}
         loose: list[_Loose] = []
         for det in detections:
+            if det.occluded:  # a wrong quad: no observation of its marker
+                continue
             el = self.rig.find(det.family, det.marker_id) if self.rig is not None else None
             size = el.size_m if el is not None else self.default_size_m
             prev_R = None

@@ -297,17 +297,20 @@ class AprilTagTracker:
         if self.corner_refinement == "none":
             return Detection(family, d.tag_id, d.corners, extra)
         crossings = None
+        contrast = None
         if self.corner_refinement == "lines":
             light_inside = fam_mod.layout(d.family).reversed_border
             corners, outer = refine_lines(gray, d.corners, light_inside=light_inside)
             grid = self._grids.get((family, d.tag_id)) if self.edges and edges else None
             if grid is not None:
                 crossings = element_edges(gray, corners, outer, grid)
+            contrast = outer.contrast if outer is not None else None
         else:
             corners = refine_corners(gray, d.corners, self.corner_refinement)
         if square_fit_rms(corners, intr) > square_fit_rms(d.corners, intr) + REFINE_GUARD_PX:
-            return Detection(family, d.tag_id, d.corners, {**extra, "refined": False})
-        return Detection(family, d.tag_id, corners, extra, edges=crossings)
+            extra = {**extra, "refined": False}
+            return Detection(family, d.tag_id, d.corners, extra, edge_contrast=contrast)
+        return Detection(family, d.tag_id, corners, extra, edges=crossings, edge_contrast=contrast)
 
     def reset(self) -> None:
         """Forget the temporal state (previous poses used for flips): a new sequence."""

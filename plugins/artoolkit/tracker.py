@@ -100,7 +100,9 @@ def shape_error(corners: np.ndarray, size_m: float, intr: Intrinsics) -> float:
 @dataclass(frozen=True)
 class PatternDetection:
     """A matched quad: pattern id, corners (4×2 px, the marker's TL, TR, BR, BL), ZNCC
-    confidence, orientation index (0–3) and the best confidence of any other pattern."""
+    confidence, orientation index (0–3), the best confidence of any other pattern, the
+    border ratio it matched at, its edge crossings and its edges' contrast (see
+    :class:`edge.markers.tracking.Detection`)."""
 
     marker_id: str
     corners: np.ndarray
@@ -109,6 +111,7 @@ class PatternDetection:
     second_confidence: float
     border_ratio: float
     edges: EdgeSet | None = None
+    edge_contrast: tuple[float, float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -305,7 +308,10 @@ class ArtoolkitTracker:
         )
         return {
             k: replace(
-                best[k], corners=c, edges=element_edges(gray, c, o) if small or off else None
+                best[k],
+                corners=c,
+                edges=element_edges(gray, c, o) if small or off else None,
+                edge_contrast=o.contrast if o is not None else None,
             )
             for k, (c, o) in refined.items()
         }
@@ -335,6 +341,7 @@ class ArtoolkitTracker:
                 corners=d.corners,
                 extra={"confidence": d.confidence, "orientation": d.orientation},
                 edges=d.edges,
+                edge_contrast=d.edge_contrast,
             )
             for d in found
         ]

@@ -215,12 +215,14 @@ class ArucoTracker:
         extra: dict,
         edges: bool,
     ) -> Detection:
-        """A detection with refined corners and, with ``edges``, its edge crossings."""
-        if not edges:
+        """A detection with refined corners (always ``lines`` with ``edges``), the edges'
+        contrast wherever the ``lines`` refinement ran and, with ``edges``, its crossings."""
+        if not edges and self.refine != "lines":
             return Detection(family, marker_id, refine_corners(gray, quad, self.refine), extra)
         q, outer = refine_lines(gray, quad)
-        edges = element_edges(gray, q, outer, self._grid(family, marker_id))
-        return Detection(family, marker_id, q, extra, edges=edges)
+        crossings = element_edges(gray, q, outer, self._grid(family, marker_id)) if edges else None
+        contrast = outer.contrast if outer is not None else None
+        return Detection(family, marker_id, q, extra, edges=crossings, edge_contrast=contrast)
 
     def track(self, frame: Frame) -> Tracking:
         intr: Intrinsics | None = frame.intrinsics or self.default_intrinsics
