@@ -1,12 +1,13 @@
 """Build the shipped model: ``models/registry/pump-room/`` (model.onnx + card.json).
 
 Renders the built-in ``pump-room`` scene with the simulator (random static views
-0.5–2 m from the object, each with and without the marker, 640×360 like a 1280×720
-frame area-resized), trains a regressor, exports it with the contract (the command below
+0.5–2 m from the object, 640×360 like a 1280×720 frame area-resized; each view once, the
+marker shown on a random half, or with ``--marker both`` each view with and without it),
+trains a regressor, exports it with the contract (the command below
 and the training data's hash in its metadata), and evaluates it on 200 random views never
 used in training (another seed), rendered without the marker and with it::
 
-    .venv/bin/python -m models.build_shipped            # the shipped settings (~58 min, 2 cores)
+    .venv/bin/python -m models.build_shipped            # the shipped settings (~68 min, 2 cores)
     .venv/bin/python -m models.build_shipped --views 300 --epochs 3 --out /tmp/reg   # quick
 
 The evaluation is written into the card (``evaluation``); ``tests/test_shipped_model.py``
@@ -86,8 +87,8 @@ def evaluate(onnx_path: Path, views: simdata.RenderedViews, mean_pose: np.ndarra
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--views", type=int, default=6000, help="training views")
-    p.add_argument("--marker", choices=MARKER_CHOICES, default="both",
+    p.add_argument("--views", type=int, default=18000, help="training views")
+    p.add_argument("--marker", choices=MARKER_CHOICES, default="either",
                    help="both: each view with and without the marker (two images); either: one "
                    "image per view, the marker on a seeded random half")  # fmt: skip
     p.add_argument("--backbone", default="efficientnet-lite0")
@@ -96,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--freeze-blocks", type=int, default=13)
     p.add_argument("--rotation", default="6d")
     p.add_argument("--loss", default="learned")
-    p.add_argument("--epochs", type=int, default=36)
+    p.add_argument("--epochs", type=int, default=24)
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--threads", type=int, default=2)
