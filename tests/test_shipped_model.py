@@ -50,3 +50,25 @@ def test_the_card_s_figures_hold_on_the_unseen_views(card) -> None:
                 ), (name, key, stat)
         better = got[name]["better_than_baseline"]
         assert better["position_mean"] >= 5.0 and better["rotation_mean"] >= 5.0, better
+
+
+def test_either_gives_one_image_per_view_the_marker_on_about_half() -> None:
+    """``--marker either``: as many images as views, each view's own label, the image of
+    a random half with the marker and of the other half without (``both``: twice)."""
+    import numpy as np
+
+    from models.build_shipped import training_images
+    from models.data import TrainData
+    from models.simdata import RenderedViews
+
+    n = 64
+    poses = np.random.default_rng(0).normal(size=(n, 7))
+    marker = TrainData(np.full((n, 4, 4, 3), 200, np.uint8), poses, "o", "mcs", sources=[{}])
+    clean = TrainData(np.full((n, 4, 4, 3), 10, np.uint8), poses.copy(), "o", "mcs")
+    views = RenderedViews(marker, clean, 0.0)
+    one = training_images(views, "either")
+    assert len(one) == n and np.array_equal(one.poses, poses)
+    shown = one.images[:, 0, 0, 0] == 200
+    assert set(one.images[:, 0, 0, 0].tolist()) == {10, 200} and 20 < shown.sum() < 44
+    assert np.all(views.marker.images == 200)  # the rendered set itself is left alone
+    assert len(training_images(views, "both")) == 2 * n
