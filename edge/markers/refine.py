@@ -225,9 +225,10 @@ class QuadEdges:
     and ``edge`` (M ints): point ``j`` lies on the quad's edge ``edge[j]``, from corner
     ``edge[j]`` to corner ``edge[j] + 1`` (TL→TR, TR→BR, BR→BL, BL→TL); ``light_inside``
     as given to :func:`refine_lines`; ``levels`` the medians of the profiles' dark and
-    light plateau levels (grey levels of the image, ink and paper); ``contrast`` the
-    median edge contrast (grey levels, light side minus dark side) of each of the 4 edges.
-    """
+    light plateau levels (grey levels of the image, ink and paper); ``contrast`` each of
+    the 4 edges' contrast, light plateau minus ink (grey levels, the upper median over the
+    edge's profiles; :func:`edge_levels`: a dark neighbour beyond a narrow light gap does
+    not lower it, an occluder's flat surface does)."""
 
     points: np.ndarray
     edge: np.ndarray

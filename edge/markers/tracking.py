@@ -66,9 +66,9 @@ class Detection:
     upright reading; ``family`` as in rig files (``"aruco:DICT_4X4_50"``); ``extra`` holds
     detector-specific data (bit errors, decision margin, …); ``edges`` the element's edge
     crossings (:func:`edge.markers.cells.element_edges`, in quad units) when the tracker
-    measured them: the joint solve is then refined on them; ``edge_contrast`` the median
-    contrast (grey levels) across each of the quad's 4 edges when the corner refinement
-    measured it (:attr:`edge.markers.refine.QuadEdges.contrast`)."""
+    measured them: the joint solve is then refined on them; ``edge_contrast`` the contrast
+    (grey levels) across each of the quad's 4 edges when the corner refinement measured it
+    (:attr:`edge.markers.refine.QuadEdges.contrast`)."""
 
     family: str
     marker_id: int | str
