@@ -67,17 +67,29 @@ def _state(work: Path) -> dict:
         return {}
 
 
+def _terminated(signum: int, _frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
 def run_child(argv: list[str], kill_in_training: bool, work: Path) -> int:
+    """Run ``watchpose`` with ``argv``; a SIGTERM or Ctrl-C to the bench stops the child
+    too (it would otherwise go on writing into ``--out``, which the next run clears)."""
+    signal.signal(signal.SIGTERM, _terminated)
     proc = subprocess.Popen([sys.executable, "-m", "edge.cli", *argv], cwd=ROOT)
-    if kill_in_training:
-        while proc.poll() is None:
-            st = _state(work).get("stages", {}).get("train", {})
-            if st.get("status") == "running" and (work / "model" / "checkpoint.pt").exists():
-                print("bench: SIGKILL during training", flush=True)
-                proc.send_signal(signal.SIGKILL)
-                break
-            time.sleep(0.5)
-    return proc.wait()
+    try:
+        if kill_in_training:
+            while proc.poll() is None:
+                st = _state(work).get("stages", {}).get("train", {})
+                if st.get("status") == "running" and (work / "model" / "checkpoint.pt").exists():
+                    print("bench: SIGKILL during training", flush=True)
+                    proc.send_signal(signal.SIGKILL)
+                    break
+                time.sleep(0.5)
+        return proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait()
 
 
 def main(argv: list[str] | None = None) -> int:

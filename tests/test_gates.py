@@ -214,13 +214,27 @@ def test_stale_imu_falls_back_to_poses() -> None:
 
 
 def test_lost_tracking_resets_pose_motion() -> None:
-    g = make_gates(max_angular_speed_rad_s=1.0)
+    """A loss resets the speed estimate; the pose that resumes the track is checked
+    against the last one before the loss: a turn faster on average than the limit over
+    a short gap (≤ max_resume_gap_s) is refused (a flip at the track's start), a slow one
+    or one after a longer gap is kept without a speed."""
     eye1 = np.array([0.0, 0.3, 1.0])
-    eye2 = geometry.rodrigues(np.array([0.0, 0.0, 0.3])) @ eye1
+    g = make_gates(max_angular_speed_rad_s=1.0)
     run(g, frame(t_ns=0), tracking_at(eye1))
     run(g, frame(t_ns=30_000_000), Tracking())
-    reason, c = run(g, frame(t_ns=60_000_000), tracking_at(eye2))
-    assert reason is None and "angular_speed_rad_s" not in c.motion
+    # the same place, rolled by 0.3 rad in 60 ms: 5 rad/s on average
+    reason, c = run(g, frame(t_ns=60_000_000), tracking_at(eye1, roll_rad=0.3))
+    assert reason == "motion_speed" and "angular_speed_rad_s" not in c.motion
+    assert c.motion["resume_angular_speed_rad_s"] == pytest.approx(0.3 / 0.06, rel=1e-6)
+    for t_ns, kept_speed in ((400_000_000, 0.3 / 0.4), (600_000_000, None)):
+        g = make_gates(max_angular_speed_rad_s=1.0)
+        run(g, frame(t_ns=0), tracking_at(eye1))
+        run(g, frame(t_ns=30_000_000), Tracking())
+        reason, c = run(g, frame(t_ns=t_ns), tracking_at(eye1, roll_rad=0.3))
+        assert reason is None and "angular_speed_rad_s" not in c.motion
+        assert c.motion.get("resume_angular_speed_rad_s") == (
+            None if kept_speed is None else pytest.approx(kept_speed, rel=1e-6)
+        )
 
 
 def test_describe_records_where_rho_applies() -> None:

@@ -166,6 +166,11 @@ def test_lambda_is_checked_before_any_stage_and_not_set_twice(capsys, tmp_path) 
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "collect.lambdas" in err[0] and "--lambda" in err[0]
+    # the same for the region new-object sets by default (--region upper)
+    argv = ["new-object", "x", "--work", str(tmp_path), "--set", "collect.region=cone"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "collect.region" in err[0] and "--region config" in err[0]
     assert not (tmp_path / "state.json").exists()
 
 
@@ -248,3 +253,23 @@ def test_a_stall_sends_the_operator_to_the_next_shell_before_it_ends(tmp_path) -
     for _ in range(5):
         sink.on_frame(_frame(), FrameResult(tracking=Tracking(), hint=hint_1m))
     assert _commands(control) == ["stop"] and "no new sample in 5 frames" in sink.reason
+
+
+def test_a_shell_given_up_counts_as_done_for_the_goal(tmp_path) -> None:
+    """After a stall gave up the 0.5 m shell, the session ends as soon as the 1 m shell
+    reaches the goal (not at its frame limit)."""
+    from edge.host.session_info import FrameResult
+    from edge.types import NavigationHint, Tracking
+
+    sink, control = _goal_sink(tmp_path, shells=[0.5, 1.0], goal_coverage=0.05)
+    hint = NavigationHint(0.5, np.array([0, 0, 1.0]), np.array([0, 0, 0.5]), 0.3, 0.1)
+    for _ in range(5):
+        sink.on_frame(_frame(), FrameResult(tracking=Tracking(), hint=hint))
+    assert _commands(control) == ["skip_shell"]
+    for p in ([0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0], [-1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]):
+        sink.on_sample(_sample(p), _frame())
+        if sink.reason:
+            break
+    assert sink.coverage()["0.5m"] == 0.0 and sink.coverage()["1.0m"] >= 0.05
+    assert "but the one(s) given up (0.5 m)" in sink.reason
+    assert _commands(control) == ["stop"]

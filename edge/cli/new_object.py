@@ -51,6 +51,10 @@ STAGES = ("calibrate", "collect", "postprocess", "train", "register", "heldout",
 # (docs/new-object.md, runs 6–12)
 GOAL_COVERAGE = 0.9
 LAMBDA = "0.1"
+# the collection's region by default: the whole ball above the object's floor (the object
+# frame's +z half), where the held-out views lie and the user can stand; a run limited to
+# the main job's 65° cone left half of them unseen (docs/new-object.md, run 17)
+REGION_UPPER = ("collect.region=upper", "collect.region_axis=[0.0, 0.0, 1.0]")
 # what new-object gives `watchpose train` before --train-args (which may override any of it)
 TRAIN_DEFAULTS = ("--freeze-blocks", "15", "--epochs", "15")
 HELDOUT_SEED = 7
@@ -90,11 +94,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--lambda", dest="lam", default=LAMBDA, metavar="L[,L,...]",
                    help=f"viewpoint density λ per shell (default {LAMBDA}, denser than collect's "
                         "0.2; it replaces the config's collect.lambdas)")  # fmt: skip
+    g.add_argument("--region", choices=("upper", "config"), default="upper",
+                   help="the part of the balls to cover: 'upper' (default) the whole ball above "
+                        "the object's floor (object frame z up; it replaces the config's "
+                        "collect.region), 'config' the config's")  # fmt: skip
     g.add_argument(
         "--max-collect-frames",
         type=int,
-        default=3000,
-        help="the collection ends here if the goal is not met (default 3000)",
+        default=6000,
+        help="the collection ends here if the goal is not met (default 6000)",
     )
     g.add_argument("--stall-frames", type=int, default=600,
                    help="or after this many frames without a new sample (default 600; 0 = never)")  # fmt: skip
@@ -171,8 +179,12 @@ class Run:
         if not 0.0 < args.goal_coverage <= 1.0:
             raise ConfigError(f"--goal-coverage must be in (0, 1], got {args.goal_coverage}")
         parse_floats(args.lam, "--lambda")  # a bad value is refused now, not after calibrating
-        if any(o.split("=", 1)[0].strip() == "collect.lambdas" for o in args.overrides):
+        keys = [o.split("=", 1)[0].strip() for o in args.overrides]
+        if "collect.lambdas" in keys:
             raise ConfigError("--set collect.lambdas: give new-object's --lambda instead")
+        if args.region == "upper" and any(k.startswith("collect.region") for k in keys):
+            raise ConfigError("--set collect.region…: give new-object's --region config to use "
+                              "the config's region")  # fmt: skip
         if args.max_collect_frames < 1 or args.live_frames < 1:
             raise ConfigError("--max-collect-frames and --live-frames must be ≥ 1")
         if args.heldout_views < 0 or args.stall_frames < 0:
@@ -211,6 +223,7 @@ class Run:
             "object_calibration": a.object_calibration,
             "goal_coverage": a.goal_coverage,
             "lambda": a.lam,
+            "region": a.region,
             "max_collect_frames": a.max_collect_frames,
             "stall_frames": a.stall_frames,
             "postprocess_args": self.postprocess_args,
@@ -265,6 +278,9 @@ class Run:
                 "--lambda", self.args.lam,
                 "--set", f"sink.{goal.SINK_NAME}.truth_file={self.label_truth}",
                 "--set", f"sink.{goal.SINK_NAME}.stall_frames={self.args.stall_frames}"]  # fmt: skip
+        if self.args.region == "upper":
+            for o in REGION_UPPER:
+                argv += ["--set", o]
         if self.sim:
             argv += ["--scene", str(self.scene), "--trajectory", "guided"]
         if resume:

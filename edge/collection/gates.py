@@ -22,7 +22,9 @@ A frame becomes a sample only if it passes, in this order:
    background, not the object. Without an IMU (or stale) it is the same net image motion
    (:func:`edge.geometry.centre_shift_px`) with the angular and linear velocity from
    consecutive tracked poses; with a monitor that has no blur figure, the bound
-   ``(ω + v/d) · exposure · f`` (``f`` = fx);
+   ``(ω + v/d) · exposure · f`` (``f`` = fx). Without an IMU, the first pose of a track
+   that resumes within ``max_resume_gap_s`` of the last one is refused when the mean
+   angular speed between the two is above the limit (:class:`PoseMotion`: a flip);
 6. **blur** — the Crete blur metric (at most the working width) ≤ ρ (the most expensive: last).
 
 The order is by cost per evaluation (``python -m bench.bench_collect --only gates``,
@@ -134,6 +136,7 @@ class GateLimits:
     motion: MotionLimits = field(default_factory=MotionLimits)
     default_exposure_s: float = 0.01
     max_pose_gap_s: float = 0.25
+    max_resume_gap_s: float = 0.5
     rho: float = 0.5
     object_view_box: float = 0.6  # share of the image's width and height; 0 = gate off
 
@@ -170,15 +173,26 @@ class PoseMotion:
 
     ``update`` is called on every tracked frame (also those later rejected) so the
     estimate follows the camera; a gap longer than ``max_gap_s`` resets it.
+
+    A pose that starts a track (the first after a loss or a longer gap) has no speed. If
+    the last tracked pose is at most ``max_resume_gap_s`` old, the rotation between the two
+    over the gap gives ``resume_angular_speed_rad_s`` (rad/s): the *mean* angular speed
+    over the gap, a lower bound of the peak, so above the limit the frame is either too
+    fast or, far more often, a pose on the wrong flip branch — at a track's start the
+    tracker has no previous rotation to hold the branch with (issue 16: a 2 m frame right
+    after a short loss, labelled 3.06 m / 97° from the truth).
     """
 
-    def __init__(self, max_gap_s: float = 0.25) -> None:
+    def __init__(self, max_gap_s: float = 0.25, max_resume_gap_s: float = 0.5) -> None:
         self.max_gap_ns = int(max_gap_s * 1e9)
+        self.max_resume_gap_ns = int(max_resume_gap_s * 1e9)
         self._prev: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._last: tuple[int, np.ndarray] | None = None  # survives a loss
         # camera velocity (m/s) and angular velocity (rad/s), both in the camera frame at the
         # latest pose, or None
         self.velocity_cam_mps: np.ndarray | None = None
         self.angular_velocity_cam_rad_s: np.ndarray | None = None
+        self.resume_angular_speed_rad_s: float | None = None
 
     @property
     def angular_speed_rad_s(self) -> float | None:
@@ -193,10 +207,15 @@ class PoseMotion:
     def update(self, t_ns: int, R_world_cam: np.ndarray, position: np.ndarray) -> None:
         """A tracked pose: ``R_world_cam`` (3×3) and camera ``position`` (m) in the ball's
         frame at ``t_ns``. The velocity is the finite difference to the previous pose."""
-        prev = self._prev
+        prev, last = self._prev, self._last
         self._prev = (t_ns, R_world_cam, position)
+        self._last = (t_ns, R_world_cam)
+        self.resume_angular_speed_rad_s = None
         if prev is None or not 0 < t_ns - prev[0] <= self.max_gap_ns:
             self.velocity_cam_mps = self.angular_velocity_cam_rad_s = None
+            if last is not None and 0 < t_ns - last[0] <= self.max_resume_gap_ns:
+                angle = float(np.linalg.norm(geometry.axis_angle(last[1].T @ R_world_cam)))
+                self.resume_angular_speed_rad_s = angle / ((t_ns - last[0]) * 1e-9)
             return
         dt = (t_ns - prev[0]) * 1e-9
         # R(t + dt) = R(t) · exp([ω]× dt) for ω in the camera frame
@@ -205,7 +224,8 @@ class PoseMotion:
         self.velocity_cam_mps = np.asarray(R_world_cam, np.float64).T @ v_world
 
     def lost(self) -> None:
-        """Tracking was lost: the next pose starts a new estimate."""
+        """Tracking was lost: the next pose starts a new estimate (and is checked against
+        the last pose, see the class docstring)."""
         self._prev = None
         self.velocity_cam_mps = self.angular_velocity_cam_rad_s = None
 
@@ -240,7 +260,7 @@ class Gates:
         self.to_ball_frame = to_ball_frame  # CameraPose(MCS) -> CameraPose(ball frame)
         self.motion_monitor = motion_monitor
         self._set_velocity = getattr(motion_monitor, "set_velocity", None)
-        self.pose_motion = PoseMotion(limits.max_pose_gap_s)
+        self.pose_motion = PoseMotion(limits.max_pose_gap_s, limits.max_resume_gap_s)
         self.counters = dict.fromkeys(self.ORDER, 0)
         self._pinhole_of: Any = None
         self._pinhole: tuple[float, float, float, float, bool] = (1.0, 1.0, 0.0, 0.0, False)
@@ -338,6 +358,10 @@ class Gates:
             omega = self.pose_motion.angular_speed_rad_s
             c.motion["angular_speed_rad_s"] = omega
             if omega > mlim.max_angular_speed_rad_s:
+                return "motion_speed"
+        elif (resumed := self.pose_motion.resume_angular_speed_rad_s) is not None:
+            c.motion["resume_angular_speed_rad_s"] = resumed
+            if resumed > mlim.max_angular_speed_rad_s:
                 return "motion_speed"
         if omega is None:
             return None  # first tracked frame without an IMU: the blur gate still checks

@@ -82,7 +82,9 @@ class CollectConfig:
       elements; empty = any);
     * ``max_angular_speed_rad_s``, ``max_accel_excess_mps2``, ``max_motion_blur_px``
       (predicted blur length at native resolution), ``default_exposure_s`` (when frames
-      carry none), ``max_pose_gap_s`` (pose-based speed only across shorter gaps);
+      carry none), ``max_pose_gap_s`` (pose-based speed only across shorter gaps),
+      ``max_resume_gap_s`` (a track that resumes within this of the last tracked pose
+      must not imply a mean angular speed above the limit since it);
     * ``overlay_inset_px`` — side of the ball inset in the AR overlay;
     * ``goal_coverage`` — once the current shell's coverage reaches it (or nothing on it is
       left to cover), the hint sends the operator to the nearest shell still below it;
@@ -117,6 +119,7 @@ class CollectConfig:
     max_motion_blur_px: float = MotionLimits.max_motion_blur_px
     default_exposure_s: float = 0.01
     max_pose_gap_s: float = 0.25
+    max_resume_gap_s: float = 0.5
     overlay_inset_px: int = 220
     goal_coverage: float = 0.8
     hint_patience_s: float = 5.0
@@ -156,6 +159,7 @@ class CollectConfig:
             "max_motion_blur_px",
             "default_exposure_s",
             "max_pose_gap_s",
+            "max_resume_gap_s",
         ):
             if not getattr(self, key) > 0:
                 raise ConfigError(f"collect.{key} must be > 0, got {getattr(self, key)}")
@@ -221,6 +225,7 @@ class CollectConfig:
             motion=self.motion_limits(),
             default_exposure_s=self.default_exposure_s,
             max_pose_gap_s=self.max_pose_gap_s,
+            max_resume_gap_s=self.max_resume_gap_s,
             rho=self.rho,
             object_view_box=self.object_view_box,
         )

@@ -14,7 +14,9 @@ knows the truth (the simulator).
   targets nobody can reach: behind a wall, where the marker is hidden) *and* no other shell
   is left below the goal. While one is, a stall first gives up the hinted shell instead
   (``skip_shell``: the hint goes on to the nearest shell below the goal) and the count
-  starts again — without it a session could end with a shell never entered.
+  starts again — without it a session could end with a shell never entered. A shell
+  given up counts as done for the goal: once every other shell reaches it, the session
+  ends (else it would run to its frame limit on the last shell's slow trickle).
 * **Label accuracy.** For each kept sample whose frame carries the simulator's truth
   (``frame.truth["rigs"][rig]["camera_pose_mcs"]``), the truth in the sample's frame (the
   object frame through the session's object calibration, as the processor maps the
@@ -129,9 +131,15 @@ class GoalSink:
         return {k: v["coverage"] for k, v in self.balls.coverage().items()}
 
     def _check(self) -> None:
+        """Stop once every shell is at the goal or was given up (``skip_shell``): nothing
+        is left that the hint would send the operator to."""
         goal = self.settings.goal_coverage
-        if self.reason is None and all(b.coverage >= goal for b in self.balls.balls):
-            self._stop(f"coverage goal {goal:g} reached on every shell")
+        if self.reason is not None:
+            return
+        if all(b.coverage >= goal or b.radius_m in self.skipped_shells for b in self.balls.balls):
+            given_up = ", ".join(f"{r:g} m" for r in self.skipped_shells)
+            self._stop(f"coverage goal {goal:g} reached on every shell"
+                       + (f" but the one(s) given up ({given_up})" if given_up else ""))  # fmt: skip
 
     def _skip_stalled_shell(self) -> bool:
         """On a stall: give up the hinted shell if another one is still below the goal
