@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import sys
 from pathlib import Path
@@ -71,6 +72,7 @@ class LabelTrace:
             "distance_m": float(np.linalg.norm(true.position)),
             "elements": list(rp.elements),
             "reliability": rp.reliability,
+            "rotation_std_deg": rp.rotation_std_deg,
             "position_error_mm": 1000.0 * geometry.translation_error(cam.position, true.position),
             "rotation_error_deg": geometry.rotation_error_deg(cam.quaternion, true.quaternion),
             "rejected": result.rejected,
@@ -92,15 +94,24 @@ def watchpose_register_sinks() -> list[Registration]:
     return [Registration(SINK_NAME, LabelTrace, "every tracked frame against the truth")]
 
 
-def summarise(rows: list[dict[str, Any]], min_reliability: float) -> dict[str, Any]:
+def summarise(
+    rows: list[dict[str, Any]], min_reliability: float, max_rotation_std_deg: float = math.inf
+) -> dict[str, Any]:
     """Per shell (nearest of :data:`SHELLS_M` to the true distance) and overall: the kept
-    samples' label errors and the gate-eligible frames more than :data:`WRONG_DEG` off."""
+    samples' label errors and the gate-eligible frames (the tracking gate's pose checks:
+    reliability ≥ ``min_reliability``, predicted rotation σ ≤ ``max_rotation_std_deg``)
+    more than :data:`WRONG_DEG` off."""
+
+    def eligible_pose(r: dict[str, Any]) -> bool:
+        std = r.get("rotation_std_deg")
+        vague = std is not None and math.isfinite(std) and std > max_rotation_std_deg
+        return r["reliability"] >= min_reliability and not vague
 
     def stats(group: list[dict[str, Any]]) -> dict[str, Any]:
         kept = [r for r in group if r["kept"]]
         pos = [r["position_error_mm"] for r in kept]
         rot = [r["rotation_error_deg"] for r in kept]
-        eligible = [r for r in group if r["reliability"] >= min_reliability]
+        eligible = [r for r in group if eligible_pose(r)]
         out: dict[str, Any] = {
             "tracked": len(group),
             "kept": len(kept),
@@ -121,7 +132,8 @@ def summarise(rows: list[dict[str, Any]], min_reliability: float) -> dict[str, A
         return min(SHELLS_M, key=lambda s: abs(s - r["distance_m"]))
 
     per = {f"{s:g}m": stats([r for r in rows if shell(r) == s]) for s in SHELLS_M}
-    return {"all": stats(rows), "shells": per, "min_reliability": min_reliability}
+    return {"all": stats(rows), "shells": per, "min_reliability": min_reliability,
+            "max_rotation_std_deg": max_rotation_std_deg}  # fmt: skip
 
 
 def _print(summary: dict[str, Any]) -> None:
@@ -163,8 +175,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     rows = [json.loads(line) for line in trace.read_text().splitlines()]
     manifest = json.loads((args.out / "dataset" / "manifest.json").read_text())
-    min_reliability = float(manifest["gates"]["min_reliability"])
-    summary = summarise(rows, min_reliability)
+    gates = manifest["gates"]
+    summary = summarise(rows, float(gates["min_reliability"]),
+                        float(gates.get("max_rotation_std_deg", math.inf)))  # fmt: skip
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -15,6 +15,7 @@ Conventions (fixed by the design, see ``shared/DESIGN.md``):
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -203,6 +204,9 @@ class RigPose:
     reliability: float
     elements: tuple[str, ...]
     tracker: str
+    # the rotation's standard deviation (degrees) along its least determined axis, from
+    # the corners' noise model (edge.markers.pose.rotation_std_deg); nan = not computed
+    rotation_std_deg: float = math.nan
 
     def camera_pose(self) -> CameraPose:
         return CameraPose.from_cam_marker(self.R, self.t)

@@ -102,6 +102,9 @@ def test_tracking_gate_reasons_and_no_blur_work() -> None:
         "reprojection_error"
     )
     assert run(g, frame(), tracking_at((0, 0, 1), reliability=0.4))[0] == "reliability"
+    vague = tracking_at((0, 0, 1), elements=("small",))
+    vague.rig_pose.rotation_std_deg = 2.5  # above the default 2°
+    assert run(g, frame(), vague)[0] == "rotation_uncertain"
     assert run(g, frame(), tracking_at((0, 0, 1), elements=("big",)))[0] == "element"
     nan = tracking_at((0, 0, 1), reprojection_error=float("nan"))
     assert run(g, frame(), nan)[0] == "reprojection_error"

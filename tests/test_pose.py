@@ -188,3 +188,46 @@ def test_flip_margin_factor_needs_a_gap_of_two_noise_levels() -> None:
     # the simulator case that got through: a 36 px inner marker alone at 1.03 m, errors
     # 0.106 px (kept, 46° off) and 0.207 px (the true pose)
     assert pose.flip_margin_factor(0.106, 0.207) < 0.25
+
+
+@pytest.mark.parametrize(("distance_m", "tilt_deg"), [(0.5, 0.0), (1.0, 0.0), (2.0, 30.0)])
+def test_rotation_std_matches_the_spread_of_refined_poses(distance_m, tilt_deg) -> None:
+    """The predicted rotation uncertainty of a 100 mm square against a Monte Carlo of
+    IPPE + Levenberg–Marquardt solves on noisy corners (σ = 0.12 px): the RMS rotation
+    error over both tilt axes is √2 × the per-axis σ (within 25 %, 300 draws, seeded)."""
+    intr = Intrinsics.from_fov(1024, 768, 65.2)
+    obj = square_corners(0.1)
+    R = geometry.rodrigues(np.array([np.radians(tilt_deg), 0.0, 0.0]))
+    t = np.array([0.0, 0.0, distance_m])
+    img0 = cv2.projectPoints(obj, cv2.Rodrigues(R)[0], t, intr.K, None)[0].reshape(-1, 2)
+    sigma = 0.12
+    rng = np.random.default_rng(1)
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-12)
+    errors = []
+    for _ in range(300):
+        img = img0 + rng.normal(0.0, sigma, img0.shape)
+        _, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, img, intr.K, None,
+                                                 flags=cv2.SOLVEPNP_IPPE_SQUARE)  # fmt: skip
+        refined = [cv2.solvePnPRefineLM(obj, img, intr.K, None, r.copy(), tt.copy(), crit)[0]
+                   for r, tt in zip(rvecs, tvecs)]  # fmt: skip
+        errors.append(min(pose.rotation_angle_deg(cv2.Rodrigues(r)[0], R) for r in refined))
+    rms = float(np.sqrt(np.mean(np.square(errors))))
+    predicted = pose.rotation_std_deg(obj, R, t, intr, np.full(4, sigma))
+    assert rms == pytest.approx(np.sqrt(2.0) * predicted, rel=0.25)
+
+
+def test_rotation_std_flags_a_far_square_seen_head_on() -> None:
+    """Head-on from 2 m a 100 mm square's tilt is known to several degrees (0.1 px noise);
+    30° off the axis, or from 0.5 m, to a fraction of one; a second, non-coplanar square
+    fixes it."""
+    intr = Intrinsics.from_fov(1024, 768, 65.2)
+    obj = square_corners(0.1)
+    noise = np.full(4, 0.1)
+    frontal = pose.rotation_std_deg(obj, np.eye(3), np.array([0, 0, 2.0]), intr, noise)
+    tilted = geometry.rodrigues(np.array([np.radians(30.0), 0.0, 0.0]))
+    oblique = pose.rotation_std_deg(obj, tilted, np.array([0, 0, 2.0]), intr, noise)
+    near = pose.rotation_std_deg(obj, np.eye(3), np.array([0, 0, 0.5]), intr, noise)
+    upright = obj @ geometry.rodrigues(np.array([np.pi / 2, 0.0, 0.0])).T + [0, 0.1, 0.0]
+    two = pose.rotation_std_deg(np.vstack([obj, upright]), np.eye(3), np.array([0, 0, 2.0]),
+                                intr, np.full(8, 0.1))  # fmt: skip
+    assert frontal > 4.0 and oblique < 0.6 and near < 0.6 and two < 0.3 * frontal

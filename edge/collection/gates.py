@@ -3,7 +3,9 @@
 A frame becomes a sample only if it passes, in this order:
 
 1. **tracking** — the rig is tracked, its reprojection error ≤ max (pixels), its
-   reliability ≥ min, and (if a list is given) one of the allowed elements produced it;
+   reliability ≥ min, its rotation's predicted standard deviation (``RigPose.
+   rotation_std_deg``, degrees, the least determined axis) ≤ max, and (if a list is
+   given) one of the allowed elements produced it;
 2. **shell** — the camera's distance from the ball centre lies in a shell's interval;
 3. **object in view** — the object's centre (the ball centre, from the object calibration)
    projects, with the frame's pose, in front of the camera and inside the central
@@ -56,6 +58,7 @@ REJECT_REASONS = {
     "not_tracked": "no marker rig pose in the frame",
     "reprojection_error": "rig pose reprojection error above the maximum",
     "reliability": "rig pose reliability below the minimum",
+    "rotation_uncertain": "rig pose rotation too poorly determined (a far marker seen head-on)",
     "element": "the pose came from an element not in collect.elements",
     "out_of_shell": "camera distance outside every distance shell",
     "object_out_of_view": "the object's centre outside the central box of the image",
@@ -73,6 +76,7 @@ REJECT_ADVICE = {
     "not_tracked": "bring the Nestmarker into view (and check --tracker / --rig match it)",
     "reprojection_error": "hold the camera steadier, or check --intrinsics",
     "reliability": "come closer to the marker or face it more squarely",
+    "rotation_uncertain": "come closer, or view the marker at an angle or with a second one",
     "element": "the element in view is not in collect.elements",
     "out_of_shell": "move to one of the shell distances ({shells} m from the object)",
     "object_out_of_view": "aim the camera at the object (its centre in the middle of the view)",
@@ -132,6 +136,7 @@ class GateLimits:
 
     max_reprojection_error_px: float = 2.0
     min_reliability: float = 0.5
+    max_rotation_std_deg: float = 2.0
     elements: tuple[str, ...] = ()
     motion: MotionLimits = field(default_factory=MotionLimits)
     default_exposure_s: float = 0.01
@@ -277,6 +282,8 @@ class Gates:
             return "reprojection_error"
         if not rp.reliability >= lim.min_reliability:
             return "reliability"
+        if rp.rotation_std_deg > lim.max_rotation_std_deg:  # nan (not computed) passes
+            return "rotation_uncertain"
         if lim.elements and not any(e in lim.elements for e in rp.elements):
             return "element"
         return None
@@ -440,6 +447,7 @@ class Gates:
             "order": list(self.ORDER),
             "max_reprojection_error_px": lim.max_reprojection_error_px,
             "min_reliability": lim.min_reliability,
+            "max_rotation_std_deg": lim.max_rotation_std_deg,
             "elements": list(lim.elements),
             "max_angular_speed_rad_s": lim.motion.max_angular_speed_rad_s,
             "max_accel_excess_mps2": lim.motion.max_accel_excess_mps2,

@@ -78,7 +78,8 @@ class CollectConfig:
       ``object_box_m`` — the object's box ``[[x0, y0, z0], [x1, y1, z1]]`` in the ball's
       frame (object frame once calibrated, else the MCS), metres, drawn in the AR view;
       empty = the box of the calibration's reference points (none without calibration);
-    * ``max_reprojection_error_px``, ``min_reliability``, ``elements`` (allowed rig
+    * ``max_reprojection_error_px``, ``min_reliability``, ``max_rotation_std_deg`` (the
+      rig pose's predicted rotation uncertainty, degrees), ``elements`` (allowed rig
       elements; empty = any);
     * ``max_angular_speed_rad_s``, ``max_accel_excess_mps2``, ``max_motion_blur_px``
       (predicted blur length at native resolution), ``default_exposure_s`` (when frames
@@ -112,6 +113,7 @@ class CollectConfig:
     blur_h_size: int = 11
     max_reprojection_error_px: float = 2.0
     min_reliability: float = 0.5
+    max_rotation_std_deg: float = 2.0
     elements: list[str] = field(default_factory=list)
     # the motion limits' defaults are MotionLimits' own (one definition)
     max_angular_speed_rad_s: float = MotionLimits.max_angular_speed_rad_s
@@ -160,6 +162,7 @@ class CollectConfig:
             "default_exposure_s",
             "max_pose_gap_s",
             "max_resume_gap_s",
+            "max_rotation_std_deg",
         ):
             if not getattr(self, key) > 0:
                 raise ConfigError(f"collect.{key} must be > 0, got {getattr(self, key)}")
@@ -221,6 +224,7 @@ class CollectConfig:
         return GateLimits(
             max_reprojection_error_px=self.max_reprojection_error_px,
             min_reliability=self.min_reliability,
+            max_rotation_std_deg=self.max_rotation_std_deg,
             elements=tuple(self.elements),
             motion=self.motion_limits(),
             default_exposure_s=self.default_exposure_s,

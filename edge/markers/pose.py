@@ -189,6 +189,49 @@ def flip_margin_factor(
     return 0.2 + 0.8 * s * s * (3.0 - 2.0 * s)
 
 
+def rotation_std_deg(
+    object_points: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    intrinsics: Intrinsics,
+    noise_px: np.ndarray,
+) -> float:
+    """The rotation's standard deviation (degrees) along its least determined axis, for
+    the pose ``T_cam←obj = (R, t)`` of ``object_points`` (N×3, metres) whose image points
+    carry independent noise ``noise_px`` (N, px RMS per axis): the Gauss–Newton
+    covariance ``(JᵀWJ)⁻¹`` of the 6 pose parameters (a rotation ``ω`` applied in the
+    camera frame, rad, and ``t``), ``J`` the pinhole projection's Jacobian at the pose
+    (lens distortion left out: it hardly changes an uncertainty), ``W = diag(1/σ²)``.
+
+    Why: a square seen nearly head-on from far has a tilt the image hardly constrains (the
+    corners move by ``≈ f·a²/Z² · δθ`` px, ``a`` its half side: 0.7 px per radian for a
+    100 mm square at 2 m at f = 804 px), and when the two IPPE branches merge the flip
+    margin cannot see it; a label needs its rotation known, so the tracker lowers such a
+    pose's reliability (:func:`precision_factor`)."""
+    X = np.asarray(object_points, np.float64) @ np.asarray(R, np.float64).T
+    Xc = X + np.asarray(t, np.float64).reshape(1, 3)
+    z = np.maximum(Xc[:, 2], 1e-9)
+    fx, fy = float(intrinsics.K[0, 0]), float(intrinsics.K[1, 1])
+    # d(u, v)/d(Xc) per point (2×3), then d(Xc)/dω = −[R·X]×, d(Xc)/dt = I
+    dproj = np.zeros((len(Xc), 2, 3))
+    dproj[:, 0, 0] = fx / z
+    dproj[:, 0, 2] = -fx * Xc[:, 0] / z**2
+    dproj[:, 1, 1] = fy / z
+    dproj[:, 1, 2] = -fy * Xc[:, 1] / z**2
+    skew = np.zeros((len(X), 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -X[:, 2], X[:, 1], -X[:, 0]
+    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = X[:, 2], -X[:, 1], X[:, 0]
+    J = np.concatenate([dproj @ -skew, dproj], axis=2)  # N×2×6
+    w = 1.0 / np.maximum(np.asarray(noise_px, np.float64), 1e-9) ** 2
+    info = np.einsum("n,nij,nik->jk", w, J, J)
+    try:
+        cov = np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        return math.inf
+    eig = np.linalg.eigvalsh(0.5 * (cov[:3, :3] + cov[:3, :3].T))
+    return math.degrees(math.sqrt(max(float(eig[-1]), 0.0)))
+
+
 def error_ratio(best: float, second: float) -> float:
     """``err(best)/err(second)`` with both floored at :data:`ERROR_FLOOR_PX`, in (0, 1]."""
     b = max(best, ERROR_FLOOR_PX)

@@ -320,6 +320,8 @@ class RigTracker:
         if delta is None and self.erosion_max_px > 0:
             R, t, rms = self._erosion_corrected(known, intr, R, t, rms)
         reliability = pose.reliability_score(rms, ambiguity, side) * margin
+        obj, _img = _correspondences(known)
+        noise = np.repeat([pose.flip_noise_px(s.square.side_px) for s in known], 4)
         return RigPose(
             rig=self.rig.name,
             R=R,
@@ -328,6 +330,7 @@ class RigTracker:
             reliability=reliability,
             elements=tuple(s.element.name for s in known),
             tracker=self.tracker,
+            rotation_std_deg=pose.rotation_std_deg(obj, R, t, intr, noise),
         )
 
     @staticmethod
