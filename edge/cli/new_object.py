@@ -66,9 +66,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "new-object",
         help="from a new object to a registered pose model and a live check, in one command",
         description=__doc__.split("\n\n", 1)[1]
-        + "\nExample on the simulator (unattended, about half an hour on 2 cores):\n"
-        "  watchpose new-object pump-42 --camera sim --scene pump-room --config "
-        "configs/demo.toml\n",
+        + "\nExample on the simulator (unattended, the config's pump-plinth scene; about 12 "
+        "minutes on 2 cores):\n"
+        "  watchpose new-object pump-42 --camera sim --config configs/demo.toml\n",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("name", metavar="NAME", help="the object's id (dataset object_id, registry key)")
