@@ -206,8 +206,9 @@ def rotation_std_deg(
     Why: a square seen nearly head-on from far has a tilt the image hardly constrains (the
     corners move by ``≈ f·a²/Z² · δθ`` px, ``a`` its half side: 0.7 px per radian for a
     100 mm square at 2 m at f = 804 px), and when the two IPPE branches merge the flip
-    margin cannot see it; a label needs its rotation known, so the tracker lowers such a
-    pose's reliability (:func:`precision_factor`)."""
+    margin cannot see it; a label needs its rotation known, so every rig pose carries this
+    figure (``RigPose.rotation_std_deg``) and the collection's ``max_rotation_std_deg``
+    gate refuses a pose above it."""
     X = np.asarray(object_points, np.float64) @ np.asarray(R, np.float64).T
     Xc = X + np.asarray(t, np.float64).reshape(1, 3)
     z = np.maximum(Xc[:, 2], 1e-9)
