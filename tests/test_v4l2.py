@@ -113,12 +113,14 @@ class FrameSource:
         )
         self.intrinsics = self.cam.open()
         self.served = 0
+        self.t_ns = 0  # the simulated exposure time of the last frame served
 
     def next(self) -> np.ndarray | None:
         f = self.cam.read()
         if f is None:
             return None
         self.served += 1
+        self.t_ns = f.t_ns
         return f.image
 
 
@@ -156,8 +158,12 @@ class FlakyCapture:
         return True
 
     def get(self, prop: int) -> float:
-        # the driver delivers the size it has (the sim's 320x240), whatever was asked
+        # the driver delivers the size it has (the sim's 320x240), whatever was asked, and
+        # the buffer time of the last frame (ms): the simulator's, so that the session's
+        # speed gates see the walk's real speeds whatever this machine's pace
         size = {cv2.CAP_PROP_FRAME_WIDTH: 320.0, cv2.CAP_PROP_FRAME_HEIGHT: 240.0}
+        if prop == cv2.CAP_PROP_POS_MSEC:
+            return getattr(self.source, "t_ns", 0) / 1e6
         return size.get(prop, self.props.get(prop, 0.0))
 
     def read(self):
@@ -176,6 +182,11 @@ class FlakyV4l2(V4l2Camera):
     the first two reopen attempts find nothing, the third finds the camera again."""
 
     plan: list = []
+    source: FrameSource | PlainSource
+
+    def clock_ns(self) -> int:  # type: ignore[override]
+        """The simulator's clock: frame times follow the walk, not this machine's pace."""
+        return int(getattr(self.source, "t_ns", 0))
 
     def _open_capture(self, path: str):
         step = self.plan.pop(0) if self.plan else "ok"

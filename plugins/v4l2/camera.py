@@ -67,6 +67,9 @@ class V4l2Camera:
     """A V4L2 camera (see the module docstring)."""
 
     live = True
+    # The host's monotonic clock (CLOCK_MONOTONIC, ns): the driver's buffer times are on it.
+    # A class attribute so a stand-in capture can put the backend on its own clock.
+    clock_ns = staticmethod(time.monotonic_ns)
     probe_missing = "no V4L2 capture device (no /dev/video* with a capture node)"
     probe_fix = (
         "plug in a USB (UVC) camera; check `ls /dev/video*` and that this user is in the "
@@ -223,7 +226,7 @@ class V4l2Camera:
     # -- frames -------------------------------------------------------------------------
 
     def _timestamp(self, cap: Any) -> int:
-        now = time.monotonic_ns()
+        now = self.clock_ns()
         t = now
         pos = cap.get(cv2.CAP_PROP_POS_MSEC)
         if pos and abs(pos * 1e6 - now) < 1e9:
