@@ -170,13 +170,29 @@ def test_imu_axes_from_the_calibration(tmp_path: Path) -> None:
     assert np.allclose(imu_rotation(calib, dai.CameraBoardSocket.CAM_A), R)
 
 
-def test_no_oak_here_is_one_clear_error() -> None:
+def test_no_oak_here_is_one_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     host = _host()
     cam = host.create("camera", "depthai", PluginContext(host=host), {})
-    t0 = time.monotonic()
+    searches: list[str] = []
+    real_device, real_pipeline = dai.Device, dai.Pipeline
+
+    class Device:  # only the listing may run: a Device(...) waits out DepthAI's 10 s search
+        getAllAvailableDevices = staticmethod(real_device.getAllAvailableDevices)
+
+        def __init__(self, *args, **kwargs) -> None:
+            searches.append("Device")
+            raise RuntimeError("searched for a device")
+
+    def pipeline(*args, **kwargs):
+        if args[:1] != (False,) and kwargs.get("createImplicitDevice", True):
+            searches.append("Pipeline")  # an implicit device: the same search
+        return real_pipeline(*args, **kwargs)
+
+    monkeypatch.setattr(dai, "Device", Device)
+    monkeypatch.setattr(dai, "Pipeline", pipeline)
     with pytest.raises(CameraError, match="no OAK device found"):
         cam.open()
-    assert time.monotonic() - t0 < 3.0  # not DepthAI's 10 s device search
+    assert searches == []  # refused from the listing, before any search
 
 
 def test_the_replay_camera_plays_depthai_recordings(tmp_path: Path) -> None:

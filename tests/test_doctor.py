@@ -45,7 +45,7 @@ def test_doctor_reports_a_camera_without_intrinsics_and_a_source_that_answers(
     with PtyPair() as pty:
         writer = Wt901StreamWriter(pty, samples, 200.0, Wt901Encoder(with_time=True), realtime=True)
         host = PluginHost()
-        argv = ["doctor", "--camera", "v4l2", "--motion-source", "wt901", "--listen", "1.0"]
+        argv = ["doctor", "--camera", "v4l2", "--motion-source", "wt901", "--listen", "4.0"]
         argv += [
             "--set",
             f"motion_source.wt901.port={pty.port}",
@@ -55,6 +55,8 @@ def test_doctor_reports_a_camera_without_intrinsics_and_a_source_that_answers(
         argv += ["--set", "motion_source.wt901.timestamps=device"]
         args = build_parser(host).parse_args(argv)
         args.host = host
+        # the writer's 2 s of samples start 0.3 s in and end inside the 4 s of listening,
+        # however slowly this machine runs them: the rate is read on the device's clock
         threading.Timer(0.3, writer.start).start()
         args.func(args)
         writer.stop()

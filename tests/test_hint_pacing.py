@@ -44,7 +44,7 @@ def test_a_render_waits_for_processing_to_catch_up() -> None:
     for j in range(1, 4):
         p.frame_tracked(j)
         p.publish(hint(j))
-    t.join(timeout=2)
+    t.join(timeout=30)
     assert got == [2.0]  # the hint of frame 2, not the newer one of frame 3
 
 
@@ -58,7 +58,7 @@ def test_unpaced_gives_the_latest_and_stop_releases_a_waiting_render() -> None:
     t.start()
     time.sleep(0.05)
     p.stop()  # the session ends (or the camera closes)
-    t.join(timeout=2)
+    t.join(timeout=30)
     assert not t.is_alive() and len(out) == 1
 
 

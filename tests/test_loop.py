@@ -22,9 +22,13 @@ from edge.types import Frame, Intrinsics
 class CountingSink:
     """Records what it receives; optionally slow."""
 
-    def __init__(self, ctx, delay_s: float = 0.0, wants_frames: bool = True) -> None:
+    def __init__(
+        self, ctx, delay_s: float = 0.0, wants_frames: bool = True, hold: bool = False
+    ) -> None:
         self.delay_s = delay_s
         self.wants_frames = wants_frames
+        self.hold = hold  # the first frame waits until the tracker has seen every frame
+        self.held_until_tracked: bool | None = None
         self.frames: list[int] = []
         self.samples: list[int] = []
         self.closed = None
@@ -35,6 +39,9 @@ class CountingSink:
 
     def on_frame(self, frame, result):
         self.thread = threading.current_thread().name
+        if self.hold and self.held_until_tracked is None:
+            # a sink that stalled tracking would keep the tracker from ever finishing
+            self.held_until_tracked = CountingTracker.all_tracked.wait(30.0)
         time.sleep(self.delay_s)
         self.frames.append(frame.index)
 
@@ -50,9 +57,14 @@ class LiveCamera:
 
     live = True
 
+    # set when the last frame has been read: a tracker that waits for it sees the camera
+    # outrun it by the whole stream, whatever this machine's pace
+    stream_read = threading.Event()
+
     def __init__(self, ctx, n: int = 60, fail_at: int = -1) -> None:
         self.n, self.i, self.fail_at = n, 0, fail_at
         self.intr = Intrinsics.from_fov(64, 48, 60)
+        LiveCamera.stream_read.clear()
 
     def open(self):
         return self.intr
@@ -61,6 +73,7 @@ class LiveCamera:
         if self.i == self.fail_at:
             raise CameraError("device unplugged (simulated USB disconnect)")
         if self.i >= self.n:
+            LiveCamera.stream_read.set()
             return None
         self.i += 1
         time.sleep(0.001)
@@ -71,13 +84,37 @@ class LiveCamera:
 
 
 class SlowTracker:
-    def __init__(self, ctx, delay_s: float = 0.01) -> None:
+    def __init__(self, ctx, delay_s: float = 0.01, until_stream_read: bool = False) -> None:
         self.delay_s = delay_s
+        self.until_stream_read = until_stream_read
 
     def track(self, frame):
         from edge.types import Tracking
 
+        if self.until_stream_read:
+            LiveCamera.stream_read.wait(30.0)
         time.sleep(self.delay_s)
+        return Tracking()
+
+    def close(self):
+        pass
+
+
+class CountingTracker:
+    """Tracks nothing; sets :attr:`all_tracked` once it has seen ``n`` frames."""
+
+    all_tracked = threading.Event()
+
+    def __init__(self, ctx, n: int = 25) -> None:
+        self.n, self.seen = n, 0
+        CountingTracker.all_tracked.clear()
+
+    def track(self, frame):
+        from edge.types import Tracking
+
+        self.seen += 1
+        if self.seen >= self.n:
+            CountingTracker.all_tracked.set()
         return Tracking()
 
     def close(self):
@@ -97,12 +134,15 @@ class FixturePlugin:
 
     @hookimpl
     def watchpose_register_trackers(self):
-        return [Registration("slow-test", SlowTracker, "test")]
+        return [
+            Registration("slow-test", SlowTracker, "test"),
+            Registration("counting-test", CountingTracker, "test"),
+        ]
 
     @hookimpl
     def watchpose_register_sinks(self):
-        def make(ctx, delay_s: float = 0.0, wants_frames: bool = True):
-            sink = CountingSink(ctx, delay_s, wants_frames)
+        def make(ctx, delay_s: float = 0.0, wants_frames: bool = True, hold: bool = False):
+            sink = CountingSink(ctx, delay_s, wants_frames, hold)
             self.sinks["count"] = sink
             return sink
 
@@ -158,27 +198,35 @@ def test_live_camera_drops_oldest_and_counts(frames_dir):
         make_host(),
         session={"camera": "live-test", "tracker": "slow-test", "queue_size": 2},
         camera={"live-test": {"n": 80}},
-        tracker={"slow-test": {"delay_s": 0.01}},
+        tracker={"slow-test": {"delay_s": 0.0, "until_stream_read": True}},
     )
     assert summary.captured == 80
-    assert summary.dropped > 0
+    # the tracker held its first frame until the camera had read all 80: at most the
+    # held frame and a full queue (2) were not dropped
+    assert summary.dropped >= 80 - 3
     assert summary.captured == summary.processed + summary.dropped
 
 
 def test_slow_sink_does_not_stall_tracking(frames_dir):
     host = make_host()
-    t0 = time.monotonic()
     summary, _ = run(
         host,
-        session={"camera": "replay", "sinks": ["count"], "sink_queue_size": 2},
+        session={
+            "camera": "replay",
+            "tracker": "counting-test",
+            "sinks": ["count"],
+            "sink_queue_size": 2,
+        },
         camera={"replay": {"path": str(frames_dir)}},
-        sink={"count": {"delay_s": 0.05}},
+        sink={"count": {"hold": True}},
     )
-    # processing finished long before the sink could have taken 25 frames at 50 ms each
+    # the sink held its first frame until the tracker had tracked all 25: tracking went on
+    # while the sink was stuck, and the frames it could not queue were dropped, not waited for
+    sink = counting_sink(host)
+    assert sink.held_until_tracked is True
     assert summary.processed == 25
-    assert summary.sink_frames_dropped["count"] > 0
-    assert len(counting_sink(host).frames) + summary.sink_frames_dropped["count"] == 25
-    assert time.monotonic() - t0 < 25 * 0.05
+    assert summary.sink_frames_dropped["count"] >= 25 - 3
+    assert len(sink.frames) + summary.sink_frames_dropped["count"] == 25
 
 
 def test_max_frames_ends_session(frames_dir):

@@ -46,7 +46,7 @@ def _kill_during_training(argv: list[str], work: Path) -> None:
     proc = subprocess.Popen([sys.executable, "-m", "edge.cli", "--log-level", "warning", *argv],
                             cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)  # fmt: skip
-    deadline = time.monotonic() + 240
+    deadline = time.monotonic() + 900  # a guard against a hang, not a measurement
     try:
         while time.monotonic() < deadline:
             st = _state(work).get("stages", {}).get("train", {})

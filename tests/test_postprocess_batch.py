@@ -129,13 +129,19 @@ def test_kill_9_mid_way_then_the_rerun_finishes_only_the_rest(pp_raw, straight, 
         "2",
         *ARGS,
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
+    )
+    deadline = time.monotonic() + 600  # a guard against a hang, not a measurement
     while time.monotonic() < deadline:
         if progress.exists() and progress.read_bytes().count(b"\n") >= 1:
             break
         time.sleep(0.005)
+    # freeze the run and its workers at once, so that the kill lands mid-way however fast
+    # the workers go; then SIGKILL the main process alone and let the orphans see it
+    os.killpg(proc.pid, signal.SIGSTOP)
     os.kill(proc.pid, signal.SIGKILL)
+    os.killpg(proc.pid, signal.SIGCONT)
     # stderr reaches EOF once every process holding it is gone: the pool's workers and
     # fork server too (an idle orphan would wait on its task queue for ever)
     _, err = proc.communicate(timeout=15)

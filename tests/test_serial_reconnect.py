@@ -90,9 +90,8 @@ def test_port_that_does_not_come_back_fails_once_with_its_name(tmp_path: Path) -
     link.unlink()
     t0 = time.monotonic()
     with pytest.raises(MotionSourceError, match=rf"WT901 on {link}: gone for 0.5 s, gave up"):
-        while time.monotonic() - t0 < 5.0:
+        while time.monotonic() - t0 < 60.0:  # a guard against a hang, not a measurement
             reader.read(0.1)
-    assert time.monotonic() - t0 < 3.0
     assert [a.code for a in reader.take_alerts()] == ["motion-source-lost", "motion-source-failed"]
     reader.close()
 

@@ -147,7 +147,8 @@ def test_realtime_data_4_stream_and_host_stamps() -> None:
     # k · 132 bytes · 87 µs earlier, as on a 115200-baud wire; so allow a burst's worth)
     assert len(got) == 60 and got[0].t_ns >= t0 - 200_000_000
     assert np.all(np.diff([s.t_ns for s in got]) >= 0)
-    assert 0.2 < (got[-1].t_ns - got[0].t_ns) * 1e-9 < 2.0
+    # (the upper bound catches a wrong unit, ms for µs; a loaded machine only stretches it)
+    assert 0.2 < (got[-1].t_ns - got[0].t_ns) * 1e-9 < 30.0
 
 
 def test_bad_options_fail_before_anything_opens() -> None:
