@@ -32,10 +32,10 @@ from edge.host.hookspecs import PluginContext
 from edge.host.loop import Session
 from edge.host.parts import build_parts
 from edge.host.registry import PluginHost
-from edge.localization import crop_box, crop_resize, default_registry, normalise
+from edge.localization import crop_box, crop_resize, normalise, shipped_registry
 from edge.localization.processor import processor_factory
 
-MODEL = default_registry() / "pump-room"
+MODEL = shipped_registry() / "pump-room"
 
 
 def frame_1280(host: PluginHost) -> np.ndarray:

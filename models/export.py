@@ -10,7 +10,6 @@ the same inputs through torch and onnxruntime and returns the largest difference
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 from pathlib import Path
@@ -25,8 +24,10 @@ from edge.localization import (
     CARD_NAME,
     OutputSpec,
     PoseModelContract,
+    card_files,
     mean_pose,
     normalise,
+    sha256_file,
 )
 from models.data import TrainData
 from models.nets import PoseRegressor
@@ -124,21 +125,19 @@ def parity(model: PoseRegressor, onnx_path: str | Path, images: np.ndarray) -> d
     }
 
 
-def sha256_file(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def write_card(folder: str | Path, onnx_path: str | Path, contract: PoseModelContract,
                train: TrainData, info: dict[str, Any]) -> Path:  # fmt: skip
     """Write ``folder/card.json`` for the model at ``onnx_path`` (same folder or below)."""
     folder = Path(folder)
     onnx_path = Path(onnx_path)
+    model_rel = onnx_path.resolve().relative_to(folder.resolve()).as_posix()
     card = {
         "format": CARD_FORMAT,
         "object_id": contract.object_id,
-        "model": onnx_path.resolve().relative_to(folder.resolve()).as_posix(),
+        "model": model_rel,
         "model_sha256": sha256_file(onnx_path),
         "model_bytes": onnx_path.stat().st_size,
+        "files": card_files(folder, [model_rel]),
         "rigs": list(train.rig_names),
         "frame": contract.output.frame,
         "object_calibration": None,

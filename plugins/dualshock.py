@@ -34,7 +34,7 @@ class DualShockSource(ReaderSource):
     probe_missing = "no DualShock 4 / DualSense found by hidapi"
     probe_fix = (
         "plug the controller in by USB (or pair it); a udev rule giving this user "
-        "/dev/hidraw* access; pip install 'watchpose[hid]'"
+        "/dev/hidraw* access"
     )
 
     @staticmethod

@@ -24,6 +24,17 @@ def no_stale_log_handler():
         root.removeHandler(handler)
 
 
+@pytest.fixture(autouse=True)
+def watchpose_home(
+    tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch
+) -> Path:
+    """``WATCHPOSE_HOME`` in a temporary folder: the user registry of every test (and of
+    the commands it runs in child processes) is its own, so no test writes into a home."""
+    home = tmp_path_factory.mktemp("watchpose-home")
+    monkeypatch.setenv("WATCHPOSE_HOME", str(home))
+    return home
+
+
 @pytest.fixture
 def shared_data() -> Path:
     """``../shared/data`` (real marker photos); the test is skipped where it is absent."""

@@ -19,7 +19,7 @@ from firmware_bridge.wt901 import Wt901Encoder
 
 
 def test_doctor_names_every_missing_device(capsys: pytest.CaptureFixture) -> None:
-    assert main(["doctor", "--models", "no-models-here"]) == 1
+    assert main(["doctor", "--registry", "no-models-here"]) == 1
     out = capsys.readouterr().out
     fails = [ln for ln in out.splitlines() if ln.startswith("[FAIL]")]
     assert any("camera v4l2: no V4L2 capture device" in f for f in fails)
@@ -27,7 +27,34 @@ def test_doctor_names_every_missing_device(capsys: pytest.CaptureFixture) -> Non
     assert any("motion source dualshock: no DualShock 4 / DualSense" in f for f in fails)
     assert any("motion source wt901: no USB serial port found" in f for f in fails)
     assert "fix: plug in a USB (UVC) camera" in out and "[ok  ] disk" in out
-    assert "[warn] models: no ONNX pose model" in out
+    assert "[FAIL] registry (given): no-models-here: no such folder" in out
+    assert "[warn] models: no pose model on the registry path" in out
+    assert "pip install" not in out  # every extra is installed here: no install advice
+
+
+def test_doctor_shows_the_registry_path_and_a_tampered_entry(
+    watchpose_home: Path, capsys: pytest.CaptureFixture
+) -> None:
+    import shutil
+
+    from edge.localization import shipped_registry
+
+    main(["doctor", "--camera", "v4l2"])
+    out = capsys.readouterr().out
+    assert f"[ok  ] registry (user): {watchpose_home / 'models'}: no entry yet" in out
+    assert f"[ok  ] registry (shipped): {shipped_registry()}: 1 model(s): pump-room" in out
+    entry = watchpose_home / "models" / "pump-copy"
+    shutil.copytree(shipped_registry() / "pump-room", entry)
+    card = entry / "card.json"
+    card.write_text(card.read_text().replace('"pump-room"', '"pump-copy"', 1))
+    with open(entry / "model.onnx", "r+b") as fh:  # one byte changed
+        fh.seek(1000)
+        b = fh.read(1)
+        fh.seek(1000)
+        fh.write(bytes([b[0] ^ 1]))
+    main(["doctor", "--camera", "v4l2"])
+    out = capsys.readouterr().out
+    assert "[FAIL] registry (user)" in out and "model.onnx does not match its SHA-256" in out
 
 
 def test_doctor_reports_a_camera_without_intrinsics_and_a_source_that_answers(

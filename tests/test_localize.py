@@ -15,11 +15,11 @@ import pytest
 from edge import CameraPose, PluginContext, Registration, geometry, hookimpl
 from edge.host import config as config_mod
 from edge.host.registry import PluginHost
-from edge.localization import default_registry
+from edge.localization import shipped_registry
 from edge.localization.processor import processor_factory
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = default_registry() / "pump-room" / "model.onnx"
+SHIPPED = shipped_registry() / "pump-room" / "model.onnx"
 
 
 class TruthEstimator:

@@ -10,9 +10,9 @@ import json
 import pytest
 
 from edge.host.registry import PluginHost
-from edge.localization import default_registry
+from edge.localization import shipped_registry
 
-FOLDER = default_registry() / "pump-room"
+FOLDER = shipped_registry() / "pump-room"
 pytestmark = pytest.mark.skipif(not (FOLDER / "card.json").exists(), reason="no shipped model")
 
 

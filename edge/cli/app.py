@@ -36,6 +36,7 @@ HOST_COMMANDS = (
     "train",
     "eval",
     "localize",
+    "models",
     "new_object",
 )
 

@@ -7,8 +7,9 @@
   controllers over HID, the OAK's IMU); with ``--motion-source NAME`` the source is
   opened and read for ``--listen`` seconds to see that it answers;
 * **disk** — free space where the session writes (``--out``, default the current folder);
-* **models** — the ONNX pose models in the registry (``--models``, default ``models/``)
-  and the estimator plugins that run them;
+* **models** — the registries on the search path (the user registry, then the shipped
+  one; ``--registry DIR`` checks one folder instead), each entry's card verified and its
+  ONNX model loaded, and the estimator plugins that run them;
 * **extras** — OpenCV's V4L2 backend, DepthAI, hidapi.
 
 Each line is ``ok``, ``warn`` or ``FAIL`` with the fix. Exit code 0 when nothing failed,
@@ -26,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from edge.camera_store import camera_store_dir, load_camera_intrinsics
-from edge.errors import ConfigError, WatchPoseError
+from edge.errors import ConfigError, InputError, WatchPoseError
 from edge.host import config as config_mod
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost, validate_options
@@ -68,7 +69,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--min-free-gb", type=float, default=2.0, help="free space a session needs (2 GB)"
     )
     p.add_argument(
-        "--models", default="models", metavar="DIR", help="the ONNX model registry (models/)"
+        "--registry",
+        "--models",
+        dest="registry",
+        metavar="DIR",
+        help="check this model registry instead of the search path (default: the user "
+        "registry $WATCHPOSE_HOME/models or ~/.local/share/watchpose/models, then the shipped one)",
     )
     p.set_defaults(func=run)
 
@@ -190,30 +196,41 @@ def check_disk(out: str, min_free_gb: float) -> Check:
     return Check("ok", f"disk {p}", f"{free:.1f} GB free")
 
 
-def check_models(host: PluginHost, folder: str) -> list[Check]:
+def check_models(host: PluginHost, registry: str | None) -> list[Check]:
+    from edge.localization import registry_search_path, scan_registry
+
     out = []
     estimators = sorted(host.available("estimator"))
-    models = sorted(Path(folder).rglob("*.onnx")) if Path(folder).is_dir() else []
-    objects = []
-    for m in models:
+    found = 0
+    for kind, root in registry_search_path(registry):
+        what = f"registry ({kind})"
+        if not root.is_dir():
+            level = "fail" if kind == "given" else "ok"
+            note = "no such folder" if kind == "given" else "no entry yet (new-object adds them)"
+            out.append(Check(level, what, f"{root}: {note}"))
+            continue
         try:
-            import onnxruntime as ort
+            cards = scan_registry(root, kind)
+        except InputError as exc:
+            out.append(Check("fail", what, str(exc), "watchpose models remove NAME, or restore it"))
+            continue
+        for oid, card in sorted(cards.items()):
+            try:
+                import onnxruntime as ort
 
-            meta = ort.InferenceSession(str(m), providers=["CPUExecutionProvider"]).get_modelmeta()
-            objects.append(meta.custom_metadata_map.get("watchpose.object", m.stem))
-        except Exception as exc:
-            out.append(Check("fail", f"model {m}", f"cannot load: {exc}"))
-    if models:
-        out.append(
-            Check("ok", "models", f"{len(models)} ONNX model(s) in {folder}: {', '.join(objects)}")
-        )
-    else:
+                ort.InferenceSession(str(card.model_path), providers=["CPUExecutionProvider"])
+            except Exception as exc:
+                out.append(Check("fail", f"model {oid}", f"{card.model_path}: cannot load: {exc}"))
+        found += len(cards)
+        names = ", ".join(sorted(cards)) or "(empty)"
+        out.append(Check("ok", what, f"{root}: {len(cards)} model(s): {names}"))
+    if not found:
         out.append(
             Check(
                 "warn",
                 "models",
-                f"no ONNX pose model in {folder}/ (collection works without one)",
-                "train and export one (models/, issue on training)",
+                "no pose model on the registry path (collection works without one)",
+                "watchpose new-object NAME trains and registers one",
             )
         )
     if not estimators:
@@ -272,7 +289,7 @@ def run(args: argparse.Namespace) -> int:
     if args.motion_source:
         checks += check_listen(host, args)
     checks.append(check_disk(args.out, args.min_free_gb))
-    checks += check_models(host, args.models)
+    checks += check_models(host, args.registry)
     for c in checks:
         print(c.line())
     failed = [c for c in checks if c.level == "fail"]

@@ -76,7 +76,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--work", type=Path, metavar="DIR",
                    help="work folder with the state file (default runs/new-object/NAME)")  # fmt: skip
     g.add_argument("--registry", type=Path, metavar="DIR",
-                   help="model registry to register into (default: the shipped models/registry)")  # fmt: skip
+                   help="model registry to register into (default: the user registry, "
+                        "$WATCHPOSE_HOME/models or ~/.local/share/watchpose/models)")  # fmt: skip
     g.add_argument("--restart", action="store_true", help="discard WORK's state and start over")
     g = p.add_argument_group("camera and collection")
     g.add_argument("--camera", default="sim", help="camera plugin (default sim)")
@@ -141,6 +142,8 @@ def command(args: argparse.Namespace, argv: list[str]) -> None:
     sub.host = host
     sub.argv = argv
     rc = int(sub.func(sub) or 0)
+    if rc in (130, 143):  # the stage's session ended by Ctrl-C / SIGTERM: so does the run
+        raise KeyboardInterrupt
     if rc != 0:
         raise WatchPoseError(f"`watchpose {argv[0]}` failed (exit {rc})")
 
@@ -168,7 +171,7 @@ class Run:
 
     def __init__(self, args: argparse.Namespace) -> None:
         from edge.dataset import check_object_id
-        from edge.localization import default_registry
+        from edge.localization import user_registry
 
         self.args = args
         self.name = check_object_id(args.name, "NAME")
@@ -194,7 +197,7 @@ class Run:
         if args.object_calibration and not Path(args.object_calibration).is_file():
             raise ConfigError(f"--object-calibration {args.object_calibration}: no such file")
         self.work = Path(args.work or Path("runs") / "new-object" / self.name)
-        self.registry = Path(args.registry or default_registry())
+        self.registry = Path(args.registry or user_registry())
         check_creatable(self.work, "--work", folder=True)
         check_creatable(self.registry, "--registry", folder=True)
         self.postprocess_args = shlex.split(args.postprocess_args)
@@ -203,6 +206,7 @@ class Run:
         self.calibration = w / "object_calibration.json"
         self.dataset = w / "dataset"
         self.collect_summary = w / "collect_summary.json"
+        self.collect_frames = w / "collect_frames.json"
         self.label_truth = w / "label_truth.jsonl"
         self.train_data = w / "train_data"
         self.model_dir = w / "model"
@@ -266,17 +270,18 @@ class Run:
             out["check"] = read_json(check, "calibration check")
         return out
 
-    def collect(self) -> dict[str, Any]:
-        goal.register(self.args.host)
-        resume = (self.dataset / "manifest.json").is_file()
+    def collect_argv(self, max_frames: int, resume: bool) -> list[str]:
+        """The ``collect`` command of the collection stage (checked up front by
+        :func:`check_stage_flags`, run by :meth:`collect`)."""
         argv = ["collect", *self._session_flags(), "--sink", "dataset", "--sink", goal.SINK_NAME,
-                "--out", str(self.dataset), "--max-frames", str(self.args.max_collect_frames),
+                "--out", str(self.dataset), "--max-frames", str(max_frames),
                 "--summary-json", str(self.collect_summary),
                 "--set", f"collect.object_calibration={self.calibration}",
                 "--set", f"collect.object_id={self.name}",
                 "--set", f"collect.goal_coverage={self.args.goal_coverage}",
                 "--lambda", self.args.lam,
                 "--set", f"sink.{goal.SINK_NAME}.truth_file={self.label_truth}",
+                "--set", f"sink.{goal.SINK_NAME}.frames_file={self.collect_frames}",
                 "--set", f"sink.{goal.SINK_NAME}.stall_frames={self.args.stall_frames}"]  # fmt: skip
         if self.args.region == "upper":
             for o in REGION_UPPER:
@@ -285,9 +290,25 @@ class Run:
             argv += ["--scene", str(self.scene), "--trajectory", "guided"]
         if resume:
             argv.append("--resume")
-        command(self.args, argv)
+        return argv
+
+    def collect(self) -> dict[str, Any]:
+        goal.register(self.args.host)
+        resume = (self.dataset / "manifest.json").is_file()
+        # --max-collect-frames is the whole collection's: an attempt after an interruption
+        # gets what the earlier attempts left (the goal sink counts every frame)
+        done = goal.frames_counted(self.collect_frames) if resume else 0
+        left = self.args.max_collect_frames - done
+        if left <= 0:
+            print(f"    the collection already took {done} frames (--max-collect-frames "
+                  f"{self.args.max_collect_frames}): it ends here", flush=True)  # fmt: skip
+            summary = read_json(self.collect_summary, "collect summary") \
+                if self.collect_summary.is_file() else {}  # fmt: skip
+            return {"dataset": str(self.dataset), "resumed": resume, "frames_before": done,
+                    "goal": summary.get("goal") or "frame limit", "kept": summary.get("accepted")}  # fmt: skip
+        command(self.args, self.collect_argv(left, resume))
         summary = read_json(self.collect_summary, "collect summary")
-        return {"dataset": str(self.dataset), "resumed": resume,
+        return {"dataset": str(self.dataset), "resumed": resume, "frames_before": done,
                 "goal": summary.get("goal"), "kept": summary.get("accepted")}  # fmt: skip
 
     def postprocess(self) -> dict[str, Any]:
@@ -313,13 +334,7 @@ class Run:
 
         src_card = self.model_dir / "card.json"
         card = read_json(src_card, "model card")
-        if self.entry.exists():
-            old = self.entry / "card.json"
-            if not old.is_file() or "new_object" not in read_json(old, "model card"):
-                raise ConfigError(
-                    f"the registry {self.registry} already has {self.entry.name}/ not made by "
-                    "new-object; give another NAME or --registry"
-                )
+        self.check_registry_entry()
         self.registry.mkdir(parents=True, exist_ok=True)
         tmp = self.registry / f".tmp-{self.name}"
         shutil.rmtree(tmp, ignore_errors=True)
@@ -342,6 +357,22 @@ class Run:
         loaded = est.model(self.name)
         return {"entry": str(self.entry), "model_bytes": card.get("model_bytes"),
                 "loaded": str(getattr(loaded, "path", ""))}  # fmt: skip
+
+    def check_registry_entry(self) -> None:
+        """Refuse a NAME that an entry new-object did not make already has on the
+        registry's search path (a shipped model, a user's own): it would be replaced at
+        the register stage, or shadow the shipped one."""
+        from edge.localization import find_entry
+
+        entry = find_entry(self.name, self.args.registry)
+        if entry is None:
+            return
+        old = entry / "card.json"
+        if not old.is_file() or "new_object" not in read_json(old, "model card"):
+            raise ConfigError(
+                f"the registry {entry.parent} already has {entry.name}/ not made by "
+                "new-object; give another NAME or --registry"
+            )
 
     def heldout_check(self) -> dict[str, Any]:
         w, h = self.heldout_size
@@ -375,15 +406,28 @@ class Run:
 
 
 def check_stage_flags(args: argparse.Namespace, r: Run) -> None:
-    """Parse the flags passed through to ``postprocess`` and ``train`` now, so that a typo
-    in them is one line before anything runs, not after the collection."""
+    """Check what the stages will be given now, so that a bad value is one line before
+    anything runs or is written, not after minutes of collecting: the collection's whole
+    config (``--lambda``, the ``--set`` keys and values, ρ, shells, the region, the
+    plugins' options) as ``collect`` checks it, with its messages; the flags passed
+    through to ``postprocess`` and ``train``; a NAME the registry holds from elsewhere."""
     from edge.cli.app import build_parser
+    from edge.cli.collect import collection_flags, out_means_dataset
+    from edge.cli.common import host_for, load_config
+    from edge.host.parts import check_names
 
-    args.host.registration("camera", args.camera)  # a wrong name: one line, nothing written
-    args.host.registration("tracker", args.tracker)
-    parser = args.stage_parser = build_parser(args.host)
+    host = args.host
+    host.registration("camera", args.camera)  # a wrong name: one line, nothing written
+    host.registration("tracker", args.tracker)
+    goal.register(host)
+    parser = args.stage_parser = build_parser(host)
+    sub = parser.parse_args(r.collect_argv(args.max_collect_frames, resume=False))
+    cfg = load_config(sub, collection_flags(sub))
+    out_means_dataset(cfg)
+    check_names(host_for(cfg, sub), cfg)
     parser.parse_args(["postprocess", "DATASET", "--out", "OUT", *r.postprocess_args])
     parser.parse_args(["train", "DATASET", "--out", "OUT", *r.train_args])
+    r.check_registry_entry()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -406,6 +450,18 @@ def run(args: argparse.Namespace) -> int:
     if (not r.sim or args.heldout_views == 0) and not state.is_finished("heldout"):
         state.skip("heldout", "no ground truth off the simulator" if not r.sim else "0 views")
     print(f"new-object {r.name}: work folder {r.work} (state {r.work / STATE_NAME})", flush=True)
+    try:
+        run_stages(r, state, bodies)
+    except KeyboardInterrupt:
+        print(f"new-object {r.name}: interrupted; rerun the same command to resume", flush=True)
+        return 130
+    print((r.work / "report.md").read_text())
+    print(json.dumps({"report": str(r.work / "report.json")}))
+    return 0
+
+
+def run_stages(r: Run, state: RunState, bodies: dict[str, Any]) -> None:
+    """Every stage not finished yet, in order, each recorded in the state file."""
     for i, name in enumerate(STAGES, 1):
         st = state.stages[name]
         head = f"[{i}/{len(STAGES)}] {name}"
@@ -422,6 +478,3 @@ def run(args: argparse.Namespace) -> int:
             else:
                 rec.outputs = bodies[name]()
         print(f"{head}: done in {st.seconds:.1f} s", flush=True)
-    print((r.work / "report.md").read_text())
-    print(json.dumps({"report": str(r.work / "report.json")}))
-    return 0

@@ -293,9 +293,9 @@ def shell_intervals(
     """
     r = [float(x) for x in radii]
     if not r:
-        raise ConfigError("collect.shells_m needs at least one shell radius")
+        raise ConfigError("collect.shells (--shells) needs at least one shell radius")
     if any(x <= 0 for x in r) or any(b <= a for a, b in itertools.pairwise(r)):
-        raise ConfigError(f"collect.shells_m must be positive and increasing, got {r}")
+        raise ConfigError(f"collect.shells (--shells) must be positive and increasing, got {r}")
     if explicit:
         if len(explicit) != len(r):
             raise ConfigError(
@@ -353,11 +353,13 @@ class VirtualBalls:
             lams = lams * len(intervals_m)
         if len(lams) != len(intervals_m):
             raise ConfigError(
-                f"collect.lambdas has {len(lams)} values for {len(intervals_m)} shells "
+                f"collect.lambdas (--lambda) has {len(lams)} values for {len(intervals_m)} shells "
                 "(give one value for all, or one per shell)"
             )
         if any(not 0.0 <= x <= 2.0 for x in lams):
-            raise ConfigError(f"collect.lambdas are chords on the unit ball in [0, 2], got {lams}")
+            raise ConfigError(
+                f"collect.lambdas (--lambda) are chords on the unit ball in [0, 2], got {lams}"
+            )
         if not 0.0 < reach <= 2.0:
             raise ConfigError(f"collect.reach is a chord on the unit ball in (0, 2], got {reach}")
         self.region = region or RegionSpec()

@@ -129,7 +129,7 @@ class CollectConfig:
     def validate(self) -> None:
         """Raise one :class:`ConfigError` naming the first bad key."""
         if not 0.0 < self.rho <= 1.0:
-            raise ConfigError(f"collect.rho is a blur value in (0, 1], got {self.rho}")
+            raise ConfigError(f"collect.rho (--rho) is a blur value in (0, 1], got {self.rho}")
         if self.blur_width < 0 or 0 < self.blur_width < 16:
             raise ConfigError(
                 f"collect.blur_width must be 0 (native) or ≥ 16 px, got {self.blur_width}"

@@ -4,7 +4,7 @@ the live error is shown, and viewpoints with large errors are marked "collect mo
 
 Public (plugins may import the names in :data:`__all__`): the ONNX pose-model contract
 (:mod:`~.contract`: metadata, checks, the preprocessing shared by training and inference),
-the registry of model cards (:mod:`~.registry`), the paper's error figures
+the registry of model cards and its search path (:mod:`~.registry`), the paper's error figures
 (:mod:`~.evaluation`) and the labelled image sets models are
 trained and evaluated on (:mod:`~.posedata`). The per-frame processor
 (:mod:`~.processor`), the smoothing (:mod:`~.smoothing`) and the "collect more here" map
@@ -41,8 +41,16 @@ from edge.localization.registry import (
     CARD_FORMAT,
     CARD_NAME,
     ModelCard,
+    card_files,
+    confined_file,
     default_registry,
+    find_cards,
+    find_entry,
+    registry_search_path,
     scan_registry,
+    sha256_file,
+    shipped_registry,
+    user_registry,
 )
 
 __all__ = [
@@ -59,16 +67,24 @@ __all__ = [
     "OutputSpec",
     "PoseModelContract",
     "area_resize",
+    "card_files",
+    "confined_file",
     "crop_box",
     "crop_resize",
     "default_registry",
+    "find_cards",
+    "find_entry",
     "input_intrinsics",
     "mean_pose",
     "normalise",
     "open_labelled",
     "parse_contract",
     "position_errors_mm",
+    "registry_search_path",
     "rotation_errors_deg",
     "scan_registry",
+    "sha256_file",
+    "shipped_registry",
     "summarise",
+    "user_registry",
 ]

@@ -22,6 +22,10 @@ knows the truth (the simulator).
   object frame through the session's object calibration, as the processor maps the
   tracked pose) against the stored pose: one JSON line per sample in ``truth_file``
   (``frame_index``, ``shell_m``, ``position_error_mm``, ``rotation_error_deg``).
+* **Frames.** ``frames_file`` counts the collection's frames over every attempt (a
+  ``--resume`` adds to it), written every :data:`FRAMES_EVERY` frames and at the end, so
+  that ``--max-collect-frames`` bounds the whole collection (a ``kill -9`` loses at most
+  that many frames of the count).
 
 Registered in-process by ``watchpose new-object`` (:func:`register`), not through an
 entry point: it is part of that command, not a plugin a user picks.
@@ -40,6 +44,7 @@ import numpy as np
 from edge import geometry
 from edge.collection.object_calibration import ObjectCalibration
 from edge.collection.processor import CollectConfig
+from edge.files import write_json_atomic
 from edge.host import config as config_mod
 from edge.host.control import Command
 from edge.host.hookspecs import PluginContext, Registration, hookimpl
@@ -52,6 +57,16 @@ log = logging.getLogger("watchpose.new_object")
 SINK_NAME = "new-object-goal"
 # tracked frames in a row with no hint (nothing left to cover) that end the session
 NOTHING_LEFT_FRAMES = 30
+# the frame count is written this often (a small atomic write: ~0.1 ms every 1 s at 10 fps)
+FRAMES_EVERY = 10
+
+
+def frames_counted(path: str | Path) -> int:
+    """The frames ``frames_file`` counted so far (0 when there is none yet)."""
+    try:
+        return int(json.loads(Path(path).read_text())["frames"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0
 
 
 class GoalSink:
@@ -62,9 +77,13 @@ class GoalSink:
     wants_overlay = False
     drop_frames = False  # every frame counts for the stall and nothing-left rules
 
-    def __init__(self, ctx: PluginContext, truth_file: str = "", stall_frames: int = 0) -> None:
+    def __init__(
+        self, ctx: PluginContext, truth_file: str = "", stall_frames: int = 0, frames_file: str = ""
+    ) -> None:
         self.ctx = ctx
         self.truth_file = Path(truth_file) if truth_file else None
+        self.frames_file = Path(frames_file) if frames_file else None
+        self.frames = 0  # this collection's frames, earlier attempts included
         self.stall_frames = int(stall_frames)
         self.since_sample = 0
         self.settings: CollectConfig = config_mod.from_dict(ctx.config).section("collect")
@@ -94,12 +113,17 @@ class GoalSink:
             if (Path(info.out_dir) / MANIFEST_NAME).exists():
                 for s in Dataset.open(info.out_dir).samples():
                     self.balls.add_position(s.pose.position)
+        if self.frames_file is not None and info.resume:
+            self.frames = frames_counted(self.frames_file)
         if self.truth_file is not None:
             self.truth_file.parent.mkdir(parents=True, exist_ok=True)
             self._fh = open(self.truth_file, "a" if info.resume else "w")  # noqa: SIM115 (closed in close)
         self._check()
 
     def on_frame(self, frame: Frame, result: FrameResult) -> None:
+        self.frames += 1
+        if self.frames % FRAMES_EVERY == 0:
+            self._write_frames()
         if self.reason is not None:
             return
         self.since_sample = 0 if result.sample is not None else self.since_sample + 1
@@ -119,10 +143,15 @@ class GoalSink:
         self._check()
 
     def close(self, summary: SessionSummary) -> None:
+        self._write_frames()
         if self._fh is not None:
             self._fh.close()
             self._fh = None
         summary.extra["goal"] = self.reason or "not reached"
+
+    def _write_frames(self) -> None:
+        if self.frames_file is not None:
+            write_json_atomic(self.frames_file, {"frames": self.frames})
 
     # -- goal --------------------------------------------------------------------------
 
@@ -197,8 +226,10 @@ def true_camera_pose(frame: Frame, rig: str) -> CameraPose | None:
     return CameraPose(position=v[:3], quaternion=v[3:])
 
 
-def goal_sink(ctx: PluginContext, truth_file: str = "", stall_frames: int = 0) -> GoalSink:
-    return GoalSink(ctx, truth_file=truth_file, stall_frames=stall_frames)
+def goal_sink(
+    ctx: PluginContext, truth_file: str = "", stall_frames: int = 0, frames_file: str = ""
+) -> GoalSink:
+    return GoalSink(ctx, truth_file=truth_file, stall_frames=stall_frames, frames_file=frames_file)
 
 
 @hookimpl

@@ -83,7 +83,7 @@ class DepthAiCamera:
     probe_missing = "no OAK device found by DepthAI"
     probe_fix = (
         "plug the OAK into a USB3 port (udev rule for vendor 03e7) or give a PoE OAK's IP "
-        "as camera.depthai.device; pip install 'watchpose[depthai]'"
+        "as camera.depthai.device"
     )
 
     @staticmethod

@@ -36,7 +36,7 @@ class DepthAiImuSource:
     """:class:`edge.MotionSource` of an OAK's IMU (see the module docstring)."""
 
     probe_missing = "no OAK device found (its IMU is the motion source)"
-    probe_fix = "plug in the OAK; pip install 'watchpose[depthai]'"
+    probe_fix = "plug in the OAK (its IMU streams with the camera)"
 
     @staticmethod
     def probe() -> list[dict[str, Any]]:

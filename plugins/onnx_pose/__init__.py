@@ -8,7 +8,8 @@ that does not is refused in one line naming what was expected.
 
 Options (``[estimator.onnx]``): ``model`` — an ``.onnx`` file, a model card, a registry
 folder, or an object id of the registry (empty: every model of the registry);
-``registry`` — the registry folder (default: the shipped ``models/registry``);
+``registry`` — one registry folder instead of the search path (default: the user
+registry, then the shipped ``models/registry``: :func:`edge.localization.registry_search_path`);
 ``threads`` — onnxruntime's intra-op threads (default 1: one core); ``object_id`` — the
 object to start with (default: the only or first one).
 """
@@ -35,7 +36,7 @@ class OnnxPoseEstimator:
         threads: int = 1,
         object_id: str = "",
     ) -> None:
-        from edge.localization import CARD_NAME, ModelCard, default_registry, scan_registry
+        from edge.localization import CARD_NAME, ModelCard, find_cards, scan_registry
         from plugins.onnx_pose.model import OnnxPoseModel
 
         if threads < 1:
@@ -64,7 +65,7 @@ class OnnxPoseEstimator:
                 else:
                     self.cards = scan_registry(target)
             else:
-                found = scan_registry(Path(registry) if registry else default_registry())
+                found = find_cards(registry or None)
                 if model:
                     if model not in found:
                         raise ConfigError(
