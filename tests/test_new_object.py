@@ -273,3 +273,58 @@ def test_a_shell_given_up_counts_as_done_for_the_goal(tmp_path) -> None:
     assert sink.coverage()["0.5m"] == 0.0 and sink.coverage()["1.0m"] >= 0.05
     assert "but the one(s) given up (0.5 m)" in sink.reason
     assert _commands(control) == ["stop"]
+
+
+def test_the_frame_budget_counts_every_attempt(tmp_path) -> None:
+    """The goal sink counts the collection's frames over its attempts (a resumed session
+    adds to the count), and a rerun whose earlier attempts used up --max-collect-frames
+    runs no further collection."""
+    from edge.cli.app import build_parser
+    from edge.cli.new_object import Run
+    from edge.host.hookspecs import PluginContext
+    from edge.host.registry import PluginHost
+    from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
+    from edge.pipeline.goal import GoalSink, frames_counted
+    from edge.types import Tracking
+
+    counter = tmp_path / "collect_frames.json"
+    ctx = PluginContext(host=PluginHost(entry_points=False), config={"collect": {}})
+    for attempt, resume, written in ((1, False, 20), (2, True, 50)):
+        sink = GoalSink(ctx, frames_file=str(counter))
+        sink.open(SessionInfo("s", 0.0, "sim", "aruco", [], None, None, None, {}, resume=resume))
+        for _ in range(25):
+            sink.on_frame(_frame(), FrameResult(tracking=Tracking()))
+        assert frames_counted(counter) == written  # every 10 frames: 10, 20 / 30, 40, 50
+        sink.close(SessionSummary("s"))
+        assert frames_counted(counter) == 25 * attempt  # and at the end
+    host = PluginHost()
+    args = build_parser(host).parse_args(["new-object", "n", "--work", str(tmp_path),
+                                          "--max-collect-frames", "50"])  # fmt: skip
+    args.host = host
+    r = Run(args)
+    r.dataset.mkdir()
+    (r.dataset / "manifest.json").write_text("{}")  # an interrupted collection to resume
+    out = r.collect()  # 50 frames counted: nothing runs (no camera, no session)
+    assert out["frames_before"] == 50 and out["goal"] == "frame limit"
+
+
+def test_ctrl_c_exits_130_and_says_how_to_resume(tmp_path) -> None:
+    work = tmp_path / "work"
+    argv = ["new-object", "ctrlc", "--work", str(work), "--registry", str(tmp_path / "reg"),
+            *MINI[:6], "--max-collect-frames", "3000"]  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "edge.cli", "--log-level", "warning", *argv],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    deadline = time.monotonic() + 600  # a guard against a hang, not a measurement
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (work / "collect_frames.json").exists():  # 10 frames into the collection
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        out, _err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    assert "new-object ctrlc: interrupted; rerun the same command to resume" in out
+    assert _state(work)["stages"]["collect"]["status"] == "running"  # resumed on the rerun

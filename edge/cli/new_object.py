@@ -414,7 +414,8 @@ def check_stage_flags(args: argparse.Namespace, r: Run) -> None:
     from edge.cli.app import build_parser
     from edge.cli.collect import collection_flags, out_means_dataset
     from edge.cli.common import host_for, load_config
-    from edge.host.parts import check_names
+    from edge.host.parts import check_names, load_intrinsics
+    from edge.rig import Rig
 
     host = args.host
     host.registration("camera", args.camera)  # a wrong name: one line, nothing written
@@ -425,6 +426,10 @@ def check_stage_flags(args: argparse.Namespace, r: Run) -> None:
     cfg = load_config(sub, collection_flags(sub))
     out_means_dataset(cfg)
     check_names(host_for(cfg, sub), cfg)
+    if cfg.session.rig:  # files the config names (read from the current folder)
+        Rig.load(cfg.session.rig)
+    if cfg.session.intrinsics:
+        load_intrinsics(cfg.session.intrinsics)
     parser.parse_args(["postprocess", "DATASET", "--out", "OUT", *r.postprocess_args])
     parser.parse_args(["train", "DATASET", "--out", "OUT", *r.train_args])
     r.check_registry_entry()
