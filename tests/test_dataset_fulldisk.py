@@ -302,6 +302,8 @@ class NoiseCameraPlugin:
 class KeepEveryFrame(TrackingOnly):
     """A processor that keeps every frame as a sample (the gates are not under test)."""
 
+    keeps_samples = True
+
     def process(self, frame, tracking):
         from edge.host.session_info import FrameResult
 

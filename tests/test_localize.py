@@ -171,3 +171,83 @@ def test_plugin_context_is_enough_to_build_the_estimator() -> None:
         pytest.skip("no shipped model yet")
     est = host.create("estimator", "onnx", PluginContext(host=host), {})
     assert "pump-room" in est.objects and est.select_for_rig("nestmarker") == "pump-room"
+
+
+def test_a_model_of_another_object_says_so_once_and_no_dataset_is_made(
+    tmp_path: Path, capfd: pytest.CaptureFixture
+) -> None:
+    """The shipped pump-room model on the pump-plinth scene (another rig): one warning,
+    in the summary too; the demo config's dataset sink is left out (no empty dataset)."""
+    from edge.cli import main
+
+    out = tmp_path / "loc"
+    rc = main(["localize", "--config", str(ROOT / "configs" / "demo.toml"), "--out", str(out),
+               "--max-frames", "4", "--set", "camera.sim.width=320",
+               "--set", "camera.sim.height=240", "--summary-json", str(out / "s.json")])  # fmt: skip
+    assert rc == 0
+    err = capfd.readouterr().err.splitlines()
+    warned = [ln for ln in err if "WARNING" in ln and "another object?" in ln]
+    assert len(warned) == 1 and "the marker in view is rig 'nestmarker-pump-plinth'" in warned[0]
+    summary = json.loads((out / "s.json").read_text())
+    assert "for object 'pump-room'" in summary["localization"]["mismatch"]
+    assert not (out / "manifest.json").exists() and not (out / "images").exists()
+
+
+def test_the_status_line_counts_the_streams_own_length_and_no_samples(frames_dir: Path) -> None:
+    """25 images replayed with --max-frames 300: 'frames k/25', and a localization's
+    status line has no collection words."""
+    from edge.host.loop import Session
+    from edge.host.parts import build_parts
+
+    host = PluginHost(load=["replay"])
+    cfg = config_mod.from_dict({"session": {"camera": "replay", "max_frames": 300},
+                                "camera": {"replay": {"path": str(frames_dir)}}})  # fmt: skip
+    session = Session(host, cfg, build_parts(host, cfg), processor_factory=None)
+    session.run()
+    line = session.status_line(1.0)
+    assert line.startswith("frames 25/25 ") and "kept" not in line and "dropped" not in line
+    assert "kept" not in "\n".join(session.summary.lines())
+
+
+def test_the_still_is_the_last_frame_that_shows_both_boxes(tmp_path: Path) -> None:
+    import cv2
+
+    from plugins.liveview.video import VideoRecorder
+
+    rec = VideoRecorder(tmp_path, fps=10.0, still_every_s=1.0)
+    frames = [(0, 40, True), (100_000_000, 80, True), (2_000_000_000, 200, False),
+              (3_500_000_000, 220, False)]  # fmt: skip
+    for t_ns, value, complete in frames:  # the last complete one came 0.1 s after a still
+        rec.write(np.full((48, 64, 3), value, np.uint8), t_ns, complete=complete)
+    rec.close()
+    still = cv2.imread(str(tmp_path / "live_view.jpg"))
+    assert abs(int(np.median(still)) - 80) <= 2  # not 40 (older), not 200/220 (no boxes)
+
+
+def test_model_and_threads_reach_the_estimator_the_config_names(tmp_path: Path) -> None:
+    """``--model`` is not lost when the config (not the flag) picks the estimator."""
+    from edge.cli.app import build_parser
+    from edge.errors import ConfigError
+
+    got: dict = {}
+
+    class Named:
+        def __init__(self, ctx, model: str = "", threads: int = 1) -> None:
+            got.update(model=model, threads=threads)
+            raise ConfigError("built: enough for this test")
+
+    class Plugin:
+        @hookimpl
+        def watchpose_register_estimators(self):
+            return [Registration("named", Named, "test")]
+
+    host = PluginHost()
+    host.register(Plugin(), name="named-estimator")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[localize]\nestimator = "named"\n')
+    args = build_parser(host).parse_args(["localize", "--camera", "sim", "--config", str(cfg),
+                                          "--model", "m.onnx", "--threads", "2"])  # fmt: skip
+    args.host = host
+    with pytest.raises(ConfigError, match="enough for this test"):
+        args.func(args)
+    assert got == {"model": "m.onnx", "threads": 2}

@@ -6,6 +6,7 @@ import argparse
 
 from edge.cli.common import add_session_arguments, host_for, load_config, run_session
 from edge.files import check_creatable
+from edge.host.config import Config
 from edge.host.loop import Session
 from edge.host.parts import build_parts
 from edge.localization.processor import LocalizeConfig, processor_factory
@@ -43,26 +44,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--smoothing", type=float, metavar="S", help="smoothing time constant in s (0 = off)"
     )
-    g.add_argument("--scene", metavar="NAME", help="shortcut for --set camera.sim.scene=NAME")
-    g.add_argument(
-        "--trajectory", metavar="KIND", help="shortcut for --set camera.sim.trajectory=KIND"
-    )
     p.add_argument("--summary-json", metavar="FILE", help="also write the session summary as JSON")
     p.set_defaults(func=run)
 
 
-def localize_flags(args: argparse.Namespace) -> dict:
-    name = args.estimator or LocalizeConfig.estimator
+def localize_flags(args: argparse.Namespace, estimator: str) -> dict:
+    """The localization flags as dotted config keys; ``--model`` and ``--threads`` go to
+    ``estimator``, the one that runs (the flag's, else the config's)."""
     flags: dict = {"localize.estimator": args.estimator, "localize.smoothing_s": args.smoothing}
-    flags[f"estimator.{name}.model"] = args.model
-    flags[f"estimator.{name}.threads"] = args.threads
-    flags["camera.sim.scene"] = args.scene
-    flags["camera.sim.trajectory"] = args.trajectory
+    flags[f"estimator.{estimator}.model"] = args.model
+    flags[f"estimator.{estimator}.threads"] = args.threads
     return flags
 
 
+def drop_dataset_sink(cfg: Config) -> str:
+    """A config made for collecting (``sinks = ["dataset"]``) names the dataset sink;
+    localizing keeps no samples, so it is left out rather than writing an empty dataset.
+    The note to show, or ""."""
+    if "dataset" not in cfg.session.sinks:
+        return ""
+    cfg.session.sinks.remove("dataset")
+    return "localize keeps no samples: the config's dataset sink is left out"
+
+
 def run(args: argparse.Namespace) -> int:
-    cfg = load_config(args, localize_flags(args))
+    chosen = args.estimator or load_config(args).section("localize").estimator
+    cfg = load_config(args, localize_flags(args, chosen))
+    note = drop_dataset_sink(cfg)
     if args.summary_json:
         check_creatable(args.summary_json, "--summary-json")  # e.g. in --out
     host = host_for(cfg, args)
@@ -72,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
         "estimator", settings.estimator, parts.ctx, cfg.options("estimator", settings.estimator)
     )
     session = Session(host, cfg, parts, processor_factory=processor_factory(cfg, estimator))
+    if note:
+        session.parts.notes.append(note)
     try:
         return run_session(session, args.summary_json)
     finally:

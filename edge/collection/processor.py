@@ -248,6 +248,8 @@ class CollectionProcessor:
     ``resume``, ``reset_shell``, ``skip_shell``, ``set_lambda``, ``set_rho``.
     """
 
+    keeps_samples = True
+
     def __init__(
         self,
         config_section: CollectConfig,

@@ -52,6 +52,15 @@ class KnowsItsMarker(Protocol):
 
 
 @runtime_checkable
+class KnowsItsLength(Protocol):
+    """A camera that knows how many frames its stream holds (a recording, a simulator's
+    finite trajectory): the status line counts against it."""
+
+    def frame_count(self) -> int | None:
+        """Frames the stream will deliver once opened; None when endless or unknown."""
+
+
+@runtime_checkable
 class Tracker(Protocol):
     """Turns a frame into marker observations and the rig pose."""
 
@@ -133,8 +142,11 @@ class Processor(Protocol):
     will take the frame, :meth:`apply` between frames for each command of the session's
     control channel, :meth:`status` for the status line and :meth:`summary_extra` once at
     the end. ``motion_monitor`` is where the session's motion source feeds (None: the
-    processor takes no IMU).
+    processor takes no IMU); ``keeps_samples`` says whether it turns frames into samples
+    (a collection does, a localization does not: its status line shows no "kept").
     """
+
+    keeps_samples: bool
 
     @property
     def motion_monitor(self) -> MotionSink | None: ...

@@ -44,7 +44,7 @@ from edge.errors import CameraError, ConfigError
 from edge.host.config import Config
 from edge.host.control import Command, CommandRefused, ControlChannel
 from edge.host.held_logs import info_held_until_success
-from edge.host.interfaces import MotionSink, Processor
+from edge.host.interfaces import KnowsItsLength, MotionSink, Processor
 from edge.host.motion_feed import MotionFeed
 from edge.host.parts import SessionParts
 from edge.host.queues import END, FrameQueue
@@ -70,6 +70,8 @@ CAPTURE_JOIN_S = 2.0
 class TrackingOnly:
     """The processor when no collection logic runs: passes the tracking through. Also a
     base class for processors that do not need every part of the protocol."""
+
+    keeps_samples = False
 
     @property
     def motion_monitor(self) -> MotionSink | None:
@@ -238,6 +240,7 @@ class Session:
         self.info = info
         if self.processor_factory is not None:
             self.processor = self.processor_factory(info)
+        self.summary.keeps_samples = self.processor.keeps_samples
         self._start_motion(intrinsics, self.processor)
         for name, sink in parts.sinks.items():
             runner = SinkRunner(name, sink, s.sink_queue_size, self._abort)
@@ -513,12 +516,14 @@ class Session:
         fps = m.processed / elapsed_s if elapsed_s > 0 else 0.0
         dropped = m.dropped + (self._queue.dropped if self._queue else 0)
         progress, eta = self._progress(elapsed_s, fps)
-        counted = f"{m.processed}/{s.max_frames}" if s.max_frames else f"{m.processed}"
+        total = self._frames_expected()
+        counted = f"{m.processed}/{total}" if total else f"{m.processed}"
         timing = f"{fps:.1f} fps" + (f", ETA {_duration_words(eta)}" if eta is not None else "")
-        line = (
-            f"frames {counted} ({timing}), tracked {m.tracked}, kept {m.accepted}, "
-            f"dropped {dropped}"
-        )
+        line = f"frames {counted} ({timing}), tracked {m.tracked}"
+        if self.processor.keeps_samples:
+            line += f", kept {m.accepted}, dropped {dropped}"
+        elif dropped:
+            line += f", dropped {dropped}"
         if s.duration_s:
             line += f", {elapsed_s:.0f}/{s.duration_s:g} s"
         disk = self._disk_words(elapsed_s, progress)
@@ -538,9 +543,10 @@ class Session:
         ``max_frames`` and ``duration_s``; (None, None) when neither is set."""
         s = self.config.session
         ends: list[tuple[float, float]] = []  # (progress, seconds left)
-        if s.max_frames:
-            done = min(1.0, self.summary.processed / s.max_frames)
-            left = (s.max_frames - self.summary.processed) / fps if fps > 0 else float("inf")
+        total = self._frames_expected()
+        if total:
+            done = min(1.0, self.summary.processed / total)
+            left = (total - self.summary.processed) / fps if fps > 0 else float("inf")
             ends.append((done, max(0.0, left)))
         if s.duration_s:
             ends.append((min(1.0, elapsed_s / s.duration_s), max(0.0, s.duration_s - elapsed_s)))
@@ -548,6 +554,18 @@ class Session:
             return None, None
         done, left = min(ends, key=lambda e: e[1])
         return done, (left if left != float("inf") else None)
+
+    def _frames_expected(self) -> int | None:
+        """The frames this session will take: ``max_frames``, or the stream's own length
+        when the camera knows it and it is shorter (None: unknown)."""
+        limits = [self.config.session.max_frames] if self.config.session.max_frames else []
+        camera = self.parts.camera
+        if isinstance(camera, KnowsItsLength):
+            with contextlib.suppress(Exception):  # a status line must never end a session
+                n = camera.frame_count()
+                if n:
+                    limits.append(int(n))
+        return min(limits) if limits else None
 
     def _disk_words(self, elapsed_s: float, progress: float | None) -> str:
         """What the sinks wrote so far (sinks that count it in ``bytes_written``) and the

@@ -41,7 +41,10 @@ class FrameResult:
     ``state`` is the processor's session state for views, drawn with the overlay (only when
     a sink takes the frame): plain JSON-able values and read-only numpy arrays that later
     frames do not change (the collection's: counts, coverage per shell, λ, ρ, paused, the
-    balls' targets and kept viewpoints; see ``CollectionProcessor.view_state``).
+    balls' targets and kept viewpoints; see ``CollectionProcessor.view_state``);
+    ``overlay_complete`` is False when the overlay lacks part of what the processor draws
+    (a localization frame without the marker: no truth box), so that a still picks a
+    frame that shows it all.
     """
 
     tracking: Tracking
@@ -52,6 +55,7 @@ class FrameResult:
     alerts: list[Alert] = field(default_factory=list)
     metrics: dict[str, float] = field(default_factory=dict)
     state: dict[str, Any] = field(default_factory=dict)
+    overlay_complete: bool = True
 
 
 @dataclass
@@ -70,6 +74,7 @@ class SessionSummary:
     plugin_errors: dict[str, int] = field(default_factory=dict)
     duration_s: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
+    keeps_samples: bool = True  # the processor's: without, the report has no "kept"
 
     @property
     def fps(self) -> float:
@@ -98,7 +103,7 @@ class SessionSummary:
             f"session {self.session_id} ended: {self.end_reason}",
             f"  frames: captured {self.captured}, processed {self.processed}, "
             f"dropped {self.dropped} ({self.fps:.1f} fps over {self.duration_s:.1f} s)",
-            f"  tracked {self.tracked}, kept {self.accepted}",
+            f"  tracked {self.tracked}" + (f", kept {self.accepted}" if self.keeps_samples else ""),
         ]
         if self.rejected:
             reasons = ", ".join(f"{k} {v}" for k, v in self.rejected.most_common())
@@ -108,5 +113,20 @@ class SessionSummary:
         if self.plugin_errors:
             out.append(f"  plugin errors: {self.plugin_errors}")
         for k, v in self.extra.items():
-            out.append(f"  {k}: {v}")
+            out.append(f"  {k}: {_readable(v)}")
         return out
+
+
+def _readable(value: Any) -> str:
+    """A summary value for people: nested tables as ``key value`` pairs, floats to 4
+    significant digits (the JSON summary keeps every digit)."""
+    if isinstance(value, dict):
+        return ", ".join(
+            f"{k} ({_readable(v)})" if isinstance(v, dict) else f"{k} {_readable(v)}"
+            for k, v in value.items()
+        )
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_readable(v) for v in value) + "]"
+    return str(value)

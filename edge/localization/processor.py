@@ -126,17 +126,35 @@ class LocalizationProcessor(TrackingOnly):
         self.current_shell: int | None = None
         self._warned_frame = False
         self._last_pred_mcs: CameraPose | None = None
+        self.mismatch: str | None = None  # why the model is not for what is in view
 
     # -- frames ----------------------------------------------------------------------
 
     def status(self) -> str:
         """The status line's part: the live error so far."""
+        warning = " — the model is for another object (see the warning)" if self.mismatch else ""
         if not self.position_errors_mm:
-            return f"localized {self.frames} frames (no marker: no live error)"
+            return f"localized {self.frames} frames (no marker: no live error){warning}"
         return (
             f"live error median {np.median(self.position_errors_mm):.0f} mm "
             f"{np.median(self.rotation_errors_deg):.1f} deg, collect more: {self.needs.count}"
+            + warning
         )
+
+    def check_rig(self, rig_name: str) -> None:
+        """Say once when the marker in view is not one of the model's rigs: the model is
+        for another object (its poses are meaningless here, and the live error says so only
+        as a large number)."""
+        if self.mismatch is not None or self.object_id is None:
+            return
+        card = self._card(self.object_id)
+        rigs = tuple(getattr(card, "rigs", ()) or ())
+        if rigs and rig_name not in rigs:
+            self.mismatch = (
+                f"the model is for object {self.object_id!r} (marker rig(s) {', '.join(rigs)}), "
+                f"but the marker in view is rig {rig_name!r}: another object?"
+            )
+            log.warning("localize: %s", self.mismatch)
 
     def _card(self, object_id: str | None) -> Any:
         cards = getattr(self.estimator, "cards", None) or {}
@@ -201,6 +219,9 @@ class LocalizationProcessor(TrackingOnly):
         if pred_mcs is not None:
             pb = self.to_ball_frame(pred_mcs)
             m["predicted_distance_m"] = float(np.linalg.norm(pb.position - self.needs.balls.centre))
+        if rp is not None:
+            self.check_rig(rp.rig)
+        result.overlay_complete = rp is not None and pred_mcs is not None
         if rp is not None and pred_mcs is not None:
             truth = rp.camera_pose()
             pos_mm = float(np.linalg.norm(truth.position - pred_mcs.position)) * 1000.0
@@ -289,6 +310,8 @@ class LocalizationProcessor(TrackingOnly):
         else:
             lines.append("marker not in view: no live error")
         lines.append(f"collect more here (red on the ball): {self.needs.count} viewpoints")
+        if self.mismatch:
+            lines.append(f"WARNING: {self.mismatch}")
         return lines
 
     # -- end of session --------------------------------------------------------------
@@ -307,6 +330,8 @@ class LocalizationProcessor(TrackingOnly):
             },
             "collect_more_viewpoints": self.needs.count,
         }
+        if self.mismatch:
+            out["mismatch"] = self.mismatch
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             path = self.needs.save(self.out_dir / self.settings.collect_more_file)

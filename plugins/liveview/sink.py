@@ -208,7 +208,7 @@ class LiveViewSink:
             }
             self.station.hub.offer(img, header, state)
         if self.video is not None:
-            self.video.write(self._fit(img), frame.t_ns)
+            self.video.write(self._fit(img), frame.t_ns, complete=result.overlay_complete)
 
     def _fit(self, img: Any) -> Any:
         if img.shape[1] <= self.max_width:

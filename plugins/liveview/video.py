@@ -2,7 +2,9 @@
 
 ``live_view.avi`` is Motion-JPEG, every frame the sink takes, at ``fps``;
 ``live_view.jpg`` is the latest frame, replaced atomically about every ``still_every_s``
-seconds of frame time, for a viewer that polls a file. This is what the ``live-view``
+seconds of frame time, for a viewer that polls a file; once a frame's overlay was complete
+(``FrameResult.overlay_complete``: a localization's frame with both boxes), only complete
+ones replace it, and the last of them is written at the end. This is what the ``live-view``
 sink wrote before it served a page; ``sink.live-view.video = false`` turns it off.
 """
 
@@ -31,9 +33,11 @@ class VideoRecorder:
         self.size: tuple[int, int] | None = None
         self.frames = 0
         self._last_still_ns: int | None = None
+        self._seen_complete = False
+        self._unwritten_still: np.ndarray | None = None  # the latest complete frame, if due
         self.folder.mkdir(parents=True, exist_ok=True)
 
-    def write(self, img: np.ndarray, t_ns: int) -> None:
+    def write(self, img: np.ndarray, t_ns: int, complete: bool = True) -> None:
         if img.ndim == 2:
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
         size = (img.shape[1], img.shape[0])
@@ -49,9 +53,17 @@ class VideoRecorder:
             img = cv2.resize(img, self.size)
         self.writer.write(img)
         self.frames += 1
+        if self._seen_complete and not complete:
+            return  # the still keeps showing a complete frame
+        if complete and not self._seen_complete:
+            self._seen_complete = True
+            self._last_still_ns = None  # the first complete frame replaces the still now
         if self._last_still_ns is None or t_ns - self._last_still_ns >= self.still_every_ns:
             self._last_still_ns = t_ns
             self._write_still(img)
+            self._unwritten_still = None
+        elif complete:
+            self._unwritten_still = img
 
     def _write_still(self, img: np.ndarray) -> None:
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])
@@ -65,6 +77,9 @@ class VideoRecorder:
             log.warning("live-view: cannot write the still: %s", exc)
 
     def close(self) -> None:
+        if self._unwritten_still is not None:
+            self._write_still(self._unwritten_still)
+            self._unwritten_still = None
         if self.writer is not None:
             self.writer.release()
             self.writer = None

@@ -177,6 +177,18 @@ class ReplayCamera:
             self._timestamps = read_timestamps(tpath)
         return self._intrinsics
 
+    def frame_count(self) -> int | None:
+        """Frames the recording holds (``KnowsItsLength``); None when it loops or a video
+        does not say."""
+        if self.loop:
+            return None
+        if self._images is not None:
+            return len(self._images)
+        if self._video is not None:
+            n = int(self._video.get(cv2.CAP_PROP_FRAME_COUNT))
+            return n if n > 0 else None
+        return None
+
     def _timestamp(self, i: int) -> int:
         if i < len(self._timestamps):
             return self._timestamps[i]

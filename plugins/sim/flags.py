@@ -1,7 +1,7 @@
 """The simulator's own flags on host sub-commands (``watchpose_add_arguments`` /
 ``watchpose_config_overrides``): the host spells none of them.
 
-* ``collect`` and ``config show``: ``--scene NAME`` and ``--trajectory KIND``, shortcuts
+* ``collect``, ``localize`` and ``config show``: ``--scene NAME`` and ``--trajectory KIND``, shortcuts
   for ``--set camera.sim.scene=NAME`` / ``--set camera.sim.trajectory=KIND``;
 * ``calibrate-object``: ``--from-sim SCENE`` runs the object calibration scripted on the
   simulator — the sim camera on that scene clicks the object's reference points from its
@@ -18,7 +18,7 @@ from edge import hookimpl
 from plugins.sim.scene import builtin_scenes
 from plugins.sim.trajectory import TRAJECTORY_KINDS
 
-SCENE_COMMANDS = ("collect", "config show")
+SCENE_COMMANDS = ("collect", "localize", "config show")
 CALIBRATE_COMMAND = "calibrate-object"
 
 
