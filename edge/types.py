@@ -1,6 +1,6 @@
 """Data types that travel through the frame loop.
 
-Conventions (fixed by the design, see ``shared/DESIGN.md``):
+Conventions (fixed by the design, see ``docs/conventions.md``):
 
 * Camera frame is OpenCV's: x right, y down, z forward.
 * Marker coordinate system (MCS): origin at the rig (Nestmarker) centre, z out of the

@@ -227,9 +227,9 @@ def fit(
             sums += (loss.detach().item(), lx.detach().item(), lq.detach().item())
         rec: dict[str, Any] = {
             "epoch": epoch + 1,
-            "loss": sums[0] / steps_per_epoch,
-            "train_position_mm": sums[1] / steps_per_epoch,
-            "train_rotation_qdist": sums[2] / steps_per_epoch,
+            "loss": float(sums[0] / steps_per_epoch),
+            "train_position_mm": float(sums[1] / steps_per_epoch),
+            "train_rotation_qdist": float(sums[2] / steps_per_epoch),
             "lr": float(sched.get_last_lr()[0]),
         }
         if val_inputs is not None and val is not None:
@@ -248,7 +248,9 @@ def fit(
         rec["seconds"] = epoch_times[-1]
         history.append(rec)
         log.info(
-            "epoch %s", {k: round(v, 4) if isinstance(v, float) else v for k, v in rec.items()}
+            "epoch %d: %s",
+            rec["epoch"],
+            ", ".join(f"{k} {v:.4g}" for k, v in rec.items() if k != "epoch"),
         )
         if ckpt_path is not None:
             _save_atomic(

@@ -24,6 +24,14 @@ def no_stale_log_handler():
         root.removeHandler(handler)
 
 
+def pytest_report_header(config: pytest.Config) -> str | None:
+    """Said once at the top of the run: without ``../shared/data`` beside the clone, the
+    tests on real marker photos skip (each by the ``shared_data`` fixture)."""
+    if (SHARED / "data").is_dir():
+        return None
+    return f"{SHARED / 'data'} is not here: the tests on real marker photos are skipped"
+
+
 @pytest.fixture(autouse=True)
 def watchpose_home(
     tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch

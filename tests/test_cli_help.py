@@ -62,3 +62,34 @@ def test_scene_names_in_help_are_real_scenes():
         flat = " ".join(text.split())
         named |= set(re.findall(r"(?:scene=|--scene |--from-sim )([a-z][a-z0-9-]+)", flat))
     assert named <= scenes | {"name"}, named - scenes
+
+
+def test_every_option_states_its_default():
+    """An option with a default says what it is in its help (host and plugin commands)."""
+    import argparse
+
+    missing = []
+    for name, parser in [("watchpose", build_parser()), *subcommands(build_parser())]:
+        for a in parser._actions:
+            d = a.default
+            if (
+                not a.option_strings
+                or a.help == argparse.SUPPRESS
+                or isinstance(a, argparse._SubParsersAction)
+            ):
+                continue
+            if d is None or d is False or d is argparse.SUPPRESS or d in ([], ""):
+                continue
+            if "default" not in (a.help or ""):
+                missing.append(f"{name} {a.option_strings[-1]}")
+    assert not missing, missing
+
+
+def test_coverage_shows_its_dataset_as_required():
+    assert HELP["coverage"].startswith("usage: watchpose coverage [-h] DATASET ")
+    assert "[DATASET]" not in HELP["coverage"] and "[dataset]" not in HELP["coverage"]
+
+
+def test_registry_path_is_in_the_help():
+    assert "~/.local/share/watchpose/models" in re.sub(r"\s+", " ", HELP["new-object"])
+    assert "~/.local/share/watchpose/models" in re.sub(r"\s+", " ", HELP["models"])

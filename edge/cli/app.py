@@ -108,7 +108,25 @@ def build_parser(host: PluginHost | None = None) -> argparse.ArgumentParser:
         importlib.import_module(f"edge.cli.{name}").register(sub)
     host.call_each("watchpose_register_commands", subparsers=sub)
     add_plugin_arguments(parser, host)
+    state_defaults(parser)
     return parser
+
+
+def state_defaults(parser: argparse.ArgumentParser) -> None:
+    """Every option's help states its default: ``(default X)`` is added where the help
+    text does not say it already (host and plugin commands alike)."""
+    for _name, sub in [("", parser), *subcommands(parser)]:
+        for action in sub._actions:
+            d = action.default
+            if not action.option_strings or action.help == argparse.SUPPRESS:
+                continue
+            if d is None or d is False or d is argparse.SUPPRESS or d == [] or d == "":
+                continue
+            if action.help and "default" in action.help:
+                continue
+            shown = ",".join(str(x) for x in d) if isinstance(d, list | tuple) else f"{d:g}" \
+                if isinstance(d, float) else str(d)  # fmt: skip
+            action.help = f"{action.help} (default {shown})" if action.help else f"default {shown}"
 
 
 def subcommands(

@@ -60,7 +60,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     src.add_argument("--camera", metavar="NAME", help="collect live from this camera plugin")
     p.add_argument("--config", "-c", metavar="FILE", help="TOML config (camera options)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--views", type=int, default=25, help="live: views to collect (25)")
+    p.add_argument("--views", type=int, default=25, help="live: views to collect (default 25)")
     p.add_argument("--max-frames", type=int, default=5000, help="live: give up after N frames")
     p.add_argument(
         "--every",
@@ -69,7 +69,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="S",
         help="live: also keep a view every S seconds (tilts)",
     )
-    p.add_argument("--min-corners", type=int, default=12, help="corners a view needs (12)")
+    p.add_argument("--min-corners", type=int, default=12, help="corners a view needs (default 12)")
     p.add_argument(
         "--model",
         choices=["opencv5", "rational"],

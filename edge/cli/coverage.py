@@ -51,7 +51,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "within reach of a kept viewpoint."
         ),
     )
-    p.add_argument("dataset", nargs="?", help="dataset folder (written by the dataset sink)")
+    # DATASET is required; nargs="?" only so that `coverage --json DATASET` (argparse gives
+    # the folder to --json) still works, hence the usage line written out
+    p.usage = (
+        "watchpose coverage [-h] DATASET [--out PNG] [--json [FILE]] [--shells M,M,...] "
+        "[--reach CHORD] [--region {upper,full,cone}] [--size PX]"
+    )
+    p.add_argument(
+        "dataset", nargs="?", metavar="DATASET", help="dataset folder (written by the dataset sink)"
+    )
     p.add_argument("--out", metavar="PNG", help="picture file (default DATASET/coverage.png)")
     p.add_argument(
         "--json",
@@ -62,11 +70,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--json -) or FILE",
     )
     p.add_argument("--shells", metavar="M,M,...", help="override the shell radii (metres)")
-    p.add_argument("--reach", type=float, help="override the coverage reach (chord)")
+    p.add_argument(
+        "--reach", type=float, metavar="CHORD", help="override the coverage reach (chord)"
+    )
     p.add_argument(
         "--region", choices=["upper", "full", "cone"], help="override the reachable region"
     )
-    p.add_argument("--size", type=int, default=260, help="pixels per ball view (default 260)")
+    p.add_argument(
+        "--size", type=int, default=260, metavar="PX", help="pixels per ball view (default 260)"
+    )
     p.set_defaults(func=run)
 
 

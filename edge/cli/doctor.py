@@ -61,12 +61,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--motion-source", metavar="NAME", help="open this motion source and listen to it"
     )
-    p.add_argument("--listen", type=float, default=2.0, metavar="S", help="seconds to listen (2)")
+    p.add_argument(
+        "--listen", type=float, default=2.0, metavar="S", help="seconds to listen (default 2)"
+    )
     p.add_argument("--config", "-c", metavar="FILE", help="TOML config (plugin options)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--out", default=".", metavar="DIR", help="where sessions are written (.)")
     p.add_argument(
-        "--min-free-gb", type=float, default=2.0, help="free space a session needs (2 GB)"
+        "--out",
+        default=".",
+        metavar="DIR",
+        help="where sessions are written (default: the current folder)",
+    )
+    p.add_argument(
+        "--min-free-gb", type=float, default=2.0, help="free space a session needs (default 2 GB)"
     )
     p.add_argument(
         "--registry",

@@ -48,7 +48,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--images",
         choices=IMAGE_KINDS,
         default="frames",
-        help="a sim render's views with the marker (frames) or without it (clean)",
+        help="a sim render's views with the marker (frames, the default) or without it (clean)",
     )
     p.add_argument(
         "--predictions", type=Path, metavar="FILE", help="recompute from saved predictions"

@@ -35,7 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--images",
         choices=(*IMAGE_KINDS, "both"),
         default="frames",
-        help="sim renders: with the marker (frames), without (clean) or both",
+        help="sim renders: with the marker (frames, the default), without (clean) or both",
     )
     p.add_argument("--val", type=Path, action="append", default=[], metavar="DATASET",
                    help="validation set(s) (default: --val-share of the training data)")  # fmt: skip

@@ -1,4 +1,4 @@
-"""The ONNX pose-model contract (``shared/DESIGN.md``, "ONNX pose models"), both sides.
+"""The ONNX pose-model contract (``docs/conventions.md``, "ONNX pose models"), both sides.
 
 A pose model is an ONNX file whose ``metadata_props`` say how to feed it and how to read
 it, so that any tool can run it without this project's code:

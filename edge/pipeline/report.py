@@ -226,6 +226,18 @@ def build_report(work: Path, state: RunState, registry: Path, name: str) -> dict
 # -- writing -------------------------------------------------------------------------------
 
 
+def collection_end_words(c: dict[str, Any]) -> str:
+    """How the collection ended, in plain words: the goal sink's reason when it stopped
+    the session (``coverage goal 0.9 reached on every shell``), else the session's own
+    (``max_frames 6000 reached``: the frame limit)."""
+    goal, end = c.get("goal"), str(c.get("end_reason") or "")
+    if goal and goal != "not reached":
+        return f"ended: {goal}"
+    if end.startswith("max_frames"):
+        return f"ended by the frame limit ({end.split()[1]} frames) before the coverage goal"
+    return f"ended: {end or 'unknown'} (coverage goal not reached)"
+
+
 def _f(x: Any, nd: int = 1) -> str:
     return "–" if x is None else f"{x:.{nd}f}"
 
@@ -239,6 +251,8 @@ def markdown(r: dict[str, Any]) -> str:
              f"{t['slowest_stage_to_model']}).", "",
              "| stage | status | attempts | seconds |", "| --- | --- | ---: | ---: |"]  # fmt: skip
     for name, s in t["stages"].items():
+        if name == "report":  # this stage: it is writing these lines
+            continue
         note = f" ({s['note']})" if s["note"] else ""
         lines.append(f"| {name} | {s['status']}{note} | {s['attempts']} | {s['seconds']:.1f} |")
     cal = r.get("calibration") or {}
@@ -248,7 +262,7 @@ def markdown(r: dict[str, Any]) -> str:
     c = r["collection"]
     cov, kept = c.get("coverage") or {}, c.get("kept_per_shell") or {}
     lines += ["", f"Collection: {c.get('processed')} frames at {_f(c.get('fps'))} frames/s, "
-              f"ended by {c.get('end_reason')} (goal: {c.get('goal')}).", "",
+              f"{collection_end_words(c)}.", "",
               "| shell | coverage | kept | label error median mm / ° |",
               "| --- | ---: | ---: | --- |"]  # fmt: skip
     labels = r.get("labels") or {}

@@ -3,7 +3,7 @@
 One model per object (:mod:`edge.localization.registry`): the estimator reads a registry
 of model cards + ONNX files keyed by the dataset's object id and switches live to the
 model of the object whose marker rig is in view (:meth:`OnnxPoseEstimator.select_for_rig`).
-Any file that meets the contract of ``shared/DESIGN.md`` ("ONNX pose models") loads; one
+Any file that meets the contract of ``docs/conventions.md`` ("ONNX pose models") loads; one
 that does not is refused in one line naming what was expected.
 
 Options (``[estimator.onnx]``): ``model`` — an ``.onnx`` file, a model card, a registry

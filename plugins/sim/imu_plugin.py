@@ -302,7 +302,7 @@ def register_imu_command(sim_subparsers: argparse._SubParsersAction) -> None:
         "the reader's stream request) or the project's wpimu board (its firmware on a "
         "simulated MPU-6050)",
     )
-    p.add_argument("--baud", type=int, default=230400, help="nominal baud rate (230400)")
+    p.add_argument("--baud", type=int, default=230400, help="nominal baud rate (default 230400)")
     p.add_argument("--mount", default="z,-x,-y", help="camera axis of device x,y,z")
     p.add_argument("--duration", type=float, default=0.0, help="seconds (0 = trajectory's)")
     p.add_argument("--perfect", action="store_true", help="no noise, no bias")
