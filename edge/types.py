@@ -154,6 +154,8 @@ class Frame:
     index: int
     exposure_s: float | None = None
     truth: dict[str, Any] | None = None
+    # the file the image was read from, when it was one (a replayed image folder)
+    image_name: str | None = None
 
     @property
     def gray(self) -> np.ndarray:
@@ -254,6 +256,56 @@ class CameraPose:
         """The 7-vector ``[x, y, z, qw, qx, qy, qz]`` with the position in ``unit``."""
         scale = {"m": 1.0, "mm": 1000.0}[unit]
         return np.concatenate([self.position * scale, self.quaternion])
+
+
+POSE_SOURCES = ("map", "track", "regressor", "none")
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """A pose estimator's answer for one frame (:class:`edge.host.interfaces.PoseEstimator`).
+
+    ``pose`` is the camera pose in the object's model frame (``ObjectInfo.frame``: MCS or
+    object frame), metres; None when the estimator has none (``source == "none"``).
+    ``source`` says how it was made: ``"map"`` (matched to the object's feature map),
+    ``"track"`` (followed from the previous frame), ``"regressor"`` (an image-only pose
+    regressor, coarse), ``"none"``. ``inliers`` are the 2D–3D correspondences that support
+    it (0 for a regressor) and ``reprojection_error_px`` their RMS error in pixels.
+    ``confident`` is the estimator's promise that the pose is right to its stated accuracy
+    (a regressor never makes it: it cannot check its own pose).
+    """
+
+    pose: CameraPose | None
+    source: str = "none"
+    inliers: int = 0
+    reprojection_error_px: float = math.nan
+    confident: bool = False
+
+    def __post_init__(self) -> None:
+        if self.source not in POSE_SOURCES:
+            raise ValueError(
+                f"PoseEstimate.source must be one of {POSE_SOURCES}, got {self.source!r}"
+            )
+        if (self.pose is None) != (self.source == "none"):
+            raise ValueError("PoseEstimate: a pose needs a source, and source 'none' no pose")
+
+
+@dataclass(frozen=True)
+class ObjectInfo:
+    """What an estimator knows of one object it localizes: the pose frame its estimates
+    are in (``"mcs"`` or ``"object"``), the marker rigs that mark the object (rig names:
+    a session switches to this object when one is tracked; a tracked rig not among them
+    means another object is in view), the object calibration (``ObjectCalibration``
+    dict; needed to bring object-frame estimates into the MCS), the rig itself (``Rig``
+    dict, to draw the marker's box when the session has no rig) and where all this came
+    from (a model card's path, for messages)."""
+
+    object_id: str
+    frame: str = "mcs"
+    rigs: tuple[str, ...] = ()
+    object_calibration: dict[str, Any] | None = None
+    rig: dict[str, Any] | None = None
+    source: str = ""
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edge import CameraPose, PluginContext, Registration, geometry, hookimpl
+from edge import (
+    CameraPose,
+    ObjectInfo,
+    PluginContext,
+    PoseEstimate,
+    Registration,
+    geometry,
+    hookimpl,
+)
 from edge.host import config as config_mod
 from edge.host.registry import PluginHost
 from edge.localization import shipped_registry
@@ -30,10 +38,22 @@ class TruthEstimator:
     def __init__(self, offset_m=(0.0, 0.0, 0.0)) -> None:
         self.offset = np.asarray(offset_m, dtype=np.float64)
 
-    def estimate(self, frame) -> CameraPose:
+    def objects(self) -> list[str]:
+        return ["truth"]
+
+    def object_info(self, object_id: str) -> ObjectInfo:
+        return ObjectInfo(object_id="truth", frame="mcs", rigs=("nestmarker",))
+
+    def select_for_rig(self, rig_name) -> str:
+        return "truth"
+
+    def estimate(self, frame, object_id: str) -> PoseEstimate:
         v = np.asarray(frame.truth["rigs"]["nestmarker"]["camera_pose_mcs"], dtype=np.float64)
         pose = CameraPose(position=v[:3], quaternion=v[3:])
-        return CameraPose(pose.position + pose.rotation_world_cam() @ self.offset, pose.quaternion)
+        moved = CameraPose(pose.position + pose.rotation_world_cam() @ self.offset, pose.quaternion)
+        return PoseEstimate(moved, "map", inliers=99, reprojection_error_px=0.5, confident=True)
+
+    def close(self) -> None: ...
 
 
 class Recorder:
@@ -170,7 +190,7 @@ def test_plugin_context_is_enough_to_build_the_estimator() -> None:
     if not SHIPPED.exists():
         pytest.skip("no shipped model yet")
     est = host.create("estimator", "onnx", PluginContext(host=host), {})
-    assert "pump-room" in est.objects and est.select_for_rig("nestmarker") == "pump-room"
+    assert "pump-room" in est.objects() and est.select_for_rig("nestmarker") == "pump-room"
 
 
 def test_a_model_of_another_object_says_so_once_and_no_dataset_is_made(

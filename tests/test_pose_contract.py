@@ -97,11 +97,13 @@ def frame(img: np.ndarray, intr: Intrinsics | None = None) -> Frame:
 
 def test_a_model_that_meets_the_contract_gives_its_pose_in_metres(tmp_path: Path) -> None:
     est = estimator(make_model(tmp_path / "ok.onnx"))
-    pose = est.estimate(frame(np.zeros((360, 640, 3), np.uint8)))
+    got = est.estimate(frame(np.zeros((360, 640, 3), np.uint8)), "toy")
+    assert got.source == "regressor" and not got.confident  # a regressor cannot check itself
+    pose = got.pose
     np.testing.assert_allclose(pose.position, BIAS[:3] / 1000.0, rtol=1e-6)
     q = BIAS[3:] / np.linalg.norm(BIAS[3:])
     np.testing.assert_allclose(pose.quaternion, q, atol=1e-6)
-    assert est.objects == ["toy"] and est.frame_of() == "mcs"
+    assert est.objects() == ["toy"] and est.object_info("toy").frame == "mcs"
 
 
 def test_the_preprocessing_is_the_contract_s(tmp_path: Path) -> None:
@@ -116,7 +118,7 @@ def test_the_preprocessing_is_the_contract_s(tmp_path: Path) -> None:
     img[:60] = 0
     img[420:] = 255  # outside the crop: ignored
     assert crop_box(640, 480, SPEC) == (0, 60, 640, 360)
-    pose = est.estimate(frame(img))
+    pose = est.estimate(frame(img), "toy").pose
     rgb = (np.array([250, 128, 10]) / 255.0 - 0.5) / 0.5
     np.testing.assert_allclose(pose.position, (rgb * 1000.0 + BIAS[:3]) / 1000.0, atol=1e-6)
     x = normalise(crop_resize(img, SPEC), SPEC)
@@ -214,7 +216,8 @@ def test_a_registry_switches_models_by_the_rig_in_view(tmp_path: Path) -> None:
         (reg / oid / "card.json").write_text(json.dumps(card))
     host = PluginHost()
     est = host.create("estimator", "onnx", PluginContext(host=host), {"registry": str(reg)})
-    assert est.objects == ["other", "toy"]
+    assert est.objects() == ["other", "toy"]
+    assert est.object_info("toy").rigs == ("rig-a",)
     assert est.select_for_rig("rig-a") == "toy"
     assert est.select_for_rig(None) == "toy"  # marker out of view: keep the last object
     assert est.select_for_rig("rig-b") == "other"

@@ -7,12 +7,12 @@ import json
 import logging
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from edge.collection.object_calibration import ObjectCalibration
-from edge.errors import ConfigError
+from edge.errors import ConfigError, WatchPoseError
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
 from edge.localization.evaluation import (
@@ -23,7 +23,7 @@ from edge.localization.evaluation import (
     table_rows,
 )
 from edge.localization.posedata import IMAGE_KINDS, open_labelled
-from edge.types import CameraPose, Frame
+from edge.types import CameraPose, Frame, ObjectInfo
 
 log = logging.getLogger("watchpose.eval")
 
@@ -62,8 +62,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+@runtime_checkable
+class HasRegressors(Protocol):
+    """An estimator with per-object regressors (the ``onnx`` plugin): their contract's
+    training mean pose is the baseline."""
+
+    def model(self, object_id: str) -> Any: ...
+
+
 def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
-    """Run the model over the dataset; returns the evaluation and what describes it."""
+    """Run the estimator over the dataset; returns the evaluation (of the views it gave a
+    pose for) and what describes it (how many it localized, and confidently)."""
     data = open_labelled(args.dataset, args.images)
     host = getattr(args, "host", None) or PluginHost()
     est = host.create(
@@ -72,8 +81,8 @@ def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
         PluginContext(host=host),
         {"model": args.model, "threads": args.threads},
     )
-    objects = getattr(est, "objects", None)
-    if objects is not None and data.object_id not in objects:
+    objects = est.objects()
+    if data.object_id not in objects:
         if len(objects) != 1:
             raise ConfigError(
                 f"no model for object {data.object_id!r} of {args.dataset}; models: {objects}"
@@ -83,48 +92,57 @@ def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
             objects[0],
             data.object_id,
         )
-    oid = data.object_id if objects is not None and data.object_id in objects else None
-    model = est.model(oid) if hasattr(est, "model") else None
-    to_mcs = _frame_map(est, oid, data.frame)
-    preds = []
+    oid = data.object_id if data.object_id in objects else objects[0]
+    to_mcs = _frame_map(est.object_info(oid), data.frame)
+    preds, confident = [], 0
     for i in range(len(data)):
         frame = Frame(data.load(i), t_ns=i, intrinsics=data.intrinsics, source="eval", index=i)
-        pose = est.estimate(frame, object_id=oid) if oid else est.estimate(frame)
-        preds.append((to_mcs(pose) if to_mcs else pose).as_vector("mm"))
+        e = est.estimate(frame, oid)
+        confident += int(e.confident)
+        if e.pose is None:
+            preds.append(np.full(7, np.nan))
+            continue
+        preds.append((to_mcs(e.pose) if to_mcs else e.pose).as_vector("mm"))
+    est.close()
+    pred = np.stack(preds)
+    ok = np.isfinite(pred).all(axis=1)
+    if not ok.any():
+        raise WatchPoseError(f"the estimator localized none of the {len(data)} views")
+    model = est.model(oid) if isinstance(est, HasRegressors) else None
     contract = getattr(model, "contract", None)
-    base = getattr(contract, "mean_pose", None)
+    base = None if contract is None else contract.mean_pose
     if base is not None and contract is not None and contract.output.position_unit == "m":
         base = np.concatenate([base[:3] * 1000.0, base[3:]])
     if base is not None and to_mcs is not None:  # the baseline in the images' frame too
         base = to_mcs(CameraPose(position=base[:3] / 1000.0, quaternion=base[3:])).as_vector("mm")
     meta = {
         "model": str(getattr(model, "path", args.model)),
+        "estimator": args.estimator,
         "object_id": data.object_id,
         "dataset": str(args.dataset),
         "images": data.kind,
         "frame": data.frame,
+        "views": len(data),
+        "localized": int(ok.sum()),
+        "confident": confident,
     }
-    return Evaluation(truth=data.poses_mm, pred=np.stack(preds), baseline_pose=base,
-                      names=list(data.names)), meta  # fmt: skip
+    names = [n for n, k in zip(data.names, ok) if k]
+    return Evaluation(truth=data.poses_mm[ok], pred=pred[ok], baseline_pose=base,
+                      names=names), meta  # fmt: skip
 
 
-def _frame_map(est: Any, oid: str | None, data_frame: str) -> Callable | None:
+def _frame_map(info: ObjectInfo, data_frame: str) -> Callable | None:
     """None when the model predicts in the dataset's frame; for an object-frame model on
     MCS-labelled images (a simulator render) the map of its predictions to the MCS through
-    the object calibration on its card (then the error includes the calibration's);
+    the object's calibration (then the error includes the calibration's);
     :class:`ConfigError` otherwise."""
-    frame_of = getattr(est, "frame_of", None)
-    model_frame = frame_of(oid) if callable(frame_of) else data_frame
-    if model_frame == data_frame:
+    if info.frame == data_frame:
         return None
-    cards = getattr(est, "cards", None) or {}
-    card = cards.get(oid or getattr(est, "current", None))
-    cal = getattr(card, "object_calibration", None)
-    if model_frame == "object" and data_frame == "mcs" and cal:
-        where = f"model card {getattr(card, 'path', '')}"
-        return ObjectCalibration.from_dict(cal, source=where).to_mcs
+    cal = info.object_calibration
+    if info.frame == "object" and data_frame == "mcs" and cal:
+        return ObjectCalibration.from_dict(cal, source=info.source).to_mcs
     raise ConfigError(
-        f"the model predicts in the {model_frame!r} frame, the dataset's poses are in "
+        f"the model predicts in the {info.frame!r} frame, the dataset's poses are in "
         f"{data_frame!r}"
         + (" (and its card has no object calibration)" if data_frame == "mcs" else "")
     )
@@ -156,6 +174,9 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
     else:
+        if "views" in meta:
+            print(f"{args.estimator}: a pose for {meta['localized']} of {meta['views']} views, "
+                  f"{meta['confident']} confident (errors below: the views with a pose)")  # fmt: skip
         for line in table_rows(rows):
             print(line)
         better = report.get("better_than_baseline")

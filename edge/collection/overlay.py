@@ -39,6 +39,7 @@ from edge.types import Frame, Intrinsics
 BLUE = (255, 80, 0)
 RED = (0, 0, 255)
 GREEN = (0, 200, 0)
+ORANGE = (0, 140, 255)
 YELLOW = (0, 220, 255)
 WHITE = (255, 255, 255)
 GREY = (150, 150, 150)

@@ -13,7 +13,16 @@ if TYPE_CHECKING:
     from edge.host.control import Command
     from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
     from edge.rig import RigElement
-    from edge.types import Alert, CameraPose, Frame, ImuSample, Intrinsics, Sample, Tracking
+    from edge.types import (
+        Alert,
+        Frame,
+        ImuSample,
+        Intrinsics,
+        ObjectInfo,
+        PoseEstimate,
+        Sample,
+        Tracking,
+    )
 
 
 @runtime_checkable
@@ -103,9 +112,32 @@ class Sink(Protocol):
 
 
 class PoseEstimator(Protocol):
-    """Regresses the camera pose from the image alone (MCS or object frame)."""
+    """Localizes the camera from the image alone, for one or more objects.
 
-    def estimate(self, frame: Frame) -> CameraPose: ...
+    The localization processor calls, and only calls: :meth:`objects` and
+    :meth:`object_info` (which objects, in which frame, marked by which rigs),
+    :meth:`select_for_rig` each frame with the rig the tracker sees (None: no marker in
+    view), :meth:`estimate` each frame for the selected object, :meth:`close` once at the
+    end. ``estimate`` never raises for a frame it cannot localize: it returns a
+    :class:`~edge.types.PoseEstimate` with ``source "none"``. Options are the factory's
+    keyword parameters (``[estimator.NAME]``), checked before any frame.
+    """
+
+    def objects(self) -> list[str]:
+        """The object ids this estimator localizes (at least one)."""
+
+    def object_info(self, object_id: str) -> ObjectInfo:
+        """The pose frame, rigs, object calibration and rig of ``object_id``."""
+
+    def select_for_rig(self, rig_name: str | None) -> str:
+        """The object to localize now: the one whose rig ``rig_name`` is in view if the
+        estimator has it, else the current one (the first at the start)."""
+
+    def estimate(self, frame: Frame, object_id: str) -> PoseEstimate:
+        """The camera pose of ``frame`` for ``object_id``, in that object's model frame."""
+
+    def close(self) -> None:
+        """Release models and threads; safe to call twice."""
 
 
 class MotionSource(Protocol):

@@ -23,30 +23,35 @@ ball centre); with the marker in view also ``live_position_error_mm``,
 
 from __future__ import annotations
 
+import collections
+import json
 import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
 from edge.collection.balls import VirtualBalls
 from edge.collection.object_calibration import ObjectCalibration
-from edge.collection.overlay import BLUE, GREEN, OverlayRenderer
+from edge.collection.overlay import BLUE, GREEN, ORANGE, OverlayRenderer
 from edge.collection.processor import CollectConfig  # registers [collect]: the balls
 from edge.errors import ConfigError
 from edge.geometry import rotation_error_deg
 from edge.host.config import register_section
+from edge.host.interfaces import PoseEstimator
 from edge.host.loop import TrackingOnly
 from edge.host.session_info import FrameResult, SessionInfo
 from edge.localization.needs import NeedsMap
 from edge.localization.smoothing import PoseSmoother
 from edge.rig import Rig
-from edge.types import CameraPose, Frame, Tracking
+from edge.types import POSE_SOURCES, CameraPose, Frame, ObjectInfo, PoseEstimate, Tracking
 
 log = logging.getLogger("watchpose.localize")
+
+POSES_NAME = "poses.jsonl"
 
 
 @register_section("localize")
@@ -90,17 +95,17 @@ def _stats(values: list[float]) -> dict[str, float]:
 class LocalizationProcessor(TrackingOnly):
     """Per-frame localization (see the module doc).
 
-    ``estimator`` follows :class:`edge.host.interfaces.PoseEstimator`; if it also has
-    ``select_for_rig(name)``, ``frame_of(object_id)`` and ``cards`` (the ``onnx`` plugin
-    does) the model follows the rig in view, predictions in the object frame are mapped to
-    the MCS with the card's object calibration, and the card's rig draws the box when the
-    session has none. ``calibration`` overrides the card's (``[collect]
-    object_calibration``).
+    ``estimator`` is a :class:`edge.host.interfaces.PoseEstimator`: the object follows
+    the rig in view (``select_for_rig``), estimates in the object frame are mapped to the
+    MCS with the object's calibration (``object_info``; ``calibration`` — the ``[collect]
+    object_calibration`` — overrides it), and the object's rig draws the box when the
+    session has none. With ``out_dir`` every frame's estimate goes to
+    ``OUT/poses.jsonl`` (:data:`POSES_NAME`).
     """
 
     def __init__(
         self,
-        estimator: Any,
+        estimator: PoseEstimator,
         settings: LocalizeConfig,
         balls: VirtualBalls,
         rig: Rig | None = None,
@@ -122,54 +127,65 @@ class LocalizationProcessor(TrackingOnly):
         self.latencies_ms: list[float] = []
         self.position_errors_mm: list[float] = []
         self.rotation_errors_deg: list[float] = []
-        self.object_id: str | None = None
+        self.sources: collections.Counter[str] = collections.Counter()
+        self.confident = 0
+        self.object_id: str = estimator.select_for_rig(None)
+        self._info: dict[str, ObjectInfo] = {}
         self.current_shell: int | None = None
         self._warned_frame = False
-        self._last_pred_mcs: CameraPose | None = None
         self.mismatch: str | None = None  # why the model is not for what is in view
+        self.poses_path = Path(out_dir) / POSES_NAME if out_dir is not None else None
+        self._poses: TextIO | None = None
+        if self.poses_path is not None:
+            self.poses_path.parent.mkdir(parents=True, exist_ok=True)
+            self._poses = open(self.poses_path, "w")  # noqa: SIM115 (closed in summary_extra)
 
     # -- frames ----------------------------------------------------------------------
 
     def status(self) -> str:
-        """The status line's part: the live error so far."""
+        """The status line's part: the poses' sources and the live error so far."""
         warning = " — the model is for another object (see the warning)" if self.mismatch else ""
+        made = ", ".join(f"{k} {v}" for k, v in self.sources.most_common())
+        head = f"poses: {made or 'none yet'}, confident {self.confident}"
         if not self.position_errors_mm:
-            return f"localized {self.frames} frames (no marker: no live error){warning}"
+            return f"{head} (no marker: no live error){warning}"
         return (
-            f"live error median {np.median(self.position_errors_mm):.0f} mm "
+            f"{head}, live error median {np.median(self.position_errors_mm):.0f} mm "
             f"{np.median(self.rotation_errors_deg):.1f} deg, collect more: {self.needs.count}"
             + warning
         )
+
+    def info(self, object_id: str | None = None) -> ObjectInfo:
+        """The estimator's :class:`ObjectInfo` of ``object_id`` (default: the current)."""
+        oid = object_id or self.object_id
+        got = self._info.get(oid)
+        if got is None:
+            got = self._info[oid] = self.estimator.object_info(oid)
+        return got
+
+    def model_frame(self) -> str:
+        return self.info().frame
+
+    def _calibration(self) -> ObjectCalibration | None:
+        if self.calibration is not None:
+            return self.calibration
+        info = self.info()
+        data = info.object_calibration
+        return None if not data else ObjectCalibration.from_dict(data, source=info.source)
 
     def check_rig(self, rig_name: str) -> None:
         """Say once when the marker in view is not one of the model's rigs: the model is
         for another object (its poses are meaningless here, and the live error says so only
         as a large number)."""
-        if self.mismatch is not None or self.object_id is None:
+        if self.mismatch is not None:
             return
-        card = self._card(self.object_id)
-        rigs = tuple(getattr(card, "rigs", ()) or ())
+        rigs = self.info().rigs
         if rigs and rig_name not in rigs:
             self.mismatch = (
                 f"the model is for object {self.object_id!r} (marker rig(s) {', '.join(rigs)}), "
                 f"but the marker in view is rig {rig_name!r}: another object?"
             )
             log.warning("localize: %s", self.mismatch)
-
-    def _card(self, object_id: str | None) -> Any:
-        cards = getattr(self.estimator, "cards", None) or {}
-        return cards.get(object_id) if object_id is not None else None
-
-    def model_frame(self) -> str:
-        frame_of = getattr(self.estimator, "frame_of", None)
-        return frame_of(self.object_id) if callable(frame_of) else "mcs"
-
-    def _calibration(self) -> ObjectCalibration | None:
-        if self.calibration is not None:
-            return self.calibration
-        card = self._card(self.object_id)
-        data = getattr(card, "object_calibration", None)
-        return None if not data else ObjectCalibration.from_dict(data, source=f"{card.path}")
 
     def to_mcs(self, pose: CameraPose) -> CameraPose | None:
         """A pose in the model's frame as an MCS pose (None if that needs an object
@@ -195,32 +211,35 @@ class LocalizationProcessor(TrackingOnly):
     def process(self, frame: Frame, tracking: Tracking) -> FrameResult:
         self.frames += 1
         rp = tracking.rig_pose
-        select = getattr(self.estimator, "select_for_rig", None)
-        if callable(select):
-            self.object_id = select(rp.rig if rp is not None else None)
+        self.object_id = self.estimator.select_for_rig(rp.rig if rp is not None else None)
         t0 = time.perf_counter()
-        if self.object_id is not None and callable(select):
-            pred = self.estimator.estimate(frame, object_id=self.object_id)
-        else:
-            pred = self.estimator.estimate(frame)
+        est = self.estimator.estimate(frame, self.object_id)
         latency_ms = (time.perf_counter() - t0) * 1000.0
         self.latencies_ms.append(latency_ms)
-        if self.smoother is not None:
+        pred = est.pose
+        if self.smoother is not None and pred is not None:
             pred = self.smoother.update(pred, frame.t_ns)
+        self.sources[est.source] += 1
+        self.confident += int(est.confident)
+        self._record(frame, est, pred)
         result = FrameResult(tracking=tracking)
         m = result.metrics
         m["estimate_latency_ms"] = latency_ms
-        for k, v in zip(("x", "y", "z"), pred.position * 1000.0):
-            m[f"predicted_{k}_mm"] = float(v)
-        for k, v in zip(("qw", "qx", "qy", "qz"), pred.quaternion):
-            m[f"predicted_{k}"] = float(v)
-        pred_mcs = self.to_mcs(pred)
-        self._last_pred_mcs = pred_mcs
+        m["pose_inliers"] = float(est.inliers)
+        m["pose_confident"] = float(est.confident)
+        m["pose_source"] = float(POSE_SOURCES.index(est.source))
+        if rp is not None:
+            self.check_rig(rp.rig)
+        pred_mcs = None
+        if pred is not None:
+            for k, v in zip(("x", "y", "z"), pred.position * 1000.0):
+                m[f"predicted_{k}_mm"] = float(v)
+            for k, v in zip(("qw", "qx", "qy", "qz"), pred.quaternion):
+                m[f"predicted_{k}"] = float(v)
+            pred_mcs = self.to_mcs(pred)
         if pred_mcs is not None:
             pb = self.to_ball_frame(pred_mcs)
             m["predicted_distance_m"] = float(np.linalg.norm(pb.position - self.needs.balls.centre))
-        if rp is not None:
-            self.check_rig(rp.rig)
         result.overlay_complete = rp is not None and pred_mcs is not None
         if rp is not None and pred_mcs is not None:
             truth = rp.camera_pose()
@@ -239,20 +258,40 @@ class LocalizationProcessor(TrackingOnly):
             self.needs.observe(tb.position, pos_mm, rot_deg)
         return result
 
+    def _record(self, frame: Frame, est: PoseEstimate, pose: CameraPose | None) -> None:
+        """One line of ``poses.jsonl`` (the pose in mm in the model's frame, as the
+        dataset's labels; see docs/models.md)."""
+        if self._poses is None:
+            return
+        line = {
+            "frame": frame.index,
+            "image": frame.image_name,
+            "t_ns": frame.t_ns,
+            "pose": None if pose is None else [float(v) for v in pose.as_vector("mm")],
+            "frame_kind": self.model_frame(),
+            "object_id": self.object_id,
+            "source": est.source,
+            "inliers": int(est.inliers),
+            "reprojection_error_px": None
+            if not np.isfinite(est.reprojection_error_px)
+            else round(float(est.reprojection_error_px), 3),
+            "confident": bool(est.confident),
+        }
+        self._poses.write(json.dumps(line) + "\n")
+
     # -- the live view ---------------------------------------------------------------
 
     def _rig(self) -> Rig | None:
         if self.rig is not None:
             return self.rig
-        card = self._card(self.object_id)
-        data = getattr(card, "data", {}).get("rig") if card is not None else None
-        if data:
-            self.rig = Rig.from_dict(data, source=f"{card.path} rig")
+        info = self.info()
+        if info.rig:
+            self.rig = Rig.from_dict(info.rig, source=f"{info.source} rig")
         return self.rig
 
     def draw_overlay(self, frame: Frame, result: FrameResult) -> np.ndarray:
-        """The live view: tracked box blue, predicted box green, ball of "collect more
-        here" marks, figures (a BGR copy)."""
+        """The live view: tracked box blue, estimated box green (confident) or orange
+        (coarse), ball of "collect more here" marks, figures (a BGR copy)."""
         import cv2
 
         img = frame.image
@@ -269,7 +308,8 @@ class LocalizationProcessor(TrackingOnly):
             pred = self._pose_from_metrics(result)
             if pred is not None:
                 R, t = pred.as_cam_marker()
-                self.renderer.draw_boxes(img, rig, R, t, elements, intr, colour=GREEN)
+                colour = GREEN if result.metrics.get("pose_confident") else ORANGE
+                self.renderer.draw_boxes(img, rig, R, t, elements, intr, colour=colour)
         if self.current_shell is not None:
             R_cam_ball = np.asarray(rp.R) if rp is not None else np.eye(3)
             cal = self.calibration or self._calibration()
@@ -294,10 +334,13 @@ class LocalizationProcessor(TrackingOnly):
 
     def status_text(self, result: FrameResult) -> list[str]:
         m = result.metrics
+        source = POSE_SOURCES[int(m.get("pose_source", POSE_SOURCES.index("none")))]
+        sure = "confident" if m.get("pose_confident") else "not confident"
+        inliers = f", {int(m['pose_inliers'])} inliers" if m.get("pose_inliers") else ""
         lines = [
-            f"model {self.object_id or '-'} ({self.model_frame()}) | "
-            f"{m.get('estimate_latency_ms', float('nan')):.1f} ms | "
-            "blue: marker (truth), green: model"
+            f"{self.object_id} ({self.model_frame()}) | pose: {source}, {sure}{inliers} | "
+            f"{m.get('estimate_latency_ms', float('nan')):.1f} ms",
+            "blue: marker (truth), green: confident pose, orange: coarse pose",
         ]
         if "live_position_error_mm" in m:
             s = _stats(self.position_errors_mm)
@@ -318,10 +361,12 @@ class LocalizationProcessor(TrackingOnly):
 
     def summary_extra(self) -> dict[str, Any]:
         """The session summary's ``localization`` entry; writes the "collect more here"
-        file into the output folder (if any)."""
+        file into the output folder (if any) and closes ``poses.jsonl``."""
         out: dict[str, Any] = {
             "frames": self.frames,
             "object_id": self.object_id,
+            "sources": dict(self.sources),
+            "confident": self.confident,
             "latency_ms": _stats(self.latencies_ms),
             "live_error": {
                 "frames": len(self.position_errors_mm),
@@ -332,6 +377,10 @@ class LocalizationProcessor(TrackingOnly):
         }
         if self.mismatch:
             out["mismatch"] = self.mismatch
+        if self._poses is not None:
+            self._poses.close()
+            self._poses = None
+            out["poses_file"] = str(self.poses_path)
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             path = self.needs.save(self.out_dir / self.settings.collect_more_file)
@@ -339,7 +388,9 @@ class LocalizationProcessor(TrackingOnly):
         return {"localization": out}
 
 
-def processor_factory(cfg: Any, estimator: Any) -> Callable[[SessionInfo], LocalizationProcessor]:
+def processor_factory(
+    cfg: Any, estimator: PoseEstimator
+) -> Callable[[SessionInfo], LocalizationProcessor]:
     """What ``watchpose localize`` hands the loop: the processor once the session knows its
     rig; balls and object calibration from ``[collect]``, settings from ``[localize]``."""
     coll: CollectConfig = cfg.section("collect")

@@ -20,7 +20,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from edge import CameraPose, ConfigError, Frame, InputError, Registration, hookimpl
+from edge import ConfigError, Frame, InputError, ObjectInfo, PoseEstimate, Registration, hookimpl
 
 log = logging.getLogger("watchpose.onnx_pose")
 
@@ -84,7 +84,7 @@ class OnnxPoseEstimator:
                 f"estimator.onnx.object_id {object_id!r} has no model; objects: "
                 + ", ".join(objects)
             )
-        self.objects = objects
+        self._objects = objects
         self.current = object_id or objects[0]
         self._rig_to_object = {r: oid for oid, c in self.cards.items() for r in c.rigs}
         self.model(self.current)  # load (and check) the first model now, not on frame 1
@@ -99,7 +99,7 @@ class OnnxPoseEstimator:
         if m is None:
             card = self.cards.get(oid)
             if card is None:
-                raise ConfigError(f"no pose model for object {oid!r}; objects: {self.objects}")
+                raise ConfigError(f"no pose model for object {oid!r}; objects: {self._objects}")
             try:
                 m = OnnxPoseModel(card.model_path, self.threads)
             except InputError as exc:
@@ -112,6 +112,29 @@ class OnnxPoseEstimator:
             self._models[oid] = m
         return m
 
+    # -- the PoseEstimator protocol ------------------------------------------------------
+
+    def objects(self) -> list[str]:
+        return list(self._objects)
+
+    def object_info(self, object_id: str) -> ObjectInfo:
+        """From the object's card (rigs, calibration, rig); the frame from its model."""
+        card = self.cards.get(object_id)
+        frame = self.model(object_id).frame
+        if card is None:
+            return ObjectInfo(
+                object_id=object_id, frame=frame, source=str(self.model(object_id).path)
+            )
+        rig = card.data.get("rig")
+        return ObjectInfo(
+            object_id=object_id,
+            frame=frame,
+            rigs=card.rigs,
+            object_calibration=card.object_calibration,
+            rig=rig if isinstance(rig, dict) else None,
+            source=str(card.path),
+        )
+
     def select_for_rig(self, rig_name: str | None) -> str:
         """Switch to the model of the object marked by rig ``rig_name`` (if a card names
         it); returns the current object id."""
@@ -122,13 +145,11 @@ class OnnxPoseEstimator:
                 self.current = oid
         return self.current
 
-    def estimate(self, frame: Frame, object_id: str | None = None) -> CameraPose:
-        """The camera pose (metres, the model's frame: see :meth:`frame_of`) of ``frame``."""
-        return self.model(object_id).estimate(frame.image, frame.intrinsics)
-
-    def frame_of(self, object_id: str | None = None) -> str:
-        """``"mcs"`` or ``"object"``: the frame the object's model predicts in."""
-        return self.model(object_id).frame
+    def estimate(self, frame: Frame, object_id: str | None = None) -> PoseEstimate:
+        """The regressed camera pose (metres, the model's frame) of ``frame``: coarse, and
+        never ``confident`` (a regressor cannot check its own answer)."""
+        pose = self.model(object_id).estimate(frame.image, frame.intrinsics)
+        return PoseEstimate(pose=pose, source="regressor")
 
     def close(self) -> None:
         self._models.clear()

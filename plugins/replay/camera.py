@@ -229,12 +229,14 @@ class ReplayCamera:
             i, t_ns = int(info["index"]), int(info["t_ns"])
             exposure = info.get("exposure_s")
             name = f"{self.path.name}#{i}"
+            file_name = None
         else:
             if self._images is not None:
                 got_img = self._next_image()
                 if got_img is None:
                     return None
                 img, name = got_img
+                file_name = name
             elif self._video is not None:
                 ok, img = self._video.read()
                 if not ok and self.loop:
@@ -243,6 +245,7 @@ class ReplayCamera:
                 if not ok:
                     return None
                 name = f"{self.path.name}#{self._index}"
+                file_name = None
             else:
                 raise CameraError("replay: read() before open()")
             i = self._index
@@ -257,6 +260,7 @@ class ReplayCamera:
             source=f"replay:{name}",
             index=i,
             exposure_s=None if exposure is None else float(exposure),
+            image_name=file_name,
         )
 
     def read(self) -> Frame | None:
