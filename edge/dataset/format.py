@@ -35,20 +35,22 @@ from typing import Any
 
 import numpy as np
 
+from edge.dataset import schema
 from edge.errors import InputError
+from edge.files import TEMP_PREFIX, read_inside, stat_inside
 from edge.rig import Rig
 from edge.types import CameraPose, Intrinsics, Sample
 
 log = logging.getLogger("watchpose.dataset")
 
-FORMAT = "watchpose-dataset/1"
+FORMAT = schema.FORMAT
 MANIFEST_NAME = "manifest.json"
-JOURNAL_NAME = "samples.jsonl"
-IMAGES_DIR = "images"
+JOURNAL_NAME = schema.JOURNAL_NAME
+IMAGES_DIR = schema.IMAGES_DIR
 LOCK_NAME = ".lock"
-# Temporary files (images and manifest being written) start with this prefix; a reader
-# ignores them and the writer deletes stale ones when it resumes.
-TEMP_PREFIX = ".tmp-"
+# Temporary files (images and manifest being written) start with TEMP_PREFIX (edge.files's,
+# imported above and shared); a reader ignores them and the writer deletes stale ones
+# when it resumes.
 INDEX_DIGITS = 6
 IMAGE_EXTENSIONS = {"png": ".png", "jpeg": ".jpg"}
 POSE_UNITS = {"m": 1.0, "mm": 1000.0}
@@ -163,8 +165,12 @@ class DatasetRecord:
 
 
 def decode_record(obj: dict[str, Any], pose_unit: str) -> DatasetRecord:
-    """A journal object back to a :class:`DatasetRecord`; raises ``ValueError`` if malformed."""
+    """A journal object back to a :class:`DatasetRecord`; raises ``ValueError`` naming the
+    first problem :func:`edge.dataset.schema.record_problems` finds if malformed."""
     scale = POSE_UNITS[pose_unit]
+    problems = schema.record_problems(obj)
+    if problems:
+        raise ValueError(f"malformed journal record: {problems[0]}")
     try:
         vec = np.asarray(obj["pose"], dtype=np.float64).reshape(7)
         viewpoint = obj.get("viewpoint")
@@ -221,10 +227,19 @@ def read_journal(path: str | Path) -> JournalScan:
     skipped; a complete line that is not a JSON object is skipped and listed in
     ``bad_lines``."""
     scan = JournalScan()
+    path = Path(path)
     try:
-        data = Path(path).read_bytes()
-    except FileNotFoundError:
-        return scan
+        data, _ = read_inside(path.parent, path.name)
+    except InputError:
+        if stat_inside(path.parent, path.name) is None:
+            return scan
+        raise
+    return parse_journal(data, scan)
+
+
+def parse_journal(data: bytes, scan: JournalScan | None = None) -> JournalScan:
+    """:func:`read_journal` of the journal's bytes."""
+    scan = scan or JournalScan()
     end = data.rfind(b"\n") + 1  # 0 when there is no complete line
     scan.good_bytes = end
     if end < len(data):
@@ -245,21 +260,19 @@ def read_journal(path: str | Path) -> JournalScan:
 
 
 def read_manifest(root: str | Path) -> dict[str, Any]:
-    """The parsed ``manifest.json`` of a dataset folder; :class:`InputError` if absent or bad."""
-    path = Path(root) / MANIFEST_NAME
+    """The parsed ``manifest.json`` of a dataset folder, validated
+    (:func:`edge.dataset.schema.check_manifest`); :class:`InputError` if absent, a link
+    or otherwise not a regular file, or bad."""
+    root = Path(root)
+    path = root / MANIFEST_NAME
+    if not root.is_dir() or stat_inside(root, MANIFEST_NAME) is None:
+        raise InputError(f"{root}: not a WatchPose dataset (no {MANIFEST_NAME})")
+    data, _ = read_inside(root, MANIFEST_NAME)
     try:
-        manifest = json.loads(path.read_text())
-    except (FileNotFoundError, NotADirectoryError) as exc:  # no folder, or a file
-        raise InputError(f"{Path(root)}: not a WatchPose dataset (no {MANIFEST_NAME})") from exc
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        manifest = json.loads(data)
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise InputError(f"{path}: cannot read the manifest: {exc}") from exc
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        found = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
-        raise InputError(f"{path}: format is {found!r}, expected {FORMAT!r}")
-    if manifest.get("pose_unit") not in POSE_UNITS:
-        raise InputError(
-            f"{path}: pose_unit {manifest.get('pose_unit')!r} is not one of {sorted(POSE_UNITS)}"
-        )
+    schema.check_manifest(manifest, path)
     return manifest
 
 
@@ -273,7 +286,10 @@ class LoadReport:
     ``size_mismatch``: journalled images whose size differs from the journal's ``bytes``
     (kept; :meth:`Dataset.load_image` raises for them). ``duplicates``: indices journalled
     twice (the later line wins). ``orphans``: image files with no journal line (ignored).
-    ``temp_files``: unfinished temporary files (ignored).
+    ``temp_files``: unfinished temporary files (ignored). ``unsafe``: journalled images
+    that are symbolic links, devices, FIFOs or paths out of the folder (kept, so that
+    every read of one refuses it). ``invalid``: why the records of ``bad_lines`` were
+    refused (schema problems).
     """
 
     torn_tail: bool = False
@@ -283,6 +299,8 @@ class LoadReport:
     duplicates: list[int] = field(default_factory=list)
     orphans: list[str] = field(default_factory=list)
     temp_files: list[str] = field(default_factory=list)
+    unsafe: list[str] = field(default_factory=list)
+    invalid: list[str] = field(default_factory=list)
 
     @property
     def clean(self) -> bool:
@@ -294,6 +312,7 @@ class LoadReport:
             or self.duplicates
             or self.orphans
             or self.temp_files
+            or self.unsafe
         )
 
     def lines(self) -> list[str]:
@@ -304,6 +323,8 @@ class LoadReport:
             out.append(
                 f"journal: {len(self.bad_lines)} unreadable line(s) skipped: {self.bad_lines[:10]}"
             )
+        out.extend(f"journal: {line}" for line in self.invalid[:10])
+        out.extend(self.unsafe)
         if self.missing:
             out.append(
                 f"{len(self.missing)} journalled image(s) missing, samples left out: "
@@ -363,8 +384,9 @@ class Dataset:
         for lineno, obj in enumerate(scan.objects, start=1):
             try:
                 rec = decode_record(obj, unit)
-            except ValueError:
+            except ValueError as exc:
                 report.bad_lines.append(lineno)
+                report.invalid.append(f"record {lineno}: {str(exc).split(': ', 1)[-1]}")
                 continue
             if rec.index in by_index:
                 report.duplicates.append(rec.index)
@@ -374,10 +396,15 @@ class Dataset:
             rec = by_index[idx]
             if check_images:
                 try:
-                    size = (root / rec.image).stat().st_size
-                except FileNotFoundError:
+                    st = stat_inside(root, rec.image)
+                except InputError as exc:
+                    report.unsafe.append(str(exc))
+                    records.append(rec)
+                    continue
+                if st is None:
                     report.missing.append(rec.image)
                     continue
+                size = st.st_size
                 if rec.nbytes >= 0 and size != rec.nbytes:
                     report.size_mismatch.append(rec.image)
             records.append(rec)
@@ -460,29 +487,36 @@ class Dataset:
         return np.stack([r.sample.pose.as_vector(unit) for r in self.records])
 
     def image_path(self, i: int) -> Path:
-        """Absolute path of the image of the ``i``-th record (position, not sample index)."""
-        return self.root / self.records[i].image
+        """Path of the image of the ``i``-th record (position, not sample index), once it
+        is known to be a regular file inside the dataset (:class:`InputError` for a link,
+        a device, a FIFO or a path out of the folder). Read it with
+        :meth:`read_image_bytes`, which also checks its size and CRC."""
+        rel = self.records[i].image
+        stat_inside(self.root, rel)
+        return self.root / rel
 
     def read_image_bytes(self, i: int, *, verify: bool = True) -> bytes:
-        """The encoded image file of the ``i``-th record; ``verify`` compares its size and
-        CRC-32 with the journal. A missing, truncated or corrupt file raises one
-        :class:`InputError` naming it."""
+        """The encoded image file of the ``i``-th record, read without following a link
+        (:func:`edge.files.read_inside`); ``verify`` compares its size and CRC-32 with the
+        journal — always done for a file with several hard links, whose bytes another
+        folder may have changed. A missing, unsafe (link, device, FIFO, outside the
+        folder), truncated or corrupt file raises one :class:`InputError` naming it."""
         rec = self.records[i]
+        data, st = read_inside(self.root, rec.image)
+        if verify or st.st_nlink > 1:
+            self._verify(rec, data)
+        return data
+
+    def _verify(self, rec: DatasetRecord, data: bytes) -> None:
+        """:class:`InputError` when ``data`` differs from the journal's size or CRC-32."""
         path = self.root / rec.image
-        try:
-            data = path.read_bytes()
-        except OSError as exc:
-            raise InputError(
-                f"{path}: cannot read image of sample {rec.index}: {exc.strerror}"
-            ) from exc
-        if verify and rec.nbytes >= 0 and len(data) != rec.nbytes:
+        if rec.nbytes >= 0 and len(data) != rec.nbytes:
             raise InputError(
                 f"{path}: image of sample {rec.index} is {len(data)} bytes, the journal "
                 f"says {rec.nbytes} (truncated or replaced)"
             )
-        if verify and rec.crc32 >= 0 and zlib.crc32(data) != rec.crc32:
+        if rec.crc32 >= 0 and zlib.crc32(data) != rec.crc32:
             raise InputError(f"{path}: image of sample {rec.index} fails its CRC-32 (corrupt)")
-        return data
 
     def load_image(self, i: int, *, verify: bool = True) -> np.ndarray:
         """Decode the image of the ``i``-th record (BGR or grey uint8 as it was written).
@@ -498,6 +532,46 @@ class Dataset:
                 f"{self.root / rec.image}: image of sample {rec.index} does not decode (corrupt)"
             )
         return image
+
+    def checked_image_bytes(self, i: int) -> bytes:
+        """The image file of the ``i``-th record once its size and CRC-32 match the
+        journal and it decodes (what export, merge and pack copy); :class:`InputError`."""
+        return self._read_checked(i)[0]
+
+    def _read_checked(self, i: int) -> tuple[bytes, os.stat_result]:
+        rec = self.records[i]
+        data, st = read_inside(self.root, rec.image)
+        self._verify(rec, data)
+        if decode_image(data) is None:
+            raise InputError(
+                f"{self.root / rec.image}: image of sample {rec.index} does not decode (corrupt)"
+            )
+        return data, st
+
+    def place_image(self, i: int, dst: str | Path) -> bytes:
+        """Put the image of the ``i``-th record at ``dst`` (a new name in an output being
+        written) and return its bytes: read without following a link, size and CRC-32
+        checked against the journal, decoded (an undecodable file is refused even with a
+        matching CRC), then hard-linked where the file system allows — the link is
+        checked to be the very file that was verified — else written as a copy. Never
+        creates a symbolic link. :class:`InputError` (one line) for a refused image."""
+        from edge.files import write_bytes_atomic, writing
+
+        dst = Path(dst)
+        rec = self.records[i]
+        data, st = self._read_checked(i)
+        with writing(dst, len(data)):
+            dst.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.link(self.root / rec.image, dst, follow_symlinks=False)
+        except OSError:
+            write_bytes_atomic(dst, data, fsync=False)
+            return data
+        got = os.lstat(dst)
+        if (got.st_dev, got.st_ino) != (st.st_dev, st.st_ino):  # swapped since it was read
+            os.unlink(dst)
+            write_bytes_atomic(dst, data, fsync=False)
+        return data
 
     # -- export --------------------------------------------------------------------
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from edge.dataset.format import FORMAT, POSE_UNITS, DatasetRecord
 from edge.errors import InputError
+from edge.files import write_text_atomic
 
 CONVENTIONS = ("cambridge", "watchpose")
 HEADER_COLUMNS = "ImageFile, Camera Position [X Y Z W P Q R]"
@@ -74,5 +75,5 @@ def write_pose_txt(
         rel = os.path.relpath((root / rec.image).resolve(), base).replace(os.sep, "/")
         row = pose_row(rec, unit, convention)
         lines.append(rel + " " + " ".join(f"{v:.9g}" for v in row))
-    out.write_text("\n".join(lines) + "\n")
+    write_text_atomic(out, "\n".join(lines) + "\n")
     return out

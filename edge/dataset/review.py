@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from edge.dataset.format import Dataset
+from edge.files import WriteError, write_bytes_atomic, writing
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
@@ -60,9 +61,12 @@ def tile(ds: Dataset, i: int, width: int, flags: dict[str, str]) -> np.ndarray:
 def contact_sheets(
     ds: Dataset, out_dir: str | Path, cols: int = 6, width: int = 240, per_sheet: int = 48
 ) -> list[Path]:
-    """Write the sheets into ``out_dir``; returns their paths."""
+    """Write the sheets into ``out_dir``; returns the paths of those written (each
+    complete: temporary name, then renamed). A sheet that cannot be written raises one
+    :class:`edge.files.WriteError`, so no sheet is ever claimed that is not there."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    with writing(out_dir):
+        out_dir.mkdir(parents=True, exist_ok=True)
     flags = dict(ds.manifest.get("flags") or {})
     by_shell: dict[str, list[int]] = {}
     for i, rec in enumerate(ds):
@@ -87,6 +91,9 @@ def contact_sheets(
                 y0, x0 = head + r * (th + 6), c * (width + 6) + 3
                 sheet[y0 : y0 + t.shape[0], x0 : x0 + width] = t
             path = out_dir / f"review-shell-{key}-{part + 1}.jpg"
-            cv2.imwrite(str(path), sheet, [cv2.IMWRITE_JPEG_QUALITY, 85])
+            ok, buf = cv2.imencode(".jpg", sheet, [cv2.IMWRITE_JPEG_QUALITY, 85])
+            if not ok:
+                raise WriteError(f"cannot encode the contact sheet {path} as JPEG")
+            write_bytes_atomic(path, buf.tobytes())  # WriteError (one line) if it fails
             written.append(path)
     return written

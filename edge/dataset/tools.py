@@ -33,17 +33,18 @@ from typing import Any
 import numpy as np
 
 from edge.dataset.format import (
-    IMAGES_DIR,
     JOURNAL_NAME,
     LOCK_NAME,
     MANIFEST_NAME,
-    TEMP_PREFIX,
     Dataset,
     decode_image,
+    image_name,
     read_journal,
     read_manifest,
 )
+from edge.dataset.schema import IMAGE_PATH
 from edge.errors import ConfigError, InputError
+from edge.files import atomic_dir, irregular_entries, read_inside, write_bytes_atomic
 
 Locate = Callable[[Any], bool]  # sample -> True when inside some shell
 
@@ -62,39 +63,71 @@ def locked(root: Path) -> Iterator[None]:
         os.close(fd)
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """``path`` ← ``data`` through a temp file in the same folder, fsync, rename."""
-    tmp = path.with_name(f"{TEMP_PREFIX}{path.name}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+def write_manifest(root: Path, manifest: dict[str, Any], fsync: bool = True) -> None:
+    """``root/manifest.json`` ← ``manifest``, atomically (:mod:`edge.files`)."""
+    data = (json.dumps(manifest, indent=2, allow_nan=False) + "\n").encode()
+    write_bytes_atomic(root / MANIFEST_NAME, data, fsync=fsync)
 
 
-def write_manifest(root: Path, manifest: dict[str, Any]) -> None:
-    write_atomic(
-        root / MANIFEST_NAME, (json.dumps(manifest, indent=2, allow_nan=False) + "\n").encode()
-    )
+def _image_problems(ds: Dataset, decode: bool) -> Iterator[tuple[int, str | None, bytes | None]]:
+    """Per record position: a problem of its image file (unsafe, missing, size, CRC-32,
+    does not decode) or ``None`` with the file's bytes."""
+    for i, rec in enumerate(ds):
+        where = f"sample {rec.index} ({rec.image})"
+        try:
+            data = ds.read_image_bytes(i)
+        except InputError as exc:
+            yield i, f"{where}: {str(exc).split(': ', 1)[-1]}", None
+            continue
+        if decode and decode_image(data) is None:
+            yield i, f"{where}: image does not decode", data
+            continue
+        yield i, None, data
+
+
+def _integrity(ds: Dataset) -> list[str]:
+    """The load report's problems that mean lost or unsafe data, and every link, device
+    or FIFO in the folder (unsafe images are reported per sample by the caller)."""
+    r = ds.report
+    problems = [line for line in r.lines() if line not in set(r.unsafe)]
+    referenced = {rec.image for rec in ds}
+    for line in irregular_entries(ds.root):  # links, devices, FIFOs beside the images too
+        if line.split(" is ", 1)[0] not in referenced:
+            problems.append(f"{line}: a dataset holds regular files only")
+    return problems
+
+
+def verify(root: str | Path) -> list[str]:
+    """What makes the dataset at ``root`` not intact, one line each (empty: intact):
+    the manifest's and records' validation, kill leftovers and torn lines, links and
+    other non-regular files, and every journalled image missing, of the wrong size or
+    CRC-32, or undecodable. ``dataset unpack`` refuses an archive whose dataset has any."""
+    try:
+        ds = Dataset.open(root)
+    except InputError as exc:
+        return [str(exc)]
+    problems = _integrity(ds)
+    if not len(ds):
+        problems.append("the dataset holds no samples")
+    problems += [p for _, p, _ in _image_problems(ds, decode=True) if p]
+    return problems
 
 
 def check(root: str | Path, locate: Locate | None = None, decode: bool = True) -> list[str]:
     """Every problem of the dataset at ``root``, one line each (empty: clean)."""
     root = Path(root)
     ds = Dataset.open(root)
-    problems = list(ds.report.lines())
+    problems = _integrity(ds)
     if not ds.object_id:
         problems.append("manifest: no object_id (set collect.object_id when collecting)")
     seen: dict[tuple[int, int], int] = {}
-    for i, rec in enumerate(ds):
+    for i, problem, data in _image_problems(ds, decode):
+        rec = ds[i]
         where = f"sample {rec.index} ({rec.image})"
-        try:
-            data = ds.read_image_bytes(i)
-        except InputError as exc:
-            problems.append(f"{where}: {str(exc).split(': ', 1)[-1]}")
+        if problem:
+            problems.append(problem)
+        if data is None:
             continue
-        if decode and decode_image(data) is None:
-            problems.append(f"{where}: image does not decode")
         key = (zlib.crc32(data), len(data))
         if key in seen:
             problems.append(f"{where}: the same image as sample {seen[key]} (duplicate)")
@@ -165,10 +198,14 @@ def remove(root: str | Path, indices: Sequence[int], reason: str = "removed") ->
             raise InputError(f"{root}: no sample with index {missing[0]}")
         keep = [o for o in scan.objects if o.get("index") not in drop]
         gone = [o for o in scan.objects if o.get("index") in drop]
-        write_atomic(journal, "".join(json.dumps(o, allow_nan=False) + "\n" for o in keep).encode())
+        write_bytes_atomic(
+            journal, "".join(json.dumps(o, allow_nan=False) + "\n" for o in keep).encode()
+        )
         for o in gone:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(root / o["image"])
+            image = o.get("image")
+            if isinstance(image, str) and IMAGE_PATH.match(image):  # never a path out
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(root / image)
         flags = manifest.get("flags") or {}
         manifest["flags"] = {k: v for k, v in flags.items() if int(k) not in drop}
         manifest.setdefault("removed", []).append(
@@ -178,15 +215,22 @@ def remove(root: str | Path, indices: Sequence[int], reason: str = "removed") ->
         return len(gone)
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def _sha256(root: Path, rel: str) -> str:
+    return hashlib.sha256(read_inside(root, rel)[0]).hexdigest()
 
 
 def merge(sources: Sequence[str | Path], out: str | Path) -> int:
-    """Merge datasets of the same object into a new dataset ``out``; returns its size."""
+    """Merge datasets of the same object into a new dataset ``out``; returns its size.
+
+    Each image is verified (size, CRC-32, decodes) and hard-linked or copied by
+    :meth:`Dataset.place_image`; the new dataset is written in a temporary folder and
+    renamed onto ``out`` when complete (:func:`edge.files.atomic_dir`), so ``out`` holds
+    a whole dataset or nothing (a refused image or a full disk leaves nothing)."""
     if len(sources) < 2:
         raise ConfigError("dataset merge needs at least two datasets")
     out = Path(out)
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise ConfigError(f"--out {out} is not a folder; choose a new folder")
     if out.exists() and any(out.iterdir()):
         raise ConfigError(f"--out {out} is not empty; choose a new folder")
     sets = [Dataset.open(s) for s in sources]
@@ -204,25 +248,26 @@ def merge(sources: Sequence[str | Path], out: str | Path) -> int:
                     f"cannot merge {ds.root} into {first.root}: different {what} "
                     f"({_short(a)} vs {_short(b)})"
                 )
-    from edge.dataset.format import image_name
+    with atomic_dir(out) as tmp:
+        n = _merge_into(sets, tmp)
+    return n
 
-    (out / IMAGES_DIR).mkdir(parents=True)
+
+def _merge_into(sets: Sequence[Dataset], out: Path) -> int:
+    """Write the merged dataset of ``sets`` into the (temporary) folder ``out``."""
+    first = sets[0]
     lines = []
     sessions: list[dict[str, Any]] = []
     n = 0
     for ds in sets:
-        scan = read_journal(ds.root / ds.manifest.get("journal", JOURNAL_NAME))
+        scan = read_journal(ds.root / JOURNAL_NAME)
         by_index = {o.get("index"): o for o in scan.objects}
-        for rec in ds:
+        for pos, rec in enumerate(ds):
             obj = dict(by_index[rec.index])
             ext = Path(rec.image).suffix
             fmt = "png" if ext == ".png" else "jpeg"
             name = image_name(n, fmt)
-            src = ds.root / rec.image
-            try:
-                os.link(src, out / name)
-            except OSError:
-                (out / name).write_bytes(src.read_bytes())
+            ds.place_image(pos, out / name)
             obj["merged_from"] = {"dataset": str(ds.root.resolve()), "index": rec.index}
             obj["index"] = n
             obj["image"] = name
@@ -237,12 +282,12 @@ def merge(sources: Sequence[str | Path], out: str | Path) -> int:
         {
             "dataset": str(ds.root.resolve()),
             "samples": len(ds),
-            "journal_sha256": _sha256(ds.root / JOURNAL_NAME),
+            "journal_sha256": _sha256(ds.root, JOURNAL_NAME),
         }
         for ds in sets
     ]
-    write_atomic(out / JOURNAL_NAME, "".join(lines).encode())
-    write_manifest(out, manifest)
+    write_bytes_atomic(out / JOURNAL_NAME, "".join(lines).encode(), fsync=False)
+    write_manifest(out, manifest, fsync=False)
     return n
 
 

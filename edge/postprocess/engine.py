@@ -48,6 +48,7 @@ from edge.dataset import (
     read_journal,
 )
 from edge.errors import ConfigError, InputError
+from edge.files import append_bytes, write_bytes_atomic, writing
 from edge.postprocess.pipeline import Context, PostprocessSettings, TaskResult, process_sample
 
 log = logging.getLogger("watchpose.postprocess")
@@ -219,12 +220,11 @@ class Output:
         self.bytes_written = 0
 
     def write_atomic(self, rel: str, data: bytes, count: bool = True) -> None:
-        """``rel`` ← ``data`` (temp file + rename); ``count`` adds it to the bytes written."""
-        path = self.root / rel
-        tmp = path.with_name(f"{TEMP_PREFIX}{path.name}")
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
+        """``rel`` ← ``data`` (temp file + rename, :func:`edge.files.write_bytes_atomic`:
+        a full disk is one :class:`edge.files.WriteError`, the temp file removed);
+        ``count`` adds it to the bytes written. Not fsync'd (a kill, not a power cut, is
+        what resumption is for; the journal is written last)."""
+        write_bytes_atomic(self.root / rel, data, fsync=False)
         if count:
             self.bytes_written += len(data)
 
@@ -245,11 +245,7 @@ class Output:
     def append_done(self, position: int, records: list[dict[str, Any]]) -> None:
         line = json.dumps({"position": position, "records": records}, allow_nan=False) + "\n"
         data = line.encode()
-        fd = os.open(self.progress, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        try:
-            os.write(fd, data)  # one write: a kill leaves the line whole or torn, never mixed
-        finally:
-            os.close(fd)
+        append_bytes(self.progress, data)  # one write: a kill leaves it whole or torn
         self.bytes_written += len(data)
 
     def remove_temp_files(self) -> None:
@@ -288,7 +284,8 @@ def prepare_output(out: Path, ds: Dataset, settings: PostprocessSettings) -> Out
     elif out.exists() and any(out.iterdir()):
         raise ConfigError(f"--out {out} is not empty and holds no dataset; choose another folder")
     else:
-        (out / IMAGES_DIR).mkdir(parents=True, exist_ok=True)
+        with writing(out):
+            (out / IMAGES_DIR).mkdir(parents=True, exist_ok=True)
         manifest = json.loads(json.dumps(ds.manifest))
         manifest["journal"] = JOURNAL_NAME
         manifest["images_dir"] = IMAGES_DIR
@@ -314,8 +311,9 @@ def prepare_output(out: Path, ds: Dataset, settings: PostprocessSettings) -> Out
         }
         output = Output(out, manifest)
         output.write_manifest()
-    (out / IMAGES_DIR).mkdir(parents=True, exist_ok=True)
-    (out / PROGRESS_DIR).mkdir(exist_ok=True)
+    with writing(out):
+        (out / IMAGES_DIR).mkdir(parents=True, exist_ok=True)
+        (out / PROGRESS_DIR).mkdir(exist_ok=True)
     output.remove_temp_files()
     return output
 

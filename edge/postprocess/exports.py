@@ -26,16 +26,21 @@ format wants:
   ``sensors/trajectories.txt`` (**world→camera**), ``sensors/records_camera.txt`` and
   the images in ``sensors/records_data/``; timestamps are our sample indices.
 
-Images are hard-linked where the file system allows (else copied); 7-Scenes images are
-re-encoded as PNG when the source is JPEG (lossless from the decoded JPEG).
+Images are hard-linked where the file system allows (else copied), each only after its
+size and CRC-32 matched the journal and it decoded (:meth:`Dataset.place_image`: no link,
+device or file outside the dataset is ever read, no symbolic link ever written); 7-Scenes
+images are re-encoded as PNG when the source is JPEG (lossless from the decoded JPEG).
+
+The export is written into a temporary folder beside ``--out`` and renamed onto it when
+complete (:func:`edge.files.atomic_dir`): ``--out`` holds a whole export or nothing, a
+run killed with ``kill -9`` leaves only that temporary, which the next run removes before
+it starts again, and a full disk is one line (exit 1) with nothing left behind.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -46,6 +51,7 @@ import numpy as np
 from edge import geometry
 from edge.dataset import POSE_UNITS, Dataset, DatasetRecord, write_pose_txt
 from edge.errors import ConfigError, InputError
+from edge.files import atomic_dir, write_bytes_atomic, write_text_atomic, writing
 from edge.postprocess.split import split
 from edge.types import Intrinsics
 
@@ -69,13 +75,15 @@ class ExportReport:
         )
 
 
-def place(src: Path, dst: Path) -> None:
-    """``dst`` ← ``src``: a hard link where possible, else a copy."""
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        os.link(src, dst)
-    except OSError:
-        shutil.copy2(src, dst)
+def write_text(path: Path, text: str) -> None:
+    """A text file of the export (inside its temporary folder, synced with it)."""
+    write_text_atomic(path, text, fsync=False)
+
+
+def mkdir(path: Path) -> None:
+    """A folder of the export; a failure is one :class:`edge.files.WriteError`."""
+    with writing(path):
+        path.mkdir(parents=True, exist_ok=True)
 
 
 def cam_world(rec: DatasetRecord, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -106,6 +114,8 @@ def export(
     if unit not in POSE_UNITS:
         raise ConfigError(f"--unit must be one of {sorted(POSE_UNITS)}, got {unit!r}")
     out = Path(out)
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise ConfigError(f"--out {out} is not a folder; choose a new or empty folder")
     if out.exists() and any(out.iterdir()):
         what = "a dataset" if (out / "manifest.json").exists() else "files"
         raise ConfigError(f"--out {out} already holds {what}; choose an empty folder")
@@ -114,7 +124,6 @@ def export(
     if ds.intrinsics is None:
         raise InputError(f"{ds.root}: the manifest has no intrinsics")
     is_test = split(ds.records, split_rule)
-    out.mkdir(parents=True, exist_ok=True)
     scale = POSE_UNITS[unit]
     train = [r for r, t in zip(ds.records, is_test) if not t]
     test = [r for r, t in zip(ds.records, is_test) if t]
@@ -125,7 +134,6 @@ def export(
         "nerfstudio": _nerfstudio,
         "kapture": _kapture,
     }[fmt]
-    writer(ds, out, train, test, unit, scale)
     meta = {
         "format": f"watchpose-export/1 ({fmt})",
         "source": str(ds.root.resolve()),
@@ -135,7 +143,9 @@ def export(
         "train": len(train),
         "test": len(test),
     }
-    (out / "watchpose_export.json").write_text(json.dumps(meta, indent=2) + "\n")
+    with atomic_dir(out) as tmp:
+        writer(ds, tmp, train, test, unit, scale)
+        write_text(tmp / "watchpose_export.json", json.dumps(meta, indent=2) + "\n")
     return ExportReport(out, fmt, unit, len(train), len(test))
 
 
@@ -146,41 +156,49 @@ def _intrinsics(ds: Dataset, rec: DatasetRecord) -> Intrinsics:
     return k
 
 
+def _place_all(
+    ds: Dataset, recs: Sequence[DatasetRecord], name: Callable[[DatasetRecord], Path]
+) -> None:
+    """Every record's image placed (verified) at ``name(record)``."""
+    position = {r.index: i for i, r in enumerate(ds.records)}
+    for rec in recs:
+        ds.place_image(position[rec.index], name(rec))
+
+
 def _cambridge(ds, out, train, test, unit, scale) -> None:
-    for rec in [*train, *test]:
-        place(ds.root / rec.image, out / rec.image)
+    _place_all(ds, [*train, *test], lambda r: out / r.image)
     title = f"WatchPose {ds.object_id or ds.root.name}"
     write_pose_txt(out / "dataset_train.txt", out, train, unit, "cambridge", title)
     write_pose_txt(out / "dataset_test.txt", out, test, unit, "cambridge", title)
 
 
 def _seven_scenes(ds, out, train, test, unit, scale) -> None:
-    ds.intrinsics.save(out / "intrinsics.json")
+    write_text(out / "intrinsics.json", json.dumps(ds.intrinsics.to_dict(), indent=2) + "\n")
+    position = {r.index: i for i, r in enumerate(ds.records)}
     lines = ["# sequence frame watchpose_index"]
     for seq, recs in (("seq-01", train), ("seq-02", test)):
         folder = out / seq
-        folder.mkdir(exist_ok=True)
+        mkdir(folder)
         for k, rec in enumerate(recs):
             stem = folder / f"frame-{k:06d}"
-            src = ds.root / rec.image
-            if src.suffix.lower() == ".png":
-                place(src, stem.with_name(stem.name + ".color.png"))
+            color = stem.with_name(stem.name + ".color.png")
+            if Path(rec.image).suffix.lower() == ".png":
+                ds.place_image(position[rec.index], color)
             else:
-                image = cv2.imread(str(src), cv2.IMREAD_UNCHANGED)
-                if image is None:
-                    raise InputError(f"{src}: image does not decode")
-                cv2.imwrite(str(stem.with_name(stem.name + ".color.png")), image)
+                image = ds.load_image(position[rec.index])
+                ok, buf = cv2.imencode(".png", image)
+                if not ok:
+                    raise InputError(f"{ds.root / rec.image}: cannot re-encode as PNG")
+                write_bytes_atomic(color, buf.tobytes(), fsync=False)
             R_wc = rec.sample.pose.rotation_world_cam()
             T = geometry.to_matrix(R_wc, rec.sample.pose.position * scale)
             text = "\n".join(" ".join(f"{v:.9e}" for v in row) for row in T) + "\n"
-            stem.with_name(stem.name + ".pose.txt").write_text(text)
+            write_text(stem.with_name(stem.name + ".pose.txt"), text)
             lines.append(f"{seq} {k} {rec.index}")
-    (out / "TrainSplit.txt").write_text("sequence1\n")
-    (out / "TestSplit.txt").write_text("sequence2\n")
-    (out / "index_map.txt").write_text("\n".join(lines) + "\n")
-    (out / "units.txt").write_text(
-        f"pose translation in {unit}; camera-to-world 4x4, OpenCV axes\n"
-    )
+    write_text(out / "TrainSplit.txt", "sequence1\n")
+    write_text(out / "TestSplit.txt", "sequence2\n")
+    write_text(out / "index_map.txt", "\n".join(lines) + "\n")
+    write_text(out / "units.txt", f"pose translation in {unit}; camera-to-world 4x4, OpenCV axes\n")
 
 
 def _camera_ids(
@@ -202,7 +220,7 @@ def _camera_ids(
 def _colmap(ds, out, train, test, unit, scale) -> None:
     recs = [*train, *test]
     model = out / "sparse" / "0"
-    model.mkdir(parents=True)
+    mkdir(model)
     ids, cams = _camera_ids(ds, recs)
     lines = [
         "# Camera list with one line of data per camera:",
@@ -211,28 +229,29 @@ def _colmap(ds, out, train, test, unit, scale) -> None:
     for i, k in enumerate(cams, start=1):
         name, params = colmap_camera(k)
         lines.append(f"{i} {name} {k.width} {k.height} " + " ".join(f"{p:.12g}" for p in params))
-    (model / "cameras.txt").write_text("\n".join(lines) + "\n")
+    write_text(model / "cameras.txt", "\n".join(lines) + "\n")
     lines = [
         "# Image list with two lines of data per image:",
         "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME",
         "#   POINTS2D[] as (X, Y, POINT3D_ID)",
         f"# world-to-camera rotation and translation; lengths in {unit}",
     ]
+    _place_all(ds, recs, lambda r: out / "images" / Path(r.image).name)
     for image_id, rec in enumerate(recs, start=1):
         R, t = cam_world(rec, scale)
         q = geometry.quat_from_matrix(R)
         name = Path(rec.image).name
-        place(ds.root / rec.image, out / "images" / name)
         vals = " ".join(f"{v:.12g}" for v in (*q, *t))
         lines.append(f"{image_id} {vals} {ids[rec.index]} {name}")
         lines.append("")
-    (model / "images.txt").write_text("\n".join(lines) + "\n")
-    (model / "points3D.txt").write_text(
+    write_text(model / "images.txt", "\n".join(lines) + "\n")
+    write_text(
+        model / "points3D.txt",
         "# 3D point list with one line of data per point:\n"
-        "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n"
+        "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n",
     )
-    (out / "train.txt").write_text("".join(Path(r.image).name + "\n" for r in train))
-    (out / "test.txt").write_text("".join(Path(r.image).name + "\n" for r in test))
+    write_text(out / "train.txt", "".join(Path(r.image).name + "\n" for r in train))
+    write_text(out / "test.txt", "".join(Path(r.image).name + "\n" for r in test))
 
 
 def _ns_camera(k: Intrinsics) -> dict[str, Any]:
@@ -255,8 +274,8 @@ def _ns_camera(k: Intrinsics) -> dict[str, Any]:
 def _nerfstudio(ds, out, train, test, unit, scale) -> None:
     base = ds.intrinsics
     doc: dict[str, Any] = {"camera_model": "OPENCV", **_ns_camera(base), "frames": []}
+    _place_all(ds, [*train, *test], lambda r: out / r.image)
     for rec in [*train, *test]:
-        place(ds.root / rec.image, out / rec.image)
         c2w = geometry.to_matrix(
             rec.sample.pose.rotation_world_cam(), rec.sample.pose.position * scale
         )
@@ -274,7 +293,7 @@ def _nerfstudio(ds, out, train, test, unit, scale) -> None:
         "transform_matrix": "camera-to-world, OpenGL camera axes (x right, y up, z back)",
         "principal_point": "cx, cy = OpenCV's + 0.5 (pixel centres at half-integers)",
     }
-    (out / "transforms.json").write_text(json.dumps(doc, indent=2) + "\n")
+    write_text(out / "transforms.json", json.dumps(doc, indent=2) + "\n")
 
 
 def _kapture(ds, out, train, test, unit, scale) -> None:
@@ -283,7 +302,7 @@ def _kapture(ds, out, train, test, unit, scale) -> None:
             continue
         sensors = out / part / "sensors"
         data = sensors / "records_data"
-        data.mkdir(parents=True)
+        mkdir(data)
         ids, cams = _camera_ids(ds, recs)
         lines = [KAPTURE_HEADER, "# sensor_id, name, sensor_type, [sensor_params]+"]
         for i, k in enumerate(cams, start=1):
@@ -292,7 +311,7 @@ def _kapture(ds, out, train, test, unit, scale) -> None:
             lines.append(
                 f"cam{i}, watchpose camera {i}, camera, {model}, {k.width}, {k.height}, {vals}"
             )
-        (sensors / "sensors.txt").write_text("\n".join(lines) + "\n")
+        write_text(sensors / "sensors.txt", "\n".join(lines) + "\n")
         traj = [
             KAPTURE_HEADER,
             f"# timestamp, device_id, qw, qx, qy, qz, tx, ty, tz (world-to-camera, {unit})",
@@ -306,6 +325,6 @@ def _kapture(ds, out, train, test, unit, scale) -> None:
             traj.append(f"{rec.index}, {cam}, {vals}")
             name = Path(rec.image).name
             rec_lines.append(f"{rec.index}, {cam}, {name}")
-            place(ds.root / rec.image, data / name)
-        (sensors / "trajectories.txt").write_text("\n".join(traj) + "\n")
-        (sensors / "records_camera.txt").write_text("\n".join(rec_lines) + "\n")
+        _place_all(ds, recs, lambda r, data=data: data / Path(r.image).name)
+        write_text(sensors / "trajectories.txt", "\n".join(traj) + "\n")
+        write_text(sensors / "records_camera.txt", "\n".join(rec_lines) + "\n")
