@@ -15,6 +15,9 @@ CLI prints it as one line, exit code 1); what was written before stays as it was
 * :func:`atomic_dir` — a context manager yielding a temporary folder beside the target,
   renamed onto it (a missing or empty folder) on a clean exit: a many-file output
   (an export, a merged dataset, a map) appears whole or not at all;
+* :func:`staged_files` — a context manager yielding a temporary folder inside an
+  existing output folder whose files replace their namesakes there as one unit, the file
+  that marks completion (a model card) removed first and moved in last;
 * :func:`append_bytes` — one ``write(2)`` at the end of a journal, cut back on failure;
 * :func:`writing` — turns an ``OSError`` raised by other code writing ``path`` into a
   :class:`WriteError`.
@@ -298,6 +301,39 @@ def write_json_atomic(path: str | Path, data: Any) -> None:
     reader (or a run killed with ``kill -9`` mid-write) sees the old file or the new one,
     never half of one."""
     write_text_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+
+
+@contextlib.contextmanager
+def staged_files(folder: str | Path, last: str) -> Iterator[Path]:
+    """A temporary folder inside ``folder`` for a group of files that belong together (a
+    model and its card, a map and its card); on a clean exit ``folder/last`` is removed,
+    every other file of the stage replaces its namesake in ``folder``, then ``last`` is
+    moved in. So ``last`` is there only beside the files it describes: a kill at any
+    moment leaves the old group, or files without ``last`` (never a card beside another
+    model). On an exception the stage is removed and ``folder`` is unchanged; an
+    ``OSError`` becomes one :class:`WriteError`."""
+    folder = Path(folder)
+    stage = folder / f"{TEMP_PREFIX}stage-{last}"
+    with writing(stage):
+        folder.mkdir(parents=True, exist_ok=True)
+        remove_tree(stage)
+        stage.mkdir()
+    try:
+        yield stage
+        if not (stage / last).is_file():
+            raise ValueError(f"staged_files: {last} was not written into {stage}")
+        with writing(folder / last):
+            _fsync_tree(stage)
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(folder / last)
+            _fsync_dir(folder)
+            for name in sorted(os.listdir(stage)):
+                if name != last:
+                    os.replace(stage / name, folder / name)
+            os.replace(stage / last, folder / last)
+            _fsync_dir(folder)
+    finally:
+        remove_tree(stage)
 
 
 # -- reading inside a folder ----------------------------------------------------------

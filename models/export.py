@@ -11,6 +11,7 @@ the same inputs through torch and onnxruntime and returns the largest difference
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import logging
 from pathlib import Path
@@ -20,6 +21,7 @@ import numpy as np
 import onnx
 import torch
 
+from edge.files import write_bytes_atomic, write_text_atomic, writing
 from edge.localization import (
     CARD_FORMAT,
     CARD_NAME,
@@ -54,9 +56,12 @@ def contract_for(
 
 
 def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | Path) -> Path:
-    """Write ``model`` as ONNX (opset :data:`OPSET`) with ``contract``'s metadata."""
+    """Write ``model`` as ONNX (opset :data:`OPSET`) with ``contract``'s metadata to
+    ``path``, atomically (:func:`edge.files.write_bytes_atomic`: a full disk is one
+    :class:`edge.files.WriteError`, no half-written model)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    with writing(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
     model.eval()
     spec = contract.input
     x = torch.zeros(2, 3, spec.height, spec.width)
@@ -65,7 +70,7 @@ def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | P
     for q in quiet:  # the exporter's passes log every step at INFO
         q.setLevel(logging.WARNING)
     try:
-        proto = export_module(model, x, spec.name, contract.output.name, path)
+        proto = export_module(model, x, spec.name, contract.output.name)
     finally:
         for q, lvl in zip(quiet, levels):
             q.setLevel(lvl)
@@ -74,26 +79,30 @@ def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | P
         entry = proto.metadata_props.add()
         entry.key, entry.value = k, v
     onnx.checker.check_model(proto)
-    onnx.save_model(proto, str(path))
+    write_bytes_atomic(path, proto.SerializeToString())
     return path
 
 
 def export_module(
-    model: torch.nn.Module, x: torch.Tensor, input_name: str, output_name: str, path: Path
+    model: torch.nn.Module,
+    x: torch.Tensor,
+    input_name: str,
+    output_name: str,
+    path: Path | None = None,
 ) -> onnx.ModelProto:
     """Export ``model`` (in eval mode; one input, one output, the batch axis symbolic)
-    to ``path`` and return the graph read back (the caller may add metadata and save it
-    again)."""
+    in memory and return the graph (the caller may add metadata and save it); with
+    ``path`` also write it there (atomically)."""
     import contextlib
-    import io
     import warnings
 
     with contextlib.redirect_stdout(io.StringIO()), torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the exporter's deprecation notes
+        buf = io.BytesIO()
         torch.onnx.export(
             model,
             (x,),
-            str(path),
+            buf,
             input_names=[input_name],
             output_names=[output_name],
             opset_version=OPSET,
@@ -101,7 +110,10 @@ def export_module(
             dynamic_axes={input_name: {0: "N"}, output_name: {0: "N"}},
             verbose=False,
         )
-    return onnx.load_model(str(path))
+    data = buf.getvalue()
+    if path is not None:
+        write_bytes_atomic(path, data)
+    return onnx.load_model_from_string(data)
 
 
 def parity(model: PoseRegressor, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:
@@ -130,7 +142,9 @@ def sha256_file(path: str | Path) -> str:
 
 def write_card(folder: str | Path, onnx_path: str | Path, contract: PoseModelContract,
                train: TrainData, info: dict[str, Any]) -> Path:  # fmt: skip
-    """Write ``folder/card.json`` for the model at ``onnx_path`` (same folder or below)."""
+    """Write ``folder/card.json`` (atomically) for the model at ``onnx_path`` (same folder
+    or below), with the model's SHA-256 and size. To replace a model and its card as one
+    unit, write both into an :func:`edge.files.staged_files` stage (``watchpose train``)."""
     folder = Path(folder)
     onnx_path = Path(onnx_path)
     card = {
@@ -149,5 +163,5 @@ def write_card(folder: str | Path, onnx_path: str | Path, contract: PoseModelCon
         **info,
     }
     path = folder / CARD_NAME
-    path.write_text(json.dumps(card, indent=2) + "\n")
+    write_text_atomic(path, json.dumps(card, indent=2) + "\n")
     return path

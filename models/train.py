@@ -17,9 +17,9 @@ resume (torch; never imported at run time).
 
 from __future__ import annotations
 
+import io
 import logging
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from edge.errors import ConfigError
+from edge.files import write_bytes_atomic, writing
 from edge.localization import InputSpec, normalise, position_errors_mm, rotation_errors_deg
 from models.data import TrainData
 from models.losses import LOSSES, make_loss, matrix_term, position_term, quaternion_term
@@ -137,9 +138,12 @@ def predict(model: PoseRegressor, inputs: Inputs, n: int, batch: int = 64) -> np
 
 
 def _save_atomic(obj: Any, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    """``torch.save`` through :func:`edge.files.write_bytes_atomic`: a kill leaves the
+    old checkpoint, a full disk is one :class:`edge.files.WriteError` (no temp file
+    left, never torch's ``RuntimeError``)."""
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    write_bytes_atomic(path, buf.getvalue())
 
 
 def fit(
@@ -159,7 +163,8 @@ def fit(
     rng = np.random.default_rng(cfg.seed)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
+        with writing(out):
+            out.mkdir(parents=True, exist_ok=True)
     spec = input_spec(cfg.net)
     t_true, q_true, R_true = _labels(train.poses)
     t_mean = t_true.mean(dim=0)

@@ -13,6 +13,7 @@ import numpy as np
 
 from edge.collection.object_calibration import ObjectCalibration
 from edge.errors import ConfigError
+from edge.files import write_text_atomic, writing
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
 from edge.localization.evaluation import (
@@ -144,10 +145,11 @@ def run(args: argparse.Namespace) -> int:
     if base is not None:
         rows.append(("mean-pose baseline", base))
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
+        with writing(args.out):
+            args.out.mkdir(parents=True, exist_ok=True)
         if args.predictions is None:
             save_predictions(args.out / "predictions.jsonl", ev, meta)
-        (args.out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+        write_text_atomic(args.out / "report.json", json.dumps(report, indent=2) + "\n")
         curves = [("model", *ev.errors())]
         be = ev.baseline_errors()
         if be is not None:

@@ -131,7 +131,10 @@ class Launcher:
     def _run(self, session: Session, mode: str) -> None:
         try:
             summary = session.run()
-            self.last = f"{mode} ended: {summary.end_reason}, {summary.processed} frames, kept {summary.accepted}"
+            self.last = (
+                f"{mode} ended: {summary.end_reason}, {summary.processed} frames, "
+                f"{summary.kept_words()}"
+            )
         except Exception as exc:  # a run that fails must not take the page down
             log.exception("serve: the %s run failed", mode)
             self.last = f"{mode} failed: {exc}"

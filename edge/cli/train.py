@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from edge.errors import ConfigError
-from edge.files import check_creatable
+from edge.files import check_creatable, staged_files, write_text_atomic
 from edge.localization.posedata import IMAGE_KINDS, open_labelled
 
 
@@ -102,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
     val_sets = _sets(args.val, args.val_images) if args.val else None
     import numpy as np
 
+    from edge.localization import CARD_NAME
     from models.data import from_labelled
     from models.export import contract_for, export_onnx, parity, write_card
     from models.nets import NetConfig
@@ -148,8 +149,6 @@ def run(args: argparse.Namespace) -> int:
     argv = getattr(args, "argv", None) or sys.argv[1:]
     command = " ".join(shlex.quote(a) for a in ["watchpose", *argv])
     contract = contract_for(res.model, train, command)
-    onnx_path = export_onnx(res.model, contract, args.out / "model.onnx")
-    check = parity(res.model, onnx_path, (val if len(val) else train).images[:16])
     last = res.history[-1] if res.history else {}
     info = {
         "architecture": net.to_dict(),
@@ -161,12 +160,20 @@ def run(args: argparse.Namespace) -> int:
             "feature_cache_seconds": res.cache_seconds,
             "final_epoch": last,
         },
-        "parity_torch_onnxruntime": check,
     }
-    write_card(args.out, onnx_path, contract, train, info)
-    (args.out / "training.json").write_text(
-        json.dumps({"history": res.history, **info}, indent=2, default=float) + "\n"
-    )
+    # model, card and history as one unit: all three written into a stage, then moved in
+    # with the card last (removed first), so a card is only ever beside its own model
+    with staged_files(args.out, CARD_NAME) as stage:
+        staged = export_onnx(res.model, contract, stage / "model.onnx")
+        info["parity_torch_onnxruntime"] = parity(
+            res.model, staged, (val if len(val) else train).images[:16]
+        )
+        write_card(stage, staged, contract, train, info)
+        write_text_atomic(
+            stage / "training.json",
+            json.dumps({"history": res.history, **info}, indent=2, default=float) + "\n",
+        )
+    onnx_path = args.out / "model.onnx"
     if "val_mean_mm" in last:
         print(
             f"validation after {last['epoch']} epochs: mean {last['val_mean_mm']:.1f} mm, "

@@ -326,6 +326,8 @@ class Session:
                 runner.finish(self.summary)
                 self._fire_alerts(runner)
                 self.summary.sink_frames_dropped[runner.name] = runner.frames_dropped
+                if runner.samples_lost:
+                    self.summary.sink_samples_stored[runner.name] = runner.samples_taken
                 if runner.errors:
                     self.summary.plugin_errors[f"sink:{runner.name}"] = runner.errors
             for name, n in self.host.error_counts.items():

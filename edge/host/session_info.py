@@ -67,6 +67,9 @@ class SessionSummary:
     accepted: int = 0
     rejected: collections.Counter[str] = field(default_factory=collections.Counter)
     sink_frames_dropped: dict[str, int] = field(default_factory=dict)
+    # per sink that failed to take some kept samples: how many it did take (a dataset
+    # sink stopped by a full disk stores fewer than the gates accepted)
+    sink_samples_stored: dict[str, int] = field(default_factory=dict)
     plugin_errors: dict[str, int] = field(default_factory=dict)
     duration_s: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
@@ -86,11 +89,21 @@ class SessionSummary:
             "accepted": self.accepted,
             "rejected": dict(self.rejected),
             "sink_frames_dropped": dict(self.sink_frames_dropped),
+            "sink_samples_stored": dict(self.sink_samples_stored),
             "plugin_errors": dict(self.plugin_errors),
             "duration_s": round(self.duration_s, 3),
             "fps": round(self.fps, 2),
             **self.extra,
         }
+
+    def kept_words(self) -> str:
+        """``kept 4``, or, when a sink stored fewer than the gates accepted, what it
+        stored: ``kept 2 (4 passed the gates; sink 'dataset' stored 2)``."""
+        if not self.sink_samples_stored:
+            return f"kept {self.accepted}"
+        least = min(self.sink_samples_stored.values())
+        stored = ", ".join(f"sink '{k}' stored {v}" for k, v in self.sink_samples_stored.items())
+        return f"kept {least} ({self.accepted} passed the gates; {stored})"
 
     def lines(self) -> list[str]:
         """A short human-readable report."""
@@ -98,7 +111,7 @@ class SessionSummary:
             f"session {self.session_id} ended: {self.end_reason}",
             f"  frames: captured {self.captured}, processed {self.processed}, "
             f"dropped {self.dropped} ({self.fps:.1f} fps over {self.duration_s:.1f} s)",
-            f"  tracked {self.tracked}, kept {self.accepted}",
+            f"  tracked {self.tracked}, {self.kept_words()}",
         ]
         if self.rejected:
             reasons = ", ".join(f"{k} {v}" for k, v in self.rejected.most_common())

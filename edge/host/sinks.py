@@ -51,6 +51,11 @@ class SinkRunner:
         self._alerts: collections.deque[Alert] = collections.deque()
         self._on_abort = on_abort
         self.frames_dropped = 0
+        # kept samples this sink handled without an error, and those it did not (it
+        # raised, stopped the session, or was disabled with samples still queued): the
+        # summary's "kept" must say what a storing sink stored, not what passed the gates
+        self.samples_taken = 0
+        self.samples_lost = 0
         self.errors = 0
         self._consecutive = 0
         self.disabled = False
@@ -93,6 +98,7 @@ class SinkRunner:
     def put_sample(self, sample: Sample, frame: Frame) -> None:
         """Queue a kept sample; waits while the queue is full of samples (never drops)."""
         if self.disabled:
+            self.samples_lost += 1
             return
         with self._cond:
             while (
@@ -113,6 +119,8 @@ class SinkRunner:
             if item[0] == "end":
                 return
             if self.disabled:
+                if item[0] == "sample":
+                    self.samples_lost += 1
                 continue
             try:
                 if item[0] == "frame":
@@ -122,11 +130,15 @@ class SinkRunner:
                 if alerts:
                     self._alerts.extend(alerts)  # deque.extend is thread-safe
                 self._consecutive = 0
+                if item[0] == "sample":
+                    self.samples_taken += 1
             except SessionAbort as exc:
+                self.samples_lost += item[0] == "sample"
                 log.error("sink %r stopped the session: %s", self.name, exc)
                 self._on_abort(f"sink '{self.name}': {exc}")
                 self.disabled = True
             except Exception as exc:
+                self.samples_lost += item[0] == "sample"
                 self.errors += 1
                 self._consecutive += 1
                 log.exception("sink %r raised %s: %s", self.name, type(exc).__name__, exc)

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from edge.errors import InputError
+from edge.files import write_bytes_atomic, write_text_atomic
 
 THRESHOLDS = ((10.0, 1.0), (20.0, 2.0), (50.0, 5.0))  # (mm, degrees)
 PREDICTIONS_FORMAT = "watchpose-predictions/1"
@@ -177,38 +178,70 @@ def save_predictions(path: str | Path, ev: Evaluation, meta: dict[str, Any]) -> 
         **meta,
     }
     names = ev.names or [str(i) for i in range(len(ev.truth))]
-    with open(path, "w") as fh:
-        fh.write(json.dumps(head) + "\n")
-        for name, t, p in zip(names, ev.truth, ev.pred):
-            row = {"name": name, "truth": [float(v) for v in t], "pred": [float(v) for v in p]}
-            fh.write(json.dumps(row) + "\n")
-    return path
+    lines = [json.dumps(head)]
+    for name, t, p in zip(names, ev.truth, ev.pred):
+        row = {"name": name, "truth": [float(v) for v in t], "pred": [float(v) for v in p]}
+        lines.append(json.dumps(row))
+    return write_text_atomic(path, "\n".join(lines) + "\n")
 
 
 def load_predictions(path: str | Path) -> tuple[Evaluation, dict[str, Any]]:
     """Read a file written by :func:`save_predictions`; :class:`InputError` if it is not one."""
     path = Path(path)
     try:
-        lines = path.read_text().splitlines()
+        text = path.read_bytes().decode("utf-8")
     except OSError as exc:
         raise InputError(f"predictions {path}: cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError:
+        raise InputError(f"predictions {path}: not a predictions file (not UTF-8 text)") from None
     try:
-        head = json.loads(lines[0])
-        rows = [json.loads(x) for x in lines[1:] if x.strip()]
-        if head.get("format") != PREDICTIONS_FORMAT:
-            raise ValueError(f"format {head.get('format')!r}, expected {PREDICTIONS_FORMAT!r}")
-        truth = np.array([r["truth"] for r in rows], dtype=np.float64).reshape(-1, 7)
-        pred = np.array([r["pred"] for r in rows], dtype=np.float64).reshape(-1, 7)
-    except (IndexError, KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"predictions {path}: not a predictions file: {exc}") from exc
+        head, rows = _parse_predictions(text.splitlines())
+    except (ValueError, RecursionError) as exc:  # json's errors are ValueErrors
+        raise InputError(f"predictions {path}: not a predictions file: {exc}") from None
     base = head.get("baseline_mean_pose")
     ev = Evaluation(
-        truth=truth,
-        pred=pred,
+        truth=np.array([r["truth"] for r in rows], dtype=np.float64).reshape(-1, 7),
+        pred=np.array([r["pred"] for r in rows], dtype=np.float64).reshape(-1, 7),
         baseline_pose=None if base is None else np.asarray(base, dtype=np.float64),
         names=[str(r.get("name", i)) for i, r in enumerate(rows)],
     )
     return ev, head
+
+
+def _pose7(v: Any) -> bool:
+    """Seven finite JSON numbers (no strings, no booleans)."""
+    return (
+        isinstance(v, list)
+        and len(v) == 7
+        and all(
+            isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v
+        )
+    )
+
+
+def _parse_predictions(lines: list[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The header and rows of a predictions file, validated; ``ValueError`` naming the
+    first problem (line numbers 1-based)."""
+    if not lines:
+        raise ValueError("empty")
+    head = json.loads(lines[0])
+    if not isinstance(head, dict) or head.get("format") != PREDICTIONS_FORMAT:
+        found = head.get("format") if isinstance(head, dict) else type(head).__name__
+        raise ValueError(f"format {found!r}, expected {PREDICTIONS_FORMAT!r}")
+    base = head.get("baseline_mean_pose")
+    if base is not None and not _pose7(base):
+        raise ValueError("line 1: baseline_mean_pose must be null or 7 numbers")
+    rows = []
+    for lineno, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        row = json.loads(line)
+        if not isinstance(row, dict) or not _pose7(row.get("truth")) or not _pose7(row.get("pred")):
+            raise ValueError(f"line {lineno}: needs 'truth' and 'pred', 7 numbers each")
+        rows.append(row)
+    if not rows:
+        raise ValueError("no predictions")
+    return head, rows
 
 
 # -- CDF plot ------------------------------------------------------------------------
@@ -257,6 +290,7 @@ def cdf_plot(
                 cv2.putText(img, label, (x0 + 8, y0 + 18 + 18 * i), cv2.FONT_HERSHEY_SIMPLEX,
                             0.45, colour, 1, cv2.LINE_AA)  # fmt: skip
     path = Path(path)
-    if not cv2.imwrite(str(path), img):
-        raise InputError(f"cannot write the CDF plot {path}")
-    return path
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise InputError(f"cannot encode the CDF plot {path}")
+    return write_bytes_atomic(path, buf.tobytes())

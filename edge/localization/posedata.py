@@ -34,8 +34,9 @@ import numpy as np
 
 from edge.dataset import FORMAT as DATASET_FORMAT
 from edge.dataset import MANIFEST_NAME, Dataset
+from edge.dataset.schema import intrinsics_problems
 from edge.errors import InputError
-from edge.files import read_json
+from edge.files import read_inside, read_json
 from edge.geometry import canonical_quat
 from edge.types import Intrinsics
 
@@ -65,10 +66,13 @@ class LabelledImages:
         return self.loader(i)
 
 
-def _imread(path: Path) -> np.ndarray:
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+def _imread(root: Path, rel: str) -> np.ndarray:
+    """The image ``root/rel``, read as a dataset's images are (:func:`edge.files.read_inside`:
+    no symbolic link, device, FIFO or path out of ``root``); :class:`InputError`."""
+    data, _ = read_inside(root, rel)
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise InputError(f"{path}: missing or not a readable image")
+        raise InputError(f"{root / rel}: not a readable image")
     return img
 
 
@@ -127,7 +131,8 @@ def _from_sim(root: Path, manifest: dict, images: str) -> LabelledImages:
         raise InputError(f"{root}: no {images}/ folder{hint}")
     names, poses = [], []
     try:
-        for line in (root / manifest.get("truth", "truth.jsonl")).read_text().splitlines():
+        truth, _ = read_inside(root, str(manifest.get("truth", "truth.jsonl")))
+        for line in truth.decode("utf-8").splitlines():
             if not line.strip():
                 continue
             rec = json.loads(line)
@@ -135,12 +140,17 @@ def _from_sim(root: Path, manifest: dict, images: str) -> LabelledImages:
             vec = np.concatenate([vec[:3] * 1000.0, canonical_quat(vec[3:])])
             names.append(f"{images}/{Path(rec['image']).name}")
             poses.append(vec)
-    except (OSError, KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, RecursionError) as exc:  # UnicodeDecodeError too
         raise InputError(f"{root}: cannot read the ground truth: {exc}") from exc
     if not names:
         raise InputError(f"{root}: the sim render has no frames")
-    intr_path = root / manifest.get("intrinsics", "intrinsics.json")
-    intr = Intrinsics.from_dict(read_json(intr_path, "intrinsics", InputError))
+    intr_name = str(manifest.get("intrinsics", "intrinsics.json"))
+    read_inside(root, intr_name)  # a regular file inside the render, not a link
+    raw = read_json(root / intr_name, "intrinsics", InputError)
+    problems = intrinsics_problems(raw, f"{root / intr_name}")
+    if problems:
+        raise InputError(problems[0])
+    intr = Intrinsics.from_dict(raw)
     scene = manifest.get("scene", {}).get("name") or root.name
     return LabelledImages(
         source=str(root),
@@ -148,7 +158,7 @@ def _from_sim(root: Path, manifest: dict, images: str) -> LabelledImages:
         frame="mcs",
         poses_mm=np.stack(poses),
         names=names,
-        loader=lambda i: _imread(root / names[i]),
+        loader=lambda i: _imread(root, names[i]),
         intrinsics=intr,
         rig_names=[str(r["name"]) for r in rigs],
         kind=f"sim-{images}",
@@ -194,7 +204,7 @@ def _from_pose_txt(path: Path) -> LabelledImages:
         frame=frame,
         poses_mm=np.stack(poses),
         names=names,
-        loader=lambda i: _imread(base / names[i]),
+        loader=lambda i: _imread(base, names[i]),
         intrinsics=intr,
         rig_names=rigs,
         kind="pose-list",
