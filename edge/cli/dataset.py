@@ -12,6 +12,7 @@ import numpy as np
 from edge.cli.postprocess import open_dataset
 from edge.collection.balls import VirtualBalls
 from edge.errors import ConfigError
+from edge.files import check_creatable
 from edge.types import Sample
 
 
@@ -83,7 +84,9 @@ def run_review(args: argparse.Namespace) -> int:
     ds = open_dataset(args.dataset)
     if args.cols < 1 or args.width < 64:
         raise ConfigError("--cols must be >= 1 and --width >= 64")
-    paths = contact_sheets(ds, args.out or Path(args.dataset) / "review", args.cols, args.width)
+    out = args.out or Path(args.dataset) / "review"
+    check_creatable(out, "--out", folder=True)
+    paths = contact_sheets(ds, out, args.cols, args.width)
     for p in paths:
         print(p)
     return 0
@@ -160,6 +163,7 @@ def run_merge(args: argparse.Namespace) -> int:
 
     for d in args.datasets:
         open_dataset(d)
+    check_creatable(args.out, "--out", folder=True)
     n = merge(args.datasets, args.out)
     print(f"{args.out}: {n} samples merged from {len(args.datasets)} datasets")
     return 0
@@ -169,6 +173,7 @@ def run_pack(args: argparse.Namespace) -> int:
     from edge.dataset.archive import pack
 
     open_dataset(args.dataset)
+    check_creatable(args.out, "--out")
     n = pack(args.dataset, args.out)
     print(f"{args.out}: {n} files of {args.dataset}")
     return 0

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 
 from edge.cli.postprocess import open_dataset
+from edge.files import check_creatable
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -37,5 +38,6 @@ def run(args: argparse.Namespace) -> int:
     from edge.postprocess.exports import export
 
     ds = open_dataset(args.dataset)
+    check_creatable(args.out, "--out", folder=True)  # a bad --out is exit 2, before any write
     print(export(ds, args.out, args.format, args.split, args.unit).line())
     return 0

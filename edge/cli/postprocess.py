@@ -14,6 +14,7 @@ from pathlib import Path
 
 from edge.collection.balls import shell_intervals
 from edge.errors import ConfigError, InputError
+from edge.files import check_creatable
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -124,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
     from edge.postprocess.engine import postprocess
 
     ds = open_dataset(args.dataset)
+    check_creatable(args.out, "--out", folder=True)  # a bad --out is exit 2, before any write
     settings = settings_from_args(args, ds.manifest)
     if args.workers < 0:
         raise ConfigError(f"--workers must be >= 0, got {args.workers}")

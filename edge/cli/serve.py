@@ -59,8 +59,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Serve the device's live view page and keep it up between sessions; the page's "
             "Start buttons start a run (collect, localize) with the settings of --config / "
             "--set, Stop ends it. Each run writes to RUNS/MODE-DATE-TIME. The page is on "
-            "127.0.0.1 unless --host says otherwise; off loopback an access token is "
-            "required (--token, or one generated and printed).\n\n"
+            "127.0.0.1 unless --host says otherwise; off loopback an access token of at "
+            "least 16 characters is required (--token-file FILE or the WATCHPOSE_TOKEN "
+            "environment variable, or one generated and printed once).\n\n"
             "  watchpose serve --config configs/demo.toml --start collect\n"
             "  watchpose serve --host 0.0.0.0 --port 8321   # a phone on the device's network"
         ),
@@ -73,7 +74,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--host", dest="bind", help="address to listen on (sink.live-view.host; default 127.0.0.1)"
     )
     g.add_argument("--port", type=int, help="port (sink.live-view.port; default 8321, 0 = any)")
-    g.add_argument("--token", help="access token (sink.live-view.token)")
+    g.add_argument(
+        "--token-file",
+        metavar="FILE",
+        help="read the access token from FILE (sink.live-view.token_file; or set WATCHPOSE_TOKEN)",
+    )
+    g.add_argument(
+        "--token",
+        help="access token (sink.live-view.token); visible to every user in `ps`: prefer "
+        "--token-file or WATCHPOSE_TOKEN",
+    )
     g.add_argument(
         "--view", default="live-view", metavar="SINK", help="the sink that serves the page"
     )
@@ -159,7 +169,11 @@ class Launcher:
 
 def run(args: argparse.Namespace) -> int:
     flags: dict[str, Any] = {}
-    for key, attr in (("host", "bind"), ("port", "port"), ("token", "token")):
+    if args.token is not None:
+        log.warning("serve: --token is visible to every user in `ps`; use --token-file or "
+                    "WATCHPOSE_TOKEN")  # fmt: skip
+    for key, attr in (("host", "bind"), ("port", "port"), ("token", "token"),
+                      ("token_file", "token_file")):  # fmt: skip
         value = getattr(args, attr)
         if value is not None:
             flags[f"sink.{args.view}.{key}"] = value
@@ -178,8 +192,8 @@ def run(args: argparse.Namespace) -> int:
     if args.start and args.start not in launcher.modes():  # before the page is up
         raise ConfigError(f"--start {args.start!r}: no such run mode; modes: "
                           + ", ".join(launcher.modes()))  # fmt: skip
-    url = view.serve(launcher)
-    print(f"watchpose serve: {url}", flush=True)
+    view.serve(launcher)  # prints the page's address (with the token only where safe)
+    print(f"watchpose serve: the page is up; runs write to {args.runs}", flush=True)
     stop = threading.Event()
 
     def on_signal(signum, _frame):  # Ctrl-C / SIGTERM: end the run cleanly, then the page

@@ -279,7 +279,9 @@ class Hub:
                 _, payload = got
                 try:
                     obj = json.loads(payload.decode("utf-8"))
-                except (UnicodeDecodeError, ValueError):
+                except (UnicodeDecodeError, ValueError, RecursionError):
+                    # RecursionError: JSON nested deeper than the parser's stack (a 1 MiB
+                    # message of "[" is one); refused like any other bad message
                     self.send_to(client, {"type": "error", "message": "messages are JSON objects"})
                     continue
                 if not isinstance(obj, dict):

@@ -22,6 +22,14 @@ socket, need it too. Without a token (loopback only) the ``Host`` header must na
 loopback address or ``localhost`` (no DNS rebinding). A WebSocket upgrade must come with
 an ``Origin`` that is the page's own (``http://`` + ``Host``) or one of
 ``allowed_origins``, else 403 (no cross-site socket).
+
+Against a crowd on the network: a connection that has not authenticated is closed after
+:data:`IDLE_TIMEOUT_S` without a byte, and at most :data:`MAX_PENDING` such connections are
+held at once (more are closed on accept); a token off loopback has at least
+:data:`MIN_TOKEN_CHARS` characters (a generated one 128 random bits); an address that
+sends 10 wrong tokens within a minute gets 429 for a minute
+(:class:`plugins.liveview.ratelimit.FailureLimiter`). The token is never logged: request
+lines are logged (at debug) with it replaced by ``…``.
 """
 
 from __future__ import annotations
@@ -31,10 +39,14 @@ import http.cookies
 import ipaddress
 import json
 import logging
+import math
+import os
+import re
 import secrets
 import socket
 import struct
 import threading
+import time
 import urllib.parse
 from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -43,12 +55,67 @@ from typing import Any
 
 from edge import ConfigError
 from plugins.liveview.hub import Client, Hub
+from plugins.liveview.ratelimit import FailureLimiter
 from plugins.liveview.ws import WebSocket, accept_key, valid_key
 
 log = logging.getLogger("watchpose.liveview")
 
 COOKIE = "watchpose_token"
 SEND_TIMEOUT_S = 10
+# a connection that sends nothing for this long before it is authenticated is closed
+IDLE_TIMEOUT_S = 10.0
+# connections accepted but not yet authenticated, at most (600 idle sockets were 606
+# server threads before this cap: a denial of service by anyone on the network)
+MAX_PENDING = 64
+MIN_TOKEN_CHARS = 16
+TOKEN_BYTES = 16  # a generated token: 128 random bits
+_TOKEN_IN_TEXT = re.compile(r"(token=)[^&\s\"';]*")
+
+
+def redact(text: str) -> str:
+    """``text`` with every ``token=VALUE`` (query or cookie) replaced by ``token=…``."""
+    return _TOKEN_IN_TEXT.sub(r"\1…", text)
+
+
+class _Server(ThreadingHTTPServer):
+    """A threading HTTP server that holds at most ``max_pending`` connections that have
+    not authenticated (one thread each); beyond that a new connection is closed at once."""
+
+    daemon_threads = True
+    max_pending = MAX_PENDING
+
+    def server_activate(self) -> None:
+        self._pending: set[Any] = set()
+        self._pending_lock = threading.Lock()
+        self.turned_away = 0
+        super().server_activate()
+
+    def process_request(self, request: Any, client_address: Any) -> None:
+        with self._pending_lock:
+            if len(self._pending) >= self.max_pending:
+                self.turned_away += 1
+                self.shutdown_request(request)
+                return
+            self._pending.add(request)
+        super().process_request(request, client_address)
+
+    def process_request_thread(self, request: Any, client_address: Any) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self.authenticated(request)
+
+    def authenticated(self, request: Any) -> None:
+        """``request`` passed the checks (or ended): it no longer counts as pending."""
+        with self._pending_lock:
+            self._pending.discard(request)
+
+    @property
+    def pending(self) -> int:
+        with self._pending_lock:
+            return len(self._pending)
+
+
 ASSETS = {
     "/": ("index.html", "text/html; charset=utf-8"),
     "/index.html": ("index.html", "text/html; charset=utf-8"),
@@ -59,6 +126,31 @@ CSP = (
     "default-src 'self'; img-src 'self' blob: data:; connect-src 'self'; "
     "style-src 'self'; script-src 'self'; frame-ancestors 'none'; base-uri 'none'"
 )
+
+
+TOKEN_ENV = "WATCHPOSE_TOKEN"
+
+
+def resolve_token(token: str = "", token_file: str = "", env: dict[str, str] | None = None) -> str:
+    """The access token from, in this order, ``token`` (config), the first line of
+    ``token_file`` (``--token-file``: kept out of ``ps`` and shell history), or the
+    ``WATCHPOSE_TOKEN`` environment variable; ``""`` when none is set. An unreadable or
+    empty token file is one :class:`ConfigError`."""
+    if token:
+        return token
+    if token_file:
+        try:
+            with open(token_file, encoding="utf-8") as fh:
+                value = fh.readline().strip()
+        except (OSError, UnicodeDecodeError) as exc:
+            why = getattr(exc, "strerror", None) or exc
+            raise ConfigError(
+                f"sink.live-view.token_file {token_file}: cannot read: {why}"
+            ) from None
+        if not value:
+            raise ConfigError(f"sink.live-view.token_file {token_file}: holds no token")
+        return value
+    return (os.environ if env is None else env).get(TOKEN_ENV, "").strip()
 
 
 def is_loopback(host: str) -> bool:
@@ -93,12 +185,20 @@ class LiveServer:
         allowed_origins: tuple[str, ...] = (),
         on_message: Callable[[Client, dict[str, Any]], None] | None = None,
         hello: Callable[[], dict[str, Any]] | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.hub = hub
         self.host = host
         self.loopback = is_loopback(host)
+        if token and not self.loopback and len(token) < MIN_TOKEN_CHARS:
+            raise ConfigError(
+                f"sink.live-view.token: off loopback the access token needs at least "
+                f"{MIN_TOKEN_CHARS} characters, got {len(token)} (leave it empty to have one "
+                "generated)"
+            )
         self.generated_token = not token and not self.loopback
-        self.token = token or ("" if self.loopback else secrets.token_urlsafe(18))
+        self.token = token or ("" if self.loopback else secrets.token_urlsafe(TOKEN_BYTES))
+        self.limiter = FailureLimiter(clock=clock)
         self.allowed_origins = {o.rstrip("/") for o in allowed_origins}
         self.on_message = on_message or (lambda client, obj: None)
         self.hello = hello or (lambda: {"type": "hello"})
@@ -107,9 +207,7 @@ class LiveServer:
         self.refused = 0
         handler = _handler_class(self)
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
-        server_cls = type(
-            "Server", (ThreadingHTTPServer,), {"address_family": family, "daemon_threads": True}
-        )
+        server_cls = type("Server", (_Server,), {"address_family": family})
         try:
             self.httpd = server_cls((host, port), handler)
         except OSError as exc:
@@ -126,11 +224,15 @@ class LiveServer:
         )
 
     @property
-    def url(self) -> str:
-        """The page's address (with the token when one is set)."""
+    def address(self) -> str:
+        """The page's address without the token (what may be logged)."""
         host = f"[{self.host}]" if ":" in self.host else self.host
-        base = f"http://{host}:{self.port}/"
-        return base + (f"?token={self.token}" if self.token else "")
+        return f"http://{host}:{self.port}/"
+
+    @property
+    def url(self) -> str:
+        """The page's address with the token when one is set (never logged)."""
+        return self.address + (f"?token={self.token}" if self.token else "")
 
     def start(self) -> None:
         self._thread.start()
@@ -142,6 +244,10 @@ class LiveServer:
         self._thread.join(timeout=2.0)
 
     # -- checks ------------------------------------------------------------------------
+
+    def token_presented(self, query: dict[str, list[str]], cookie_header: str | None) -> bool:
+        """The request carried a token (right or wrong): a wrong one counts as a failure."""
+        return "token" in query or f"{COOKIE}=" in (cookie_header or "")
 
     def token_ok(self, query: dict[str, list[str]], cookie_header: str | None) -> tuple[bool, bool]:
         """``(authorised, from_query)``: no token set, or the right one in the query or the
@@ -188,9 +294,11 @@ def _handler_class(server: LiveServer) -> type[BaseHTTPRequestHandler]:
         server_version = "watchpose-liveview"
         sys_version = ""
         protocol_version = "HTTP/1.1"
+        timeout = IDLE_TIMEOUT_S  # per read until authenticated (then per connection kind)
 
         def log_message(self, format: str, *args: Any) -> None:
-            log.debug("live view http: " + format, *args)
+            if log.isEnabledFor(logging.DEBUG):
+                log.debug("live view http: %s", redact(format % args))
 
         def _plain(self, code: int, text: str, extra: dict[str, str] | None = None) -> None:
             body = (text + "\n").encode()
@@ -220,13 +328,24 @@ def _handler_class(server: LiveServer) -> type[BaseHTTPRequestHandler]:
             server.requests += 1
             url = urllib.parse.urlsplit(self.path)
             query = urllib.parse.parse_qs(url.query)
+            peer = str(self.client_address[0])
+            wait = server.limiter.retry_after(peer)
+            if wait > 0:
+                server.refused += 1
+                self._plain(429, "too many wrong access tokens; try again later",
+                            {"Retry-After": str(math.ceil(wait))})  # fmt: skip
+                return
             if not server.host_ok(self.headers.get("Host")):
                 self._refuse(403, "host not allowed")
                 return
-            ok, from_query = server.token_ok(query, self.headers.get("Cookie"))
+            cookie = self.headers.get("Cookie")
+            ok, from_query = server.token_ok(query, cookie)
             if not ok:
+                if server.token_presented(query, cookie):
+                    server.limiter.failed(peer)
                 self._refuse(401, "access token required: open the address printed at start")
                 return
+            self.server.authenticated(self.connection)  # type: ignore[attr-defined]
             path = url.path
             if path == "/ws":
                 self._websocket()

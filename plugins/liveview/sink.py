@@ -10,7 +10,9 @@ messages, so none is lost when frames are dropped. Commands from the page reach 
 session through ``ctx.control`` (:mod:`edge.host.control`).
 
 Config (``[sink.live-view]``): ``host`` (127.0.0.1), ``port`` (8321; 0 = a free one),
-``token`` (required off loopback; generated and printed when not given),
+``token`` (required off loopback, at least 16 characters; generated and printed when not
+given), ``token_file`` (the token from a file: ``serve --token-file``; else the
+``WATCHPOSE_TOKEN`` environment variable — both keep it out of ``ps``),
 ``allowed_origins``, ``controls`` (false: view-only), ``jpeg_quality``, ``max_width`` (px;
 wider frames are scaled down), ``max_in_flight`` (frames sent but not yet drawn, per
 page), ``serve`` (false: no page), ``video`` / ``fps`` / ``still_every_s`` / ``folder``
@@ -36,6 +38,7 @@ from edge import (
     SessionSummary,
 )
 from plugins.liveview import station as station_mod
+from plugins.liveview.server import resolve_token
 from plugins.liveview.station import Launcher, Station
 from plugins.liveview.video import VideoRecorder
 
@@ -65,6 +68,7 @@ class LiveViewSink:
         host: str = "127.0.0.1",
         port: int = 8321,
         token: str = "",
+        token_file: str = "",
         allowed_origins: tuple[str, ...] = (),
         controls: bool = True,
         jpeg_quality: int = 80,
@@ -90,7 +94,7 @@ class LiveViewSink:
         self.options = {
             "host": host,
             "port": port,
-            "token": token,
+            "token": resolve_token(token, token_file),
             "allowed_origins": tuple(allowed_origins),
             "controls": controls,
             "jpeg_quality": jpeg_quality,

@@ -18,6 +18,7 @@ What a page may send (JSON text messages):
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -90,13 +91,20 @@ class Station:
         return self.server.url
 
     def start(self) -> None:
+        """Serve; the address is logged without the token, and the URL with the token is
+        printed once on standard output — never logged (the log may end in a journal) —
+        when the token was generated (the operator has no other way to learn it) or
+        standard output is a terminal. A token given by file, environment or config is
+        not printed into a pipe or a service's journal."""
         self.server.start()
         s = self.server
+        log.info("live view: %s%s", s.address, " (access token required)" if s.token else "")
         if s.generated_token:
-            # printed, not only logged: whoever reads the console needs it to open the page
             print(f"live view: {s.url}  (access token generated for this run)", flush=True)
-        else:
-            log.warning("live view: %s", s.url)
+        elif s.token and sys.stdout.isatty():
+            print(f"live view: {s.url}", flush=True)
+        elif not s.token:
+            print(f"live view: {s.address}", flush=True)
 
     def close(self) -> None:
         self.server.close()
