@@ -83,13 +83,18 @@ def free_bytes(path: str | Path) -> int | None:
     return None
 
 
+def _amount(n: int) -> str:
+    """Bytes for a person: ``12.3 MB``, or ``4.0 kB`` below 0.1 MB."""
+    return f"{n / _MB:.1f} MB" if n >= _MB / 10 else f"{n / 1024:.1f} kB"
+
+
 def write_failure(path: str | Path, exc: OSError, need: int | None = None) -> WriteError:
     """The :class:`WriteError` for ``exc`` raised while writing ``path`` (``need`` bytes):
     ``disk full: cannot write P (0.2 MB free, 1.5 MB needed)``."""
     free = free_bytes(path)
-    room = "free space unknown" if free is None else f"{free / _MB:.1f} MB free"
+    room = "free space unknown" if free is None else f"{_amount(free)} free"
     if need is not None:
-        room += f", {max(need, 1) / _MB:.1f} MB needed"
+        room += f", {_amount(need)} needed"
     if exc.errno in _DISK_FULL:
         return WriteError(f"disk full: cannot write {path} ({room})")
     return WriteError(f"cannot write {path}: {exc.strerror or exc} ({room})")
@@ -115,8 +120,13 @@ def _open_new(path: Path) -> io.FileIO:
     name is removed first and never followed."""
     with contextlib.suppress(FileNotFoundError):
         os.unlink(path)
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
-    return _RawFile(os.open(path, flags, 0o644), "wb", closefd=True)
+    # "xb": O_CREAT | O_EXCL; the opener adds O_NOFOLLOW. The file's name stays the path
+    # (a test's _write can tell which file is being written)
+    return _RawFile(path, "xb", opener=_nofollow)
+
+
+def _nofollow(path: str, flags: int) -> int:
+    return os.open(path, flags | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -184,9 +194,9 @@ def append_bytes(path: str | Path, data: bytes, fsync: bool = False) -> None:
     torn, never mixed); on failure the file is cut back to its old length and one
     :class:`WriteError` raised."""
     path = Path(path)
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-    raw = _RawFile(fd, "ab", closefd=True)
+    raw = _RawFile(path, "ab", opener=_nofollow)
     with raw:
+        fd = raw.fileno()
         size = os.fstat(fd).st_size
         try:
             written = _write(raw, data)

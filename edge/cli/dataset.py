@@ -11,7 +11,7 @@ import numpy as np
 
 from edge.cli.postprocess import open_dataset
 from edge.collection.balls import VirtualBalls
-from edge.errors import ConfigError
+from edge.errors import ConfigError, InputError
 from edge.files import check_creatable
 from edge.types import Sample
 
@@ -111,9 +111,13 @@ def shell_locator(manifest: dict):
 
 
 def run_check(args: argparse.Namespace) -> int:
+    from edge.dataset import Dataset
     from edge.dataset.tools import check
 
-    ds = open_dataset(args.dataset)
+    try:  # unsafe images are problems to list here, not a refusal
+        ds = Dataset.open(args.dataset, report_unsafe=True)
+    except InputError as exc:
+        raise ConfigError(str(exc)) from exc
     problems = check(ds.root, shell_locator(ds.manifest))
     for line in problems:
         print(f"{args.dataset}: {line}", file=sys.stderr)

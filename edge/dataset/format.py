@@ -92,10 +92,18 @@ UNITS = {
 
 
 def decode_image(data: bytes) -> np.ndarray | None:
-    """PNG/JPEG bytes → uint8 image as stored (BGR or grey); ``None`` if they do not decode."""
+    """PNG/JPEG bytes → uint8 image as stored (BGR or grey); ``None`` if they do not decode
+    (quietly: OpenCV's own error line about a broken file would be a second line beside
+    the one the caller reports)."""
     import cv2
 
-    return cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    logging_ = cv2.utils.logging
+    level = logging_.getLogLevel()
+    logging_.setLogLevel(logging_.LOG_LEVEL_SILENT)
+    try:
+        return cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    finally:
+        logging_.setLogLevel(level)
 
 
 def image_name(index: int, image_format: str) -> str:
@@ -367,13 +375,18 @@ class Dataset:
     # -- opening -------------------------------------------------------------------
 
     @classmethod
-    def open(cls, path: str | Path, *, check_images: bool = True) -> Dataset:
+    def open(
+        cls, path: str | Path, *, check_images: bool = True, report_unsafe: bool = False
+    ) -> Dataset:
         """Read the manifest and the journal of the dataset at ``path``.
 
         Tolerates what a killed writer leaves (torn last journal line, orphan images,
         temporary files): each is logged as a warning and listed in :attr:`report`.
         ``check_images`` stats every journalled image (missing ones are left out).
-        Raises :class:`InputError` when ``path`` is not a dataset.
+        Raises :class:`InputError` when ``path`` is not a dataset, and — a dataset is
+        closed — when a journalled image is a symbolic link, device, FIFO or a path out
+        of the folder; ``report_unsafe`` lists those in :attr:`report` instead (``dataset
+        check``; every read of one still refuses it).
         """
         root = Path(path)
         manifest = read_manifest(root)
@@ -417,6 +430,9 @@ class Dataset:
                     report.temp_files.append(rel)
                 elif _IMAGE_NAME.match(entry) and rel not in referenced:
                     report.orphans.append(rel)
+        if report.unsafe and not report_unsafe:
+            more = len(report.unsafe) - 1
+            raise InputError(report.unsafe[0] + (f" (and {more} more)" if more else ""))
         for line in report.lines():
             log.warning("%s: %s", root, line)
         return cls(root, manifest, records, report)

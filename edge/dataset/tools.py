@@ -103,7 +103,7 @@ def verify(root: str | Path) -> list[str]:
     other non-regular files, and every journalled image missing, of the wrong size or
     CRC-32, or undecodable. ``dataset unpack`` refuses an archive whose dataset has any."""
     try:
-        ds = Dataset.open(root)
+        ds = Dataset.open(root, report_unsafe=True)
     except InputError as exc:
         return [str(exc)]
     problems = _integrity(ds)
@@ -116,7 +116,7 @@ def verify(root: str | Path) -> list[str]:
 def check(root: str | Path, locate: Locate | None = None, decode: bool = True) -> list[str]:
     """Every problem of the dataset at ``root``, one line each (empty: clean)."""
     root = Path(root)
-    ds = Dataset.open(root)
+    ds = Dataset.open(root, report_unsafe=True)
     problems = _integrity(ds)
     if not ds.object_id:
         problems.append("manifest: no object_id (set collect.object_id when collecting)")

@@ -29,11 +29,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from edge.dataset import FORMAT as DATASET_FORMAT
-from edge.dataset import MANIFEST_NAME, Dataset
+from edge.dataset import MANIFEST_NAME, Dataset, decode_image
 from edge.dataset.schema import intrinsics_problems
 from edge.errors import InputError
 from edge.files import read_inside, read_json
@@ -70,7 +69,7 @@ def _imread(root: Path, rel: str) -> np.ndarray:
     """The image ``root/rel``, read as a dataset's images are (:func:`edge.files.read_inside`:
     no symbolic link, device, FIFO or path out of ``root``); :class:`InputError`."""
     data, _ = read_inside(root, rel)
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    img = decode_image(data)
     if img is None:
         raise InputError(f"{root / rel}: not a readable image")
     return img

@@ -325,6 +325,7 @@ def _kapture(ds, out, train, test, unit, scale) -> None:
             traj.append(f"{rec.index}, {cam}, {vals}")
             name = Path(rec.image).name
             rec_lines.append(f"{rec.index}, {cam}, {name}")
-        _place_all(ds, recs, lambda r, data=data: data / Path(r.image).name)
+        folder: Path = data
+        _place_all(ds, recs, lambda r: folder / Path(r.image).name)
         write_text(sensors / "trajectories.txt", "\n".join(traj) + "\n")
         write_text(sensors / "records_camera.txt", "\n".join(rec_lines) + "\n")
