@@ -165,6 +165,11 @@ def _place_all(
         ds.place_image(position[rec.index], name(rec))
 
 
+def _into(folder: Path) -> Callable[[DatasetRecord], Path]:
+    """Record → its image's name in ``folder`` (flat image folders: COLMAP, kapture)."""
+    return lambda r: folder / Path(r.image).name
+
+
 def _cambridge(ds, out, train, test, unit, scale) -> None:
     _place_all(ds, [*train, *test], lambda r: out / r.image)
     title = f"WatchPose {ds.object_id or ds.root.name}"
@@ -236,7 +241,7 @@ def _colmap(ds, out, train, test, unit, scale) -> None:
         "#   POINTS2D[] as (X, Y, POINT3D_ID)",
         f"# world-to-camera rotation and translation; lengths in {unit}",
     ]
-    _place_all(ds, recs, lambda r: out / "images" / Path(r.image).name)
+    _place_all(ds, recs, _into(out / "images"))
     for image_id, rec in enumerate(recs, start=1):
         R, t = cam_world(rec, scale)
         q = geometry.quat_from_matrix(R)
@@ -325,7 +330,6 @@ def _kapture(ds, out, train, test, unit, scale) -> None:
             traj.append(f"{rec.index}, {cam}, {vals}")
             name = Path(rec.image).name
             rec_lines.append(f"{rec.index}, {cam}, {name}")
-        folder: Path = data
-        _place_all(ds, recs, lambda r: folder / Path(r.image).name)
+        _place_all(ds, recs, _into(data))
         write_text(sensors / "trajectories.txt", "\n".join(traj) + "\n")
         write_text(sensors / "records_camera.txt", "\n".join(rec_lines) + "\n")
