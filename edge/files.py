@@ -66,9 +66,13 @@ def _write(fh: io.FileIO, data: bytes | memoryview) -> int:
 
 
 class _RawFile(io.FileIO):
-    """A raw file whose writes go through :func:`_write` (looked up at call time)."""
+    """A raw file whose writes go through :func:`_write` (looked up at call time);
+    ``attempted`` counts the bytes asked for (what a failed write needed)."""
+
+    attempted = 0
 
     def write(self, data: Any) -> int:  # type: ignore[override]
+        self.attempted += len(data)
         return _write(self, data)
 
 
@@ -84,7 +88,9 @@ def free_bytes(path: str | Path) -> int | None:
 
 
 def _amount(n: int) -> str:
-    """Bytes for a person: ``12.3 MB``, or ``4.0 kB`` below 0.1 MB."""
+    """Bytes for a person: ``12.3 MB``, ``4.0 kB`` below 0.1 MB, ``9 bytes`` below 1 kB."""
+    if n < 1024:
+        return f"{n} bytes"
     return f"{n / _MB:.1f} MB" if n >= _MB / 10 else f"{n / 1024:.1f} kB"
 
 
@@ -115,7 +121,7 @@ def temp_path(path: str | Path) -> Path:
     return path.with_name(f"{TEMP_PREFIX}{path.name}")
 
 
-def _open_new(path: Path) -> io.FileIO:
+def _open_new(path: Path) -> _RawFile:
     """``path`` created afresh for writing; a stale file (or a planted symlink) at that
     name is removed first and never followed."""
     with contextlib.suppress(FileNotFoundError):
@@ -148,18 +154,21 @@ def atomic_file(
     path = Path(path)
     tmp = temp_path(path)
     done = False
+    raw: _RawFile | None = None
     try:
-        with writing(path, need):
-            raw = _open_new(tmp)
-            with io.BufferedWriter(raw, 1 << 20) as fh:
-                yield fh  # type: ignore[misc]
-                fh.flush()
-                if fsync:
-                    os.fsync(raw.fileno())
-            os.replace(tmp, path)
-            done = True
+        raw = _open_new(tmp)
+        with io.BufferedWriter(raw, 1 << 20) as fh:
+            yield fh  # type: ignore[misc]
+            fh.flush()
             if fsync:
-                _fsync_dir(path.parent)
+                os.fsync(raw.fileno())
+        os.replace(tmp, path)
+        done = True
+        if fsync:
+            _fsync_dir(path.parent)
+    except OSError as exc:
+        written = raw.attempted if raw is not None else 0
+        raise write_failure(path, exc, need if need is not None else written) from exc
     finally:
         if not done:
             with contextlib.suppress(OSError):

@@ -74,8 +74,10 @@ def pack(root: str | Path, archive: str | Path) -> int:
         "samples": len(ds),
         "files": {},
     }
+    # what the archive will take: the files, a 512-byte header each (PAX: a few), the end
+    need = sum((root / rel).lstat().st_size + 2048 for rel in files) + 64 * 1024
     with (
-        atomic_file(archive) as fh,
+        atomic_file(archive, need=need) as fh,
         tarfile.open(fileobj=fh, mode="w", format=tarfile.PAX_FORMAT) as tar,
     ):
         for rel in files:

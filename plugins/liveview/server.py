@@ -186,8 +186,11 @@ class LiveServer:
         on_message: Callable[[Client, dict[str, Any]], None] | None = None,
         hello: Callable[[], dict[str, Any]] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        idle_timeout_s: float = IDLE_TIMEOUT_S,
+        max_pending: int = MAX_PENDING,
     ) -> None:
         self.hub = hub
+        self.idle_timeout_s = idle_timeout_s
         self.host = host
         self.loopback = is_loopback(host)
         if token and not self.loopback and len(token) < MIN_TOKEN_CHARS:
@@ -215,6 +218,7 @@ class LiveServer:
                 f"sink.live-view: cannot listen on {host}:{port}: {exc.strerror or exc} "
                 "(another live view running? sink.live-view.port=0 picks a free port)"
             ) from None
+        self.httpd.max_pending = max_pending
         self.port = int(self.httpd.server_address[1])
         self._thread = threading.Thread(
             target=self.httpd.serve_forever,
@@ -239,9 +243,10 @@ class LiveServer:
 
     def close(self) -> None:
         self.hub.close()
-        self.httpd.shutdown()
+        if self._thread.is_alive():  # shutdown() waits for serve_forever: only if it runs
+            self.httpd.shutdown()
+            self._thread.join(timeout=2.0)
         self.httpd.server_close()
-        self._thread.join(timeout=2.0)
 
     # -- checks ------------------------------------------------------------------------
 
@@ -294,7 +299,7 @@ def _handler_class(server: LiveServer) -> type[BaseHTTPRequestHandler]:
         server_version = "watchpose-liveview"
         sys_version = ""
         protocol_version = "HTTP/1.1"
-        timeout = IDLE_TIMEOUT_S  # per read until authenticated (then per connection kind)
+        timeout = server.idle_timeout_s  # per read, until a WebSocket takes the connection
 
         def log_message(self, format: str, *args: Any) -> None:
             if log.isEnabledFor(logging.DEBUG):
