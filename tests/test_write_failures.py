@@ -136,7 +136,7 @@ def test_postprocess_full_disk_then_resumes(ds, tmp_path, monkeypatch, capfd) ->
     out = tmp_path / "pp"
     argv = ["postprocess", str(ds), "--out", str(out), "--rotations=", "--zooms", "0",
             "--workers", "1", "--no-progress"]  # fmt: skip
-    fake = full_disk(monkeypatch, ok=3)  # the manifest, the first image and its progress line
+    full_disk(monkeypatch, ok=3)  # the manifest, the first image and its progress line
     fails_one_line(argv, capfd)
     no_temporaries(out)
     done = (out / ".postprocess" / "done.jsonl").read_text().splitlines()
@@ -193,11 +193,11 @@ def test_a_model_and_its_card_are_replaced_as_one_unit(tmp_path, monkeypatch) ->
         write_bytes_atomic(stage / "model.onnx", b"new model")
         write_bytes_atomic(stage / "card.json", b'{"model_sha256": "new"}')
 
-    with pytest.raises(WriteError):  # the disk fills while staging: nothing changes
-        with staged_files(folder, "card.json") as stage:
-            write_bytes_atomic(stage / "model.onnx", b"new model")
-            full_disk(monkeypatch)
-            write_bytes_atomic(stage / "card.json", b'{"model_sha256": "new"}')
+    # the disk fills while staging: nothing changes
+    with pytest.raises(WriteError), staged_files(folder, "card.json") as stage:
+        write_bytes_atomic(stage / "model.onnx", b"new model")
+        full_disk(monkeypatch)
+        write_bytes_atomic(stage / "card.json", b'{"model_sha256": "new"}')
     monkeypatch.setattr(edge.files, "_write", REAL_WRITE)
     assert snapshot(folder) == {"model.onnx": b"old model", "card.json": b'{"model_sha256": "old"}'}
 
@@ -241,7 +241,7 @@ def test_the_summary_says_what_the_dataset_stored(tmp_path, monkeypatch) -> None
                 "sinks": ["dataset"],
                 "out": str(tmp_path / "d"),
                 "max_frames": 6,
-            },  # fmt: skip
+            },
             "sink": {"dataset": {"min_free_mb": 0.0, "warn_free_mb": 0.0}},
         }
     )
