@@ -102,7 +102,7 @@ def export_module(
         torch.onnx.export(
             model,
             (x,),
-            buf,
+            buf,  # type: ignore[arg-type]  # the TorchScript exporter writes to file objects
             input_names=[input_name],
             output_names=[output_name],
             opset_version=OPSET,

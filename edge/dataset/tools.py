@@ -37,6 +37,7 @@ from edge.dataset.format import (
     LOCK_NAME,
     MANIFEST_NAME,
     Dataset,
+    LoadReport,
     decode_image,
     image_name,
     read_journal,
@@ -85,11 +86,18 @@ def _image_problems(ds: Dataset, decode: bool) -> Iterator[tuple[int, str | None
         yield i, None, data
 
 
-def _integrity(ds: Dataset) -> list[str]:
-    """The load report's problems that mean lost or unsafe data, and every link, device
-    or FIFO in the folder (unsafe images are reported per sample by the caller)."""
+def _integrity(ds: Dataset, leftovers: bool = True) -> list[str]:
+    """The load report's problems (without ``leftovers``: only those that mean lost or
+    unsafe data — not a torn last line, orphans, temporary files or a duplicated index,
+    which a killed writer leaves and readers ignore), and every link, device or FIFO in
+    the folder (unsafe images are reported per sample by the caller)."""
     r = ds.report
-    problems = [line for line in r.lines() if line not in set(r.unsafe)]
+    if leftovers:
+        problems = [line for line in r.lines() if line not in set(r.unsafe)]
+    else:
+        kept = LoadReport(bad_lines=r.bad_lines, invalid=r.invalid, missing=r.missing,
+                          size_mismatch=r.size_mismatch)  # fmt: skip
+        problems = kept.lines()
     referenced = {rec.image for rec in ds}
     for line in irregular_entries(ds.root):  # links, devices, FIFOs beside the images too
         if line.split(" is ", 1)[0] not in referenced:
@@ -99,14 +107,15 @@ def _integrity(ds: Dataset) -> list[str]:
 
 def verify(root: str | Path) -> list[str]:
     """What makes the dataset at ``root`` not intact, one line each (empty: intact):
-    the manifest's and records' validation, kill leftovers and torn lines, links and
-    other non-regular files, and every journalled image missing, of the wrong size or
-    CRC-32, or undecodable. ``dataset unpack`` refuses an archive whose dataset has any."""
+    the manifest's and records' validation, links and other non-regular files, and every
+    journalled image missing, of the wrong size or CRC-32, or undecodable; no samples.
+    Kill leftovers that readers ignore are not counted (``check`` lists them). ``dataset
+    unpack`` refuses an archive whose dataset has any."""
     try:
         ds = Dataset.open(root, report_unsafe=True)
     except InputError as exc:
         return [str(exc)]
-    problems = _integrity(ds)
+    problems = _integrity(ds, leftovers=False)
     if not len(ds):
         problems.append("the dataset holds no samples")
     problems += [p for _, p, _ in _image_problems(ds, decode=True) if p]
