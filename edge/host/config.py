@@ -172,6 +172,10 @@ def read_file(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"config file {path}: cannot read: {exc.strerror}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {path}: not valid TOML: {exc}") from exc
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {path}: not valid TOML (not UTF-8 text)") from None
+    except RecursionError:  # arrays nested deeper than the parser's stack
+        raise ConfigError(f"config file {path}: not valid TOML (nested too deeply)") from None
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
@@ -193,7 +197,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         )
     try:
         parsed = tomllib.loads(f"v = {value}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):
         parsed = value
     return parts, parsed
 
