@@ -169,7 +169,9 @@ def unpack(archive: str | Path, dest: str | Path) -> Path:
     from edge.dataset.tools import verify
 
     archive, dest = Path(archive), Path(dest)
-    if dest.exists() and (not dest.is_dir() or any(dest.iterdir())):
+    if dest.exists() and not dest.is_dir():
+        raise ConfigError(f"{dest} is a file; unpack into a new folder")
+    if dest.exists() and any(dest.iterdir()):
         raise ConfigError(f"{dest} is not empty; unpack into a new folder")
     if not archive.exists():
         raise InputError(f"{archive}: no such file")
