@@ -271,3 +271,26 @@ def test_model_and_threads_reach_the_estimator_the_config_names(tmp_path: Path) 
     with pytest.raises(ConfigError, match="enough for this test"):
         args.func(args)
     assert got == {"model": "m.onnx", "threads": 2}
+
+
+def test_localize_records_every_frame_in_poses_jsonl_with_its_file_name(tmp_path: Path) -> None:
+    """A replayed folder of renders through the shipped regressor: one line per frame,
+    the file's name, the pose in mm with a unit quaternion, source 'regressor', never
+    confident (docs/models.md, poses.jsonl)."""
+    from edge.cli import main
+
+    render = tmp_path / "render"
+    assert main(["sim", "render", "--out", str(render), "--frames", "4", "--width", "320",
+                 "--height", "240", "--trajectory", "random", "--seed", "11"]) == 0  # fmt: skip
+    out = tmp_path / "loc"
+    assert main(["localize", "--camera", "replay", "--set", f"camera.replay.path={render / 'frames'}",
+                 "--intrinsics", str(render / "intrinsics.json"), "--out", str(out)]) == 0  # fmt: skip
+    lines = [json.loads(ln) for ln in (out / "poses.jsonl").read_text().splitlines()]
+    assert [ln["image"] for ln in lines] == [f"{i:06d}.png" for i in range(4)]
+    assert [ln["frame"] for ln in lines] == [0, 1, 2, 3]
+    for ln in lines:
+        assert ln["source"] == "regressor" and ln["confident"] is False and ln["inliers"] == 0
+        assert ln["frame_kind"] == "mcs" and ln["object_id"] == "pump-room"
+        pose = np.asarray(ln["pose"])
+        assert pose.shape == (7,) and 300 < np.linalg.norm(pose[:3]) < 4000  # mm, 0.3–4 m
+        assert abs(np.linalg.norm(pose[3:]) - 1.0) < 1e-6 and pose[3] >= 0
