@@ -3,7 +3,8 @@ samples (``samples.jsonl``) and a manifest. :mod:`~edge.dataset.format` fixes th
 (names, record encoding, units) and reads it back (:class:`Dataset`); the writer is the
 ``dataset`` sink plugin. :mod:`~edge.dataset.identity` resolves the object id and the
 frames poses are in, :mod:`~edge.dataset.posetxt` writes pose lists (Cambridge
-convention and ours), :mod:`~edge.dataset.tools` checks, edits, merges and packs
+convention and ours), :mod:`~edge.dataset.labels` keeps label sets beside the
+marker's (the feature map's ``refined`` poses), :mod:`~edge.dataset.tools` checks, edits, merges and packs
 datasets. Public: plugins may import this package.
 
 May import the core and :mod:`edge.markers`.
@@ -41,6 +42,12 @@ from edge.dataset.identity import (
     frame_to_mcs,
     resolve_object_id,
 )
+from edge.dataset.labels import (
+    LABEL_SETS,
+    labelled_samples,
+    read_label_set,
+    write_label_set,
+)
 from edge.dataset.posetxt import quat_conjugate, write_pose_txt
 
 __all__ = [
@@ -49,6 +56,7 @@ __all__ = [
     "IMAGE_EXTENSIONS",
     "INDEX_DIGITS",
     "JOURNAL_NAME",
+    "LABEL_SETS",
     "LOCK_NAME",
     "MANIFEST_NAME",
     "POSE_CONVENTION",
@@ -68,10 +76,13 @@ __all__ = [
     "encode_record",
     "frame_to_mcs",
     "image_name",
+    "labelled_samples",
     "quat_conjugate",
     "read_journal",
+    "read_label_set",
     "read_manifest",
     "read_posenet_txt",
     "resolve_object_id",
+    "write_label_set",
     "write_pose_txt",
 ]

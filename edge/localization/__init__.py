@@ -5,8 +5,10 @@ the live error is shown, and viewpoints with large errors are marked "collect mo
 Public (plugins may import the names in :data:`__all__`): the ONNX pose-model contract
 (:mod:`~.contract`: metadata, checks, the preprocessing shared by training and inference),
 the registry of model cards (:mod:`~.registry`), the paper's error figures
-(:mod:`~.evaluation`) and the labelled image sets models are
-trained and evaluated on (:mod:`~.posedata`). The per-frame processor
+(:mod:`~.evaluation`), the labelled image sets models are
+trained and evaluated on (:mod:`~.posedata`), the per-object 3D feature map
+(:mod:`~.featuremap`: ``build_map``, ``load_map``, ``FeatureMap``) and the estimators'
+result (:mod:`~.estimate`). The per-frame processor
 (:mod:`~.processor`), the smoothing (:mod:`~.smoothing`) and the "collect more here" map
 (:mod:`~.needs`) are internal.
 
@@ -36,6 +38,15 @@ from edge.localization.evaluation import (
     rotation_errors_deg,
     summarise,
 )
+from edge.localization.featuremap import (
+    MAP_FORMAT,
+    FeatureMap,
+    FeatureParams,
+    MapReport,
+    PriorSigmas,
+    build_map,
+    load_map,
+)
 from edge.localization.posedata import LabelledImages, open_labelled
 from edge.localization.registry import (
     CARD_FORMAT,
@@ -49,20 +60,27 @@ __all__ = [
     "CARD_FORMAT",
     "CARD_NAME",
     "FORMAT",
+    "MAP_FORMAT",
     "POSE_VECTOR",
     "THRESHOLDS",
     "ErrorSummary",
     "Evaluation",
+    "FeatureMap",
+    "FeatureParams",
     "InputSpec",
     "LabelledImages",
+    "MapReport",
     "ModelCard",
     "OutputSpec",
     "PoseModelContract",
+    "PriorSigmas",
     "area_resize",
+    "build_map",
     "crop_box",
     "crop_resize",
     "default_registry",
     "input_intrinsics",
+    "load_map",
     "mean_pose",
     "normalise",
     "open_labelled",
