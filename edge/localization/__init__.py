@@ -29,6 +29,7 @@ from edge.localization.contract import (
     normalise,
     parse_contract,
 )
+from edge.localization.estimate import SOURCES, PoseEstimate
 from edge.localization.evaluation import (
     THRESHOLDS,
     ErrorSummary,
@@ -46,7 +47,9 @@ from edge.localization.featuremap import (
     PriorSigmas,
     build_map,
     load_map,
+    make_detector,
 )
+from edge.localization.featuremap import detect as detect_features
 from edge.localization.posedata import LabelledImages, open_labelled
 from edge.localization.registry import (
     CARD_FORMAT,
@@ -62,6 +65,7 @@ __all__ = [
     "FORMAT",
     "MAP_FORMAT",
     "POSE_VECTOR",
+    "SOURCES",
     "THRESHOLDS",
     "ErrorSummary",
     "Evaluation",
@@ -72,6 +76,7 @@ __all__ = [
     "MapReport",
     "ModelCard",
     "OutputSpec",
+    "PoseEstimate",
     "PoseModelContract",
     "PriorSigmas",
     "area_resize",
@@ -79,8 +84,10 @@ __all__ = [
     "crop_box",
     "crop_resize",
     "default_registry",
+    "detect_features",
     "input_intrinsics",
     "load_map",
+    "make_detector",
     "mean_pose",
     "normalise",
     "open_labelled",

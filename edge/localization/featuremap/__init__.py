@@ -19,7 +19,12 @@ Only OpenCV and scipy (the device is arm64: no pycolmap wheel).
 
 from edge.localization.featuremap.build import MapReport, build_map
 from edge.localization.featuremap.bundle import PriorSigmas
-from edge.localization.featuremap.features import FEATURE_TYPES, FeatureParams
+from edge.localization.featuremap.features import (
+    FEATURE_TYPES,
+    FeatureParams,
+    detect,
+    make_detector,
+)
 from edge.localization.featuremap.mapfile import MANIFEST_NAME, MAP_FORMAT, FeatureMap, load_map
 
 __all__ = [
@@ -31,5 +36,7 @@ __all__ = [
     "MapReport",
     "PriorSigmas",
     "build_map",
+    "detect",
     "load_map",
+    "make_detector",
 ]

@@ -1,0 +1,251 @@
+"""The ``feature-map`` pose estimator: the camera pose to the millimetre by matching each
+frame to the object's 3D feature map (``watchpose map``), tracked at camera rate.
+
+Per frame (:meth:`FeatureMapEstimator.locate` → :class:`edge.localization.PoseEstimate`):
+
+1. **track** — when the previous frame (index − 1, same size) was solved, its inlier
+   2D–3D correspondences are followed by optical flow and the pose re-solved
+   (``source: "track"``); every ``rematch_every`` frames, or when fewer than
+   ``track_min_inliers`` survive, the frame is matched to the map instead;
+2. **map** — a prior (the last good pose; else the regressor's pose when a
+   ``prior_model`` is given; else none) picks the nearest mapping views, their points
+   are matched to the frame's keypoints around their projections, then
+   PnP-RANSAC + LM; without a prior (or when the guided pass fails) every map point is
+   matched (``source: "map"``);
+3. otherwise the regressor's pose, never confident (``"regressor"``), or nothing
+   (``"none"``: a flat grey frame has no keypoints and gets no pose).
+
+**Confident** only with ≥ ``min_inliers`` inliers, an inlier RMS reprojection error ≤
+``max_rms_px`` (pixels of a 1280-wide frame, scaled with the width), inliers spread over
+the image (their standard deviation ≥ ``min_spread`` of the width), a camera centre
+the inliers' geometry determines to ``max_position_std_m`` (predicted from the PnP
+Jacobian at the inliers' RMS: near-collinear inliers on a repeated stripe fail it) and,
+where a
+regressor's prior exists, within ``prior_max_m`` / ``prior_max_deg`` of it.
+
+The frame's own intrinsics are used (a 1280×720 camera on a map built at 1024×768
+works: the keypoints are matched in the frame's own pixels).
+
+Options (``[estimator.feature-map]``): ``map`` — the map folder (required); ``threads``
+— OpenCV's threads (default 1); ``features`` — keypoints per frame (default 2000);
+``views`` — nearest mapping views whose points are candidates (6); ``radius_px`` —
+guided search radius (40); ``min_inliers`` (20); ``max_rms_px`` (2.5); ``min_spread``
+(0.05); ``track`` — follow frames by optical flow (true); ``track_min_inliers`` (30);
+``rematch_every`` (15 frames); ``prior_model`` — an ONNX regressor (``onnx``
+estimator's ``model`` option) for the coarse prior (empty: none); ``prior_max_m`` (0.3)
+and ``prior_max_deg`` (20); ``max_position_std_m`` (0.005).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+
+from edge import CameraPose, ConfigError, Frame, InputError, Intrinsics, Registration, hookimpl
+from edge.geometry import rotation_error_deg
+from edge.localization import FeatureMap, PoseEstimate, detect_features, load_map, make_detector
+
+log = logging.getLogger("watchpose.feature_map")
+
+
+class FeatureMapEstimator:
+    """``PoseEstimator`` over one object's feature map (see the module doc)."""
+
+    def __init__(
+        self,
+        ctx: Any,
+        map: str = "",
+        threads: int = 1,
+        features: int = 2000,
+        views: int = 6,
+        radius_px: float = 40.0,
+        min_inliers: int = 20,
+        max_rms_px: float = 2.5,
+        min_spread: float = 0.05,
+        track: bool = True,
+        track_min_inliers: int = 30,
+        rematch_every: int = 15,
+        prior_model: str = "",
+        prior_max_m: float = 0.3,
+        prior_max_deg: float = 20.0,
+        max_position_std_m: float = 0.005,
+    ) -> None:
+        from dataclasses import replace
+
+        from plugins.feature_map.localizer import MapMatcher
+
+        if not map:
+            raise ConfigError("estimator.feature-map.map: give the map folder (watchpose map)")
+        if threads < 1 or features < 50 or min_inliers < 6 or views < 1:
+            raise ConfigError(
+                "estimator.feature-map: threads ≥ 1, features ≥ 50, min_inliers ≥ 6, views ≥ 1"
+            )
+        try:
+            self.map: FeatureMap = load_map(map)
+        except InputError as exc:
+            raise ConfigError(str(exc)) from exc
+        cv2.setNumThreads(int(threads))
+        self.detector = make_detector(replace(self.map.feature, max_features=int(features)))
+        self.matcher = MapMatcher(self.map, views=views, radius_px=radius_px)
+        self.min_inliers = int(min_inliers)
+        self.max_rms_px = float(max_rms_px)
+        self.min_spread = float(min_spread)
+        self.track_enabled = bool(track)
+        self.track_min_inliers = int(track_min_inliers)
+        self.rematch_every = int(rematch_every)
+        self.prior_max_m = float(prior_max_m)
+        self.prior_max_deg = float(prior_max_deg)
+        self.max_position_std_m = float(max_position_std_m)
+        self.objects = [self.map.object_id]
+        self.current = self.map.object_id
+        self.regressor: Any = None
+        if prior_model:
+            self.regressor = ctx.host.create("estimator", "onnx", ctx, {"model": prior_model})
+            frame_of = getattr(self.regressor, "frame_of", None)
+            rframe = frame_of() if callable(frame_of) else "mcs"
+            if rframe != self.map.frame:
+                raise ConfigError(
+                    f"estimator.feature-map.prior_model predicts in the {rframe!r} frame, the "
+                    f"map {map} is in the {self.map.frame!r} frame"
+                )
+        self._state: Any = None
+        self._since_match = 0
+        self.last: PoseEstimate = PoseEstimate.none(self.map.frame)
+
+    # -- the PoseEstimator surface ---------------------------------------------------
+
+    def frame_of(self, object_id: str | None = None) -> str:
+        """``"mcs"`` or ``"object"``: the map's (its dataset's) world frame."""
+        return self.map.frame
+
+    def select_for_rig(self, rig_name: str | None) -> str:
+        """One map, one object: always the map's object id."""
+        return self.current
+
+    def estimate(self, frame: Frame, object_id: str | None = None) -> CameraPose:
+        """The camera pose (metres, :meth:`frame_of`) of ``frame`` as today's
+        ``PoseEstimator`` wants it. Without any pose (``source: "none"``) the position is
+        NaN; :meth:`locate` says why and how sure."""
+        self._check_object(object_id)
+        est = self.locate(frame)
+        if est.pose is not None:
+            return est.pose
+        return CameraPose(position=np.full(3, math.nan), quaternion=np.array([1.0, 0, 0, 0]))
+
+    def reset(self) -> None:
+        """Forget the last pose and the tracked points (the next frame is not the
+        continuation of the last, e.g. unrelated still images)."""
+        self._state = None
+        self._since_match = 0
+        self.last = PoseEstimate.none(self.map.frame)
+
+    def close(self) -> None:
+        if self.regressor is not None and hasattr(self.regressor, "close"):
+            self.regressor.close()
+
+    def _check_object(self, object_id: str | None) -> None:
+        if object_id is not None and object_id != self.map.object_id:
+            raise InputError(
+                f"map {self.map.root}: is for object {self.map.object_id!r}, not {object_id!r}"
+            )
+
+    # -- per frame ---------------------------------------------------------------------
+
+    def locate(self, frame: Frame) -> PoseEstimate:
+        """Track, match or fall back (see the module doc) and say how sure."""
+        from plugins.feature_map.tracking import TrackState, track
+
+        intr = frame.intrinsics
+        if intr is None:
+            raise InputError(f"frame {frame.index} from {frame.source}: no intrinsics")
+        if intr.size != (frame.image.shape[1], frame.image.shape[0]):
+            intr = intr.scaled(frame.image.shape[1], frame.image.shape[0])
+        gray = frame.gray
+        scale = intr.width / 1280.0
+        st = self._state
+        continuing = (
+            st is not None
+            and self.track_enabled
+            and frame.index == st.index + 1
+            and st.size == intr.size
+            and self._since_match < self.rematch_every
+        )
+        if continuing:
+            sol = track(st, gray, self.map.points, intr, 3.0 * max(scale, 0.5))
+            if sol is not None and sol.inliers >= self.track_min_inliers:
+                est = self._judge(sol, intr, "track", None)
+                if est.confident:
+                    self._remember(TrackState, gray, sol, frame.index, intr)
+                    self._since_match += 1
+                    return est
+        prior = self.last.pose if self.last.confident else None
+        regressor_pose = None
+        if prior is None and self.regressor is not None:
+            regressor_pose = self.regressor.estimate(frame)
+            prior = regressor_pose
+        xy, desc, kp_scale = detect_features(self.detector, gray)
+        sol = self.matcher.locate(xy, desc, intr, prior, kp_scale) if len(xy) >= 6 else None
+        if sol is None:
+            self._state = None
+            self.last = (
+                PoseEstimate(regressor_pose, "regressor", frame=self.map.frame)
+                if regressor_pose is not None
+                else PoseEstimate.none(self.map.frame)
+            )
+            return self.last
+        est = self._judge(sol, intr, "map", regressor_pose)
+        if est.confident:
+            self._remember(TrackState, gray, sol, frame.index, intr)
+            self._since_match = 0
+        else:
+            self._state = None
+            self.last = est
+        return est
+
+    def _remember(
+        self, TrackState: Any, gray: np.ndarray, sol: Any, index: int, intr: Intrinsics
+    ) -> None:
+        self._state = TrackState(gray, sol.xy, sol.point_ids, sol.rvec, sol.tvec, index, intr.size)
+
+    def _judge(
+        self, sol: Any, intr: Intrinsics, source: str, prior: CameraPose | None
+    ) -> PoseEstimate:
+        pose = sol.pose()
+        scale = max(intr.width / 1280.0, 1.0)  # coarse pyramid levels: ≥ 1 px at any size
+        spread = float(np.sqrt(np.mean(np.var(sol.xy, axis=0)))) / intr.width
+        confident = (
+            sol.inliers >= self.min_inliers
+            and sol.rms_px <= self.max_rms_px * scale
+            and spread >= self.min_spread
+            and sol.position_std_m(self.map.points, intr) <= self.max_position_std_m
+        )
+        if confident and prior is not None:
+            far = float(np.linalg.norm(pose.position - prior.position)) > self.prior_max_m
+            turned = rotation_error_deg(pose.quaternion, prior.quaternion) > self.prior_max_deg
+            confident = not (far or turned)
+        est = PoseEstimate(
+            pose=pose,
+            source=source,
+            inliers=sol.inliers,
+            reprojection_error_px=sol.rms_px,
+            confident=bool(confident),
+            frame=self.map.frame,
+        )
+        self.last = est
+        return est
+
+
+@hookimpl
+def watchpose_register_estimators() -> list[Registration]:
+    return [
+        Registration(
+            "feature-map",
+            FeatureMapEstimator,
+            "camera pose to the millimetre: frames matched to the object's 3D feature map "
+            "(OpenCV ORB, PnP-RANSAC), tracked by optical flow",
+        )
+    ]

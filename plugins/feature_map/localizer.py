@@ -1,0 +1,321 @@
+"""One frame against the feature map: candidate points → matching → PnP-RANSAC + LM.
+
+* **With a prior pose** (the last good pose, or a regressor's): the ``views`` mapping
+  views nearest to it (camera centre distance + axis angle × viewing distance) give the
+  candidate observations; their points are projected with the prior and the frame's
+  own intrinsics, and each is matched to the frame's keypoints within
+  ``radius_px`` (descriptor distance, ratio test among the keypoints in reach).
+* **Without one**: every map point's representative descriptor against the frame's
+  (``cv2.BFMatcher``, ratio test), PnP-RANSAC on those, then one guided pass from that
+  pose.
+* Each solve: ``cv2.solvePnPRansac`` (EPnP hypotheses, ``ransac_px`` threshold), then
+  ``cv2.solvePnPRefineLM`` on the inliers, then a second guided pass from the refined pose
+  with a small radius (more, and more exact, inliers) and a final refinement.
+
+Poses here are ``T_cam←world`` ``(rvec, tvec)`` as OpenCV gives them; world = the map's
+frame, metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from edge import CameraPose, Intrinsics
+from edge.localization import FeatureMap
+
+_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.int32)
+
+
+def descriptor_distance(a: np.ndarray, b: np.ndarray, binary: bool) -> np.ndarray:
+    """Row-wise distances of two equally long descriptor arrays (Hamming bits or L2)."""
+    if binary:
+        return _POPCOUNT[np.bitwise_xor(a, b)].sum(axis=1)
+    d = a.astype(np.float32) - b.astype(np.float32)
+    return np.sqrt(np.einsum("ij,ij->i", d, d))
+
+
+@dataclass
+class Solution:
+    """A solved pose: ``rvec``/``tvec`` (``T_cam←world``), the inliers' frame points
+    (N×2 px) and map point ids, and their RMS reprojection error (px)."""
+
+    rvec: np.ndarray
+    tvec: np.ndarray
+    xy: np.ndarray
+    point_ids: np.ndarray
+    rms_px: float
+    matches: int
+
+    @property
+    def inliers(self) -> int:
+        return len(self.point_ids)
+
+    def position_std_m(self, points: np.ndarray, intr: Intrinsics) -> float:
+        """The camera centre's standard deviation (m, largest axis) predicted from the
+        inliers' geometry at their RMS error (Gauss–Newton, ``cv2.projectPoints``'s
+        Jacobian): large when the inliers are degenerate (on a line, in a small patch)."""
+        X = points[self.point_ids].reshape(-1, 1, 3)
+        _, J = cv2.projectPoints(X, self.rvec, self.tvec, intr.K, intr.dist)
+        J6 = J[:, :6]
+        try:
+            cov = np.linalg.inv(J6.T @ J6) * max(self.rms_px, 0.5) ** 2
+        except np.linalg.LinAlgError:
+            return float("inf")
+        Jc = np.zeros((3, 6))
+        p0 = np.concatenate([self.rvec, self.tvec])
+        for k in range(6):
+            h = np.zeros(6)
+            h[k] = 1e-6
+            Jc[:, k] = (_centre(p0 + h) - _centre(p0 - h)) / 2e-6
+        return float(np.sqrt(max(np.linalg.eigvalsh(Jc @ cov @ Jc.T).max(), 0.0)))
+
+    def pose(self) -> CameraPose:
+        R, _ = cv2.Rodrigues(self.rvec)
+        return CameraPose.from_cam_marker(R, self.tvec.reshape(3))
+
+
+def _centre(p: np.ndarray) -> np.ndarray:
+    R, _ = cv2.Rodrigues(p[:3])
+    return -R.T @ p[3:]
+
+
+def solve_pnp(
+    X: np.ndarray,
+    xy: np.ndarray,
+    ids: np.ndarray,
+    intr: Intrinsics,
+    ransac_px: float,
+    iterations: int,
+    guess: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Solution | None:
+    """PnP-RANSAC + LM refinement of N 3D–2D pairs; ``None`` below 6 inliers."""
+    if len(X) < 6:
+        return None
+    X = np.ascontiguousarray(X, dtype=np.float64).reshape(-1, 1, 3)
+    x = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 1, 2)
+    try:
+        if guess is not None:
+            rv, tv = guess[0].copy().reshape(3, 1), guess[1].copy().reshape(3, 1)
+            ok, rv, tv, inl = cv2.solvePnPRansac(
+                X, x, intr.K, intr.dist, rv, tv, useExtrinsicGuess=True,
+                iterationsCount=iterations, reprojectionError=ransac_px, confidence=0.999,
+                flags=cv2.SOLVEPNP_ITERATIVE,
+            )  # fmt: skip
+        else:
+            ok, rv, tv, inl = cv2.solvePnPRansac(
+                X, x, intr.K, intr.dist, iterationsCount=iterations,
+                reprojectionError=ransac_px, confidence=0.999, flags=cv2.SOLVEPNP_EPNP,
+            )  # fmt: skip
+    except cv2.error:
+        return None
+    if not ok or inl is None or len(inl) < 6:
+        return None
+    inl = inl.ravel()
+    rv, tv = cv2.solvePnPRefineLM(X[inl], x[inl], intr.K, intr.dist, rv, tv)
+    proj, _ = cv2.projectPoints(X[inl], rv, tv, intr.K, intr.dist)
+    err = np.linalg.norm(proj.reshape(-1, 2) - x[inl].reshape(-1, 2), axis=1)
+    keep = err <= ransac_px
+    inl = inl[keep]
+    if len(inl) < 6:
+        return None
+    rms = float(np.sqrt(np.mean(err[keep] ** 2)))
+    return Solution(rv.reshape(3), tv.reshape(3), xy[inl], ids[inl], rms, len(X))
+
+
+class MapMatcher:
+    """Matching of frames against one :class:`FeatureMap` (see the module doc).
+
+    ``views``: mapping views whose points are candidates; ``radius_px``: search radius
+    around a prior's projection (pixels of a 1280-wide frame, scaled with the width);
+    ``max_distance``: descriptor distance (ORB: Hamming bits; SIFT: L2); ``ratio``: the
+    best candidate within reach must beat the second by this factor.
+    """
+
+    def __init__(
+        self,
+        fmap: FeatureMap,
+        views: int = 6,
+        radius_px: float = 40.0,
+        max_distance: float = 64.0,
+        ratio: float = 0.9,
+        ransac_px: float = 4.0,
+        fine_min: int = 30,
+    ) -> None:
+        self.map = fmap
+        self.binary = fmap.feature.kind == "orb"
+        self.views = views
+        self.radius_px = radius_px
+        self.max_distance = max_distance if self.binary else max(max_distance, 250.0)
+        self.ratio = ratio
+        self.ransac_px = ransac_px
+        self.fine_min = fine_min
+        self.centres = fmap.view_centres()
+        self.axes = fmap.view_R_cw[:, 2, :]
+        self.depth = np.maximum(np.linalg.norm(fmap.view_t_cw, axis=1), 0.1)
+        order = np.argsort(fmap.obs_view, kind="stable")
+        cuts = np.searchsorted(fmap.obs_view[order], np.arange(fmap.n_views + 1))
+        self.obs_of_view = [order[cuts[v] : cuts[v + 1]] for v in range(fmap.n_views)]
+        self.bf = cv2.BFMatcher(cv2.NORM_HAMMING if self.binary else cv2.NORM_L2)
+        self.point_desc = (
+            fmap.point_descriptors if self.binary else fmap.point_descriptors.astype(np.float32)
+        )
+
+    # -- candidates --------------------------------------------------------------------
+
+    def nearest_views(self, prior: CameraPose) -> np.ndarray:
+        """The ``views`` mapping views closest to ``prior`` (position + axis angle)."""
+        R_wc = prior.rotation_world_cam()
+        axis = R_wc[:, 2]
+        d = np.linalg.norm(self.centres - prior.position, axis=1)
+        ang = np.arccos(np.clip(self.axes @ axis, -1.0, 1.0))
+        score = d + ang * self.depth
+        return np.argsort(score)[: self.views]
+
+    def candidates(self, prior: CameraPose) -> np.ndarray:
+        """Observation indices of the nearest views (unique per point: the nearest view's)."""
+        obs = np.concatenate([self.obs_of_view[v] for v in self.nearest_views(prior)])
+        _, first = np.unique(self.map.obs_point[obs], return_index=True)
+        return obs[np.sort(first)]
+
+    # -- matching ----------------------------------------------------------------------
+
+    def guided(
+        self,
+        xy: np.ndarray,
+        desc: np.ndarray,
+        tree: cKDTree,
+        intr: Intrinsics,
+        rvec: np.ndarray,
+        tvec: np.ndarray,
+        obs: np.ndarray,
+        radius_px: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Projection-guided matches: ``(frame keypoint indices, map point ids)``."""
+        fmap = self.map
+        pid = fmap.obs_point[obs]
+        X = fmap.points[pid]
+        R, _ = cv2.Rodrigues(rvec)
+        z = X @ R[2] + tvec[2]
+        front = z > 0.05
+        if not front.any():
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        obs, pid, X = obs[front], pid[front], X[front]
+        proj, _ = cv2.projectPoints(X.reshape(-1, 1, 3), rvec, tvec, intr.K, intr.dist)
+        proj = proj.reshape(-1, 2)
+        w, h = intr.size
+        inside = (proj[:, 0] > -radius_px) & (proj[:, 0] < w + radius_px)
+        inside &= (proj[:, 1] > -radius_px) & (proj[:, 1] < h + radius_px)
+        obs, pid, proj = obs[inside], pid[inside], proj[inside]
+        if len(obs) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        reach = tree.query_ball_point(proj, r=radius_px)
+        lens = np.fromiter((len(r) for r in reach), dtype=np.int64, count=len(reach))
+        if lens.sum() == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        cand = np.repeat(np.arange(len(obs)), lens)
+        kp = np.fromiter((k for r in reach for k in r), dtype=np.int64, count=int(lens.sum()))
+        dist = descriptor_distance(fmap.obs_desc[obs[cand]], desc[kp], self.binary).astype(
+            np.float64
+        )
+        # best and second-best keypoint per candidate point
+        order = np.lexsort((dist, cand))
+        cand, kp, dist = cand[order], kp[order], dist[order]
+        starts = np.flatnonzero(np.r_[True, cand[1:] != cand[:-1]])
+        best = starts
+        second = np.where(
+            (starts + 1 < len(cand)) & (np.r_[cand[1:], -1][starts] == cand[starts]),
+            dist[np.minimum(starts + 1, len(cand) - 1)],
+            np.inf,
+        )
+        ok = (dist[best] <= self.max_distance) & (dist[best] < self.ratio * second)
+        b = best[ok]
+        m_kp, m_pid, m_d = kp[b], pid[cand[b]], dist[b]
+        if len(m_kp) == 0:
+            return m_kp, m_pid
+        # one map point per keypoint: the closest in descriptor space
+        order = np.lexsort((m_d, m_kp))
+        m_kp, m_pid = m_kp[order], m_pid[order]
+        first = np.r_[True, m_kp[1:] != m_kp[:-1]]
+        return m_kp[first], m_pid[first]
+
+    def unguided(self, desc: np.ndarray, ratio: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+        """Every map point against the frame: ``(frame keypoint indices, map point ids)``."""
+        if len(desc) < 2 or len(self.point_desc) < 2:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        q = desc if self.binary else desc.astype(np.float32)
+        knn = self.bf.knnMatch(q, self.point_desc, k=2)
+        kp, pid = [], []
+        for m in knn:
+            if len(m) == 2 and m[0].distance < ratio * m[1].distance:
+                kp.append(m[0].queryIdx)
+                pid.append(m[0].trainIdx)
+        return np.asarray(kp, dtype=np.int64), np.asarray(pid, dtype=np.int64)
+
+    def locate(
+        self,
+        xy: np.ndarray,
+        desc: np.ndarray,
+        intr: Intrinsics,
+        prior: CameraPose | None,
+        kp_scale: np.ndarray | None = None,
+    ) -> Solution | None:
+        """The pose of a frame with keypoints ``xy`` (px), descriptors ``desc`` and
+        pyramid scales ``kp_scale`` (the last refinement uses the finer keypoints)."""
+        if len(xy) < 6:
+            return None
+        scale = intr.width / 1280.0
+        tree = cKDTree(xy)
+        sol: Solution | None = None
+        if prior is not None:
+            R, t = prior.as_cam_marker()
+            rvec, _ = cv2.Rodrigues(R)
+            obs = self.candidates(prior)
+            kp, pid = self.guided(
+                xy, desc, tree, intr, rvec.reshape(3), t, obs, self.radius_px * scale
+            )
+            sol = solve_pnp(
+                self.map.points[pid], xy[kp], pid, intr, self.ransac_px * max(scale, 0.5), 300
+            )
+        if sol is None:
+            kp, pid = self.unguided(desc)
+            sol = solve_pnp(
+                self.map.points[pid], xy[kp], pid, intr, 1.5 * self.ransac_px * max(scale, 0.5),
+                1000,
+            )  # fmt: skip
+            if sol is None:
+                return None
+        # refine: guided again from the solved pose, small radius
+        obs = self.candidates(sol.pose())
+        kp, pid = self.guided(xy, desc, tree, intr, sol.rvec, sol.tvec, obs, 8.0 * max(scale, 0.5))
+        refined = solve_pnp(
+            self.map.points[pid], xy[kp], pid, intr, self.ransac_px * max(scale, 0.5), 100,
+            guess=(sol.rvec, sol.tvec),
+        )  # fmt: skip
+        best = refined if refined is not None and refined.inliers >= sol.inliers else sol
+        if kp_scale is not None and best is refined and refined is not None:
+            best = self._refine_fine(best, xy, kp, kp_scale, intr)
+        return best
+
+    def _refine_fine(
+        self, sol: Solution, xy: np.ndarray, kp: np.ndarray, kp_scale: np.ndarray, intr: Intrinsics
+    ) -> Solution:
+        """LM on the inliers found at the finest pyramid levels (scale ≤ 1.5), when there
+        are ``fine_min`` of them: coarse-level keypoints are located ±scale px."""
+        lookup = {tuple(p): s for p, s in zip(xy[kp], kp_scale[kp])}
+        fine = np.array([lookup.get(tuple(p), 9.0) <= 1.5 for p in sol.xy])
+        if fine.sum() < self.fine_min:
+            return sol
+        X = self.map.points[sol.point_ids[fine]].reshape(-1, 1, 3)
+        x = sol.xy[fine].reshape(-1, 1, 2)
+        rv, tv = cv2.solvePnPRefineLM(
+            X, x, intr.K, intr.dist, sol.rvec.copy().reshape(3, 1), sol.tvec.copy().reshape(3, 1)
+        )
+        proj, _ = cv2.projectPoints(
+            self.map.points[sol.point_ids].reshape(-1, 1, 3), rv, tv, intr.K, intr.dist
+        )
+        rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - sol.xy) ** 2, axis=1))))
+        return Solution(rv.reshape(3), tv.reshape(3), sol.xy, sol.point_ids, rms, sol.matches)
