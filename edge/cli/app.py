@@ -37,6 +37,7 @@ HOST_COMMANDS = (
     "eval",
     "localize",
     "new_object",
+    "map",
 )
 
 LOG_LEVELS = ("debug", "info", "warning", "error")

@@ -33,7 +33,8 @@ guided search radius (40); ``min_inliers`` (20); ``max_rms_px`` (2.5); ``min_spr
 (0.05); ``track`` — follow frames by optical flow (true); ``track_min_inliers`` (30);
 ``rematch_every`` (15 frames); ``prior_model`` — an ONNX regressor (``onnx``
 estimator's ``model`` option) for the coarse prior (empty: none); ``prior_max_m`` (0.3)
-and ``prior_max_deg`` (20); ``max_position_std_m`` (0.005).
+and ``prior_max_deg`` (20); ``max_position_std_m`` (0.005); ``object_id`` — the object
+the session is about (empty: the map's; another is one ConfigError).
 """
 
 from __future__ import annotations
@@ -73,6 +74,7 @@ class FeatureMapEstimator:
         prior_max_m: float = 0.3,
         prior_max_deg: float = 20.0,
         max_position_std_m: float = 0.005,
+        object_id: str = "",
     ) -> None:
         from dataclasses import replace
 
@@ -88,6 +90,10 @@ class FeatureMapEstimator:
             self.map: FeatureMap = load_map(map)
         except InputError as exc:
             raise ConfigError(str(exc)) from exc
+        if object_id and object_id != self.map.object_id:
+            raise ConfigError(
+                f"map {self.map.root}: is of object {self.map.object_id!r}, not {object_id!r}"
+            )
         cv2.setNumThreads(int(threads))
         self.detector = make_detector(replace(self.map.feature, max_features=int(features)))
         self.matcher = MapMatcher(self.map, views=views, radius_px=radius_px)

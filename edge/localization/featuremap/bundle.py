@@ -29,6 +29,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import csr_matrix
 from scipy.spatial.transform import Rotation
+from threadpoolctl import threadpool_limits
 
 
 @dataclass(frozen=True)
@@ -140,21 +141,10 @@ def bundle_adjust(
     e0 = np.linalg.norm(r0[: 2 * m].reshape(-1, 2), axis=1) * s_obs
     initial_rms = float(np.sqrt(np.mean(e0**2))) if m else 0.0
     A = _sparsity_fast(n_v, n_p, obs_view, obs_point)
-    res = least_squares(
-        residuals,
-        x0,
-        jac_sparsity=A,
-        method="trf",
-        tr_solver="lsmr",
-        loss=loss,
-        f_scale=loss_scale,
-        x_scale="jac",
-        max_nfev=max_nfev,
-        # tight tolerances: with LSMR steps the early steps are small and the default
-        # tolerances stopped far from the optimum (first-order optimality 1e5, measured)
-        xtol=1e-14,
-        ftol=1e-12,
-    )
+    # one BLAS thread: LSMR's many small dot products were 3.5x slower with OpenBLAS's
+    # threads on a loaded 2-core machine (12.8 s → 3.7 s for 57 views, measured)
+    with threadpool_limits(limits=1, user_api="blas"):
+        res = _solve(residuals, x0, A, loss, loss_scale, max_nfev)
     rv, tv, X = unpack(res.x)
     errors = np.linalg.norm(residuals(res.x)[: 2 * m].reshape(-1, 2), axis=1) * s_obs
     rot_std, pos_std = _pose_std(res.jac, rv, tv, n_v)
@@ -168,6 +158,24 @@ def bundle_adjust(
         nfev=int(res.nfev),
         rotation_std_deg=rot_std,
         position_std_m=pos_std,
+    )
+
+
+def _solve(residuals, x0: np.ndarray, A, loss: str, loss_scale: float, max_nfev: int):
+    return least_squares(
+        residuals,
+        x0,
+        jac_sparsity=A,
+        method="trf",
+        tr_solver="lsmr",
+        loss=loss,
+        f_scale=loss_scale,
+        x_scale="jac",
+        max_nfev=max_nfev,
+        # tight tolerances: with LSMR steps the early steps are small and the default
+        # tolerances stopped far from the optimum (first-order optimality 1e5, measured)
+        xtol=1e-14,
+        ftol=1e-12,
     )
 
 

@@ -27,7 +27,7 @@ class FeatureParams:
 
     kind: str = "orb"
     max_features: int = 3000
-    orb_fast_threshold: int = 10
+    orb_fast_threshold: int = 5
     orb_levels: int = 8
     orb_scale: float = 1.2
 
@@ -54,7 +54,7 @@ class FeatureParams:
         return cls(
             kind=str(data["kind"]),
             max_features=int(data["max_features"]),  # type: ignore[call-overload]
-            orb_fast_threshold=int(data.get("orb_fast_threshold", 10)),  # type: ignore[call-overload]
+            orb_fast_threshold=int(data.get("orb_fast_threshold", 5)),  # type: ignore[call-overload]
             orb_levels=int(data.get("orb_levels", 8)),  # type: ignore[call-overload]
             orb_scale=float(data.get("orb_scale", 1.2)),  # type: ignore[arg-type]
         )

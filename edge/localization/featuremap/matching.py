@@ -44,13 +44,20 @@ def match_descriptors(
     a = desc_i if norm == cv2.NORM_HAMMING else desc_i.astype(np.float32)
     b = desc_j if norm == cv2.NORM_HAMMING else desc_j.astype(np.float32)
     knn = bf.knnMatch(a, b, k=2)
+    pairs = [m for m in knn if len(m) == 2]
     fwd = np.full(len(a), -1, dtype=np.int64)
-    for m in knn:
-        if len(m) == 2 and m[0].distance < ratio * m[1].distance:
-            fwd[m[0].queryIdx] = m[0].trainIdx
+    if pairs:
+        q = np.fromiter((m[0].queryIdx for m in pairs), np.int64, len(pairs))
+        t = np.fromiter((m[0].trainIdx for m in pairs), np.int64, len(pairs))
+        d0 = np.fromiter((m[0].distance for m in pairs), np.float64, len(pairs))
+        d1 = np.fromiter((m[1].distance for m in pairs), np.float64, len(pairs))
+        ok = d0 < ratio * d1
+        fwd[q[ok]] = t[ok]
+    back = bf.match(b, a)
     bwd = np.full(len(b), -1, dtype=np.int64)
-    for dm in bf.match(b, a):
-        bwd[dm.queryIdx] = dm.trainIdx
+    if back:
+        bq = np.fromiter((m.queryIdx for m in back), np.int64, len(back))
+        bwd[bq] = np.fromiter((m.trainIdx for m in back), np.int64, len(back))
     qi = np.flatnonzero(fwd >= 0)
     mutual = bwd[fwd[qi]] == qi
     qi = qi[mutual]

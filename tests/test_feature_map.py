@@ -1,0 +1,227 @@
+"""The per-object feature map (issue 26) and the ``feature-map`` estimator, end to end on the
+simulator: a map built from ~40 collected views (640×480, marker labels) localizes 20
+held-out marker-free views from another seed; a tampered or truncated map is refused in
+one line; a flat grey frame gets no pose; bad input through the CLI is one line and exit
+code 2. Nothing here depends on the machine's speed."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edge.cli import main
+from edge.dataset import Dataset, labelled_samples, read_label_set
+from edge.errors import ConfigError, InputError
+from edge.geometry import rotation_error_deg
+from edge.host.registry import PluginContext, PluginHost
+from edge.localization import FeatureParams, build_map, load_map
+from edge.types import CameraPose, Frame
+
+SIZE = (640, 480)
+
+
+def render_heldout(n_per: int, distances: list[float], seed: int, moved: bool = False):
+    """Marker-free views of pump-room (the simulator's ``render_clean``) with their true
+    ``T_cam←MCS`` as :class:`CameraPose`: ``(intrinsics, [(image, pose)])``. ``moved``:
+    after each view, the same camera turned by 0.3° and moved by 3 mm (the next frame of
+    a slow hand)."""
+    from bench.simdata import MarkerViews, marker_views
+    from edge.geometry import rodrigues
+    from plugins.sim.camera import SimCamera
+    from plugins.sim.scene import Scene, load_rig
+
+    host = PluginHost()
+    sc = Scene.load("pump-room").with_primary_rig(load_rig("aruco"))
+    views = [(R, p) for R, p, _ in marker_views(sc.layout(), distances, n_per, seed)]
+    if moved:
+        turn = rodrigues(np.radians([0.0, 0.3, 0.0]))
+        views = [v for R, p in views for v in ((R, p), (R @ turn, p + [0.003, 0, 0]))]
+    cam = SimCamera.with_scene(
+        PluginContext(host=host), sc, MarkerViews(views),
+        width=SIZE[0], height=SIZE[1], render_clean=True, auto_exposure=False, seed=seed,
+    )  # fmt: skip
+    intr = cam.open()
+    out = []
+    try:
+        while (f := cam.read()) is not None:
+            rp = next(iter(f.truth["rigs"].values()))
+            pose = CameraPose.from_cam_marker(np.asarray(rp["R"]), np.asarray(rp["t"]))
+            out.append((f.truth["clean_image"], pose))
+    finally:
+        cam.close()
+    return intr, out
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> dict:
+    from bench.simdata import make_dataset
+
+    root = tmp_path_factory.mktemp("fmap")
+    n = make_dataset(root / "ds", [0.8, 1.0], 22, seed=3, truth_dir=root / "truth")
+    assert 30 <= n <= 60
+    journal = (root / "ds" / "samples.jsonl").read_bytes()
+    report = build_map(
+        root / "ds", root / "map", feature=FeatureParams(max_features=2500), max_nfev=40
+    )
+    return {"root": root, "ds": root / "ds", "map": root / "map", "report": report,
+            "journal": journal, "n": n}  # fmt: skip
+
+
+def estimator(map_dir: Path, **options):
+    host = PluginHost()
+    return host.create(
+        "estimator", "feature-map", PluginContext(host=host), {"map": str(map_dir), **options}
+    )
+
+
+def test_heldout_views_localize_to_millimetres(built) -> None:
+    intr, views = render_heldout(10, [0.8, 1.0], seed=99)
+    assert len(views) == 20
+    est = estimator(built["map"])
+    pos, rot, confident = [], [], 0
+    for i, (image, truth) in enumerate(views):
+        est.reset()  # unrelated still images: no tracking between them
+        e = est.locate(Frame(image, 0, intr, "sim", i))
+        if not e.confident:
+            continue
+        assert e.source == "map" and e.inliers >= 20
+        confident += 1
+        pos.append(1000 * np.linalg.norm(e.pose.position - truth.position))
+        rot.append(rotation_error_deg(e.pose.quaternion, truth.quaternion))
+    # measured: 12-16 of 20 confident, mean 3-4 mm / 0.2-0.3°, worst ~7 mm
+    assert confident >= 10, f"only {confident}/20 confident"
+    assert np.mean(pos) <= 10.0 and np.mean(rot) <= 1.0, (np.mean(pos), np.mean(rot))
+    assert max(pos) <= 50.0 and max(rot) <= 5.0  # no confident pose is far off
+
+
+def test_tracking_follows_a_moving_camera(built) -> None:
+    """Consecutive frames of a slow move: the first is matched, the next are tracked."""
+    intr, views = render_heldout(3, [0.9], seed=5, moved=True)
+    est = estimator(built["map"])
+    tracked = 0
+    for k in range(0, len(views), 2):
+        est.reset()
+        first = est.locate(Frame(views[k][0], 0, intr, "sim", 0))
+        if not first.confident:
+            continue
+        second = est.locate(Frame(views[k + 1][0], 0, intr, "sim", 1))
+        assert second.source == "track" and second.confident
+        truth = views[k + 1][1]
+        assert 1000 * np.linalg.norm(second.pose.position - truth.position) < 20.0
+        tracked += 1
+    assert tracked >= 1
+
+
+def test_flat_grey_frame_gets_no_pose(built) -> None:
+    est = estimator(built["map"])
+    intr = load_map(built["map"]).view_intrinsics(0)
+    e = est.locate(Frame(np.full((SIZE[1], SIZE[0], 3), 128, np.uint8), 0, intr, "t", 0))
+    assert e.source == "none" and e.pose is None and not e.confident
+    assert np.isnan(
+        est.estimate(Frame(np.full((480, 640), 128, np.uint8), 0, intr, "t", 1)).position
+    ).all()
+
+
+def test_map_folder_format_and_colmap_text(built) -> None:
+    fmap = load_map(built["map"])
+    man = json.loads((built["map"] / "featuremap.json").read_text())
+    assert man["format"] == "watchpose-feature-map/1" and man["object_id"] == "pump-room"
+    assert man["frame"] == "mcs" and man["feature"]["kind"] == "orb"
+    assert man["counts"]["points"] == fmap.n_points > 1000
+    assert set(man["files"]) == {"map.npz", "cameras.txt", "images.txt", "points3D.txt"}
+    assert fmap.points.dtype == np.float64 and fmap.view_R_cw.shape == (fmap.n_views, 3, 3)
+    lines = [
+        ln
+        for ln in (built["map"] / "images.txt").read_text().splitlines()
+        if not ln.startswith("#")
+    ]
+    assert len(lines) == 2 * fmap.n_views
+    img_id, qw, qx, qy, qz, tx, ty, tz = (float(v) for v in lines[0].split()[:8])
+    from edge.geometry import matrix_from_quat
+
+    assert np.allclose(matrix_from_quat(np.array([qw, qx, qy, qz])), fmap.view_R_cw[0], atol=1e-9)
+    assert np.allclose([tx, ty, tz], fmap.view_t_cw[0], atol=1e-9)
+    pts = [
+        ln
+        for ln in (built["map"] / "points3D.txt").read_text().splitlines()
+        if not ln.startswith("#")
+    ]
+    assert len(pts) == fmap.n_points
+    assert built["report"].bytes < 50e6
+
+
+def test_refined_labels_kept_beside_the_marker_labels(built) -> None:
+    ds = Dataset.open(built["ds"])
+    assert (built["ds"] / "samples.jsonl").read_bytes() == built["journal"]  # never over it
+    refined = read_label_set(ds, "refined")
+    assert len(refined) == built["report"].views == len(ds)
+    meta = ds.manifest["label_sets"]["refined"]
+    assert meta["file"] == "labels/refined.jsonl" and meta["pose_unit"] == ds.pose_unit
+    samples = labelled_samples(ds, "refined")
+    assert len(samples) == len(ds)
+    shift = [np.linalg.norm(s.pose.position - r.sample.pose.position) for s, r in zip(samples, ds)]
+    assert 0 < np.median(shift) < 0.01  # moved, by millimetres
+    line = json.loads((built["ds"] / "labels" / "refined.jsonl").read_text().splitlines()[0])
+    assert set(line) == {"index", "pose", "rotation_std_deg", "position_std"}
+
+
+def test_a_tampered_map_is_refused(built, tmp_path: Path) -> None:
+    bad = tmp_path / "bad"
+    shutil.copytree(built["map"], bad)
+    data = bytearray((bad / "map.npz").read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    (bad / "map.npz").write_bytes(bytes(data))
+    with pytest.raises(InputError, match=r"map\.npz: SHA-256 differs"):
+        load_map(bad)
+    (bad / "map.npz").write_bytes(bytes(data[: len(data) // 2]))
+    with pytest.raises(InputError, match="truncated"):
+        load_map(bad)
+    (bad / "map.npz").unlink()
+    (bad / "map.npz").symlink_to(built["map"] / "map.npz")
+    with pytest.raises(InputError, match="symlink"):
+        load_map(bad)
+    with pytest.raises(ConfigError, match="symlink"):
+        estimator(bad)
+
+
+def _one_line_exit_2(capsys, argv: list[str], expect: str) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expect in err[0], err
+
+
+def test_bad_input_is_one_line_and_exit_2(built, tmp_path: Path, capsys) -> None:
+    from tests.conftest import write_tiny_dataset
+
+    _one_line_exit_2(capsys, ["map", str(tmp_path / "nope"), "--out", str(tmp_path / "m")],
+                     "no such dataset folder")  # fmt: skip
+    tiny = tmp_path / "tiny"
+    write_tiny_dataset(tiny, 3)
+    man = json.loads((tiny / "manifest.json").read_text())
+    man.pop("intrinsics")
+    (tiny / "manifest.json").write_text(json.dumps(man))
+    capsys.readouterr()  # the dataset sink's own log lines
+    _one_line_exit_2(capsys, ["map", str(tiny), "--out", str(tmp_path / "m")], "no intrinsics")
+    # a truncated map and a map of another object, through the localize command
+    cut = tmp_path / "cut"
+    shutil.copytree(built["map"], cut)
+    raw = (cut / "map.npz").read_bytes()
+    (cut / "map.npz").write_bytes(raw[:1000])
+    loc = ["localize", "--camera", "sim", "--max-frames", "1", "--estimator", "feature-map",
+           "--out", str(tmp_path / "loc")]  # fmt: skip
+    _one_line_exit_2(capsys, [*loc, "--set", f"estimator.feature-map.map={cut}"], "truncated")
+    _one_line_exit_2(
+        capsys,
+        [
+            *loc,
+            "--set",
+            f"estimator.feature-map.map={built['map']}",
+            "--set",
+            "estimator.feature-map.object_id=pump-42",
+        ],
+        "is of object 'pump-room', not 'pump-42'",
+    )
