@@ -68,10 +68,19 @@ class BundleResult:
     position_std_m: np.ndarray
 
 
-def project(rvecs: np.ndarray, tvecs: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised projections (M×2) and depths (M) of points ``X`` (M×3) in views given
-    per row by ``rvecs``/``tvecs`` (M×3 each)."""
-    Xc = Rotation.from_rotvec(rvecs).apply(X) + tvecs
+def project(
+    rvecs: np.ndarray, tvecs: np.ndarray, X: np.ndarray, view: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised projections (M×2) and depths (M) of points ``X`` (M×3).
+
+    With ``view`` (M indices) the poses are per view (``rvecs``/``tvecs`` V×3, one
+    rotation matrix per view: 25× cheaper than a rotation per observation); without it
+    they are per row (M×3 each)."""
+    if view is None:
+        Xc = Rotation.from_rotvec(rvecs).apply(X) + tvecs
+    else:
+        R = Rotation.from_rotvec(rvecs).as_matrix()
+        Xc = np.einsum("mij,mj->mi", R[view], X) + tvecs[view]
     z = Xc[:, 2]
     zs = np.where(np.abs(z) < 1e-9, 1e-9, z)
     return Xc[:, :2] / zs[:, None], z
@@ -128,7 +137,7 @@ def bundle_adjust(
 
     def residuals(p: np.ndarray) -> np.ndarray:
         rv, tv, X = unpack(p)
-        proj, _ = project(rv[obs_view], tv[obs_view], X[obs_point])
+        proj, _ = project(rv, tv, X[obs_point], obs_view)
         r_obs = (proj - obs_xn) * (f_obs / s_obs)[:, None]
         r_rot = (Rotation.from_rotvec(rv) * prior_rot.inv()).as_rotvec() * w_rot[:, None]
         r_t = (tv - prior_tvecs) * w_t[:, None]

@@ -35,9 +35,12 @@ def sampson_distance(E: np.ndarray, x_i: np.ndarray, x_j: np.ndarray) -> np.ndar
 
 
 def match_descriptors(
-    desc_i: np.ndarray, desc_j: np.ndarray, norm: int, ratio: float = 0.85
+    desc_i: np.ndarray, desc_j: np.ndarray, norm: int, ratio: float = 0.85, mutual: bool = False
 ) -> np.ndarray:
-    """Mutual nearest neighbours passing Lowe's ratio test: M×2 indices ``(i, j)``."""
+    """Nearest neighbours passing Lowe's ratio test (``mutual``: also nearest the other
+    way): M×2 indices ``(i, j)``. Not mutual by default: the reverse search doubled the
+    map's matching time (45 ms a pair of 3000-keypoint views here) and the known
+    epipolar geometry, checked next, rejects what it would."""
     if len(desc_i) < 2 or len(desc_j) < 2:
         return np.zeros((0, 2), dtype=np.int64)
     bf = cv2.BFMatcher(norm)
@@ -46,6 +49,7 @@ def match_descriptors(
     knn = bf.knnMatch(a, b, k=2)
     pairs = [m for m in knn if len(m) == 2]
     fwd = np.full(len(a), -1, dtype=np.int64)
+    dist = np.full(len(a), np.inf)
     if pairs:
         q = np.fromiter((m[0].queryIdx for m in pairs), np.int64, len(pairs))
         t = np.fromiter((m[0].trainIdx for m in pairs), np.int64, len(pairs))
@@ -53,14 +57,19 @@ def match_descriptors(
         d1 = np.fromiter((m[1].distance for m in pairs), np.float64, len(pairs))
         ok = d0 < ratio * d1
         fwd[q[ok]] = t[ok]
-    back = bf.match(b, a)
-    bwd = np.full(len(b), -1, dtype=np.int64)
-    if back:
-        bq = np.fromiter((m.queryIdx for m in back), np.int64, len(back))
-        bwd[bq] = np.fromiter((m.trainIdx for m in back), np.int64, len(back))
+        dist[q[ok]] = d0[ok]
     qi = np.flatnonzero(fwd >= 0)
-    mutual = bwd[fwd[qi]] == qi
-    qi = qi[mutual]
+    if mutual:
+        back = bf.match(b, a)
+        bwd = np.full(len(b), -1, dtype=np.int64)
+        if back:
+            bq = np.fromiter((m.queryIdx for m in back), np.int64, len(back))
+            bwd[bq] = np.fromiter((m.trainIdx for m in back), np.int64, len(back))
+        qi = qi[bwd[fwd[qi]] == qi]
+    else:  # one keypoint of j per match: the closest of those that chose it
+        qi = qi[np.argsort(dist[qi], kind="stable")]
+        _, first = np.unique(fwd[qi], return_index=True)
+        qi = np.sort(qi[first])
     return np.stack([qi, fwd[qi]], axis=1)
 
 

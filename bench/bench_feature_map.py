@@ -1,0 +1,284 @@
+"""The feature map and the ``feature-map`` estimator against the simulator's truth (issue 26).
+
+Stages (``--stage``, default ``all``; each reuses what the earlier ones left in ``--out``):
+
+* ``collect`` — the README's main job on pump-plinth (``configs/demo.toml``: scripted
+  object calibration, then the guided operator, ``--max-frames``), with one more sink that
+  records every kept sample's true MCS pose (``OUT/truth.jsonl``);
+* ``map`` — ``build_map`` on that dataset with its **marker labels** (time, size), then the
+  refined labels and the marker labels against the truth (camera centre mm, rotation °);
+* ``heldout`` — 200 ``sim render --clean`` random views (1280×720, 0.5–2 m, seed 4242,
+  never used for mapping), each localized on its own (no prior, no tracking):
+  mean/median error of the confident poses, % confident, the worst confident pose, the
+  time per view (a full relocalization);
+* ``relit`` — the same views under other lights (``bench/scenes/pump-plinth-relit.toml``);
+* ``timing`` — 300 frames of a handheld (``guided``) camera at 30 fps, 1280×720, written to
+  disk and replayed from it, one ``locate`` per frame (prior and tracking included): median
+  / p95 ms and the sources. Run this stage under ``taskset -c 0`` for the one-core figure.
+
+Errors: position ``|x − x_true|`` in mm, rotation ``2·acos|⟨q₁,q₂⟩|`` in degrees (float64),
+both in the MCS (the map's object-frame poses mapped back with the dataset's object
+calibration). Run::
+
+    .venv/bin/python -m bench.bench_feature_map --out /tmp/fm-bench
+    taskset -c 0 .venv/bin/python -m bench.bench_feature_map --out /tmp/fm-bench --stage timing
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from edge import geometry
+from edge.host.hookspecs import PluginContext, Registration, hookimpl
+from edge.host.registry import PluginHost
+from edge.host.session_info import SessionInfo, SessionSummary
+from edge.pipeline.goal import true_camera_pose
+from edge.types import CameraPose, Frame, Intrinsics, Sample
+
+ROOT = Path(__file__).resolve().parents[1]
+SINK_NAME = "map-truth"
+HELDOUT_SEED = 4242
+TIMING_SEED = 4343
+
+
+class MapTruth:
+    """Writes each kept sample's true MCS camera pose: ``{"index", "mcs": [x y z (m), q]}``."""
+
+    wants_frames = False
+    wants_overlay = False
+
+    def __init__(self, ctx: PluginContext, path: str = "") -> None:
+        self.path = Path(path)
+        self.rig = ""
+        self._fh: Any = None
+
+    def open(self, info: SessionInfo) -> None:
+        self.rig = info.rig.name if info.rig is not None else ""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.path, "w")  # noqa: SIM115 (closed in close)
+
+    def on_frame(self, frame: Frame, result: Any) -> None:
+        pass
+
+    def on_sample(self, sample: Sample, frame: Frame) -> None:
+        true = true_camera_pose(frame, self.rig)
+        if true is not None and self._fh is not None:
+            self._fh.write(
+                json.dumps({"index": sample.index, "mcs": true.as_vector("m").tolist()}) + "\n"
+            )
+
+    def close(self, summary: SessionSummary) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+@hookimpl
+def watchpose_register_sinks() -> list[Registration]:
+    return [Registration(SINK_NAME, MapTruth, "every kept sample's true pose")]
+
+
+def wp(*args: str) -> None:
+    subprocess.run([str(ROOT / ".venv/bin/watchpose"), "--log-level", "warning", *args], check=True)
+
+
+def stats(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {}
+    a = np.asarray(values, dtype=np.float64)
+    return {"mean": float(a.mean()), "median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
+            "max": float(a.max()), "n": len(a)}  # fmt: skip
+
+
+def errors(pose: CameraPose, true: CameraPose) -> tuple[float, float]:
+    return (1000.0 * float(np.linalg.norm(pose.position - true.position)),
+            geometry.rotation_error_deg(pose.quaternion, true.quaternion))  # fmt: skip
+
+
+def calibration(ds_root: Path) -> Any:
+    from edge.collection.object_calibration import ObjectCalibration
+    from edge.dataset import Dataset
+
+    data = Dataset.open(ds_root, check_images=False).object_calibration
+    return None if not data else ObjectCalibration.from_dict(data, source=str(ds_root))
+
+
+# -- stages ------------------------------------------------------------------------------
+
+
+def stage_collect(out: Path, max_frames: int) -> dict[str, Any]:
+    from edge.cli.app import setup_logging
+    from edge.cli.new_object import command
+
+    setup_logging("warning")
+    cal = out / "object_calibration.json"
+    wp("calibrate-object", "--from-sim", "pump-plinth", "--tracker", "aruco", "--output", str(cal))
+    host = PluginHost()
+    host.register(sys.modules[__name__], name=SINK_NAME)
+    t0 = time.perf_counter()
+    command(argparse.Namespace(host=host), [
+        "collect", "--config", str(ROOT / "configs/demo.toml"), "--out", str(out / "dataset"),
+        "--max-frames", str(max_frames), "--set", f"collect.object_calibration={cal}",
+        "--sink", "dataset", "--sink", SINK_NAME, "--no-live-view",
+        "--set", f"sink.{SINK_NAME}.path={out / 'truth.jsonl'}"])  # fmt: skip
+    n = len((out / "truth.jsonl").read_text().splitlines())
+    return {"samples": n, "seconds": time.perf_counter() - t0}
+
+
+def stage_map(out: Path) -> dict[str, Any]:
+    from edge.dataset import Dataset, read_label_set
+    from edge.localization import build_map
+
+    t0 = time.perf_counter()
+    report = build_map(out / "dataset", out / "map")
+    build_s = time.perf_counter() - t0
+    ds = Dataset.open(out / "dataset")
+    cal = calibration(out / "dataset")
+    truth = {}
+    for line in (out / "truth.jsonl").read_text().splitlines():
+        o = json.loads(line)
+        v = np.asarray(o["mcs"], dtype=np.float64)
+        truth[o["index"]] = CameraPose(position=v[:3], quaternion=v[3:])
+    res: dict[str, Any] = {"build_s": build_s, "report": report.to_dict()}
+    for name in ("marker", "refined"):
+        poses = read_label_set(ds, name)
+        pos, rot = [], []
+        for idx, p in poses.items():
+            if idx not in truth:
+                continue
+            p_mcs = cal.to_mcs(p) if cal is not None and ds[0].sample.pose_frame == "object" else p
+            e = errors(p_mcs, truth[idx])
+            pos.append(e[0])
+            rot.append(e[1])
+        res[f"{name}_labels"] = {"position_mm": stats(pos), "rotation_deg": stats(rot)}
+    return res
+
+
+def render(out: Path, scene: str, frames: int, seed: int, trajectory: str, fps: float = 0) -> Path:
+    folder = out / f"render-{Path(scene).stem}-{trajectory}-{seed}"
+    if not (folder / "truth.jsonl").is_file():
+        args = ["sim", "render", "--scene", scene, "--trajectory", trajectory, "--frames",
+                str(frames), "--seed", str(seed), "--width", "1280", "--height", "720",
+                "--out", str(folder), "--force"]  # fmt: skip
+        if trajectory == "random":
+            args.append("--clean")
+        if fps:
+            args += ["--fps", str(fps)]
+        wp(*args)
+    return folder
+
+
+def rendered(folder: Path, clean: bool) -> tuple[Intrinsics, list[tuple[Path, CameraPose]]]:
+    intr = Intrinsics.load(folder / "intrinsics.json")
+    rows = []
+    for line in (folder / "truth.jsonl").read_text().splitlines():
+        o = json.loads(line)
+        rig = next(iter(o["rigs"].values()))
+        v = np.asarray(rig["camera_pose_mcs"], dtype=np.float64)
+        image = o["image"].replace("frames/", "clean/") if clean else o["image"]
+        rows.append((folder / image, CameraPose(position=v[:3], quaternion=v[3:])))
+    return intr, rows
+
+
+def estimator(out: Path, **options: Any) -> Any:
+    host = PluginHost()
+    return host.create("estimator", "feature-map", PluginContext(host=host),
+                       {"map": str(out / "map"), **options})  # fmt: skip
+
+
+def stage_views(out: Path, scene: str) -> dict[str, Any]:
+    """Each held-out view on its own: no prior, no tracking (a full relocalization)."""
+    folder = render(out, scene, 200, HELDOUT_SEED, "random")
+    intr, rows = rendered(folder, clean=True)
+    cal = calibration(out / "dataset")
+    est = estimator(out)
+    pos, rot, times, worst = [], [], [], (0.0, 0.0)
+    localized = 0
+    for i, (path, true) in enumerate(rows):
+        image = cv2.imread(str(path))
+        est.reset()
+        t0 = time.perf_counter()
+        e = est.locate(Frame(image, 0, intr, "replay", i))
+        times.append(1000 * (time.perf_counter() - t0))
+        if not e.confident or e.pose is None:
+            continue
+        localized += 1
+        p = cal.to_mcs(e.pose) if cal is not None and e.frame == "object" else e.pose
+        ep, er = errors(p, true)
+        pos.append(ep)
+        rot.append(er)
+        worst = max(worst, (ep, er))
+    return {"views": len(rows), "confident": localized, "confident_pct": 100 * localized / len(rows),
+            "position_mm": stats(pos), "rotation_deg": stats(rot), "worst_confident": worst,
+            "ms_per_view": stats(times)}  # fmt: skip
+
+
+def stage_timing(out: Path) -> dict[str, Any]:
+    folder = render(out, "pump-plinth", 300, TIMING_SEED, "guided", fps=30)
+    intr, rows = rendered(folder, clean=False)
+    cal = calibration(out / "dataset")
+    est = estimator(out)
+    images = [cv2.imread(str(p)) for p, _ in rows]  # replayed from disk, decoded up front
+    times, sources, pos = [], [], []
+    for i, (image, (_, true)) in enumerate(zip(images, rows)):
+        t0 = time.perf_counter()
+        e = est.locate(Frame(image, i, intr, "replay", i))
+        times.append(1000 * (time.perf_counter() - t0))
+        sources.append(e.source if e.confident or e.source == "none" else e.source + "?")
+        if e.confident and e.pose is not None:
+            p = cal.to_mcs(e.pose) if cal is not None and e.frame == "object" else e.pose
+            pos.append(errors(p, true)[0])
+    by = {s: sources.count(s) for s in sorted(set(sources))}
+    per_source = {s: stats([t for t, k in zip(times, sources) if k == s]) for s in by}
+    return {"frames": len(rows), "ms_per_frame": stats(times), "sources": by,
+            "ms_by_source": per_source, "confident_position_mm": stats(pos),
+            "cpu_affinity": sorted(os.sched_getaffinity(0)), "load": os.getloadavg()}  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--stage", default="all",
+                    choices=("all", "collect", "map", "heldout", "relit", "timing"))  # fmt: skip
+    ap.add_argument("--max-frames", type=int, default=3000, help="collection frames")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    results_path = args.out / "results.json"
+    results = json.loads(results_path.read_text()) if results_path.is_file() else {}
+    stages = (
+        ["collect", "map", "heldout", "relit", "timing"] if args.stage == "all" else [args.stage]
+    )
+    for stage in stages:
+        if stage == "collect" and (args.out / "truth.jsonl").is_file() and args.stage == "all":
+            continue
+        t0 = time.perf_counter()
+        if stage == "collect":
+            res = stage_collect(args.out, args.max_frames)
+        elif stage == "map":
+            res = stage_map(args.out)
+        elif stage == "heldout":
+            res = stage_views(args.out, "pump-plinth")
+        elif stage == "relit":
+            res = stage_views(args.out, str(ROOT / "bench/scenes/pump-plinth-relit.toml"))
+        else:
+            res = stage_timing(args.out)
+        res["stage_s"] = time.perf_counter() - t0
+        res["load_before"] = os.getloadavg()
+        results[stage] = res
+        results_path.write_text(json.dumps(results, indent=2, default=float))
+        print(stage, json.dumps(res, indent=1, default=float), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
