@@ -225,3 +225,22 @@ def test_bad_input_is_one_line_and_exit_2(built, tmp_path: Path, capsys) -> None
         ],
         "is of object 'pump-room', not 'pump-42'",
     )
+
+
+def test_labels_option_in_check_and_export(built, tmp_path: Path, capsys) -> None:
+    ds = str(built["ds"])
+    assert main(["dataset", "check", ds, "--labels", "refined"]) == 0
+    out = tmp_path / "exp"
+    assert (
+        main(["export", ds, "--format", "cambridge", "--out", str(out), "--labels", "refined"]) == 0
+    )
+    copy = tmp_path / "copy"
+    shutil.copytree(built["ds"], copy)
+    with (copy / "labels" / "refined.jsonl").open("ab") as fh:
+        fh.write(b'{"index": 0}\n')
+    capsys.readouterr()
+    assert main(["dataset", "check", str(copy)]) == 1
+    assert "label set 'refined'" in capsys.readouterr().err
+    (copy / "labels" / "refined.jsonl").unlink()
+    _one_line_exit_2(capsys, ["export", str(copy), "--format", "cambridge", "--out",
+                              str(tmp_path / "e2"), "--labels", "refined"], "refined")  # fmt: skip

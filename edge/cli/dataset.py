@@ -11,7 +11,7 @@ import numpy as np
 
 from edge.cli.postprocess import open_dataset
 from edge.collection.balls import VirtualBalls
-from edge.errors import ConfigError
+from edge.errors import ConfigError, InputError
 from edge.types import Sample
 
 
@@ -49,6 +49,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="missing/corrupt images, CRC, quaternions, poses outside the shells, duplicates",
     )
     c.add_argument("dataset")
+    c.add_argument(
+        "--labels",
+        default="marker",
+        choices=("marker", "refined"),
+        help="also require this label set (default marker: the journal's poses)",
+    )
     c.set_defaults(func=run_check)
     for name, helptext in (("flag", "flag samples by index"), ("unflag", "clear flags")):
         f = sub.add_parser(name, help=helptext)
@@ -112,6 +118,16 @@ def run_check(args: argparse.Namespace) -> int:
 
     ds = open_dataset(args.dataset)
     problems = check(ds.root, shell_locator(ds.manifest))
+    if getattr(args, "labels", "marker") != "marker":
+        from edge.dataset.labels import read_label_set
+
+        try:
+            covered = read_label_set(ds, args.labels)
+        except InputError as exc:
+            raise ConfigError(str(exc)) from exc
+        missing = [r.index for r in ds if r.index not in covered]
+        if missing:
+            problems.append(f"label set {args.labels!r}: no label for samples {missing[:10]}")
     for line in problems:
         print(f"{args.dataset}: {line}", file=sys.stderr)
     if problems:

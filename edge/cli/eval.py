@@ -58,13 +58,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--estimator", default="onnx", help="estimator plugin (default onnx)")
     p.add_argument("--threads", type=int, default=1, help="estimator threads (default 1)")
+    p.add_argument(
+        "--labels",
+        default="marker",
+        choices=("marker", "refined"),
+        help="a dataset's label set to score against (default marker)",
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
 
 
 def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
     """Run the model over the dataset; returns the evaluation and what describes it."""
-    data = open_labelled(args.dataset, args.images)
+    data = open_labelled(args.dataset, args.images, getattr(args, "labels", "marker"))
     host = getattr(args, "host", None) or PluginHost()
     est = host.create(
         "estimator",

@@ -30,12 +30,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "time:0.2, viewpoints:0.2[:SEED] (default random:0.2)",
     )
     p.add_argument("--unit", default="m", help="length unit of the poses: m (default) | mm")
+    p.add_argument(
+        "--labels",
+        default="marker",
+        choices=("marker", "refined"),
+        help="label set of the poses (default marker; refined: after watchpose map)",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from edge.dataset.labels import with_labels
+    from edge.errors import ConfigError, InputError
     from edge.postprocess.exports import export
 
-    ds = open_dataset(args.dataset)
+    try:
+        ds = with_labels(open_dataset(args.dataset), args.labels)
+    except InputError as exc:
+        raise ConfigError(str(exc)) from exc
     print(export(ds, args.out, args.format, args.split, args.unit).line())
     return 0

@@ -59,6 +59,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--threads", type=int, default=1,
                    help="torch threads (default 1: on a shared machine 2 threads were 4× slower)")  # fmt: skip
     g.add_argument("--resume", action="store_true", help="continue OUT/checkpoint.pt")
+    g.add_argument(
+        "--labels",
+        default="marker",
+        choices=("marker", "refined"),
+        help="the datasets' label set to train on (default marker; refined: after watchpose map)",
+    )
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -74,9 +80,9 @@ def require_torch() -> None:
         ) from None
 
 
-def _sets(paths: list[Path], images: str) -> list:
+def _sets(paths: list[Path], images: str, labels: str = "marker") -> list:
     kinds = IMAGE_KINDS if images == "both" else (images,)
-    return [open_labelled(p, k) for p in paths for k in kinds]
+    return [open_labelled(p, k, labels) for p in paths for k in kinds]
 
 
 def check_args(args: argparse.Namespace) -> None:
@@ -98,8 +104,8 @@ def check_args(args: argparse.Namespace) -> None:
 def run(args: argparse.Namespace) -> int:
     check_args(args)
     require_torch()
-    sets = _sets(args.datasets, args.images)
-    val_sets = _sets(args.val, args.val_images) if args.val else None
+    sets = _sets(args.datasets, args.images, args.labels)
+    val_sets = _sets(args.val, args.val_images, args.labels) if args.val else None
     import numpy as np
 
     from models.data import from_labelled

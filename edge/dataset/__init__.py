@@ -46,6 +46,7 @@ from edge.dataset.labels import (
     LABEL_SETS,
     labelled_samples,
     read_label_set,
+    with_labels,
     write_label_set,
 )
 from edge.dataset.posetxt import quat_conjugate, write_pose_txt
@@ -83,6 +84,7 @@ __all__ = [
     "read_manifest",
     "read_posenet_txt",
     "resolve_object_id",
+    "with_labels",
     "write_label_set",
     "write_pose_txt",
 ]

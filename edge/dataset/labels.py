@@ -133,6 +133,21 @@ def read_label_set(ds: Dataset, name: str) -> dict[int, CameraPose]:
     return out
 
 
+def with_labels(ds: Dataset, labels: str = "marker") -> Dataset:
+    """``ds`` with the poses of label set ``labels`` (``marker``: ``ds`` itself): the same
+    folder and manifest, the records the set covers with their poses replaced (what
+    ``--labels refined`` hands to export, training and evaluation)."""
+    if labels == "marker":
+        return ds
+    poses = read_label_set(ds, labels)
+    records = [
+        replace(r, sample=replace(r.sample, pose=poses[r.index]))
+        for r in ds.records
+        if r.index in poses
+    ]
+    return Dataset(ds.root, ds.manifest, records, ds.report)
+
+
 def labelled_samples(ds: Dataset, labels: str = "marker") -> list[Sample]:
     """:meth:`Dataset.samples` with the poses of label set ``labels``; samples the set
     does not cover are left out (their count: ``len(ds) - len(result)``)."""

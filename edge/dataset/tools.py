@@ -83,6 +83,9 @@ def check(root: str | Path, locate: Locate | None = None, decode: bool = True) -
     root = Path(root)
     ds = Dataset.open(root)
     problems = list(ds.report.lines())
+    from edge.dataset.labels import check_label_sets  # labels builds on this module
+
+    problems += check_label_sets(ds)
     if not ds.object_id:
         problems.append("manifest: no object_id (set collect.object_id when collecting)")
     seen: dict[tuple[int, int], int] = {}

@@ -72,9 +72,13 @@ def _imread(path: Path) -> np.ndarray:
     return img
 
 
-def open_labelled(path: str | Path, images: str = "frames") -> LabelledImages:
+def open_labelled(
+    path: str | Path, images: str = "frames", labels: str = "marker"
+) -> LabelledImages:
     """The labelled images in folder ``path`` (see the module doc). ``images`` picks a sim
-    render's ``frames`` or ``clean`` views; a WatchPose dataset has one kind."""
+    render's ``frames`` or ``clean`` views; a WatchPose dataset has one kind. ``labels``:
+    a dataset's label set (``marker``, or ``refined`` after ``watchpose map``; the samples
+    it does not cover are left out); anything else has only its own labels."""
     root = Path(path)
     if root.is_file() and root.suffix.lower() == ".txt":
         return _from_pose_txt(root)
@@ -86,7 +90,9 @@ def open_labelled(path: str | Path, images: str = "frames") -> LabelledImages:
     manifest = read_json(manifest_path, "manifest", InputError)
     fmt = manifest.get("format") if isinstance(manifest, dict) else None
     if fmt == DATASET_FORMAT:
-        return _from_dataset(root)
+        return _from_dataset(root, labels)
+    if labels != "marker":
+        raise InputError(f"{root}: --labels {labels} needs a WatchPose dataset (label sets)")
     if fmt == SIM_FORMAT:
         return _from_sim(root, manifest, images)
     raise InputError(
@@ -94,8 +100,10 @@ def open_labelled(path: str | Path, images: str = "frames") -> LabelledImages:
     )
 
 
-def _from_dataset(root: Path) -> LabelledImages:
-    ds = Dataset.open(root)
+def _from_dataset(root: Path, labels: str = "marker") -> LabelledImages:
+    from edge.dataset.labels import with_labels
+
+    ds = with_labels(Dataset.open(root), labels)
     if len(ds) == 0:
         raise InputError(f"{root}: the dataset has no samples")
     frames = {r.sample.pose_frame for r in ds}

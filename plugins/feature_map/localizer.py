@@ -132,7 +132,8 @@ class MapMatcher:
     ``views``: mapping views whose points are candidates; ``radius_px``: search radius
     around a prior's projection (pixels of a 1280-wide frame, scaled with the width);
     ``max_distance``: descriptor distance (ORB: Hamming bits; SIFT: L2); ``ratio``: the
-    best candidate within reach must beat the second by this factor.
+    best candidate within reach must beat the second by this factor;
+    ``retrieval_points``: the map points (longest tracks first) an unguided search uses.
     """
 
     def __init__(
@@ -144,6 +145,7 @@ class MapMatcher:
         ratio: float = 0.9,
         ransac_px: float = 4.0,
         fine_min: int = 30,
+        retrieval_points: int = 5000,
     ) -> None:
         self.map = fmap
         self.binary = fmap.feature.kind == "orb"
@@ -160,9 +162,13 @@ class MapMatcher:
         cuts = np.searchsorted(fmap.obs_view[order], np.arange(fmap.n_views + 1))
         self.obs_of_view = [order[cuts[v] : cuts[v + 1]] for v in range(fmap.n_views)]
         self.bf = cv2.BFMatcher(cv2.NORM_HAMMING if self.binary else cv2.NORM_L2)
-        self.point_desc = (
-            fmap.point_descriptors if self.binary else fmap.point_descriptors.astype(np.float32)
-        )
+        # relocalization without a prior matches against the points seen most often
+        # (longest tracks: the most repeatable), at most ``retrieval_points`` of them: all
+        # 24 000 of a 123-view map cost ~250 ms a frame by brute force on this machine
+        counts = np.bincount(fmap.obs_point, minlength=fmap.n_points)
+        self.retrieval_ids = np.sort(np.argsort(-counts, kind="stable")[:retrieval_points])
+        desc = fmap.point_descriptors[self.retrieval_ids]
+        self.point_desc = desc if self.binary else desc.astype(np.float32)
 
     # -- candidates --------------------------------------------------------------------
 
@@ -253,7 +259,7 @@ class MapMatcher:
             if len(m) == 2 and m[0].distance < ratio * m[1].distance:
                 kp.append(m[0].queryIdx)
                 pid.append(m[0].trainIdx)
-        return np.asarray(kp, dtype=np.int64), np.asarray(pid, dtype=np.int64)
+        return np.asarray(kp, dtype=np.int64), self.retrieval_ids[np.asarray(pid, dtype=np.int64)]
 
     def locate(
         self,
