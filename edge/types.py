@@ -288,6 +288,13 @@ class PoseEstimate:
             )
         if (self.pose is None) != (self.source == "none"):
             raise ValueError("PoseEstimate: a pose needs a source, and source 'none' no pose")
+        if self.pose is None and self.confident:
+            raise ValueError("PoseEstimate: no pose cannot be confident")
+
+    @classmethod
+    def none(cls) -> PoseEstimate:
+        """No pose (a textureless frame, the object not in view)."""
+        return cls(pose=None, source="none")
 
 
 @dataclass(frozen=True)

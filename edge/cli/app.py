@@ -38,6 +38,7 @@ HOST_COMMANDS = (
     "localize",
     "models",
     "new_object",
+    "map",
 )
 
 LOG_LEVELS = ("debug", "info", "warning", "error")

@@ -4,9 +4,11 @@ the live error is shown, and viewpoints with large errors are marked "collect mo
 
 Public (plugins may import the names in :data:`__all__`): the ONNX pose-model contract
 (:mod:`~.contract`: metadata, checks, the preprocessing shared by training and inference),
-the registry of model cards and its search path (:mod:`~.registry`), the paper's error figures
-(:mod:`~.evaluation`) and the labelled image sets models are
-trained and evaluated on (:mod:`~.posedata`). The per-frame processor
+the registry of model cards and its search path (:mod:`~.registry`), the paper's error
+figures (:mod:`~.evaluation`), the labelled image sets models are
+trained and evaluated on (:mod:`~.posedata`), the per-object 3D feature map
+(:mod:`~.featuremap`: ``build_map``, ``load_map``, ``FeatureMap``) and the estimators'
+result (``PoseEstimate``, from :mod:`edge.types`). The per-frame processor
 (:mod:`~.processor`), the smoothing (:mod:`~.smoothing`) and the "collect more here" map
 (:mod:`~.needs`) are internal.
 
@@ -36,6 +38,17 @@ from edge.localization.evaluation import (
     rotation_errors_deg,
     summarise,
 )
+from edge.localization.featuremap import (
+    MAP_FORMAT,
+    FeatureMap,
+    FeatureParams,
+    MapReport,
+    PriorSigmas,
+    build_map,
+    load_map,
+    make_detector,
+)
+from edge.localization.featuremap import detect as detect_features
 from edge.localization.posedata import LabelledImages, open_labelled
 from edge.localization.registry import (
     CARD_FORMAT,
@@ -52,29 +65,42 @@ from edge.localization.registry import (
     shipped_registry,
     user_registry,
 )
+from edge.types import POSE_SOURCES as SOURCES
+from edge.types import PoseEstimate
 
 __all__ = [
     "CARD_FORMAT",
     "CARD_NAME",
     "FORMAT",
+    "MAP_FORMAT",
     "POSE_VECTOR",
+    "SOURCES",
     "THRESHOLDS",
     "ErrorSummary",
     "Evaluation",
+    "FeatureMap",
+    "FeatureParams",
     "InputSpec",
     "LabelledImages",
+    "MapReport",
     "ModelCard",
     "OutputSpec",
+    "PoseEstimate",
     "PoseModelContract",
+    "PriorSigmas",
     "area_resize",
+    "build_map",
     "card_files",
     "confined_file",
     "crop_box",
     "crop_resize",
     "default_registry",
+    "detect_features",
     "find_cards",
     "find_entry",
     "input_intrinsics",
+    "load_map",
+    "make_detector",
     "mean_pose",
     "normalise",
     "open_labelled",
