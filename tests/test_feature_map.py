@@ -121,9 +121,9 @@ def test_flat_grey_frame_gets_no_pose(built) -> None:
     intr = load_map(built["map"]).view_intrinsics(0)
     e = est.locate(Frame(np.full((SIZE[1], SIZE[0], 3), 128, np.uint8), 0, intr, "t", 0))
     assert e.source == "none" and e.pose is None and not e.confident
-    assert np.isnan(
-        est.estimate(Frame(np.full((480, 640), 128, np.uint8), 0, intr, "t", 1)).position
-    ).all()
+    oid = est.select_for_rig(None)
+    grey = est.estimate(Frame(np.full((480, 640), 128, np.uint8), 0, intr, "t", 1), oid)
+    assert grey.source == "none" and grey.pose is None and not grey.confident
 
 
 def test_map_folder_format_and_colmap_text(built) -> None:

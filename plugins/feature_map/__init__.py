@@ -40,13 +40,21 @@ the session is about (empty: the map's; another is one ConfigError).
 from __future__ import annotations
 
 import logging
-import math
 from typing import Any
 
 import cv2
 import numpy as np
 
-from edge import CameraPose, ConfigError, Frame, InputError, Intrinsics, Registration, hookimpl
+from edge import (
+    CameraPose,
+    ConfigError,
+    Frame,
+    InputError,
+    Intrinsics,
+    ObjectInfo,
+    Registration,
+    hookimpl,
+)
 from edge.geometry import rotation_error_deg
 from edge.localization import FeatureMap, PoseEstimate, detect_features, load_map, make_detector
 
@@ -106,13 +114,11 @@ class FeatureMapEstimator:
         self.prior_max_m = float(prior_max_m)
         self.prior_max_deg = float(prior_max_deg)
         self.max_position_std_m = float(max_position_std_m)
-        self.objects = [self.map.object_id]
         self.current = self.map.object_id
         self.regressor: Any = None
         if prior_model:
             self.regressor = ctx.host.create("estimator", "onnx", ctx, {"model": prior_model})
-            frame_of = getattr(self.regressor, "frame_of", None)
-            rframe = frame_of() if callable(frame_of) else "mcs"
+            rframe = self.regressor.object_info(self.regressor.select_for_rig(None)).frame
             if rframe != self.map.frame:
                 raise ConfigError(
                     f"estimator.feature-map.prior_model predicts in the {rframe!r} frame, the "
@@ -124,23 +130,32 @@ class FeatureMapEstimator:
 
     # -- the PoseEstimator surface ---------------------------------------------------
 
-    def frame_of(self, object_id: str | None = None) -> str:
-        """``"mcs"`` or ``"object"``: the map's (its dataset's) world frame."""
-        return self.map.frame
+    def objects(self) -> list[str]:
+        """One map, one object."""
+        return [self.map.object_id]
+
+    def object_info(self, object_id: str) -> ObjectInfo:
+        """The map's frame; the rigs, object calibration and rig its dataset had (the map
+        manifest's ``rigs``, ``object_calibration``, ``rig``)."""
+        self._check_object(object_id)
+        m = self.map.manifest
+        return ObjectInfo(
+            object_id=self.map.object_id,
+            frame=self.map.frame,
+            rigs=tuple(str(r) for r in m.get("rigs", ())),
+            object_calibration=m.get("object_calibration"),
+            rig=m.get("rig"),
+            source=f"map {self.map.root}",
+        )
 
     def select_for_rig(self, rig_name: str | None) -> str:
         """One map, one object: always the map's object id."""
         return self.current
 
-    def estimate(self, frame: Frame, object_id: str | None = None) -> CameraPose:
-        """The camera pose (metres, :meth:`frame_of`) of ``frame`` as today's
-        ``PoseEstimator`` wants it. Without any pose (``source: "none"``) the position is
-        NaN; :meth:`locate` says why and how sure."""
+    def estimate(self, frame: Frame, object_id: str) -> PoseEstimate:
+        """Track, match or fall back (:meth:`locate`), in the map's frame."""
         self._check_object(object_id)
-        est = self.locate(frame)
-        if est.pose is not None:
-            return est.pose
-        return CameraPose(position=np.full(3, math.nan), quaternion=np.array([1.0, 0, 0, 0]))
+        return self.locate(frame)
 
     def reset(self) -> None:
         """Forget the last pose and the tracked points (the next frame is not the
@@ -150,7 +165,7 @@ class FeatureMapEstimator:
         self.last = PoseEstimate.none()
 
     def close(self) -> None:
-        if self.regressor is not None and hasattr(self.regressor, "close"):
+        if self.regressor is not None:
             self.regressor.close()
 
     def _check_object(self, object_id: str | None) -> None:
@@ -191,7 +206,9 @@ class FeatureMapEstimator:
         prior = self.last.pose if self.last.confident else None
         regressor_pose = None
         if prior is None and self.regressor is not None:
-            regressor_pose = self.regressor.estimate(frame)
+            regressor_pose = self.regressor.estimate(
+                frame, self.regressor.select_for_rig(None)
+            ).pose
             prior = regressor_pose
         xy, desc, kp_scale = detect_features(self.detector, gray)
         sol = self.matcher.locate(xy, desc, intr, prior, kp_scale) if len(xy) >= 6 else None
@@ -239,7 +256,6 @@ class FeatureMapEstimator:
             inliers=sol.inliers,
             reprojection_error_px=sol.rms_px,
             confident=bool(confident),
-            frame=self.map.frame,
         )
         self.last = est
         return est
