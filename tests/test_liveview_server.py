@@ -11,6 +11,7 @@ import pytest
 from liveview_client import WsClient, http_get
 
 from edge.host.control import Command, ControlChannel
+from plugins.liveview.options import ServerOptions
 from plugins.liveview.station import Station
 from plugins.liveview.ws import OP_TEXT, ProtocolError, WebSocket, encode_frame, read_frame
 
@@ -34,7 +35,7 @@ def station():
     made = []
 
     def make(**kw):
-        st = Station(port=0, **kw)
+        st = Station(ServerOptions(port=0, **kw))
         st.start()
         made.append(st)
         return st

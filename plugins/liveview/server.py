@@ -43,6 +43,7 @@ from typing import Any
 
 from edge import ConfigError
 from plugins.liveview.hub import Client, Hub
+from plugins.liveview.options import ServerOptions
 from plugins.liveview.ws import WebSocket, accept_key, valid_key
 
 log = logging.getLogger("watchpose.liveview")
@@ -87,13 +88,13 @@ class LiveServer:
     def __init__(
         self,
         hub: Hub,
-        host: str = "127.0.0.1",
-        port: int = 8321,
-        token: str = "",
-        allowed_origins: tuple[str, ...] = (),
+        options: ServerOptions,
         on_message: Callable[[Client, dict[str, Any]], None] | None = None,
         hello: Callable[[], dict[str, Any]] | None = None,
     ) -> None:
+        host, port, token, allowed_origins = (
+            options.host, options.port, options.token, options.allowed_origins
+        )  # fmt: skip
         self.hub = hub
         self.host = host
         self.loopback = is_loopback(host)

@@ -36,6 +36,7 @@ from edge import (
     SessionSummary,
 )
 from plugins.liveview import station as station_mod
+from plugins.liveview.options import ServerOptions
 from plugins.liveview.station import Launcher, Station
 from plugins.liveview.video import VideoRecorder
 
@@ -78,25 +79,11 @@ class LiveViewSink:
     ) -> None:
         if fps <= 0:
             raise ConfigError(f"sink.live-view.fps must be > 0, got {fps}")
-        if max_width < 64:
-            raise ConfigError(f"sink.live-view.max_width must be ≥ 64 px, got {max_width}")
-        if not 1 <= jpeg_quality <= 100:
-            raise ConfigError(f"sink.live-view.jpeg_quality must be in 1 … 100, got {jpeg_quality}")
-        if not 0 <= port <= 65535:
-            raise ConfigError(f"sink.live-view.port must be in 0 … 65535, got {port}")
-        if max_in_flight < 1:
-            raise ConfigError(f"sink.live-view.max_in_flight must be ≥ 1, got {max_in_flight}")
         self.ctx = ctx
-        self.options = {
-            "host": host,
-            "port": port,
-            "token": token,
-            "allowed_origins": tuple(allowed_origins),
-            "controls": controls,
-            "jpeg_quality": jpeg_quality,
-            "max_width": max_width,
-            "max_in_flight": max_in_flight,
-        }
+        self.options = ServerOptions(
+            host, port, token, tuple(allowed_origins), controls, jpeg_quality, max_width,
+            max_in_flight,
+        )  # fmt: skip
         self.serve_page = serve
         self.video_on = video
         self.fps = fps
@@ -108,7 +95,7 @@ class LiveViewSink:
         if serve and station_mod.shared() is None:
             # bound now, served from open(): a port in use fails while the session is
             # still being built (one line, exit 2), before any device opens
-            self.station = Station(**self.options)
+            self.station = Station(self.options)
             self._owns_station = True
         self.video: VideoRecorder | None = None
         self.frames = 0
@@ -121,7 +108,7 @@ class LiveViewSink:
         session in this process then shows its session there."""
         station = self.station if self._owns_station else None
         if station is None:
-            station = Station(**self.options)
+            station = Station(self.options)
         station.launcher = launcher
         launcher.on_change = station.launcher_status
         station.start()
@@ -150,7 +137,7 @@ class LiveViewSink:
         elif station_mod.shared() is not None:
             self.station = station_mod.shared()
         else:
-            self.station = Station(**self.options)
+            self.station = Station(self.options)
             self.station.start()
             self._owns_station = True
         station = self.station
@@ -191,7 +178,7 @@ class LiveViewSink:
     def on_frame(self, frame: Frame, result: FrameResult) -> None:
         received = time.time_ns()
         overlay = result.overlay is not None
-        img = result.overlay if overlay else frame.image
+        img = frame.image if result.overlay is None else result.overlay
         self.frames += 1
         if self.station is not None:
             state = result.state

@@ -26,6 +26,7 @@ from typing import Any, Protocol
 
 from edge import COMMANDS, Ack, Command, WatchPoseError
 from plugins.liveview.hub import Client, Hub
+from plugins.liveview.options import ServerOptions
 from plugins.liveview.server import LiveServer
 
 log = logging.getLogger("watchpose.liveview")
@@ -55,29 +56,19 @@ class Launcher(Protocol):
 class Station:
     """See the module docstring; ``controls`` False makes the page view-only."""
 
-    def __init__(
-        self,
-        host: str = "127.0.0.1",
-        port: int = 8321,
-        token: str = "",
-        allowed_origins: tuple[str, ...] = (),
-        controls: bool = True,
-        jpeg_quality: int = 80,
-        max_width: int = 1280,
-        max_in_flight: int = 1,
-    ) -> None:
-        self.hub = Hub(jpeg_quality=jpeg_quality, max_width=max_width, max_in_flight=max_in_flight)
-        self.controls_enabled = controls
+    def __init__(self, options: ServerOptions | None = None) -> None:
+        o = options or ServerOptions()
+        self.hub = Hub(
+            jpeg_quality=o.jpeg_quality, max_width=o.max_width, max_in_flight=o.max_in_flight
+        )
+        self.controls_enabled = o.controls
         self.control: Controls | None = None
         self.launcher: Launcher | None = None
         self._lock = threading.Lock()
         try:
             self.server = LiveServer(
                 self.hub,
-                host,
-                port,
-                token,
-                allowed_origins,
+                o,
                 on_message=self.on_message,
                 hello=self.hello,
             )
