@@ -22,6 +22,7 @@ import numpy as np
 from bench.harness import Bench
 from edge import geometry
 from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.markers import refine, synth
 from edge.rig import square_corners
 from edge.types import Frame, Intrinsics
@@ -56,7 +57,9 @@ def speed(bench: Bench, repeat: int) -> list[dict]:
         img, _, _ = _scene(rig, intr, 0.5, 30.0, 30.0, 10.0, rng)
         for dec in (1.0, 2.0):
             tracker = AprilTagTracker(
-                PluginContext(host=None, rig=rig), families="tagCustom48h12", quad_decimate=dec
+                PluginContext(host=PluginHost(entry_points=False), rig=rig),
+                families="tagCustom48h12",
+                quad_decimate=dec,
             )
             frame = Frame(img, 0, intr, "bench", 0)
             raw_s, trk_s = [], []
@@ -96,7 +99,9 @@ def accuracy(frames: int, distances: list[float], decimate: float) -> list[dict]
     out = []
     for dist in distances:
         tracker = AprilTagTracker(
-            PluginContext(host=None, rig=rig), families="tagCustom48h12", quad_decimate=decimate
+            PluginContext(host=PluginHost(entry_points=False), rig=rig),
+            families="tagCustom48h12",
+            quad_decimate=decimate,
         )
         seen = {"big": 0, "small": 0, "rig": 0}
         pos_err, rot_err = [], []

@@ -17,6 +17,7 @@ load; the ratios are the result).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 
 import cv2
@@ -25,6 +26,7 @@ import numpy as np
 from bench.harness import Bench
 from edge import geometry
 from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.markers import synth
 from edge.types import Frame, Intrinsics
 from plugins.artoolkit.detect import dark_mask, detect_quads
@@ -47,8 +49,13 @@ def _truth_corners(rig, name: str, R, t, intr: Intrinsics) -> np.ndarray:
     return cv2.projectPoints(pts, cv2.Rodrigues(R)[0], t, intr.K, intr.dist)[0].reshape(4, 2)
 
 
+def _contours(img: np.ndarray) -> object:
+    """The quad search's first step alone: threshold and contours."""
+    return cv2.findContours(dark_mask(img), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+
+
 def _tracker(rig, **opts) -> ArtoolkitTracker:
-    return ArtoolkitTracker(PluginContext(host=None, rig=rig), **opts)
+    return ArtoolkitTracker(PluginContext(host=PluginHost(entry_points=False), rig=rig), **opts)
 
 
 def speed(bench: Bench, repeat: int) -> None:
@@ -61,31 +68,31 @@ def speed(bench: Bench, repeat: int) -> None:
         tracker = _tracker(rig)
         base = bench.time(
             f"{w}x{h}: quad search (threshold+contours)",
-            lambda img=img: cv2.findContours(dark_mask(img), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE),
+            functools.partial(_contours, img),
             repeat=repeat,
         )
         ar = bench.time(
             f"{w}x{h}: cv2.aruco detectMarkers (reference)",
-            lambda img=img: aruco.detectMarkers(img),
+            functools.partial(aruco.detectMarkers, img),
             repeat=repeat,
             baseline=base,
         )
         bench.time(
             f"{w}x{h}: detect_quads (+arGetLine, refine)",
-            lambda img=img: detect_quads(img),
+            functools.partial(detect_quads, img),
             repeat=repeat,
             baseline=base,
         )
         bench.time(
             f"{w}x{h}: tracker.detect (+sampling, ZNCC)",
-            lambda img=img, tr=tracker: tr.detect(img),
+            functools.partial(tracker.detect, img),
             repeat=repeat,
             baseline=base,
         )
         frame = Frame(img, 0, intr, "bench", 0)
         full = bench.time(
             f"{w}x{h}: tracker.track (+pose, rig)",
-            lambda frame=frame, tr=tracker: tr.track(frame),
+            functools.partial(tracker.track, frame),
             repeat=repeat,
             baseline=base,
         )
@@ -191,7 +198,9 @@ def confidences(n_views: int) -> dict:
     intr = Intrinsics.from_fov(1024, 768, HFOV_DEG)
     tracker = _tracker(rig, min_confidence=-1.0)
     rng = np.random.default_rng(11)
-    right, wrong = [], []  # (confidence, shape error = square-fit RMS / mean side)
+    # (confidence, shape error = square-fit RMS / mean side)
+    right: list[tuple[float, float]] = []
+    wrong: list[tuple[float, float]] = []
 
     def shape(det) -> float:
         el = "small" if det.marker_id == "nest_small" else "big"
@@ -223,32 +232,32 @@ def confidences(n_views: int) -> dict:
                 )
         for det in tracker.detect(synth.add_noise(img, NOISE, rng)):
             wrong.append((det.confidence, shape(det)))
-    r, w = np.array(right), np.array(wrong)
-    rs, ws = r[:, 1], w[:, 1]
-    r, w = r[:, 0], w[:, 0]
+    r_all, w_all = np.array(right), np.array(wrong)
+    rs, ws = r_all[:, 1], w_all[:, 1]
+    rc, wc = r_all[:, 0], w_all[:, 0]
     print("\n== ZNCC confidence (min_confidence choice)")
     print(
-        f"  right matches: n={r.size} min {r.min():.3f} p5 {np.percentile(r, 5):.3f} "
-        f"median {np.median(r):.3f}"
+        f"  right matches: n={rc.size} min {rc.min():.3f} p5 {np.percentile(rc, 5):.3f} "
+        f"median {np.median(rc):.3f}"
     )
     print(
-        f"  wrong matches: n={w.size} max {w.max():.3f} p95 {np.percentile(w, 95):.3f} "
-        f"median {np.median(w):.3f}  (over {n_views} marker views + {clutter_frames} clutter frames)"
+        f"  wrong matches: n={wc.size} max {wc.max():.3f} p95 {np.percentile(wc, 95):.3f} "
+        f"median {np.median(wc):.3f}  (over {n_views} marker views + {clutter_frames} clutter frames)"
     )
     print(
         f"  shape error (square-fit RMS / side) of right matches: max {rs.max():.4f}, "
         f"p95 {np.percentile(rs, 95):.4f}; of wrong ones with confidence >= 0.5: "
-        + np.array2string(np.sort(ws[w >= 0.5]), precision=3)
+        + np.array2string(np.sort(ws[wc >= 0.5]), precision=3)
     )
     frames = n_views + clutter_frames
     shape_r, shape_w = rs <= DEFAULT_MAX_SHAPE_ERROR, ws <= DEFAULT_MAX_SHAPE_ERROR
     table = {}
     for th in (0.5, 0.6, 0.7, 0.8):
         table[th] = {
-            "recall": float(np.mean(r >= th)),
-            "false_per_frame": float(np.sum(w >= th) / frames),
-            "recall_with_shape": float(np.mean((r >= th) & shape_r)),
-            "false_with_shape": float(np.sum((w >= th) & shape_w) / frames),
+            "recall": float(np.mean(rc >= th)),
+            "false_per_frame": float(np.sum(wc >= th) / frames),
+            "recall_with_shape": float(np.mean((rc >= th) & shape_r)),
+            "false_with_shape": float(np.sum((wc >= th) & shape_w) / frames),
         }
         print(
             f"  cut-off {th:.1f}: recall {table[th]['recall']:.3f}, false matches per "
@@ -256,7 +265,7 @@ def confidences(n_views: int) -> dict:
             f"(<= {DEFAULT_MAX_SHAPE_ERROR}): recall {table[th]['recall_with_shape']:.3f}, "
             f"false {table[th]['false_with_shape']:.3f}"
         )
-    return {"right_min": float(r.min()), "wrong_max": float(w.max()), "cutoffs": table}
+    return {"right_min": float(rc.min()), "wrong_max": float(wc.max()), "cutoffs": table}
 
 
 def refinement(n_views: int) -> dict:

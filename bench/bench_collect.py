@@ -43,6 +43,7 @@ from edge.collection.balls import SphereGrid, nearest_brute_force
 from edge.collection.blur import BlurMeter, blur_effect
 from edge.collection.gates import Candidate
 from edge.collection.processor import CollectConfig, CollectionProcessor
+from edge.host.interfaces import MotionSink
 from edge.host.loop import TrackingOnly
 from edge.host.session_info import FrameResult
 from edge.rig import nestmarker
@@ -170,7 +171,7 @@ def bench_processor(args: argparse.Namespace) -> Bench:
     base = b.time("typical reject path (rejected: lambda)", reject_lambda, repeat=args.repeat)
     # accept path: fresh viewpoints in the free half, λ apart, slow motion
     rng = np.random.default_rng(9)
-    free = []
+    free: list[np.ndarray] = []
     grid = SphereGrid(lam)
     while len(free) < args.repeat + 10:
         v = random_unit(rng, 1)[0]
@@ -209,7 +210,9 @@ def bench_gates(args: argparse.Namespace) -> Bench:
     c = Candidate(frame=Frame(image, 0, INTR, "bench", 0, exposure_s=0.004), tracking=tr)
     g.pose_motion.update(-30_000_000, np.eye(3), np.zeros(3))  # a previous pose: pose speeds
     g.shell_gate(c)
-    g.pose_motion.update(0, c.pose.rotation_world_cam(), c.pose.position)
+    pose = c.pose
+    assert pose is not None  # the shell gate found the rig
+    g.pose_motion.update(0, pose.rotation_world_cam(), pose.position)
     base = b.time("tracking", lambda: g.tracking_gate(c), repeat=args.repeat * 10)
     b.time("shell (pose to the ball frame, locate)", lambda: g.shell_gate(c),
            repeat=args.repeat * 10, baseline=base)  # fmt: skip
@@ -272,16 +275,20 @@ def make_pictures(out_dir: str, frames: int = 300) -> list[str]:
     proc = processor_factory(cfg)(info)
     rig = parts.rig or getattr(parts.tracker, "rig", None)
     proc.rig = rig
-    best = None
+    best: tuple[Frame, FrameResult, float] | None = None
+    tracker = parts.tracker
+    assert tracker is not None  # the sim camera knows its marker (need_tracker)
     try:
         while True:
             fr = parts.camera.read()
             if fr is None:
                 break
-            res = proc.process(fr, parts.tracker.track(fr))
+            res = proc.process(fr, tracker.track(fr))
             d = res.metrics.get("distance_m")
-            candidate = res.tracking.tracked and res.hint is not None and d is not None
-            if candidate and (best is None or abs(d - 1.0) < best[2]):  # the view nearest 1 m
+            candidate = res.tracking.tracked and res.hint is not None
+            if (
+                candidate and d is not None and (best is None or abs(d - 1.0) < best[2])
+            ):  # the view nearest 1 m
                 best = (fr, res, abs(d - 1.0))
     finally:
         parts.camera.close()
@@ -299,8 +306,11 @@ class _CoverageRecorder(TrackingOnly):
 
     def __init__(self, proc: CollectionProcessor) -> None:
         self.proc = proc
-        self.motion_monitor = proc.motion_monitor
         self.curve: list[tuple[int, float, int]] = []  # (frames seen, mean coverage, kept)
+
+    @property
+    def motion_monitor(self) -> MotionSink | None:
+        return self.proc.motion_monitor
 
     def process(self, frame: Frame, tracking: Tracking) -> FrameResult:
         r = self.proc.process(frame, tracking)

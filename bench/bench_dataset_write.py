@@ -19,11 +19,12 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
-from bench.harness import Bench
+from bench.harness import Bench, imread
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
 from edge.host.session_info import SessionInfo, SessionSummary
@@ -40,7 +41,7 @@ PHOTO = (
 def test_frame() -> tuple[np.ndarray, str]:
     rng = np.random.default_rng(0)
     if PHOTO.is_file():
-        grey = cv2.imread(str(PHOTO), cv2.IMREAD_GRAYSCALE)
+        grey = imread(str(PHOTO), cv2.IMREAD_GRAYSCALE)
         img = cv2.cvtColor(
             cv2.resize(grey, (W, H), interpolation=cv2.INTER_LINEAR), cv2.COLOR_GRAY2BGR
         )
@@ -87,7 +88,7 @@ def main() -> None:
         sinks.append(sink)
         return lambda: sink.on_sample(Sample(frame_index=0, t_ns=0, pose=pose), frame)
 
-    cases = [
+    cases: list[tuple[str, str, dict[str, Any]]] = [
         ("on_sample PNG fast (default), fsync", "png", {}),
         ("on_sample PNG fast, no fsync", "png_n", {"fsync": False}),
         ("on_sample PNG zlib level 1, fsync", "png_z", {"png_fast": False}),

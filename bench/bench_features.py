@@ -56,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
         def run_ort(sess=sess) -> None:
             sess.run(None, {INPUT: x})
 
-        run_torch(), run_ort()  # warm-up
+        run_torch()  # warm-up
+        run_ort()
         samples: dict[str, list[float]] = {"torch": [], "onnxruntime": []}
         for _ in range(args.rounds):
             for name, fn in (("torch", run_torch), ("onnxruntime", run_ort)):

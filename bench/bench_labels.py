@@ -41,8 +41,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bench.harness import imread
 from edge import geometry
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.markers.synth import look_at_pose
 from edge.rig import Rig, RigElement
 from edge.types import Frame, Intrinsics
@@ -126,7 +128,7 @@ def printed_sheet(rig: Rig, host: PluginHost, dpi: float = 300.0) -> Artwork:
 
     with tempfile.TemporaryDirectory() as tmp:
         marker.make(rig, host, Path(tmp), dpi, ["png"], "sheet")
-        img = cv2.imread(str(Path(tmp) / "sheet.png"), cv2.IMREAD_GRAYSCALE)
+        img = imread(str(Path(tmp) / "sheet.png"), cv2.IMREAD_GRAYSCALE)
     sheet = marker.layout(rig)
     k = dpi / 25.4  # px per mm
     mm = 1e-3
@@ -173,7 +175,7 @@ def render(
     x0, y0 = (max(0, int(np.floor(v / ss)) * ss - ss) for v in q.min(axis=0))
     x1, y1 = (int(np.ceil(v / ss)) * ss + ss for v in q.max(axis=0))
     x1, y1 = min(x1, w * ss), min(y1, h * ss)
-    out = np.full((h, w), BACKGROUND, np.float32)
+    out: np.ndarray = np.full((h, w), BACKGROUND, np.float32)
     if x1 > x0 and y1 > y0:
         roi = np.array([[x0, y0, 1], [x1, y0, 1], [x1, y1, 1], [x0, y1, 1]], np.float64)
         back = roi @ np.linalg.inv(H).T
@@ -333,7 +335,9 @@ class Row:
 
     def as_dict(self) -> dict:
         p, r = self.pos, self.rot
-        out = {"views": self.views, "misses": self.misses, "wrong_over_10deg": self.wrong}
+        out: dict[str, float] = {
+            "views": self.views, "misses": self.misses, "wrong_over_10deg": self.wrong
+        }  # fmt: skip
         if p.size:
             out.update(
                 pos_median_pct=float(np.median(p)),
@@ -583,7 +587,7 @@ def bench_hiro(host: PluginHost) -> dict:
     from edge.markers import pose, refine
     from plugins.artoolkit.camparam import load_camera_param
 
-    image = cv2.imread(str(HIRO_DIR / "320x240ABGR.png"), cv2.IMREAD_COLOR)
+    image = imread(str(HIRO_DIR / "320x240ABGR.png"), cv2.IMREAD_COLOR)
     gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     cam = HIRO_DIR / "camera_para4.dat"
     rig = Rig(
@@ -609,10 +613,10 @@ def bench_hiro(host: PluginHost) -> dict:
     corners = tr.detect(image, scaled)[0].corners
     # the inner white square (pattern ratio 0.5), from the outer quad, refined light-inside
     H = cv2.getPerspectiveTransform(
-        np.float32([[0, 0], [1, 0], [1, 1], [0, 1]]), corners.astype(np.float32)
+        np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32), corners.astype(np.float32)
     )
     inner0 = cv2.perspectiveTransform(
-        np.float32([[[0.25, 0.25], [0.75, 0.25], [0.75, 0.75], [0.25, 0.75]]]), H
+        np.array([[[0.25, 0.25], [0.75, 0.25], [0.75, 0.75], [0.25, 0.75]]], np.float32), H
     )[0].astype(np.float64)
     inner, _ = refine.refine_lines(gray, inner0, light_inside=True)
     po, eo, fo = _hiro_crossings(gray, corners, False)
@@ -646,6 +650,7 @@ def bench_hiro(host: PluginHost) -> dict:
                 )
                 if best is None or fit.cost < best.cost:
                     best = fit
+        assert best is not None  # 24 starts were tried
         tk = tr.track(Frame(image, 0, intr, "hiro", 0))
         rp = tk.rig_pose
         row = {

@@ -26,7 +26,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -83,7 +83,7 @@ class LiveCamera:
         self.i += 1
         return Frame(img, time.monotonic_ns(), Frames.intrinsics, "bench", self.i)
 
-    def close(self):
+    def close(self) -> None:
         pass
 
 
@@ -107,7 +107,7 @@ class MemoryCamera:
         self.i += 1
         return Frame(img, self.i * 33_333_333, Frames.intrinsics, "bench", self.i)
 
-    def close(self):
+    def close(self) -> None:
         pass
 
 
@@ -122,11 +122,16 @@ def make_session(
 ):
     host = PluginHost(load=["aruco", "live-view", "mcap", "dataset"])
     host.register(BenchCameras(), "bench")
+    flags: dict[str, Any] = {
+        "session.camera": camera,
+        "session.tracker": tracker,
+        "session.sinks": sinks,
+        "session.out": str(out),
+    }
     cfg = config_mod.load(
         overrides=["sink.live-view.port=0", "sink.live-view.video=false",
                    "session.status_interval_s=1000000.0", *extra],
-        **{"session.camera": camera, "session.tracker": tracker, "session.sinks": sinks,
-           "session.out": str(out)},
+        **flags,
     )  # fmt: skip
     return build_session(host, cfg)
 
@@ -265,8 +270,8 @@ def main() -> None:
             for name, v in per.items():
                 m = statistics.median(v)
                 extra = f"  +{m - base:6.2f} ms" if name != "baseline (no extra sink)" else ""
-                size = statistics.median(sizes[name])
-                mb = f"  file {size / args.frames / 1e3:.0f} kB/frame" if size else ""
+                size_med = statistics.median(sizes[name])
+                mb = f"  file {size_med / args.frames / 1e3:.0f} kB/frame" if size_med else ""
                 print(
                     f"  {name:28s} {m:7.2f} ms{extra}{mb}   runs: "
                     + ", ".join(f"{x:.2f}" for x in v)

@@ -21,8 +21,11 @@ Run::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
+from collections.abc import Callable
+from typing import Any
 
 import cv2
 import numpy as np
@@ -43,9 +46,10 @@ def frame_1280(host: PluginHost) -> np.ndarray:
 
     cam = SimCamera(PluginContext(host=host), trajectory="random", frames=1, width=1280, height=720)
     cam.open()
-    img = cam.read().image
+    frame = cam.read()
     cam.close()
-    return img
+    assert frame is not None  # one random view
+    return frame.image
 
 
 def inference(host: PluginHost, rounds: int, per_round: int) -> dict:
@@ -57,7 +61,9 @@ def inference(host: PluginHost, rounds: int, per_round: int) -> dict:
     variants = {
         f"onnxruntime {n} thread(s)": OnnxPoseModel(MODEL / "model.onnx", n) for n in (1, 2)
     }
-    fns = {k: (lambda m=m: m.estimate(img)) for k, m in variants.items()}
+    fns: dict[str, Callable[[], object]] = {
+        k: functools.partial(m.estimate, img) for k, m in variants.items()
+    }
     ort1 = variants["onnxruntime 1 thread(s)"]
     spec = ort1.contract.input
     x = normalise(crop_resize(img, spec), spec)
@@ -87,7 +93,7 @@ def inference(host: PluginHost, rounds: int, per_round: int) -> dict:
                 net(torch.from_numpy(normalise(crop_resize(img, spec), spec)))
 
         for n in (1, 2):
-            fns[f"torch {n} thread(s)"] = lambda n=n: torch_run(n)
+            fns[f"torch {n} thread(s)"] = functools.partial(torch_run, n)
     except ImportError:
         print("torch not installed: onnxruntime only")
     for f in fns.values():  # warm up
@@ -107,7 +113,7 @@ def inference(host: PluginHost, rounds: int, per_round: int) -> dict:
 
 
 def loop_fps(frames: int) -> dict:
-    out = {}
+    out: dict[str, Any] = {}
     for with_model in (False, True, False, True):
         cfg = config_mod.load(
             None,

@@ -46,7 +46,7 @@ class MemoryCamera:
         self.i += 1
         return Frame(self.image, self.i * 33_333_333, self.intr, "memory", self.i)
 
-    def close(self):
+    def close(self) -> None:
         pass
 
 
@@ -57,7 +57,7 @@ class NoopTracker:
     def track(self, frame):
         return Tracking()
 
-    def close(self):
+    def close(self) -> None:
         pass
 
 
@@ -67,16 +67,16 @@ class NoopSink:
     def __init__(self, ctx) -> None:
         self.n = 0
 
-    def open(self, info):
+    def open(self, info) -> None:
         pass
 
-    def on_frame(self, frame, result):
+    def on_frame(self, frame, result) -> None:
         self.n += 1
 
-    def on_sample(self, sample, frame):
+    def on_sample(self, sample, frame) -> None:
         pass
 
-    def close(self, summary):
+    def close(self, summary) -> None:
         pass
 
 

@@ -36,6 +36,7 @@ import logging
 import math
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -124,6 +125,7 @@ def visible_test_views(host, scene, n: int, seed: int) -> list[tuple[np.ndarray,
 def augment(data: TrainData, centre_mm: np.ndarray) -> TrainData:
     """The data plus, per image, in-plane rotations by ±ROT_DEG and zooms by ZOOMS (see the
     module doc); ``centre_mm`` is the object's reference point in the labels' frame."""
+    assert data.intrinsics is not None  # rendered views carry the camera's intrinsics
     K = data.intrinsics.K
     c = (float(K[0, 2]), float(K[1, 2]))
     h, w = data.images.shape[1:3]
@@ -157,7 +159,7 @@ def train_and_test(name: str, cfg: TrainConfig, train: TrainData, tests: dict[st
     t0 = time.monotonic()
     res = fit(cfg, train, None, None, progress=False)
     spec = input_spec(cfg.net)
-    out = {"train_images": len(train), "seconds": time.monotonic() - t0,
+    out: dict[str, Any] = {"train_images": len(train), "seconds": time.monotonic() - t0,
            "epoch_seconds": res.epoch_seconds}  # fmt: skip
     base = mean_pose(train.poses)
     for tname, test in tests.items():
@@ -206,16 +208,16 @@ def main(argv: list[str] | None = None) -> int:
     centre_mm = 1000.0 * (pl.R_world_mcs.T @ (scene.reference_m - pl.t_world_mcs))
     cfg = TrainConfig(net=net, loss=args.loss, beta=args.beta, epochs=args.epochs,
                       threads=args.threads, batch=16)  # fmt: skip
-    tests = {"test_clean": test.clean, "test_marker": test.marker}
+    tests = {"test_clean": test.without_marker(), "test_marker": test.marker}
     runs = {
-        "traditional": train_and_test("traditional", cfg, trad.clean, tests),
-        "watchpose": train_and_test("watchpose", cfg, wp.clean, tests),
+        "traditional": train_and_test("traditional", cfg, trad.without_marker(), tests),
+        "watchpose": train_and_test("watchpose", cfg, wp.without_marker(), tests),
         "watchpose_with_marker": train_and_test("watchpose_with_marker", cfg, wp.marker, tests),
         "traditional_augmented": train_and_test(
-            "traditional_augmented", cfg, augment(trad.clean, centre_mm), tests
+            "traditional_augmented", cfg, augment(trad.without_marker(), centre_mm), tests
         ),
         "watchpose_augmented": train_and_test(
-            "watchpose_augmented", cfg, augment(wp.clean, centre_mm), tests
+            "watchpose_augmented", cfg, augment(wp.without_marker(), centre_mm), tests
         ),
     }
     print(f"\n{n} training images per set, {len(test_views)} test views (without marker)\n")

@@ -49,15 +49,18 @@ from typing import Any
 import cv2
 import numpy as np
 
+from bench.harness import imread
 from bench.simdata import make_dataset
 from edge import geometry
 from edge.dataset import Dataset, ball_centre, frame_to_mcs
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.postprocess.augment import View, augment, object_depth
 from edge.postprocess.inpaint import InpaintSettings, inpaint
 from edge.postprocess.mask import cam_from_mcs, marker_mask
 from edge.postprocess.quality import psnr_in, ssim_in
-from edge.types import Frame
+from edge.rig import Rig
+from edge.types import Frame, Intrinsics
 
 DISTANCES = [0.5, 1.0, 2.0]
 METHODS = ["telea", "ns", "exemplar", "patchmatch"]
@@ -65,6 +68,13 @@ TRACKERS = ("aruco", "apriltag", "artoolkit")
 
 
 SPARE_VIEWS = 1.6  # candidates rendered per wanted view: some are not tracked at 1-2 m
+
+
+def camera_and_rig(ds: Dataset) -> tuple[Intrinsics, Rig]:
+    """The intrinsics and rig of a dataset this bench made (its manifest has both)."""
+    if ds.intrinsics is None or ds.rig is None:
+        raise RuntimeError(f"{ds.root}: a bench dataset without intrinsics or rig")
+    return ds.intrinsics, ds.rig
 
 
 def views_dataset(
@@ -118,13 +128,11 @@ def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
     for i, rec, d in chosen:
         count[d] = count.get(d, 0) + 1
         img = ds.load_image(i)
-        clean = cv2.imread(str(truth / "clean" / f"{rec.index:06d}.png"))
+        clean = imread(str(truth / "clean" / f"{rec.index:06d}.png"))
         R_cm, t_cm = cam_from_mcs(
             rec.sample.pose, *frame_to_mcs(ds.manifest, rec.sample.pose_frame)
         )
-        mask = marker_mask(
-            ds.intrinsics, ds.rig, R_cm, t_cm, extra_px=rec.sample.reprojection_error
-        )
+        mask = marker_mask(*camera_and_rig(ds), R_cm, t_cm, extra_px=rec.sample.reprojection_error)
         for method in METHODS:
             if method == "patchmatch" and count[d] > args.patchmatch_views:
                 continue
@@ -183,9 +191,7 @@ def bench_pictures(args, work: Path, host: PluginHost) -> dict:
         R_cm, t_cm = cam_from_mcs(
             rec.sample.pose, *frame_to_mcs(ds.manifest, rec.sample.pose_frame)
         )
-        mask = marker_mask(
-            ds.intrinsics, ds.rig, R_cm, t_cm, extra_px=rec.sample.reprojection_error
-        )
+        mask = marker_mask(*camera_and_rig(ds), R_cm, t_cm, extra_px=rec.sample.reprojection_error)
         items = [("raw", img, mask)]
         for method in METHODS:
             items.append(
@@ -195,9 +201,7 @@ def bench_pictures(args, work: Path, host: PluginHost) -> dict:
                     mask,
                 )
             )
-        items.append(
-            ("clean render", cv2.imread(str(truth / "clean" / f"{rec.index:06d}.png")), mask)
-        )
+        items.append(("clean render", imread(str(truth / "clean" / f"{rec.index:06d}.png")), mask))
         pictures[key] = items
     write_pictures(Path(args.pictures or "docs/img"), pictures)
     return {}
@@ -233,8 +237,8 @@ def write_pictures(folder: Path, pictures: dict[str, list]) -> None:
 
 def bench_zoom(args, work: Path, host: PluginHost) -> dict:
     ds, _, chosen = views_dataset(work, args.views, host)
-    big = ds.rig.element("big").corners_mcs()
-    K = ds.intrinsics
+    K, rig = camera_and_rig(ds)
+    big = rig.element("big").corners_mcs()
     zooms = [1.0 / 0.9, 1.25, 1.0 / 0.7, 1.0 / 0.6]
     out = []
     print("\n== forward-move zoom: label error against the exact (focal-scaled) zoom")
@@ -315,7 +319,9 @@ def rolled_renders(
     out = {}
     try:
         for key in keys:
-            out[key] = cam.read().image
+            frame = cam.read()
+            assert frame is not None  # one frame per view
+            out[key] = frame.image
     finally:
         cam.close()
     return out
@@ -345,7 +351,7 @@ def bench_retrack(args, work: Path, host: PluginHost) -> dict:
 
     by_d: dict[float, dict[str, dict[str, list]]] = {}
     for i, rec, d in chosen:
-        view = View(ds.load_image(i), ds.intrinsics, rec.sample.pose)
+        view = View(ds.load_image(i), camera_and_rig(ds)[0], rec.sample.pose)
         for angle in ROLLS_DEG:
             out = augment(view, angle)
             for kind, image in (("augmented", out.image), ("real roll", real[(i, angle)])):

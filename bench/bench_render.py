@@ -20,10 +20,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import itertools
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import cv2
 import numpy as np
@@ -45,6 +47,11 @@ def cpu_median_ms(fn: Callable[[], object], repeat: int, warmup: int = 3) -> flo
         fn()
         samples.append(time.process_time() - t0)
     return statistics.median(samples) * 1e3
+
+
+def _render_next(renderer: Any, views: Iterator[tuple[np.ndarray, np.ndarray]]) -> object:
+    """One render at the next of ``views`` (``R_world←cam``, position)."""
+    return renderer.render(*next(views))
 
 
 def main() -> None:
@@ -77,11 +84,11 @@ def main() -> None:
         r = cam.renderer
         b.time(
             f"{scene}: render (geometry, textures, depth)",
-            lambda r=r, views=views: r.render(*next(views)),
+            functools.partial(_render_next, r, views),
             repeat=args.repeat,
             baseline=base,
         )
-        cpu[scene] = cpu_median_ms(lambda r=r, views=views: r.render(*next(views)), args.repeat)
+        cpu[scene] = cpu_median_ms(functools.partial(_render_next, r, views), args.repeat)
         cam.close()
         cam = SimCamera(PluginContext(host=host), scene=scene, trajectory="random", frames=0)
         cam.open()
@@ -104,6 +111,7 @@ def main() -> None:
 
             def read(cam: SimCamera = cam, counts: list[int] = counts) -> None:
                 frame = cam.read()
+                assert frame is not None and frame.truth is not None
                 counts.append(int(frame.truth["exposure"]["subframes"]))
 
             label = "walk, motion blur" if spacing is None else f"walk, blur at {spacing} px"

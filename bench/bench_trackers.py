@@ -24,9 +24,11 @@ webcam field of view (65° horizontal), Gaussian sensor noise σ = 2 grey levels
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -106,10 +108,11 @@ def bench_range_accuracy(s: Setup, distances: np.ndarray, rng) -> dict:
             ),
             flush=True,
         )
-    ranges = {}
+    ranges: dict[str, Any] = {}
     for k in [*names, "rig"]:
         ok = [r[f"rate_{k}"] >= 0.95 for r in rows]
-        best, cur = (None, None), None
+        best: tuple[int, int] | tuple[None, None] = (None, None)
+        cur: int | None = None
         for i, good in enumerate(ok):
             if good and cur is None:
                 cur = i
@@ -146,13 +149,13 @@ def bench_jitter(s: Setup, distance: float, tilt: float, rng, frames: int = 100)
     tr.close()
     if not P:
         return {"distance_m": distance, "tilt_deg": tilt, "lost": lost}
-    P = np.array(P)
+    P_all = np.array(P)
     mean_R = Q[0]
     ang = [geometry.rotation_error_deg_matrices(q, mean_R) for q in Q]
     res = {
         "distance_m": distance,
         "tilt_deg": tilt,
-        "pos_std_mm": float(1000 * np.sqrt(np.sum(np.var(P, axis=0)))),
+        "pos_std_mm": float(1000 * np.sqrt(np.sum(np.var(P_all, axis=0)))),
         "rot_std_deg": float(np.std(ang)),
         "flip_rate": flips / len(P),
         "lost": lost,
@@ -198,20 +201,20 @@ def bench_speed(s: Setup, rng, repeat: int = 40) -> list[dict]:
         b = Bench(f"{s.name} tracker speed at {w}x{h}")
         raw = raw_detector(s.name, tr)
         base = (
-            b.time("raw detector", lambda raw=raw, frame=frame: raw(frame.gray), repeat=repeat)
+            b.time("raw detector", functools.partial(raw, frame.gray), repeat=repeat)
             if raw
             else None
         )
         whole = b.time(
             "tracker.track (detect+pose+rig)",
-            lambda tr=tr, frame=frame: tr.track(frame),
+            functools.partial(tr.track, frame),
             repeat=repeat,
             baseline=base,
         )
         b.report()
         # CPU time of this process (all threads): far less sensitive than wall-clock time
         # to the other jobs sharing the machine
-        cpu_raw = cpu_ms(lambda raw=raw, frame=frame: raw(frame.gray), repeat) if raw else None
+        cpu_raw = cpu_ms(functools.partial(raw, frame.gray), repeat) if raw else None
         cpu_track = cpu_ms(lambda tr=tr, frame=frame: tr.track(frame), repeat)
         cpu_ratio = cpu_track / cpu_raw if cpu_raw else None
         print(

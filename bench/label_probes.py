@@ -47,8 +47,8 @@ def crossings(host: PluginHost) -> None:
         dets = tracker.detect(g)
         n = sum(len(x.edges.points_px) for x in dets if x.edges is not None)
         counts.setdefault(d, []).append(n)
-    for d, n in counts.items():
-        print(f"{d} m: edge crossings per frame {n}")
+    for d, ns in counts.items():
+        print(f"{d} m: edge crossings per frame {ns}")
 
 
 def square_fit(host: PluginHost) -> None:

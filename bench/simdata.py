@@ -23,7 +23,8 @@ import numpy as np
 
 from edge import geometry
 from edge.collection.processor import CollectConfig
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.host.session_info import SessionInfo, SessionSummary
 from edge.types import Sample
 
@@ -174,6 +175,7 @@ def make_dataset(
             )
             sink.on_sample(sample, frame)
             if truth_dir is not None:
+                assert frame.truth is not None  # the simulator's frames carry their truth
                 cv2.imwrite(
                     str(truth_dir / "clean" / f"{sample.index:06d}.png"), frame.truth["clean_image"]
                 )

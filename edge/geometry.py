@@ -12,6 +12,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 
 def canonical_quat(q: np.ndarray) -> np.ndarray:
@@ -72,13 +73,13 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def rodrigues(rvec: np.ndarray) -> np.ndarray:
+def rodrigues(rvec: npt.ArrayLike) -> np.ndarray:
     """Rotation matrix of an axis-angle vector (radians), like ``cv2.Rodrigues``."""
-    rvec = np.asarray(rvec, dtype=np.float64).reshape(3)
-    theta = float(np.linalg.norm(rvec))
+    r = np.asarray(rvec, dtype=np.float64).reshape(3)
+    theta = float(np.linalg.norm(r))
     if theta < 1e-12:
-        return np.eye(3) + skew(rvec)
-    k = rvec / theta
+        return np.eye(3) + skew(r)
+    k = r / theta
     Kx = skew(k)
     return np.eye(3) + np.sin(theta) * Kx + (1 - np.cos(theta)) * (Kx @ Kx)
 

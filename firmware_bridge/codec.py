@@ -170,7 +170,7 @@ class ReportCodec(ABC):
     bytes; nothing raises. The counters match :class:`StreamCodec`'s.
     """
 
-    name: ClassVar[str] = "report"
+    name: str = "report"  # a class default: a decoder may name its device (DualSense)
 
     def __init__(self, max_problems: int = 100) -> None:
         self.bytes_in = 0

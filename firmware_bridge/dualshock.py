@@ -300,8 +300,8 @@ def controller_reader(
             raise MotionSourceError(
                 "no DualShock 4 / DualSense found by hidapi (plugged in? udev rule for /dev/hidraw*?)"
             )
-        pid = int(found[0]["product_id"]) if found else 0x09CC
-        device = f"hid://{SONY:04x}:{pid:04x}"
+        found_pid = int(found[0]["product_id"]) if found else 0x09CC
+        device = f"hid://{SONY:04x}:{found_pid:04x}"
     _, pid, _, _ = parse_hid_url(device)
     if model == "auto":
         model = (model_of(pid) if pid is not None else None) or "ds4"

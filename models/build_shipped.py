@@ -65,14 +65,14 @@ def test_views(host: PluginHost, spec, n: int = TEST_VIEWS) -> simdata.RenderedV
     return simdata.render(host, spec, scene=SCENE, trajectory="random", n=n, seed=TEST_SEED)
 
 
-def evaluate(onnx_path: Path, views: simdata.RenderedViews, mean_pose: np.ndarray) -> dict:
+def evaluate(onnx_path: Path, views: simdata.RenderedViews, mean_pose: np.ndarray | None) -> dict:
     """Errors of the exported model (onnxruntime, the run-time path) on ``views``."""
     from plugins.onnx_pose.model import OnnxPoseModel
 
     model = OnnxPoseModel(onnx_path, threads=2)
     spec = model.contract.input
     out = {}
-    for name, data in (("without_marker", views.clean), ("with_marker", views.marker)):
+    for name, data in (("without_marker", views.without_marker()), ("with_marker", views.marker)):
         # the images are already cropped and resized: run the graph on them directly
         from edge.localization import normalise
 
@@ -126,10 +126,10 @@ def main(argv: list[str] | None = None) -> int:
     render_s = time.monotonic() - t0
     cfg = TrainConfig(net=net, loss=args.loss, epochs=args.epochs, batch=args.batch, lr=args.lr,
                       threads=args.threads)  # fmt: skip
-    res = fit(cfg, train, test.clean, out_dir=args.work, progress=True)
+    res = fit(cfg, train, test.without_marker(), out_dir=args.work, progress=True)
     contract = contract_for(res.model, train, command)
     onnx_path = export_onnx(res.model, contract, args.out / "model.onnx")
-    check = parity(res.model, onnx_path, test.clean.images[:32])
+    check = parity(res.model, onnx_path, test.without_marker().images[:32])
     evaluation = evaluate(onnx_path, test, contract.mean_pose)
     info = {
         "summary": "PoseNet-family regressor for the simulator's pump-room scene "

@@ -34,13 +34,19 @@ class RenderedViews:
     clean: TrainData | None
     seconds: float
 
+    def without_marker(self) -> TrainData:
+        """The views without the marker (rendered with ``clean=True``)."""
+        if self.clean is None:
+            raise ValueError("these views were rendered without their clean images")
+        return self.clean
+
 
 class _Poses:
     """A trajectory of fixed static views ``(R_world←cam, position_world)``."""
 
     static_views = True
 
-    def __init__(self, views: Sequence[tuple[np.ndarray, np.ndarray]], fps: float = 1.0):
+    def __init__(self, views: Sequence[tuple[np.ndarray, np.ndarray]], fps: float = 1.0) -> None:
         self.views = list(views)
         self.fps = fps
         self.duration_s = len(self.views) / fps
@@ -118,6 +124,7 @@ def render(
     try:
         with tqdm(total=total, desc=f"render {scene}", unit="view", disable=not progress) as bar:
             while (f := cam.read()) is not None:
+                assert f.truth is not None  # the simulator's frames carry their ground truth
                 v = np.asarray(f.truth["rigs"][primary]["camera_pose_mcs"], dtype=np.float64)
                 poses.append(np.concatenate([v[:3] * 1000.0, v[3:]]))
                 imgs.append(crop_resize(f.image, spec))  # small at once: thousands of views

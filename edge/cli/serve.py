@@ -179,7 +179,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"watchpose serve: {url}", flush=True)
     stop = threading.Event()
 
-    def on_signal(signum, _frame):  # Ctrl-C / SIGTERM: end the run cleanly, then the page
+    def on_signal(signum, _frame) -> None:  # Ctrl-C / SIGTERM: end the run cleanly, then the page
         stop.set()
 
     previous = {}

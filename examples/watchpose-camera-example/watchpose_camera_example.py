@@ -35,7 +35,10 @@ class FolderCamera:
     def open(self) -> Intrinsics | None:
         if not self.files:
             raise CameraError("example-camera: the folder holds no PNG files")
-        h, w = cv2.imread(str(self.files[0])).shape[:2]
+        first = cv2.imread(str(self.files[0]))
+        if first is None:
+            raise CameraError(f"example-camera: cannot read {self.files[0]}")
+        h, w = first.shape[:2]
         self.intrinsics = Intrinsics.from_fov(w, h, self.hfov_deg)
         return self.intrinsics
 

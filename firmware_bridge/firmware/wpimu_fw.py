@@ -64,7 +64,7 @@ def _crc_table():
 _CRC_TABLE = _crc_table()
 
 
-def crc16(data, crc=0xFFFF):
+def crc16(data, crc: int = 0xFFFF):
     for b in data:
         crc = ((crc << 8) & 0xFFFF) ^ _CRC_TABLE[((crc >> 8) ^ b) & 0xFF]
     return crc
@@ -79,14 +79,14 @@ def frame(kind, seq, payload):
 class Mpu6050:
     """The chip: wake it, set the rate and ranges, read one raw sample."""
 
-    def __init__(self, i2c, addr=MPU_ADDR):
+    def __init__(self, i2c, addr=MPU_ADDR) -> None:
         self.i2c = i2c
         self.addr = addr
         self.fs_sel = 3  # +-2000 deg/s
         self.afs_sel = 2  # +-8 g
         self.rate_hz = 0
 
-    def _w(self, reg, value):
+    def _w(self, reg, value) -> None:
         self.i2c.writeto_mem(self.addr, reg, bytes((value,)))
 
     def _r(self, reg, n):
@@ -95,7 +95,7 @@ class Mpu6050:
     def who_am_i(self):
         return self._r(R_WHO_AM_I, 1)[0]
 
-    def setup(self, rate_hz=200, fs_sel=3, afs_sel=2, dlpf_cfg=2):
+    def setup(self, rate_hz: int = 200, fs_sel: int = 3, afs_sel: int = 2, dlpf_cfg: int = 2):
         who = self.who_am_i()
         if who != WHO_AM_I_MPU6050:
             raise OSError(f"no MPU-6050 at 0x{self.addr:02x} (WHO_AM_I 0x{who:02x})")
@@ -126,7 +126,7 @@ class Firmware:
     ``clock`` is MicroPython's ``time`` module on the board (``ticks_us``, ``ticks_diff``,
     ``sleep_us``); the tests hand in a simulated one."""
 
-    def __init__(self, i2c, out, clock, board="pico", rate_hz=200):
+    def __init__(self, i2c, out, clock, board: str = "pico", rate_hz: int = 200) -> None:
         self.imu = Mpu6050(i2c)
         self.out = out
         self.clock = clock
@@ -138,15 +138,15 @@ class Firmware:
         self._last = 0
         self.who = 0
 
-    def _send(self, kind, payload):
+    def _send(self, kind, payload) -> None:
         self.out.write(frame(kind, self.seq, payload))
         self.seq = (self.seq + 1) & 0xFF
 
-    def hello(self):
+    def hello(self) -> None:
         name = self.board.encode()[:16]
         self._send(T_HELLO, struct.pack("<HBH", FW_VERSION, self.who, self.imu.rate_hz) + name)
 
-    def start(self):
+    def start(self) -> None:
         self.who = self.imu.setup(self.rate_hz)
         self._last = self.clock.ticks_us()
         self.hello()
@@ -159,7 +159,7 @@ class Firmware:
         self._last = now
         return self.t_us
 
-    def step(self):
+    def step(self) -> bool:
         """One poll: send a sample if the chip has one; True if it did."""
         if not self.imu.data_ready():
             return False
@@ -172,7 +172,7 @@ class Firmware:
             self.hello()
         return True
 
-    def run(self, max_samples=0):
+    def run(self, max_samples: int = 0) -> None:
         """Poll forever (or until ``max_samples`` were sent), sleeping 200 us between polls."""
         self.start()
         while not max_samples or self.samples < max_samples:

@@ -34,6 +34,7 @@ import atexit
 import ctypes
 import threading
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -99,7 +100,7 @@ class SharedDetector:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._det = None  # pupil_apriltags.Detector, created on first use
+        self._det: Any = None  # pupil_apriltags.Detector (no type hints), created on first use
         self._families: list[str] = []
         self.created = 0  # how many pupil Detectors this process made (always ≤ 1)
         self._released = False

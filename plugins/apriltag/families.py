@@ -148,7 +148,7 @@ class TagLayout:
         """Side of the detected quad / ``size_m`` (1.0 for classic, < 1 for reversed)."""
         return self.width_at_border / self.printed_width
 
-    def check_id(self, tag_id: int) -> int:
+    def check_id(self, tag_id: int | str) -> int:
         if not isinstance(tag_id, int | np.integer) or not 0 <= int(tag_id) < self.ncodes:
             raise ConfigError(
                 f"AprilTag {self.name}: id {tag_id!r} out of range 0..{self.ncodes - 1}"

@@ -182,8 +182,8 @@ class ArtoolkitTracker:
         self.intrinsics: Intrinsics | None = getattr(ctx, "intrinsics", None)
         if rig:
             self.rig = Rig.load(rig)
-        elif getattr(ctx, "rig", None) is not None:
-            self.rig = ctx.rig
+        elif (ctx_rig := getattr(ctx, "rig", None)) is not None:
+            self.rig = ctx_rig
         else:
             self.rig = default_rig()
         self._targets: dict[str, _Target] = {}

@@ -208,7 +208,7 @@ class ArucoFamily:
 
     def artwork(self, element: RigElement, px_per_m: float) -> np.ndarray:
         d = get_dictionary(element.family_variant or "DICT_4X4_50")
-        return render_cells(aruco_grid(d, element.marker_id), round(element.size_m * px_per_m))
+        return render_cells(aruco_grid(d, int(element.marker_id)), round(element.size_m * px_per_m))
 
 
 @dataclass
@@ -219,4 +219,4 @@ class NestedArucoFamily:
     name: str = "nested-aruco"
 
     def artwork(self, element: RigElement, px_per_m: float) -> np.ndarray:
-        return render_cells(outer_grid(element.marker_id), round(element.size_m * px_per_m))
+        return render_cells(outer_grid(int(element.marker_id)), round(element.size_m * px_per_m))

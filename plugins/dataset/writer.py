@@ -224,6 +224,7 @@ class DatasetSink:
         intrinsics, rig, calibration = self._session_inputs(info)
         self._check_folder_state(root, info)
         if info.resume:
+            truncate_to: int | None
             manifest, truncate_to = self._continued_manifest(root, intrinsics, rig, calibration)
         else:
             manifest = self._new_manifest(intrinsics, rig, calibration)

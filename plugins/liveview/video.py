@@ -40,7 +40,7 @@ class VideoRecorder:
         if self.writer is None:
             path = self.folder / "live_view.avi"
             self.writer = cv2.VideoWriter(
-                str(path), cv2.VideoWriter_fourcc(*"MJPG"), self.fps, size
+                str(path), cv2.VideoWriter.fourcc(*"MJPG"), self.fps, size
             )
             if not self.writer.isOpened():
                 raise SessionAbort(f"live-view: cannot open {path} for writing")

@@ -16,7 +16,7 @@ import hashlib
 import socket
 import struct
 import threading
-from typing import BinaryIO
+from typing import Protocol
 
 GUID = "258EAFA5-E914-47DA-95CA-C5AB0DC85B11"  # RFC 6455 §1.3
 
@@ -26,6 +26,13 @@ OP_BINARY = 0x2
 OP_CLOSE = 0x8
 OP_PING = 0x9
 OP_PONG = 0xA
+
+
+class Readable(Protocol):
+    """What frames are read from: the request handler's ``rfile`` (a buffered socket
+    file), a test's ``BytesIO``."""
+
+    def read(self, n: int, /) -> bytes | None: ...
 
 
 class ProtocolError(Exception):
@@ -80,7 +87,7 @@ def _apply_mask(data: bytes, mask: bytes) -> bytes:
     return (int.from_bytes(data, "little") ^ int.from_bytes(key, "little")).to_bytes(n, "little")
 
 
-def _read_exact(rfile: BinaryIO, n: int) -> bytes:
+def _read_exact(rfile: Readable, n: int) -> bytes:
     data = rfile.read(n)
     if data is None or len(data) < n:
         raise ConnectionError("connection closed")
@@ -88,7 +95,7 @@ def _read_exact(rfile: BinaryIO, n: int) -> bytes:
 
 
 def read_frame(
-    rfile: BinaryIO, max_payload: int, require_mask: bool = True
+    rfile: Readable, max_payload: int, require_mask: bool = True
 ) -> tuple[bool, int, bytes]:
     """``(fin, opcode, payload)`` of the next frame (unmasked)."""
     b0, b1 = _read_exact(rfile, 2)
@@ -115,7 +122,7 @@ class WebSocket:
     """An open WebSocket on ``sock`` (``rfile`` is the buffered reader the HTTP handler
     used, which may already hold the client's first frames)."""
 
-    def __init__(self, sock: socket.socket, rfile: BinaryIO, max_message: int = 1 << 20) -> None:
+    def __init__(self, sock: socket.socket, rfile: Readable, max_message: int = 1 << 20) -> None:
         self.sock = sock
         self.rfile = rfile
         self.max_message = max_message

@@ -189,7 +189,7 @@ class McapRecorder:
         w = Writer(self._file, chunk_size=self.chunk_size, compression=self.compression)
         w.start(profile=PROFILE, library="watchpose mcap-recorder")
         self._writer = w
-        proto = [
+        proto: list[tuple[str, Any]] = [  # protobuf classes (no stubs: Any)
             (T.IMAGE, CompressedImage),
             (T.CALIBRATION, CameraCalibration),
             (T.POSE, PoseInFrame),

@@ -186,7 +186,7 @@ def write_dataset(
     finally:
         camera.close()
     scene = camera.scene
-    manifest = {
+    manifest: dict[str, Any] = {
         "format": FORMAT,
         "units": UNITS,
         "frames": count,

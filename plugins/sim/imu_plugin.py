@@ -310,7 +310,7 @@ def register_imu_command(sim_subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_imu_pty(args: argparse.Namespace) -> int:
-    noise = {k: 0.0 for k in _NOISE_KEYS} if args.perfect else {}
+    noise: dict[str, Any] = {k: 0.0 for k in _NOISE_KEYS} if args.perfect else {}
     src = SimImuSource(
         None,
         scene=args.scene,

@@ -143,7 +143,7 @@ def _shaded(img: np.ndarray, factor: float) -> np.ndarray:
 
 
 def _rect_face(
-    name, kind, centre, eu, ev, lu, lv, normal, tex, *, specular=0.0, clean=None
+    name, kind, centre, eu, ev, lu, lv, normal, tex, *, specular: float = 0.0, clean=None
 ) -> Face:
     origin = centre - 0.5 * lu * eu - 0.5 * lv * ev
     poly = np.array([origin, origin + lu * eu, origin + lu * eu + lv * ev, origin + lv * ev])
@@ -920,8 +920,9 @@ class Renderer:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Pyramid level of face ``index`` for this view and the homography (canvas pixels ←
         padded texels of that level); camera-frame normal, origin and texture axes."""
-        if clean and face.clean_levels is not None:
-            levels, texel = face.clean_levels, self._texel_clean[index]
+        clean_texel = self._texel_clean[index] if clean else None
+        if clean_texel is not None and face.clean_levels is not None:
+            levels, texel = face.clean_levels, clean_texel
         else:
             levels, texel = face.levels, self._texel[index]
         Kc = self.canvas_K

@@ -55,7 +55,7 @@ RETRY_MAX_S = 2.0
 
 
 def fourcc_code(fourcc: str) -> int:
-    return cv2.VideoWriter_fourcc(*fourcc) if fourcc else 0
+    return cv2.VideoWriter.fourcc(*fourcc) if fourcc else 0
 
 
 def fourcc_name(code: float) -> str:

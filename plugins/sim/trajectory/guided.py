@@ -244,8 +244,8 @@ class GuidedOperator(MoveChain):
         lay = self.layout
         assert lay is not None
         goal_world = lay.mcs_to_world(hint.position_m)
-        goal = cart_to_sph(lay.target_world, goal_world)
-        goal = self._feasible_sph(goal, 0.6 * min(lay.shells_m))
+        wanted = cart_to_sph(lay.target_world, goal_world)
+        goal = self._feasible_sph(wanted, 0.6 * min(lay.shells_m))
         if goal is None:
             return False
         key = tuple(np.round(np.asarray(hint.position_m, dtype=float), 3))
