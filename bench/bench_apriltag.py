@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 import cv2
 import numpy as np
@@ -24,7 +25,7 @@ from edge import geometry
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
 from edge.markers import refine, synth
-from edge.rig import square_corners
+from edge.rig import Rig, square_corners
 from edge.types import Frame, Intrinsics
 from plugins.apriltag import families as fams
 from plugins.apriltag.detector import DetectorParams, shared_detector
@@ -34,13 +35,21 @@ HFOV_DEG = 60.0
 NOISE = 2.0
 
 
-def _scene(rig, intr: Intrinsics, dist: float, tilt: float, az: float, roll: float, rng):
+def _scene(
+    rig: Rig,
+    intr: Intrinsics,
+    dist: float,
+    tilt: float,
+    az: float,
+    roll: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     R, t = synth.look_at_pose(dist, tilt, az, roll_deg=roll)
     img = synth.render_elements(rig.elements, fams.AprilTagFamily().artwork, R, t, intr, 200)
     return synth.add_noise(img, NOISE, rng), R, t
 
 
-def speed(bench: Bench, repeat: int) -> list[dict]:
+def speed(bench: Bench, repeat: int) -> list[dict[str, Any]]:
     """Raw ``Detector.detect`` and ``tracker.track`` on the same frame, *interleaved*
     (raw, tracker, raw, tracker …) so that load from other processes hits both alike;
     reports the medians and the median of the per-pair ratios."""
@@ -89,7 +98,7 @@ def speed(bench: Bench, repeat: int) -> list[dict]:
     return rows
 
 
-def accuracy(frames: int, distances: list[float], decimate: float) -> list[dict]:
+def accuracy(frames: int, distances: list[float], decimate: float) -> list[dict[str, Any]]:
     """Per distance: detection rate of each element and of the rig, and the rig pose's
     median / 95th-percentile position (mm) and rotation (deg) errors, flip rate (rotation
     error > 10°), at view angles uniform in 0–45°."""
@@ -132,7 +141,7 @@ def accuracy(frames: int, distances: list[float], decimate: float) -> list[dict]
     return out
 
 
-def corner_refinement(frames: int) -> list[dict]:
+def corner_refinement(frames: int) -> list[dict[str, Any]]:
     """Corner error (px) against truth of tag36h11 (80 mm) for each refinement method,
     blurred (Gaussian σ 0.8 px) and noisy, side 20–200 px; with the cost per tag."""
     import time
@@ -177,7 +186,7 @@ def main() -> None:
     ap.add_argument("--json", help="write all figures to this JSON file")
     ap.add_argument("--only", choices=("speed", "accuracy", "corners"), help="run one part only")
     args = ap.parse_args()
-    results: dict = {}
+    results: dict[str, Any] = {}
     repeat = 10 if args.quick else 40
     frames = 6 if args.quick else 30
     b = Bench("apriltag tracker vs raw pupil_apriltags detector (nested tagCustom48h12 rig)")

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+from typing import Any
 
 import cv2
 import numpy as np
@@ -28,23 +29,39 @@ from edge import geometry
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
 from edge.markers import synth
+from edge.rig import Rig
 from edge.types import Frame, Intrinsics
 from plugins.artoolkit.detect import dark_mask, detect_quads
 from plugins.artoolkit.family import ArtoolkitFamily, default_rig
-from plugins.artoolkit.tracker import DEFAULT_MAX_SHAPE_ERROR, ArtoolkitTracker, shape_error
+from plugins.artoolkit.tracker import (
+    DEFAULT_MAX_SHAPE_ERROR,
+    ArtoolkitTracker,
+    PatternDetection,
+    shape_error,
+)
 
 HFOV_DEG = 60.0
 NOISE = 2.0
 FAMILY = ArtoolkitFamily()
 
 
-def _view(rig, intr: Intrinsics, dist: float, tilt: float, az: float, roll: float, rng):
+def _view(
+    rig: Rig,
+    intr: Intrinsics,
+    dist: float,
+    tilt: float,
+    az: float,
+    roll: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     R, t = synth.look_at_pose(dist, tilt, az, roll_deg=roll)
     img = synth.render_elements(rig.elements, FAMILY.artwork, R, t, intr, 200)
     return synth.add_noise(img, NOISE, rng), R, t
 
 
-def _truth_corners(rig, name: str, R, t, intr: Intrinsics) -> np.ndarray:
+def _truth_corners(
+    rig: Rig, name: str, R: np.ndarray, t: np.ndarray, intr: Intrinsics
+) -> np.ndarray:
     pts = rig.element(name).corners_mcs()
     return cv2.projectPoints(pts, cv2.Rodrigues(R)[0], t, intr.K, intr.dist)[0].reshape(4, 2)
 
@@ -54,7 +71,7 @@ def _contours(img: np.ndarray) -> object:
     return cv2.findContours(dark_mask(img), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
 
 
-def _tracker(rig, **opts) -> ArtoolkitTracker:
+def _tracker(rig: Rig, **opts: Any) -> ArtoolkitTracker:
     return ArtoolkitTracker(PluginContext(host=PluginHost(entry_points=False), rig=rig), **opts)
 
 
@@ -101,7 +118,7 @@ def speed(bench: Bench, repeat: int) -> None:
         )
 
 
-def range_and_accuracy(n_views: int, distances: list[float]) -> dict:
+def range_and_accuracy(n_views: int, distances: list[float]) -> dict[float, dict[str, float]]:
     rig = default_rig()
     intr = Intrinsics.from_fov(1024, 768, HFOV_DEG)
     tracker = _tracker(rig)
@@ -150,7 +167,7 @@ def range_and_accuracy(n_views: int, distances: list[float]) -> dict:
     return out
 
 
-def jitter(n_frames: int, distances: list[float]) -> dict:
+def jitter(n_frames: int, distances: list[float]) -> dict[float, dict[str, float]]:
     """Static camera, new noise each frame: std of the rig position and the flip rate
     (frames whose rotation is > 10° off the truth)."""
     rig = default_rig()
@@ -191,7 +208,7 @@ def jitter(n_frames: int, distances: list[float]) -> dict:
     return out
 
 
-def confidences(n_views: int) -> dict:
+def confidences(n_views: int) -> dict[str, Any]:
     """ZNCC of right matches (corners on the truth) vs wrong ones (other quads, including
     adversarial clutter of nested dark/light rectangles)."""
     rig = default_rig()
@@ -202,7 +219,7 @@ def confidences(n_views: int) -> dict:
     right: list[tuple[float, float]] = []
     wrong: list[tuple[float, float]] = []
 
-    def shape(det) -> float:
+    def shape(det: PatternDetection) -> float:
         el = "small" if det.marker_id == "nest_small" else "big"
         return shape_error(det.corners, rig.element(el).size_m, intr)
 
@@ -268,7 +285,7 @@ def confidences(n_views: int) -> dict:
     return {"right_min": float(rc.min()), "wrong_max": float(wc.max()), "cutoffs": table}
 
 
-def refinement(n_views: int) -> dict:
+def refinement(n_views: int) -> dict[str, Any]:
     rig = default_rig()
     intr = Intrinsics.from_fov(1024, 768, HFOV_DEG)
     rng = np.random.default_rng(7)

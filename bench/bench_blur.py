@@ -39,7 +39,7 @@ import json
 import math
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -83,7 +83,7 @@ def line_kernel(length_px: int) -> np.ndarray:
         return np.ones((1, 1), np.float32)
     k = np.ones((1, length_px + 1), np.float32)
     k[0, 0] = k[0, -1] = 0.5
-    return k / k.sum()
+    return cast("np.ndarray", k / k.sum())
 
 
 class Pan:
@@ -224,7 +224,14 @@ def _xy(x: float, y: float) -> tuple[int, int]:
     return round(u * 16), round(v * 16)
 
 
-def _curve(img: np.ndarray, xs: list[float], ys: list[float], colour, thick=2, dashed=False):
+def _curve(
+    img: np.ndarray,
+    xs: list[float],
+    ys: list[float],
+    colour: tuple[int, int, int],
+    thick: int = 2,
+    dashed: bool = False,
+) -> None:
     pts = [_xy(x, y) for x, y in zip(xs, ys) if 0 <= x <= 15]
     for i, (a, b) in enumerate(itertools.pairwise(pts)):
         if dashed and i % 2:
@@ -234,7 +241,14 @@ def _curve(img: np.ndarray, xs: list[float], ys: list[float], colour, thick=2, d
         cv2.circle(img, p, 3 * 16, colour, -1, cv2.LINE_AA, shift=4)
 
 
-def _text(img, s, org, scale=0.45, colour=(30, 30, 30), thick=1):
+def _text(
+    img: np.ndarray,
+    s: str,
+    org: tuple[int, int],
+    scale: float = 0.45,
+    colour: tuple[int, int, int] = (30, 30, 30),
+    thick: int = 1,
+) -> None:
     cv2.putText(img, s, org, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, thick, cv2.LINE_AA)
 
 

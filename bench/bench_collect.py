@@ -33,6 +33,7 @@ import argparse
 import json
 import math
 from collections.abc import Callable
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -45,7 +46,7 @@ from edge.collection.gates import Candidate
 from edge.collection.processor import CollectConfig, CollectionProcessor
 from edge.host.interfaces import MotionSink
 from edge.host.loop import TrackingOnly
-from edge.host.session_info import FrameResult
+from edge.host.session_info import FrameResult, SessionInfo
 from edge.rig import nestmarker
 from edge.types import Frame, Intrinsics, RigPose, Tracking
 
@@ -62,7 +63,7 @@ def textured(h: int, w: int, seed: int = 0, sigma: float = 0.8) -> np.ndarray:
 
 def random_unit(rng: np.random.Generator, n: int) -> np.ndarray:
     v = rng.normal(size=(n, 3))
-    return v / np.linalg.norm(v, axis=1, keepdims=True)
+    return cast("np.ndarray", v / np.linalg.norm(v, axis=1, keepdims=True))
 
 
 def tracking_at(eye: np.ndarray) -> Tracking:
@@ -108,11 +109,11 @@ def bench_nn(args: argparse.Namespace) -> Bench:
         for p in pts:
             grid.add(p)
 
-        def brute(pts=pts) -> None:
+        def brute(pts: np.ndarray = pts) -> None:
             for q in queries:
                 nearest_brute_force(pts, q)
 
-        def hashed(grid=grid, lam=lam) -> None:
+        def hashed(grid: SphereGrid = grid, lam: float = lam) -> None:
             for q in queries:
                 grid.nearest_within(q, lam)
 
@@ -321,7 +322,7 @@ class _CoverageRecorder(TrackingOnly):
     def status(self) -> str:
         return self.proc.status()
 
-    def summary_extra(self) -> dict:
+    def summary_extra(self) -> dict[str, Any]:
         return self.proc.summary_extra()
 
 
@@ -333,7 +334,7 @@ def coverage_study(
     scene: str = "pump-room",
     object_calibration: str = "",
     config: str | None = None,
-) -> list[dict]:
+) -> list[dict[str, Any]]:
     """Coverage reached against frames seen, per trajectory and λ (the paper's Table 5
     idea), through the real loop: sim camera → aruco → collection processor (the guided
     operator follows the published hints). ``object_calibration`` (from ``watchpose
@@ -373,7 +374,11 @@ def coverage_study(
             made = processor_factory(cfg)
             holder: list[_CoverageRecorder] = []
 
-            def factory(info, made=made, holder=holder) -> _CoverageRecorder:
+            def factory(
+                info: SessionInfo,
+                made: Callable[[SessionInfo], CollectionProcessor] = made,
+                holder: list[_CoverageRecorder] = holder,
+            ) -> _CoverageRecorder:
                 holder.append(_CoverageRecorder(made(info)))
                 return holder[0]
 

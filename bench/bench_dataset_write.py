@@ -18,6 +18,7 @@ import argparse
 import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +71,7 @@ def main() -> None:
     b = Bench(f"dataset sink per sample, 1280x720 BGR ({what})")
     sizes = {}
 
-    def encode(ext: str, params: list[int]):
+    def encode(ext: str, params: list[int]) -> Callable[[], object]:
         def fn() -> None:
             _ok, buf = cv2.imencode(ext, image, params)
             sizes[(ext, tuple(params))] = buf.size
@@ -79,7 +80,7 @@ def main() -> None:
 
     sinks = []
 
-    def sink_case(name: str, **opts):
+    def sink_case(name: str, **opts: Any) -> Callable[[], object]:
         out = base_dir / name
         sink = host.create(
             "sink", "dataset", PluginContext(host=host, out_dir=out), {"min_free_mb": 0.0, **opts}

@@ -19,6 +19,7 @@ import argparse
 import json
 import statistics
 import time
+from typing import Any
 
 import numpy as np
 import torch
@@ -49,11 +50,11 @@ def main(argv: list[str] | None = None) -> int:
         sess = prefix_session(prefix, spec, args.threads)
         export_s = time.perf_counter() - t0
 
-        def run_torch(prefix=prefix) -> None:
+        def run_torch(prefix: Any = prefix) -> None:
             with torch.no_grad():
                 prefix(torch.from_numpy(x))
 
-        def run_ort(sess=sess) -> None:
+        def run_ort(sess: Any = sess) -> None:
             sess.run(None, {INPUT: x})
 
         run_torch()  # warm-up

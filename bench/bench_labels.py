@@ -37,6 +37,7 @@ import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -93,7 +94,9 @@ class Artwork:
         return self.levels
 
 
-def on_page(img: np.ndarray, A: np.ndarray, half_m: float, page_mm=PAGE_MM) -> Artwork:
+def on_page(
+    img: np.ndarray, A: np.ndarray, half_m: float, page_mm: tuple[float, float] = PAGE_MM
+) -> Artwork:
     """``img`` (pixel → MCS map ``A``) centred on a white page of ``page_mm`` (a printed
     sheet lies on paper larger than its own margins)."""
     s = A[0, 0]  # metres per pixel
@@ -202,10 +205,12 @@ def render(
     if blur_px > 0:
         out = cv2.GaussianBlur(out, (0, 0), blur_px)
     out = out + rng.normal(0.0, NOISE, out.shape)
-    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    return cast("np.ndarray", np.clip(np.rint(out), 0, 255).astype(np.uint8))
 
 
-def random_view(distance: float, rng: np.random.Generator, intr: Intrinsics, half_m: float):
+def random_view(
+    distance: float, rng: np.random.Generator, intr: Intrinsics, half_m: float
+) -> tuple[np.ndarray, np.ndarray]:
     """``T_cam←MCS`` at ``distance`` from the marker centre, tilt 0–55°, random azimuth
     and roll, aimed so that the centre lands in the middle 60 % of the image; drawn again
     until the square of half-side ``half_m`` (m, the marker with its quiet zone) is wholly
@@ -228,7 +233,9 @@ def random_view(distance: float, rng: np.random.Generator, intr: Intrinsics, hal
             return R, t
 
 
-def errors(R_est, t_est, R, t) -> tuple[float, float]:
+def errors(
+    R_est: np.ndarray, t_est: np.ndarray, R: np.ndarray, t: np.ndarray
+) -> tuple[float, float]:
     """(camera position error in % of the distance, rotation error in degrees)."""
     c_est = -np.asarray(R_est).T @ np.reshape(t_est, 3)
     c = -R.T @ np.reshape(t, 3)
@@ -238,7 +245,9 @@ def errors(R_est, t_est, R, t) -> tuple[float, float]:
     )
 
 
-def ippe(corners: np.ndarray, side_m: float, intr: Intrinsics):
+def ippe(
+    corners: np.ndarray, side_m: float, intr: Intrinsics
+) -> tuple[np.ndarray, np.ndarray] | None:
     """Raw-library pose: ``SOLVEPNP_IPPE_SQUARE`` (OpenCV's best solution) of 4 corners."""
     h = side_m / 2
     obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
@@ -259,10 +268,10 @@ def ippe(corners: np.ndarray, side_m: float, intr: Intrinsics):
 Method = Callable[[np.ndarray, Intrinsics], tuple[np.ndarray, np.ndarray] | None]
 
 
-def tracker_method(host: PluginHost, name: str, rig: Rig, **options) -> Method:
+def tracker_method(host: PluginHost, name: str, rig: Rig, **options: Any) -> Method:
     tr = host.create("tracker", name, PluginContext(host=host, rig=rig), options)
 
-    def run(gray: np.ndarray, intr: Intrinsics):
+    def run(gray: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray] | None:
         tr.close() if not hasattr(tr, "reset") else tr.reset()
         tk = tr.track(Frame(gray, 0, intr, "bench", 0))
         rp = tk.rig_pose
@@ -277,7 +286,7 @@ def opencv_aruco_method(dictionary: int, refinement: int, side_m: float) -> Meth
     params.cornerRefinementMethod = refinement
     det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(dictionary), params)
 
-    def run(gray: np.ndarray, intr: Intrinsics):
+    def run(gray: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray] | None:
         corners, ids, _ = det.detectMarkers(gray)
         if ids is None or 0 not in ids.ravel():
             return None
@@ -293,7 +302,7 @@ def pupil_method(side_m: float, own_pose: bool) -> Method:
     det = shared_detector()
     flip = np.diag([-1.0, 1.0, -1.0])
 
-    def run(gray: np.ndarray, intr: Intrinsics):
+    def run(gray: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray] | None:
         if own_pose:
             found = det.detect_raw(
                 gray,
@@ -315,7 +324,7 @@ def pupil_method(side_m: float, own_pose: bool) -> Method:
 def artoolkit_raw_method(host: PluginHost, rig: Rig, side_m: float) -> Method:
     tr = host.create("tracker", "artoolkit", PluginContext(host=host, rig=rig), {})
 
-    def run(gray: np.ndarray, intr: Intrinsics):
+    def run(gray: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray] | None:
         found = tr.raw_detect(gray)
         return ippe(found[0].corners, side_m, intr) if found else None
 
@@ -333,7 +342,7 @@ class Row:
     pos: np.ndarray
     rot: np.ndarray
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         p, r = self.pos, self.rot
         out: dict[str, float] = {
             "views": self.views, "misses": self.misses, "wrong_over_10deg": self.wrong
@@ -358,7 +367,7 @@ def evaluate(
     """Every method on the same rendered views (the same seed gives the same poses, blur
     and noise for every artwork)."""
     intr = Intrinsics.from_fov(WIDTH, HEIGHT, HFOV)
-    res: dict[str, dict[float, list]] = {m: {} for m in methods}
+    res: dict[str, dict[float, list[Any]]] = {m: {} for m in methods}
     half_m = 1.2 * art.half_m
     for d in distances:
         rng = np.random.default_rng([seed, round(d * 1000)])
@@ -417,13 +426,13 @@ def print_table(title: str, table: dict[str, dict[float, Row]]) -> None:
         )
 
 
-def single_rig(family: str, marker_id, params: dict | None = None) -> Rig:
+def single_rig(family: str, marker_id: int | str, params: dict[str, Any] | None = None) -> Rig:
     return Rig(
         "single", (RigElement("tag", family, marker_id, SINGLE_SIDE_M, params=params or {}),)
     )
 
 
-def bench_single(host: PluginHost, views: int, raw: bool = True) -> dict:
+def bench_single(host: PluginHost, views: int, raw: bool = True) -> dict[str, Any]:
     A = cv2.aruco
     art_aruco = opencv_marker(A.DICT_4X4_50, 0, SINGLE_SIDE_M)
     art_tag = opencv_marker(A.DICT_APRILTAG_36h11, 0, SINGLE_SIDE_M)
@@ -491,7 +500,7 @@ def bench_single(host: PluginHost, views: int, raw: bool = True) -> dict:
 
 def bench_nest(
     host: PluginHost, views: int, trackers: list[str], compare: list[tuple[str, object]]
-) -> dict:
+) -> dict[str, Any]:
     """Each tracker on its printed Nestmarker; every ``compare`` option (key, value) adds a
     row of the same tracker with that option, on the same views."""
     from edge.rig import nestmarker
@@ -527,14 +536,16 @@ HIRO_DIR = HIRO_PATT.parent / "nyartoolkit_hiro"
 HIRO_SIDE_M = 0.080
 
 
-def _hiro_crossings(gray: np.ndarray, corners: np.ndarray, light_inside: bool):
+def _hiro_crossings(
+    gray: np.ndarray, corners: np.ndarray, light_inside: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Edge crossings of a quad along 5–95 % of each edge: ``(points N×2, edge N, fraction
     along the edge N)``."""
-    from edge.markers import refine
+    from edge.markers import refine, side_length_px
 
     img = gray.astype(np.float32)
     img = 255.0 - img if light_inside else img
-    side = refine.side_length_px(corners)
+    side = side_length_px(corners)
     r = min(max(side / 9.0, 1.5), 6.0)
     steps = np.arange(-r, r + 0.125, 0.25)
     frac = np.linspace(0.05, 0.95, 60)
@@ -547,7 +558,12 @@ def _hiro_crossings(gray: np.ndarray, corners: np.ndarray, light_inside: bool):
     return pts[e], e[0], frac[e[1]]
 
 
-def _folded_residuals(x, model, K, folded: bool):
+def _folded_residuals(
+    x: np.ndarray,
+    model: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    K: np.ndarray,
+    folded: bool,
+) -> np.ndarray:
     """Signed px distances of every crossing to its model edge under the pose ``x[:6]``
     (rvec, t) of a square whose part beyond the hinge line ``n·p = d`` (``n`` at angle
     ``x[6]``, ``d = x[7]`` m, in the marker plane) is folded by ``x[8]`` rad about it."""
@@ -560,10 +576,13 @@ def _folded_residuals(x, model, K, folded: bool):
         n = np.array([np.cos(x[6]), np.sin(x[6]), 0.0])
         d, alpha = x[7], x[8]
 
-        def fold(X):
+        def fold(X: np.ndarray) -> np.ndarray:
             s = X @ n - d
             s = np.where(s > 0, s, 0.0)[:, None]
-            return X - s * n + s * (np.cos(alpha) * n + np.sin(alpha) * np.array([0, 0, 1.0]))
+            return cast(
+                "np.ndarray",
+                X - s * n + s * (np.cos(alpha) * n + np.sin(alpha) * np.array([0, 0, 1.0])),
+            )
 
         sa, sb = A @ n - d, B @ n - d
         u = np.where(np.abs(sb - sa) > 1e-12, -sa / np.where(sb != sa, sb - sa, 1.0), -1.0)
@@ -575,10 +594,13 @@ def _folded_residuals(x, model, K, folded: bool):
         A, B = fold(A2), fold(B2)
     Ac, Bc = A @ R.T + t, B @ R.T + t
     lin = np.cross(Ac, Bc) @ np.linalg.inv(K)
-    return (lin[:, 0] * P[:, 0] + lin[:, 1] * P[:, 1] + lin[:, 2]) / np.hypot(lin[:, 0], lin[:, 1])
+    return cast(
+        "np.ndarray",
+        (lin[:, 0] * P[:, 0] + lin[:, 1] * P[:, 1] + lin[:, 2]) / np.hypot(lin[:, 0], lin[:, 1]),
+    )
 
 
-def bench_hiro(host: PluginHost) -> dict:
+def bench_hiro(host: PluginHost) -> dict[str, Any]:
     """The real Hiro photo under each camera model: RMS of the 4 corners' square fit and
     of every edge crossing (outer square and inner white square) for a flat and for a
     folded square (hinge line, fold angle free), and the tracker's own figures."""
@@ -673,7 +695,7 @@ def bench_hiro(host: PluginHost) -> dict:
     return out
 
 
-def _cell(r: dict) -> str:
+def _cell(r: dict[str, Any]) -> str:
     """One markdown cell of a row dict (``Row.as_dict``): position median / p95 (% of the
     distance), rotation median (°), misses and > 10° errors when there are any."""
     if "pos_median_pct" not in r:
@@ -686,7 +708,7 @@ def _cell(r: dict) -> str:
     return out
 
 
-def _pooled_cell(r: dict) -> str:
+def _pooled_cell(r: dict[str, Any]) -> str:
     return (
         f"{r['pos_median_pct']:.3f} / {r['pos_p95_pct']:.2f} %, "
         f"{r['rot_median_deg']:.3f} / {r['rot_p95_deg']:.2f}°, "
@@ -694,7 +716,7 @@ def _pooled_cell(r: dict) -> str:
     )
 
 
-def markdown(result: dict) -> str:
+def markdown(result: dict[str, Any]) -> str:
     """The tables of docs/trackers.md from a ``--json`` result: per method and distance
     ``position median / p95 % of distance, rotation median °`` (mN misses, wN rotation
     errors over 10°), and the pooled figures."""
@@ -767,7 +789,7 @@ def main(argv: list[str] | None = None) -> int:
     views = 6 if args.quick else args.views
     host = PluginHost()
     parts = args.only or ["single", "nest", "hiro"]
-    result: dict = {"views_per_distance": views}
+    result: dict[str, Any] = {"views_per_distance": views}
     if "single" in parts:
         result["single"] = bench_single(host, views, raw=not args.no_raw)
     if "nest" in parts:

@@ -26,7 +26,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 
@@ -39,10 +39,13 @@ from edge.types import Frame
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from browser import chromium  # (the tests' Chromium launcher, same flags)
 
+from edge.host.loop import Session
+from edge.types import Intrinsics
+
 W, H = 1280, 720
 
 
-def render_frames(n: int) -> tuple[list[np.ndarray], object]:
+def render_frames(n: int) -> tuple[list[np.ndarray], Intrinsics]:
     """``n`` simulator frames at 1280×720 (random views of the Nestmarker) and intrinsics."""
     host = PluginHost(load=["sim", "aruco"])
     cam = host.create("camera", "sim", PluginContext(host),
@@ -56,7 +59,7 @@ def render_frames(n: int) -> tuple[list[np.ndarray], object]:
 
 class Frames:
     images: ClassVar[list[np.ndarray]] = []
-    intrinsics: object = None
+    intrinsics: Intrinsics | None = None
     go = threading.Event()
 
 
@@ -65,16 +68,17 @@ class LiveCamera:
 
     live = True
 
-    def __init__(self, ctx, fps: float = 30.0) -> None:
+    def __init__(self, ctx: PluginContext, fps: float = 30.0) -> None:
         self.period = 1.0 / fps
         self.i = 0
         self.next_t = 0.0
 
-    def open(self):
+    def open(self) -> Intrinsics:
         self.next_t = time.monotonic()
+        assert Frames.intrinsics is not None  # set by main() before any session
         return Frames.intrinsics
 
-    def read(self):
+    def read(self) -> Frame | None:
         delay = self.next_t - time.monotonic()
         if delay > 0:
             time.sleep(delay)
@@ -92,14 +96,15 @@ class MemoryCamera:
 
     live = False
 
-    def __init__(self, ctx, frames: int = 200) -> None:
+    def __init__(self, ctx: PluginContext, frames: int = 200) -> None:
         self.n = frames
         self.i = 0
 
-    def open(self):
+    def open(self) -> Intrinsics:
+        assert Frames.intrinsics is not None  # set by main() before any session
         return Frames.intrinsics
 
-    def read(self):
+    def read(self) -> Frame | None:
         Frames.go.wait()
         if self.i >= self.n:
             return None
@@ -113,13 +118,13 @@ class MemoryCamera:
 
 class BenchCameras:
     @hookimpl
-    def watchpose_register_cameras(self):
+    def watchpose_register_cameras(self) -> list[Registration]:
         return [Registration("bench-live", LiveCamera), Registration("bench-memory", MemoryCamera)]
 
 
 def make_session(
     camera: str, sinks: list[str], extra: list[str], out: Path, tracker: str = "aruco"
-):
+) -> Session:
     host = PluginHost(load=["aruco", "live-view", "mcap", "dataset"])
     host.register(BenchCameras(), "bench")
     flags: dict[str, Any] = {
@@ -136,20 +141,20 @@ def make_session(
     return build_session(host, cfg)
 
 
-def start(session) -> tuple[threading.Thread, dict]:
-    out: dict = {}
+def start(session: Session) -> tuple[threading.Thread, dict[str, Any]]:
+    out: dict[str, Any] = {}
     t = threading.Thread(target=lambda: out.update(summary=session.run()), daemon=True)
     t.start()
     return t, out
 
 
-def wait_url(sink, timeout: float = 30.0) -> str:
+def wait_url(sink: Any, timeout: float = 30.0) -> str:
     deadline = time.monotonic() + timeout
     while sink.station is None or not sink.station.server._thread.is_alive():
         if time.monotonic() > deadline:
             raise RuntimeError("the live view did not start")
         time.sleep(0.02)
-    return sink.url
+    return cast("str", sink.url)
 
 
 def pct(values: list[float], q: float) -> float:
@@ -157,7 +162,7 @@ def pct(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, round(q * (len(s) - 1)))]
 
 
-def latency(page, seconds: float, fps: float, tmp: Path, tracker: str, queue: int) -> None:
+def latency(page: Any, seconds: float, fps: float, tmp: Path, tracker: str, queue: int) -> None:
     session = make_session(
         "bench-live",
         ["live-view"],
@@ -206,7 +211,7 @@ VARIANTS = {
 }
 
 
-def cpu_run(page, name: str, frames: int, tmp: Path) -> tuple[float, int, int]:
+def cpu_run(page: Any, name: str, frames: int, tmp: Path) -> tuple[float, int, int]:
     sinks, extra = VARIANTS[name]
     out_dir = tmp / f"run-{time.monotonic_ns()}"
     session = make_session("bench-memory", sinks, [f"camera.bench-memory.frames={frames}", *extra],
@@ -215,7 +220,7 @@ def cpu_run(page, name: str, frames: int, tmp: Path) -> tuple[float, int, int]:
     thread, out = start(session)
     hub = None
     if "live-view" in sinks:
-        sink = session.parts.sinks["live-view"]
+        sink: Any = session.parts.sinks["live-view"]  # the LiveViewSink (its station)
         page.goto(wait_url(sink))
         hub = sink.station.hub
         while hub.clients < 1:

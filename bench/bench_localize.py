@@ -52,7 +52,7 @@ def frame_1280(host: PluginHost) -> np.ndarray:
     return frame.image
 
 
-def inference(host: PluginHost, rounds: int, per_round: int) -> dict:
+def inference(host: PluginHost, rounds: int, per_round: int) -> dict[str, Any]:
     from plugins.onnx_pose.model import OnnxPoseModel
 
     img = frame_1280(host)
@@ -112,7 +112,7 @@ def inference(host: PluginHost, rounds: int, per_round: int) -> dict:
     return {k: {"median_ms": v, "ratio_to_ort_1": v / ref} for k, v in med.items()}
 
 
-def loop_fps(frames: int) -> dict:
+def loop_fps(frames: int) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for with_model in (False, True, False, True):
         cfg = config_mod.load(

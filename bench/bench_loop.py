@@ -13,15 +13,17 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from typing import Any
 
 import numpy as np
 
 from edge.host import config as config_mod
-from edge.host.hookspecs import Registration, hookimpl
+from edge.host.hookspecs import PluginContext, Registration, hookimpl
 from edge.host.loop import Session
 from edge.host.parts import build_parts
 from edge.host.registry import PluginHost
-from edge.types import Frame, Intrinsics, Tracking
+from edge.host.session_info import FrameResult, SessionInfo, SessionSummary
+from edge.types import Frame, Intrinsics, Sample, Tracking
 
 W, H = 1280, 720
 
@@ -31,16 +33,16 @@ class MemoryCamera:
 
     live = False
 
-    def __init__(self, ctx, frames: int = 1000) -> None:
+    def __init__(self, ctx: PluginContext, frames: int = 1000) -> None:
         self.n = frames
         self.i = 0
         self.image = np.zeros((H, W, 3), np.uint8)
         self.intr = Intrinsics.from_fov(W, H, 65)
 
-    def open(self):
+    def open(self) -> Intrinsics:
         return self.intr
 
-    def read(self):
+    def read(self) -> Frame | None:
         if self.i >= self.n:
             return None
         self.i += 1
@@ -51,10 +53,10 @@ class MemoryCamera:
 
 
 class NoopTracker:
-    def __init__(self, ctx) -> None:
+    def __init__(self, ctx: PluginContext) -> None:
         pass
 
-    def track(self, frame):
+    def track(self, frame: Frame) -> Tracking:
         return Tracking()
 
     def close(self) -> None:
@@ -64,38 +66,38 @@ class NoopTracker:
 class NoopSink:
     wants_frames = True
 
-    def __init__(self, ctx) -> None:
+    def __init__(self, ctx: PluginContext) -> None:
         self.n = 0
 
-    def open(self, info) -> None:
+    def open(self, info: SessionInfo) -> None:
         pass
 
-    def on_frame(self, frame, result) -> None:
+    def on_frame(self, frame: Frame, result: FrameResult) -> None:
         self.n += 1
 
-    def on_sample(self, sample, frame) -> None:
+    def on_sample(self, sample: Sample, frame: Frame) -> None:
         pass
 
-    def close(self, summary) -> None:
+    def close(self, summary: SessionSummary) -> None:
         pass
 
 
 class BenchPlugin:
     @hookimpl
-    def watchpose_register_cameras(self):
+    def watchpose_register_cameras(self) -> list[Registration]:
         return [Registration("memory", MemoryCamera)]
 
     @hookimpl
-    def watchpose_register_trackers(self):
+    def watchpose_register_trackers(self) -> list[Registration]:
         return [Registration("noop", NoopTracker)]
 
     @hookimpl
-    def watchpose_register_sinks(self):
+    def watchpose_register_sinks(self) -> list[Registration]:
         return [Registration("noop", NoopSink)]
 
 
 def direct(n: int) -> float:
-    cam = MemoryCamera(None, n)
+    cam = MemoryCamera(PluginContext(host=PluginHost(entry_points=False)), n)
     cam.open()
     t0 = time.perf_counter()
     while cam.read() is not None:
@@ -103,7 +105,7 @@ def direct(n: int) -> float:
     return time.perf_counter() - t0
 
 
-def through_loop(n: int, host: PluginHost) -> tuple[float, dict]:
+def through_loop(n: int, host: PluginHost) -> tuple[float, dict[str, Any]]:
     cfg = config_mod.from_dict(
         {
             "session": {

@@ -29,6 +29,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any, cast
 
 ROOT = Path(__file__).resolve().parents[1]
 NAME = "bench-object"
@@ -60,9 +61,9 @@ class LoadSampler:
         return {"min": min(s), "median": statistics.median(s), "max": max(s), "n": len(s)}
 
 
-def _state(work: Path) -> dict:
+def _state(work: Path) -> dict[str, Any]:
     try:
-        return json.loads((work / "state.json").read_text())
+        return cast("dict[str, Any]", json.loads((work / "state.json").read_text()))
     except (OSError, ValueError):
         return {}
 

@@ -52,6 +52,7 @@ from models import simdata
 from models.data import TrainData
 from models.nets import NetConfig
 from models.train import Inputs, TrainConfig, fit, input_spec, predict
+from plugins.sim.scene import Scene
 
 SCENE = "pump-room"
 ROT_DEG = 20.0
@@ -73,7 +74,7 @@ def collect_watchpose(out: Path, frames: int) -> Path:
     return ds
 
 
-def world_views(ds_path: Path, scene) -> list[tuple[np.ndarray, np.ndarray]]:
+def world_views(ds_path: Path, scene: Scene) -> list[tuple[np.ndarray, np.ndarray]]:
     """The collected samples' camera poses as world views ``(R_world←cam, centre)``."""
     ds = Dataset.open(ds_path)
     cal = ds.object_calibration
@@ -90,7 +91,7 @@ def world_views(ds_path: Path, scene) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def traditional_views(scene, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def traditional_views(scene: Scene, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """``n`` frames uniformly subsampled from the traditional capture (2 Hz video)."""
     from plugins.sim.trajectory import make_trajectory
 
@@ -100,7 +101,9 @@ def traditional_views(scene, n: int, seed: int) -> list[tuple[np.ndarray, np.nda
     return [traj.pose(float(times[k])) for k in pick]
 
 
-def visible_test_views(host, scene, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def visible_test_views(
+    host: PluginHost, scene: Scene, n: int, seed: int
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """``n`` random views 0.5–2 m on which the primary rig is wholly visible."""
     from edge import PluginContext
     from plugins.sim.camera import SimCamera
@@ -155,7 +158,9 @@ def augment(data: TrainData, centre_mm: np.ndarray) -> TrainData:
                      data.intrinsics, data.rig_names, data.sources)  # fmt: skip
 
 
-def train_and_test(name: str, cfg: TrainConfig, train: TrainData, tests: dict[str, TrainData]):
+def train_and_test(
+    name: str, cfg: TrainConfig, train: TrainData, tests: dict[str, TrainData]
+) -> dict[str, Any]:
     t0 = time.monotonic()
     res = fit(cfg, train, None, None, progress=False)
     spec = input_spec(cfg.net)
@@ -251,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\ntraditional / WatchPose mean error: original {r2[0]:.1f}× location, {r2[1]:.1f}× "
           f"orientation (paper 4.7×, 3.9×); augmented {r4[0]:.1f}×, {r4[1]:.1f}× (paper 23×, 15×)")  # fmt: skip
 
-    def js(v):
+    def js(v: Any) -> Any:
         if isinstance(v, dict):
             return {k: js(x) for k, x in v.items()}
         return v.to_dict() if hasattr(v, "to_dict") else v

@@ -113,7 +113,7 @@ def views_dataset(
     return ds, truth, chosen
 
 
-def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
+def bench_inpaint(args: argparse.Namespace, work: Path, host: PluginHost) -> dict[str, Any]:
     ds, truth, chosen = views_dataset(work, args.views, host)
     trackers = {
         n: host.create("tracker", n, PluginContext(host=host, intrinsics=ds.intrinsics), {})
@@ -122,8 +122,8 @@ def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
     trackers["scene rig"] = host.create(
         "tracker", "aruco", PluginContext(host=host, rig=ds.rig, intrinsics=ds.intrinsics), {}
     )
-    rows: dict[tuple[str, float], dict[str, list]] = {}
-    pictures: dict[str, list] = {}
+    rows: dict[tuple[str, float], dict[str, list[Any]]] = {}
+    pictures: dict[str, list[Any]] = {}
     count: dict[float, int] = {}
     for i, rec, d in chosen:
         count[d] = count.get(d, 0) + 1
@@ -179,10 +179,10 @@ def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
     return {"inpaint": table}
 
 
-def bench_pictures(args, work: Path, host: PluginHost) -> dict:
+def bench_pictures(args: argparse.Namespace, work: Path, host: PluginHost) -> dict[str, Any]:
     """Only the sample pictures of ``inpaint`` (the first view at each distance)."""
     ds, truth, chosen = views_dataset(work, args.views, host)
-    pictures: dict[str, list] = {}
+    pictures: dict[str, list[Any]] = {}
     for i, rec, d in chosen:
         key = f"{d:g}"
         if key in pictures:
@@ -207,7 +207,7 @@ def bench_pictures(args, work: Path, host: PluginHost) -> dict:
     return {}
 
 
-def write_pictures(folder: Path, pictures: dict[str, list]) -> None:
+def write_pictures(folder: Path, pictures: dict[str, list[Any]]) -> None:
     """One strip per distance: raw, each method, clean render (crops around the marker)."""
     folder.mkdir(parents=True, exist_ok=True)
     for d, items in pictures.items():
@@ -235,7 +235,7 @@ def write_pictures(folder: Path, pictures: dict[str, list]) -> None:
         )
 
 
-def bench_zoom(args, work: Path, host: PluginHost) -> dict:
+def bench_zoom(args: argparse.Namespace, work: Path, host: PluginHost) -> dict[str, Any]:
     ds, _, chosen = views_dataset(work, args.views, host)
     K, rig = camera_and_rig(ds)
     big = rig.element("big").corners_mcs()
@@ -327,7 +327,7 @@ def rolled_renders(
     return out
 
 
-def bench_retrack(args, work: Path, host: PluginHost) -> dict:
+def bench_retrack(args: argparse.Namespace, work: Path, host: PluginHost) -> dict[str, Any]:
     """Rotation labels against re-tracking, per distance: the augmented image, and — the
     floor — the simulator's render of the camera really rolled by the same angle, both
     tracked and compared with the same label (the augmentation applied to the tracked
@@ -349,7 +349,7 @@ def bench_retrack(args, work: Path, host: PluginHost) -> dict:
         dist = float(np.linalg.norm(label.position))
         return rot, 100 * geometry.translation_error(got.position, label.position) / dist
 
-    by_d: dict[float, dict[str, dict[str, list]]] = {}
+    by_d: dict[float, dict[str, dict[str, list[Any]]]] = {}
     for i, rec, d in chosen:
         view = View(ds.load_image(i), camera_and_rig(ds)[0], rec.sample.pose)
         for angle in ROLLS_DEG:
@@ -407,7 +407,7 @@ def throughput_dataset(work: Path, n: int, unique: int, host: PluginHost) -> Pat
     return root
 
 
-def bench_throughput(args, work: Path, host: PluginHost) -> dict:
+def bench_throughput(args: argparse.Namespace, work: Path, host: PluginHost) -> dict[str, Any]:
     root = throughput_dataset(work, args.images, args.unique, host)
     cli = [sys.executable, "-m", "edge.cli", "--log-level", "warning", "postprocess", str(root)]
     results = []

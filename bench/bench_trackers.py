@@ -27,6 +27,7 @@ import argparse
 import functools
 import json
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +40,7 @@ from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
 from edge.markers import refine
 from edge.markers.synth import add_noise, look_at_pose, render_elements
+from edge.rig import RigElement
 from edge.types import Frame, Intrinsics
 
 HFOV = 65.0
@@ -49,22 +51,25 @@ NOISE = 2.0
 class Setup:
     host: PluginHost
     name: str
-    options: dict
+    options: dict[str, Any]
 
-    def tracker(self):
+    def tracker(self) -> Any:
         return self.host.create("tracker", self.name, PluginContext(host=self.host), self.options)
 
-    def art(self, e, k):
-        return self.host.marker_family(e.family).artwork(e, k)
+    def art(self, e: RigElement, k: float) -> np.ndarray:
+        art: np.ndarray = self.host.marker_family(e.family).artwork(e, k)
+        return art
 
 
-def views(distance: float):
+def views(distance: float) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     for tilt in (0.0, 22.5, 45.0):
         for j, az in enumerate((0.0, 90.0, 180.0, 270.0)):
             yield look_at_pose(distance, tilt, azimuth_deg=az + 10.0, roll_deg=25.0 * j)
 
 
-def bench_range_accuracy(s: Setup, distances: np.ndarray, rng) -> dict:
+def bench_range_accuracy(
+    s: Setup, distances: np.ndarray, rng: np.random.Generator
+) -> dict[str, Any]:
     intr = Intrinsics.from_fov(1024, 768, HFOV)
     tr = s.tracker()
     rig = tr.rig
@@ -131,7 +136,9 @@ def bench_range_accuracy(s: Setup, distances: np.ndarray, rng) -> dict:
     return {"rows": rows, "ranges_m": ranges}
 
 
-def bench_jitter(s: Setup, distance: float, tilt: float, rng, frames: int = 100) -> dict:
+def bench_jitter(
+    s: Setup, distance: float, tilt: float, rng: np.random.Generator, frames: int = 100
+) -> dict[str, Any]:
     intr = Intrinsics.from_fov(1024, 768, HFOV)
     tr = s.tracker()
     R, t = look_at_pose(distance, tilt, azimuth_deg=30.0)
@@ -167,7 +174,7 @@ def bench_jitter(s: Setup, distance: float, tilt: float, rng, frames: int = 100)
     return res
 
 
-def raw_detector(name: str, tracker):
+def raw_detector(name: str, tracker: Any) -> Callable[[np.ndarray], object] | None:
     """The raw detector call the tracker is compared with."""
     if name == "aruco":
         det = cv2.aruco.ArucoDetector(tracker.dictionary, tracker.params)
@@ -176,7 +183,7 @@ def raw_detector(name: str, tracker):
     return raw
 
 
-def cpu_ms(fn, repeat: int) -> float:
+def cpu_ms(fn: Callable[[], object], repeat: int) -> float:
     """Median process CPU time of ``fn()`` in ms (batches of 5 calls: process_time has a
     coarse tick on some systems)."""
     for _ in range(3):
@@ -190,7 +197,7 @@ def cpu_ms(fn, repeat: int) -> float:
     return 1e3 * float(np.median(samples))
 
 
-def bench_speed(s: Setup, rng, repeat: int = 40) -> list[dict]:
+def bench_speed(s: Setup, rng: np.random.Generator, repeat: int = 40) -> list[dict[str, Any]]:
     out = []
     for (w, h), d in (((1280, 720), 0.6), ((1920, 1080), 1.5)):
         intr = Intrinsics.from_fov(w, h, HFOV)
@@ -215,7 +222,7 @@ def bench_speed(s: Setup, rng, repeat: int = 40) -> list[dict]:
         # CPU time of this process (all threads): far less sensitive than wall-clock time
         # to the other jobs sharing the machine
         cpu_raw = cpu_ms(functools.partial(raw, frame.gray), repeat) if raw else None
-        cpu_track = cpu_ms(lambda tr=tr, frame=frame: tr.track(frame), repeat)
+        cpu_track = cpu_ms(functools.partial(tr.track, frame), repeat)
         cpu_ratio = cpu_track / cpu_raw if cpu_raw else None
         print(
             f"CPU time per frame: raw {cpu_raw:.3f} ms, track {cpu_track:.3f} ms, "
@@ -238,7 +245,7 @@ def bench_speed(s: Setup, rng, repeat: int = 40) -> list[dict]:
     return out
 
 
-def bench_refine(s: Setup, rng, views_n: int = 40) -> dict:
+def bench_refine(s: Setup, rng: np.random.Generator, views_n: int = 40) -> dict[str, Any]:
     """Corner error (px) of each ``edge.markers.refine.refine_corners`` method vs the exact
     projection, on the tracker's own unrefined detections (needs ``tracker.detect`` and a
     ``refine`` option), 40 random views 0.2–1.5 m, tilt 0–45°, blur σ 0.3–1.2 px, noise."""
@@ -287,7 +294,9 @@ def bench_refine(s: Setup, rng, views_n: int = 40) -> dict:
     return res
 
 
-def bench_sim(s: Setup, frames: int = 60, seed: int = 1, trajectory: str = "traditional") -> dict:
+def bench_sim(
+    s: Setup, frames: int = 60, seed: int = 1, trajectory: str = "traditional"
+) -> dict[str, Any]:
     """The ``sim`` camera (blur, noise, exposure, textured scene) on its own trajectory:
     share of frames with a visible element that give a rig pose, per-element detection
     rate where visible, camera position error (mm) vs the simulator's truth, CPU/frame."""
@@ -347,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     s = Setup(PluginHost(), args.tracker, opts)
     rng = np.random.default_rng(0)
     parts = args.only or ["range", "jitter", "speed", "refine", "sim"]
-    result: dict = {"tracker": args.tracker, "options": opts}
+    result: dict[str, Any] = {"tracker": args.tracker, "options": opts}
     if "range" in parts:
         dists = np.round(np.geomspace(0.05, 6.0, 22), 3)
         result["range"] = bench_range_accuracy(s, dists, rng)

@@ -14,11 +14,13 @@ Usage: ``python -m bench.label_probes {crossings,square-fit,profile-cap,misses}`
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterator
 
 import cv2
 import numpy as np
 
 from bench import bench_labels as b
+from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
 from edge.markers import refine, refine_lines, side_length_px, square_fit_rms
 from edge.rig import nestmarker
@@ -28,7 +30,9 @@ NEST_SEED = 15
 SINGLE_SEED = 14
 
 
-def _nest_views(distances: tuple[float, ...], n: int, art, intr: Intrinsics):
+def _nest_views(
+    distances: tuple[float, ...], n: int, art: b.Artwork, intr: Intrinsics
+) -> Iterator[tuple[float, np.ndarray, np.ndarray, np.ndarray]]:
     """``(distance, grey image, R, t)`` of ``n`` random views per distance."""
     for d in distances:
         rng = np.random.default_rng([NEST_SEED, round(d * 1000)])
@@ -41,7 +45,7 @@ def crossings(host: PluginHost) -> None:
     intr = Intrinsics.from_fov(b.WIDTH, b.HEIGHT, b.HFOV)
     rig = nestmarker("aruco:DICT_4X4_50", "nested-aruco:DICT_4X4_50", 0)
     art = b.printed_sheet(rig, host)
-    tracker = host.create("tracker", "aruco", b.PluginContext(host=host, rig=rig), {})
+    tracker = host.create("tracker", "aruco", PluginContext(host=host, rig=rig), {})
     counts: dict[float, list[int]] = {}
     for d, g, _R, _t in _nest_views((1.2, 2.0, 3.0), 8, art, intr):
         dets = tracker.detect(g)
@@ -55,7 +59,7 @@ def square_fit(host: PluginHost) -> None:
     intr = Intrinsics.from_fov(b.WIDTH, b.HEIGHT, b.HFOV)
     hiro_rig = b.single_rig("artoolkit", "hiro", {"pattern": str(b.HIRO_PATT / "hiro.patt")})
     art = b.printed_sheet(hiro_rig, host)
-    tracker = host.create("tracker", "artoolkit", b.PluginContext(host=host, rig=hiro_rig), {})
+    tracker = host.create("tracker", "artoolkit", PluginContext(host=host, rig=hiro_rig), {})
     for d in (0.3, 0.5, 0.8):
         rng = np.random.default_rng([SINGLE_SEED, round(d * 1000)])
         sides, fits = [], []

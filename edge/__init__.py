@@ -36,7 +36,7 @@ from edge.errors import (
 )
 from edge.files import check_writable, read_json
 from edge.host.control import COMMANDS, Ack, Command, CommandRefused
-from edge.host.hookspecs import PluginContext, Registration, hookimpl
+from edge.host.hookspecs import PluginContext, Registration, Subcommands, hookimpl
 from edge.host.interfaces import (
     Camera,
     KnowsItsMarker,
@@ -95,6 +95,7 @@ __all__ = [
     "SessionInfo",
     "SessionSummary",
     "Sink",
+    "Subcommands",
     "Tracker",
     "Tracking",
     "WatchPoseError",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -78,10 +79,10 @@ def rodrigues(rvec: npt.ArrayLike) -> np.ndarray:
     r = np.asarray(rvec, dtype=np.float64).reshape(3)
     theta = float(np.linalg.norm(r))
     if theta < 1e-12:
-        return np.eye(3) + skew(r)
+        return cast("np.ndarray", np.eye(3) + skew(r))
     k = r / theta
     Kx = skew(k)
-    return np.eye(3) + np.sin(theta) * Kx + (1 - np.cos(theta)) * (Kx @ Kx)
+    return cast("np.ndarray", np.eye(3) + np.sin(theta) * Kx + (1 - np.cos(theta)) * (Kx @ Kx))
 
 
 def axis_angle(R: np.ndarray) -> np.ndarray:
@@ -91,7 +92,7 @@ def axis_angle(R: np.ndarray) -> np.ndarray:
     if s < 1e-12:
         return 2.0 * q[1:]
     angle = 2.0 * np.arctan2(s, q[0])
-    return q[1:] / s * angle
+    return cast("np.ndarray", q[1:] / s * angle)
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -114,13 +115,15 @@ def from_matrix(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return T[:3, :3].copy(), T[:3, 3].copy()
 
 
-def compose(R_ab: np.ndarray, t_ab: np.ndarray, R_bc: np.ndarray, t_bc: np.ndarray):
+def compose(
+    R_ab: np.ndarray, t_ab: np.ndarray, R_bc: np.ndarray, t_bc: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """``T_a←c = T_a←b · T_b←c`` as ``(R, t)``."""
     R_ab = np.asarray(R_ab, dtype=np.float64)
     return R_ab @ R_bc, R_ab @ np.asarray(t_bc, dtype=np.float64).reshape(3) + np.reshape(t_ab, 3)
 
 
-def invert(R: np.ndarray, t: np.ndarray):
+def invert(R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``T_b←a`` from ``T_a←b`` as ``(R, t)``."""
     R = np.asarray(R, dtype=np.float64)
     return R.T, -R.T @ np.asarray(t, dtype=np.float64).reshape(3)

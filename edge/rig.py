@@ -30,7 +30,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -73,7 +73,9 @@ class RigElement:
 
     def corners_mcs(self) -> np.ndarray:
         """The element's four corners in the MCS (4×3, metres)."""
-        return square_corners(self.size_m) @ np.asarray(self.R).T + np.asarray(self.t)
+        return cast(
+            "np.ndarray", square_corners(self.size_m) @ np.asarray(self.R).T + np.asarray(self.t)
+        )
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {

@@ -46,6 +46,7 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -53,6 +54,9 @@ from edge import ConfigError, ImuSample
 from firmware_bridge.codec import DEFAULT_MOUNT, Reject, StreamCodec, TimeUnwrapper, parse_mount
 from firmware_bridge.reader import ImuReader
 from firmware_bridge.transport import transport_for_url
+
+if TYPE_CHECKING:
+    from firmware_bridge.transport import Transport
 
 START_V1 = 0x3E  # '>'
 START_V2 = 0x24  # '$'
@@ -325,7 +329,7 @@ def simplebgc_reader(
     cmd = CMD_REALTIME_DATA_CUSTOM if stream == "custom" else CMD_REALTIME_DATA_4
     start = stream_interval_command(cmd, interval_ms, version=version)
 
-    def start_stream(transport) -> None:
+    def start_stream(transport: Transport) -> None:
         transport.write(start)
 
     return ImuReader(

@@ -24,11 +24,12 @@ import shlex
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from edge.host.registry import PluginHost
-from edge.localization import Evaluation
+from edge.localization import Evaluation, InputSpec
 from models import simdata
 from models.data import TrainData, concat
 from models.export import contract_for, export_onnx, parity, write_card
@@ -59,13 +60,15 @@ def training_images(views: simdata.RenderedViews, marker: str) -> TrainData:
     return out
 
 
-def test_views(host: PluginHost, spec, n: int = TEST_VIEWS) -> simdata.RenderedViews:
+def test_views(host: PluginHost, spec: InputSpec, n: int = TEST_VIEWS) -> simdata.RenderedViews:
     """The shipped model's test set: ``n`` random views 0.5–2 m of the scene, seed
     :data:`TEST_SEED` (never used in training), with and without the marker."""
     return simdata.render(host, spec, scene=SCENE, trajectory="random", n=n, seed=TEST_SEED)
 
 
-def evaluate(onnx_path: Path, views: simdata.RenderedViews, mean_pose: np.ndarray | None) -> dict:
+def evaluate(
+    onnx_path: Path, views: simdata.RenderedViews, mean_pose: np.ndarray | None
+) -> dict[str, Any]:
     """Errors of the exported model (onnxruntime, the run-time path) on ``views``."""
     from plugins.onnx_pose.model import OnnxPoseModel
 

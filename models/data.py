@@ -14,7 +14,7 @@ float64 ``[x, y, z (mm), qw, qx, qy, qz]``.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -132,7 +132,7 @@ def from_labelled(
     with tqdm(total=total, desc="load", unit="img", disable=not progress) as bar:
         for s in sets:
 
-            def images(s=s):
+            def images(s: LabelledImages = s) -> Iterator[np.ndarray]:
                 for i in range(len(s)):
                     bar.update(1)
                     yield s.load(i)

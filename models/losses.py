@@ -15,6 +15,7 @@ same for both heads. (MapNet's relative-pose term is not implemented.)
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 from torch import nn
@@ -24,19 +25,19 @@ LOSSES = ("posenet", "learned")
 
 def position_term(t_pred_mm: torch.Tensor, t_true_mm: torch.Tensor) -> torch.Tensor:
     """Mean Euclidean distance (mm)."""
-    return torch.linalg.vector_norm(t_pred_mm - t_true_mm, dim=1).mean()
+    return cast("torch.Tensor", torch.linalg.vector_norm(t_pred_mm - t_true_mm, dim=1).mean())
 
 
 def quaternion_term(q_pred: torch.Tensor, q_true: torch.Tensor) -> torch.Tensor:
     """Mean ``‖q − q̂/‖q̂‖‖`` (labels on the w ≥ 0 hemisphere, as in PoseNet)."""
     qn = q_pred / torch.linalg.vector_norm(q_pred, dim=1, keepdim=True).clamp(min=1e-8)
-    return torch.linalg.vector_norm(q_true - qn, dim=1).mean()
+    return cast("torch.Tensor", torch.linalg.vector_norm(q_true - qn, dim=1).mean())
 
 
 def matrix_term(R_pred: torch.Tensor, R_true: torch.Tensor) -> torch.Tensor:
     """Mean ``‖R − R̂‖_F / (2√2)`` (≈ θ/2 rad, like the quaternion distance)."""
     d = torch.linalg.matrix_norm(R_pred - R_true, ord="fro")
-    return (d / (2.0 * math.sqrt(2.0))).mean()
+    return cast("torch.Tensor", (d / (2.0 * math.sqrt(2.0))).mean())
 
 
 class PoseNetLoss(nn.Module):

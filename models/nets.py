@@ -26,7 +26,7 @@ from __future__ import annotations
 import contextlib
 import io
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import nn
@@ -53,7 +53,7 @@ class NetConfig:
     dropout: float = 0.2
     pretrained: bool = True
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
@@ -129,7 +129,7 @@ def quat_from_matrix(R: torch.Tensor) -> torch.Tensor:
     y = y * torch.sign(R[:, 0, 2] - R[:, 2, 0] + 1e-12)
     z = z * torch.sign(R[:, 1, 0] - R[:, 0, 1] + 1e-12)
     q = torch.stack([w, x, y, z], dim=1)
-    return q / torch.linalg.vector_norm(q, dim=1, keepdim=True)
+    return cast("torch.Tensor", q / torch.linalg.vector_norm(q, dim=1, keepdim=True))
 
 
 def matrix_from_6d(r: torch.Tensor) -> torch.Tensor:
@@ -215,7 +215,7 @@ class PoseRegressor(nn.Module):
 
     def forward_raw(self, feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """From prefix features: normalised translation (N×3) and raw rotation."""
-        return self.head(self.suffix(feats))
+        return cast("tuple[torch.Tensor, torch.Tensor]", self.head(self.suffix(feats)))
 
     def rotation_matrix(self, r: torch.Tensor) -> torch.Tensor | None:
         """N×3×3 of a 6-D rotation output (None for the quaternion head)."""

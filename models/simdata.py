@@ -15,13 +15,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from edge import PluginContext
 from edge.localization import InputSpec, crop_resize, input_intrinsics
 from models.data import TrainData
+
+if TYPE_CHECKING:
+    from plugins.sim.trajectory import Kinematics
 
 DEFAULT_SIZE = (640, 360)  # 16:9, rendered then area-resized like a 1280×720 frame
 
@@ -51,12 +54,12 @@ class _Poses:
         self.fps = fps
         self.duration_s = len(self.views) / fps
 
-    def pose(self, t_s: float):
+    def pose(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         k = int(min(len(self.views) - 1, max(0, np.floor(t_s * self.fps + 1e-9))))
         R, p = self.views[k]
         return R.copy(), p.copy()
 
-    def kinematics(self, t_s: float, lever_arm_cam=None):
+    def kinematics(self, t_s: float, lever_arm_cam: np.ndarray | None = None) -> Kinematics:
         from plugins.sim.trajectory import Kinematics
 
         R, p = self.pose(t_s)

@@ -18,7 +18,7 @@ Reports and calibration: :mod:`firmware_bridge.dualshock`.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from edge import ConfigError, PluginContext, Registration, hookimpl
 from firmware_bridge.codec import parse_mount
@@ -38,7 +38,7 @@ class DualShockSource(ReaderSource):
     )
 
     @staticmethod
-    def probe() -> list[dict]:
+    def probe() -> list[dict[str, Any]]:
         found = []
         for d in enumerate_devices(SONY, 0):
             model = model_of(int(d.get("product_id", 0)))
@@ -86,7 +86,7 @@ class DualShockSource(ReaderSource):
             )
         )
 
-    def stats(self) -> dict:
+    def stats(self) -> dict[str, Any]:
         out = super().stats()
         out["calibration"] = self.reader.assembler.calibration.source
         return out

@@ -15,7 +15,7 @@ Protocol: :mod:`firmware_bridge.wpimu`.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from edge import PluginContext, Registration, hookimpl
 from firmware_bridge.codec import DEFAULT_MOUNT, parse_mount
@@ -48,7 +48,7 @@ class WpImuSource(ReaderSource):
             )
         )
 
-    def stats(self) -> dict:
+    def stats(self) -> dict[str, Any]:
         out = super().stats()
         out["lost_frames"] = self.reader.assembler.lost
         if self.reader.assembler.hello is not None:

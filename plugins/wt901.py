@@ -19,8 +19,9 @@ from __future__ import annotations
 from typing import Literal
 
 from edge import PluginContext, Registration, hookimpl
+from firmware_bridge.codec import DEFAULT_MOUNT
 from firmware_bridge.source import ReaderSource
-from firmware_bridge.wt901 import DEFAULT_MOUNT, parse_mount, wt901_reader
+from firmware_bridge.wt901 import parse_mount, wt901_reader
 
 
 class Wt901Source(ReaderSource):

@@ -33,7 +33,7 @@ from edge.camera_store import save_camera_intrinsics
 from edge.errors import CameraError, ConfigError, InputError
 from edge.files import check_creatable, check_writable
 from edge.host import config as config_mod
-from edge.host.hookspecs import PluginContext
+from edge.host.hookspecs import PluginContext, Subcommands
 from edge.host.registry import PluginHost
 from edge.markers.camera_calibration import (
     CalibrationResult,
@@ -47,7 +47,7 @@ log = logging.getLogger("watchpose.calibrate_camera")
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "calibrate-camera",
         help="camera intrinsics from views of a ChArUco board (live or from image files)",

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -33,6 +34,7 @@ from edge.cli.common import add_session_arguments, host_for, load_config
 from edge.collection.object_calibration import CalibrationView, calibrate
 from edge.errors import ConfigError, InputError
 from edge.files import check_writable, read_json, write_json
+from edge.host.hookspecs import Subcommands
 from edge.host.interfaces import ReferencePointSource
 from edge.types import Frame, Intrinsics
 
@@ -41,7 +43,7 @@ from edge.types import Frame, Intrinsics
 SCRIPTED_MAX_FRAMES = 600
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "calibrate-object",
         help="triangulate object reference points in the MCS (object frame, ball centre)",
@@ -98,7 +100,9 @@ def views_from_file(path: str | Path) -> list[CalibrationView]:
 # -- views from a camera (interactive or scripted) -----------------------------------------
 
 
-def _marker_pose(frame: Frame, tracker: Any, source: ReferencePointSource):
+def _marker_pose(
+    frame: Frame, tracker: Any, source: ReferencePointSource
+) -> tuple[np.ndarray, np.ndarray, str] | None:
     """``(R, t, label)`` of ``T_cam←MCS``: from the tracker, else the source's truth."""
     if tracker is not None:
         tr = tracker.track(frame)
@@ -194,7 +198,7 @@ def interactive_views(
     return views
 
 
-def _frames(camera: Any, intrinsics: Intrinsics | None, limit: int):
+def _frames(camera: Any, intrinsics: Intrinsics | None, limit: int) -> Iterator[Frame]:
     n = 0
     while limit <= 0 or n < limit:
         frame = camera.read()

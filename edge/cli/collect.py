@@ -4,19 +4,21 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from typing import Any
 
 from edge.cli.common import add_session_arguments, host_for, load_config, run_session
 from edge.collection.processor import CollectionProcessor, processor_factory
 from edge.errors import ConfigError
 from edge.files import check_creatable
 from edge.host.config import Config
+from edge.host.hookspecs import Subcommands
 from edge.host.loop import Session
 from edge.host.parts import build_parts
 from edge.host.registry import PluginHost
 from edge.host.session_info import SessionInfo
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "collect",
         help="run a collection session",
@@ -75,9 +77,9 @@ def parse_floats(text: str | None, flag: str) -> list[float] | None:
     return values
 
 
-def collection_flags(args: argparse.Namespace) -> dict:
+def collection_flags(args: argparse.Namespace) -> dict[str, Any]:
     """The collection flags as dotted config keys (plugins map their own flags)."""
-    flags: dict = {}
+    flags: dict[str, Any] = {}
     if args.shells is not None:
         flags["collect.shells"] = parse_floats(args.shells, "--shells")
     if args.lam is not None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import signal
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import edge.collection.processor  # noqa: F401  (registers the [collect] config table)
 from edge.errors import ConfigError
@@ -49,7 +49,7 @@ def add_session_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
 
 
-def session_flags(args: argparse.Namespace) -> dict:
+def session_flags(args: argparse.Namespace) -> dict[str, Any]:
     """CLI flags as dotted config keys (None = not given)."""
     return {
         "session.camera": args.camera,
@@ -91,7 +91,7 @@ def plugin_overrides(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
-def load_config(args: argparse.Namespace, extra: dict | None = None) -> config_mod.Config:
+def load_config(args: argparse.Namespace, extra: dict[str, Any] | None = None) -> config_mod.Config:
     """The config file, then ``--set``, then the flags: the session's, the command's own
     (``extra``) and those plugins added (:func:`plugin_overrides`), in that order."""
     flags = session_flags(args)
@@ -106,11 +106,11 @@ def host_for(cfg: config_mod.Config, args: argparse.Namespace | None = None) -> 
     allow = cfg.section("plugins").load
     existing = getattr(args, "host", None)
     if allow is None and existing is not None:
-        return existing
+        return cast("PluginHost", existing)
     return PluginHost(load=allow)
 
 
-def effective_dict(cfg: config_mod.Config, host: PluginHost) -> dict:
+def effective_dict(cfg: config_mod.Config, host: PluginHost) -> dict[str, Any]:
     """The config with every selected plugin's option defaults filled in."""
     out = cfg.to_dict()
     s = cfg.session

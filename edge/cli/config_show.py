@@ -7,10 +7,11 @@ import json
 
 from edge.cli.common import add_session_arguments, effective_dict, host_for, load_config
 from edge.host import config as config_mod
+from edge.host.hookspecs import Subcommands
 from edge.host.parts import check_names
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "config",
         help="show the effective configuration",

@@ -27,6 +27,7 @@ from edge.collection.overlay import GREY, draw_sphere
 from edge.collection.processor import CollectConfig
 from edge.errors import ConfigError, InputError
 from edge.files import check_writable, write_json
+from edge.host.hookspecs import Subcommands
 
 # View directions of the picture's columns (from the ball centre towards the viewer) and
 # the world "up" shown upwards in each.
@@ -38,7 +39,7 @@ VIEWS: tuple[tuple[str, tuple[float, float, float], tuple[float, float, float]],
 )
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "coverage",
         help="picture and figures of a dataset's virtual balls",

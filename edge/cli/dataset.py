@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from edge.cli.postprocess import open_dataset
 from edge.collection.balls import VirtualBalls
 from edge.errors import ConfigError
+from edge.host.hookspecs import Subcommands
 from edge.types import Sample
 
 
@@ -35,7 +38,7 @@ def _indices(text: str) -> list[int]:
     return out
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser("dataset", help="review, check, edit, merge and pack datasets")
     sub = p.add_subparsers(dest="dataset_command", required=True, metavar="COMMAND")
     r = sub.add_parser("review", help="contact sheets per shell (index, pose, gate figures)")
@@ -89,7 +92,7 @@ def run_review(args: argparse.Namespace) -> int:
     return 0
 
 
-def shell_locator(manifest: dict):
+def shell_locator(manifest: dict[str, Any]) -> Callable[[Sample], bool]:
     """A function sample → inside some shell, from the manifest's collect settings."""
     from edge.cli.coverage import collect_settings
     from edge.dataset import ball_centre

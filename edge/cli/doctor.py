@@ -28,7 +28,7 @@ from typing import Any
 from edge.camera_store import camera_store_dir, load_camera_intrinsics
 from edge.errors import ConfigError, WatchPoseError
 from edge.host import config as config_mod
-from edge.host.hookspecs import PluginContext
+from edge.host.hookspecs import PluginContext, Subcommands
 from edge.host.registry import PluginHost, validate_options
 
 
@@ -47,7 +47,7 @@ class Check:
         return out + (f"\n       fix: {self.fix}" if self.fix else "")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "doctor",
         help="check cameras, intrinsics, motion sources, disk and models; say how to fix",

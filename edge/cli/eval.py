@@ -13,7 +13,7 @@ import numpy as np
 
 from edge.collection.object_calibration import ObjectCalibration
 from edge.errors import ConfigError
-from edge.host.hookspecs import PluginContext
+from edge.host.hookspecs import PluginContext, Subcommands
 from edge.host.registry import PluginHost
 from edge.localization.evaluation import (
     Evaluation,
@@ -28,7 +28,7 @@ from edge.types import CameraPose, Frame
 log = logging.getLogger("watchpose.eval")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "eval",
         help="evaluate a pose model on a labelled dataset (paper's Tables 2 and 4)",
@@ -62,7 +62,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
+def predict(args: argparse.Namespace) -> tuple[Evaluation, dict[str, Any]]:
     """Run the model over the dataset; returns the evaluation and what describes it."""
     data = open_labelled(args.dataset, args.images)
     host = getattr(args, "host", None) or PluginHost()
@@ -108,7 +108,7 @@ def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
                       names=list(data.names)), meta  # fmt: skip
 
 
-def _frame_map(est: Any, oid: str | None, data_frame: str) -> Callable | None:
+def _frame_map(est: Any, oid: str | None, data_frame: str) -> Callable[..., Any] | None:
     """None when the model predicts in the dataset's frame; for an object-frame model on
     MCS-labelled images (a simulator render) the map of its predictions to the MCS through
     the object calibration on its card (then the error includes the calibration's);

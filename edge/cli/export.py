@@ -8,9 +8,10 @@ from __future__ import annotations
 import argparse
 
 from edge.cli.postprocess import open_dataset
+from edge.host.hookspecs import Subcommands
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     from edge.postprocess.exports import FORMATS
     from edge.postprocess.split import RULES
 

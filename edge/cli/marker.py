@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from edge.errors import ConfigError
+from edge.host.hookspecs import Subcommands
 from edge.host.registry import PluginHost
 from edge.rig import Rig, RigElement, nestmarker
 
@@ -37,7 +38,7 @@ FORMATS = ("svg", "pdf", "png")
 SVG_PX_PER_MM = 24.0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser("marker", help="printable markers")
     sub = p.add_subparsers(dest="marker_command", required=True, metavar="SUBCOMMAND")
     m = sub.add_parser(

@@ -5,10 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 
+from edge.host.hookspecs import Subcommands
 from edge.host.registry import PluginHost
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "plugins",
         help="list installed plugins",

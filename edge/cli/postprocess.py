@@ -11,12 +11,18 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from edge.collection.balls import shell_intervals
 from edge.errors import ConfigError, InputError
+from edge.host.hookspecs import Subcommands
+
+if TYPE_CHECKING:
+    from edge.dataset import Dataset
+    from edge.postprocess.pipeline import PostprocessSettings
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "postprocess",
         help="inpaint the marker and augment a dataset into a new one",
@@ -64,7 +70,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def open_dataset(path: str):
+def open_dataset(path: str) -> Dataset:
     """:class:`edge.dataset.Dataset` at ``path``; a folder that is not one is a usage error."""
     from edge.dataset import Dataset
 
@@ -74,7 +80,7 @@ def open_dataset(path: str):
         raise ConfigError(str(exc)) from exc
 
 
-def zoom_ranges(manifest: dict) -> dict[str, tuple[float, float]]:
+def zoom_ranges(manifest: dict[str, Any]) -> dict[str, tuple[float, float]]:
     """Per shell key the distances the zooms imitate: from the next smaller shell (the
     smallest shell's lower bound for the smallest) to the shell."""
     from edge.cli.coverage import collect_settings
@@ -90,7 +96,7 @@ def zoom_ranges(manifest: dict) -> dict[str, tuple[float, float]]:
     return out
 
 
-def settings_from_args(args: argparse.Namespace, manifest: dict):
+def settings_from_args(args: argparse.Namespace, manifest: dict[str, Any]) -> PostprocessSettings:
     from edge.postprocess.exemplar import ExemplarSettings
     from edge.postprocess.inpaint import InpaintSettings
     from edge.postprocess.mask import MaskSettings

@@ -27,7 +27,7 @@ from typing import Any
 from edge.cli.common import add_session_arguments, host_for, load_config
 from edge.errors import ConfigError, InputError
 from edge.host.control import Command
-from edge.host.hookspecs import PluginContext
+from edge.host.hookspecs import PluginContext, Subcommands
 from edge.host.loop import Session
 from edge.host.registry import PluginHost
 
@@ -51,7 +51,7 @@ def available_modes() -> dict[str, Callable[..., Session]]:
     return out
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "serve",
         help="keep the live view page up and start or stop runs from it",
@@ -179,7 +179,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"watchpose serve: {url}", flush=True)
     stop = threading.Event()
 
-    def on_signal(signum, _frame) -> None:  # Ctrl-C / SIGTERM: end the run cleanly, then the page
+    def on_signal(
+        signum: int, _frame: object
+    ) -> None:  # Ctrl-C / SIGTERM: end the run cleanly, then the page
         stop.set()
 
     previous = {}

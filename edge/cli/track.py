@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from edge.errors import ConfigError, InputError, WatchPoseError
-from edge.host.hookspecs import PluginContext
+from edge.host.hookspecs import PluginContext, Subcommands
 from edge.host.registry import PluginHost
 from edge.rig import Rig
 from edge.types import CameraPose, Frame, Intrinsics, Tracking
@@ -29,7 +29,7 @@ from edge.types import CameraPose, Frame, Intrinsics, Tracking
 DEFAULT_HFOV_DEG = 65.0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "track",
         help="run a marker tracker on image files and print every observation",
@@ -111,7 +111,9 @@ def tracking_dict(tk: Tracking) -> dict[str, Any]:
     return {"observations": obs, "rig_pose": rig}
 
 
-def _intrinsics_for(image: np.ndarray, base: Intrinsics | None, hfov: float):
+def _intrinsics_for(
+    image: np.ndarray, base: Intrinsics | None, hfov: float
+) -> tuple[Intrinsics, str]:
     h, w = image.shape[:2]
     if base is None:
         return Intrinsics.from_fov(w, h, hfov), f"assumed: ideal pinhole, hfov {hfov:g}°"

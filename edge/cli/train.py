@@ -10,13 +10,15 @@ import json
 import shlex
 import sys
 from pathlib import Path
+from typing import Any
 
 from edge.errors import ConfigError
 from edge.files import check_creatable
+from edge.host.hookspecs import Subcommands
 from edge.localization.posedata import IMAGE_KINDS, open_labelled
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "train",
         help="train a pose model (PoseNet family) and export it to ONNX (needs the train extra)",
@@ -74,7 +76,7 @@ def require_torch() -> None:
         ) from None
 
 
-def _sets(paths: list[Path], images: str) -> list:
+def _sets(paths: list[Path], images: str) -> list[Any]:
     kinds = IMAGE_KINDS if images == "both" else (images,)
     return [open_labelled(p, k) for p in paths for k in kinds]
 

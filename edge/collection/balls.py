@@ -27,7 +27,7 @@ import itertools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -276,7 +276,7 @@ class Ball:
 
     def uncovered(self) -> np.ndarray:
         """Target directions not yet within reach of a kept viewpoint (M×3)."""
-        return self.targets[~self.covered]
+        return cast("np.ndarray", self.targets[~self.covered])
 
 
 def shell_intervals(

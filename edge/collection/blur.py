@@ -100,7 +100,7 @@ def _blur_uint8_numpy(gray: np.ndarray, h_size: int) -> float:
         p = np.pad(sm, ((max(0, a - 1), b), (0, 0)), mode="symmetric")  # = scipy "reflect"
         off = max(0, a - 1) + 2
 
-        def rows(k: int, p=p, off=off, n=n) -> np.ndarray:
+        def rows(k: int, p: np.ndarray = p, off: int = off, n: int = n) -> np.ndarray:
             return p[off + k : off + k + n - 3]
 
         sharp = np.abs(rows(1) - rows(-1))
@@ -135,14 +135,14 @@ def _blur_uint8_gray(gray: np.ndarray, h_size: int) -> float:
             p = cv2.copyMakeBorder(sm, pad_lo, b, 0, 0, cv2.BORDER_REFLECT)
             n, across = h, slice(2, w - 1)
 
-            def rows(k: int, p=p, n=n, across=across) -> np.ndarray:
+            def rows(k: int, p: np.ndarray = p, n: int = n, across: slice = across) -> np.ndarray:
                 return p[off + k : off + k + n - 3, across]
         else:
             sm = cv2.sepFilter2D(gray, cv2.CV_16S, _CENTRE, _SMOOTH)
             p = cv2.copyMakeBorder(sm, 0, 0, pad_lo, b, cv2.BORDER_REFLECT)
             n, across = w, slice(2, h - 1)
 
-            def rows(k: int, p=p, n=n, across=across) -> np.ndarray:
+            def rows(k: int, p: np.ndarray = p, n: int = n, across: slice = across) -> np.ndarray:
                 return p[across, off + k : off + k + n - 3]
 
         sharp = cv2.absdiff(rows(1), rows(-1))
@@ -151,12 +151,12 @@ def _blur_uint8_gray(gray: np.ndarray, h_size: int) -> float:
         if axis == 0:
             q = cv2.add(p[:-1], p[1:])
 
-            def qrows(k: int, q=q, n=n, across=across) -> np.ndarray:
+            def qrows(k: int, q: np.ndarray = q, n: int = n, across: slice = across) -> np.ndarray:
                 return q[off + k : off + k + n - 3, across]
         else:
             q = cv2.add(p[:, :-1], p[:, 1:])
 
-            def qrows(k: int, q=q, n=n, across=across) -> np.ndarray:
+            def qrows(k: int, q: np.ndarray = q, n: int = n, across: slice = across) -> np.ndarray:
                 return q[across, off + k : off + k + n - 3]
 
         reblur = cv2.absdiff(qrows(b), qrows(-a - 1))

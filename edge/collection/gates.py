@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import cv2
 import numpy as np
@@ -170,7 +170,10 @@ def in_central_box(px: np.ndarray | None, size: tuple[int, int], share: float) -
         return False
     w, h = size
     u, v = px.tolist()
-    return abs(u - 0.5 * (w - 1)) <= 0.5 * share * w and abs(v - 0.5 * (h - 1)) <= 0.5 * share * h
+    return cast(
+        "bool",
+        abs(u - 0.5 * (w - 1)) <= 0.5 * share * w and abs(v - 0.5 * (h - 1)) <= 0.5 * share * h,
+    )
 
 
 class PoseMotion:

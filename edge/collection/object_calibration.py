@@ -23,7 +23,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -77,7 +77,7 @@ def triangulate_dlt(projections: Sequence[np.ndarray], normalised: np.ndarray) -
     X = vt[-1]
     if abs(X[3]) < 1e-12:
         raise InputError("triangulation: the point is at infinity (views nearly parallel)")
-    return X[:3] / X[3]
+    return cast("np.ndarray", X[:3] / X[3])
 
 
 def _reproject(view: CalibrationView, X: np.ndarray) -> np.ndarray:
@@ -130,7 +130,9 @@ def triangulate_points(
             # module (the processor) while only a calibration needs the solver
             from scipy.optimize import least_squares
 
-            def residuals(p: np.ndarray, seen=seen, name=name) -> np.ndarray:
+            def residuals(
+                p: np.ndarray, seen: list[CalibrationView] = seen, name: str = name
+            ) -> np.ndarray:
                 return np.concatenate(
                     [_reproject(v, p) - np.asarray(v.points_px[name], float) for v in seen]
                 )
@@ -179,7 +181,10 @@ class ObjectCalibration:
     @property
     def ball_centre_object(self) -> np.ndarray:
         """The ball centre in the object frame (metres)."""
-        return self.R_mcs_object.T @ (np.asarray(self.ball_centre_mcs) - self.t_mcs_object)
+        return cast(
+            "np.ndarray",
+            self.R_mcs_object.T @ (np.asarray(self.ball_centre_mcs) - self.t_mcs_object),
+        )
 
     def to_object(self, pose: CameraPose) -> CameraPose:
         """A camera pose in the MCS expressed in the object frame."""

@@ -26,7 +26,7 @@ the overlay is drawn for every frame a sink takes.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -119,7 +119,9 @@ def region_boundary(region: RegionSpec, n: int = 180) -> np.ndarray:
     v = np.cross(a, u)
     half = math.radians(90.0 if region.kind == "upper" else region.half_angle_deg)
     phi = np.linspace(0.0, 2.0 * math.pi, n + 1)[:, None]
-    return math.cos(half) * a + math.sin(half) * (np.cos(phi) * u + np.sin(phi) * v)
+    return cast(
+        "np.ndarray", math.cos(half) * a + math.sin(half) * (np.cos(phi) * u + np.sin(phi) * v)
+    )
 
 
 def _runs(mask: np.ndarray) -> list[np.ndarray]:

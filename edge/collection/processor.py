@@ -272,7 +272,7 @@ class CollectionProcessor:
             centre_mcs: np.ndarray | None = np.asarray(
                 self.calibration.ball_centre_mcs, dtype=np.float64
             )
-            to_ball: Callable | None = self.calibration.to_object
+            to_ball: Callable[..., Any] | None = self.calibration.to_object
         else:
             self.pose_frame = "mcs"
             centre = np.asarray(config_section.ball_centre_m, dtype=np.float64)

@@ -8,8 +8,12 @@ imports one of them by name.
 Two kinds of hook:
 
 * **Registration hooks** (``watchpose_register_*``) are called once when the plugin
-  manager starts. Each returns a list of :class:`Registration` (name,
-  factory, summary). A factory is called as ``factory(ctx, **options)`` where ``ctx`` is
+  manager starts. Those of the five kinds (cameras, trackers, sinks, estimators, motion
+  sources) return a list of :class:`Registration` (name, factory, summary);
+  ``watchpose_register_marker_families`` returns :class:`~edge.host.interfaces.MarkerFamily`
+  objects and ``watchpose_register_commands`` adds sub-commands to the
+  :class:`Subcommands` it is given (and returns None). A factory is called as
+  ``factory(ctx, **options)`` where ``ctx`` is
   the :class:`PluginContext` of the session and ``options`` come from the
   ``[camera.NAME]`` / ``[tracker.NAME]`` / ``[sink.NAME]`` … table of the config; the
   factory's keyword parameters (with type annotations and defaults) *are* its config
@@ -27,7 +31,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import pluggy
 
@@ -53,6 +57,15 @@ class Registration:
     name: str
     factory: Callable[..., Any]
     summary: str = ""
+
+
+class Subcommands(Protocol):
+    """The ``watchpose`` command line's table of sub-commands, as
+    :func:`watchpose_register_commands` gets it (argparse's sub-parsers action, whose class
+    is private): ``add_parser`` takes argparse's arguments and returns the new
+    sub-command's :class:`argparse.ArgumentParser`."""
+
+    def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser: ...
 
 
 @dataclass
@@ -129,9 +142,7 @@ def watchpose_register_marker_families() -> list[MarkerFamily]:
 
 
 @hookspec
-def watchpose_register_commands(
-    subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
-) -> None:
+def watchpose_register_commands(subparsers: Subcommands) -> None:
     """Add sub-commands to the ``watchpose`` CLI (like datasette's ``register_commands``).
 
     Call ``subparsers.add_parser(...)`` and ``set_defaults(func=callable)``; the callable

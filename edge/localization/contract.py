@@ -27,13 +27,16 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 
 from edge.errors import InputError
 from edge.types import Intrinsics
+
+if TYPE_CHECKING:
+    from edge.types import CameraPose
 
 FORMAT = "watchpose-pose-model/1"
 KEY_FORMAT = "watchpose.format"
@@ -193,7 +196,7 @@ class PoseModelContract:
         out.update(self.extra)
         return out
 
-    def pose_from_vector(self, vec: np.ndarray):
+    def pose_from_vector(self, vec: np.ndarray) -> CameraPose:
         """The model's 7-vector as a :class:`edge.types.CameraPose` (metres, unit
         quaternion with ``w ≥ 0``) in the model's frame."""
         from edge.geometry import canonical_quat

@@ -19,7 +19,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -33,7 +33,7 @@ def position_errors_mm(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """Per-row Euclidean distance of N×3 (or N×7) positions, both in millimetres."""
     p = np.asarray(pred, dtype=np.float64)[:, :3]
     t = np.asarray(truth, dtype=np.float64)[:, :3]
-    return np.linalg.norm(p - t, axis=1)
+    return cast("np.ndarray", np.linalg.norm(p - t, axis=1))
 
 
 def rotation_errors_deg(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -44,7 +44,7 @@ def rotation_errors_deg(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
     a = a / np.linalg.norm(a, axis=1, keepdims=True)
     b = b / np.linalg.norm(b, axis=1, keepdims=True)
     d = np.clip(np.abs(np.sum(a * b, axis=1)), 0.0, 1.0)
-    return np.degrees(2.0 * np.arccos(d))
+    return cast("np.ndarray", np.degrees(2.0 * np.arccos(d)))
 
 
 def mean_pose(poses: np.ndarray) -> np.ndarray:

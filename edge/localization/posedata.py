@@ -28,6 +28,7 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -116,7 +117,7 @@ def _from_dataset(root: Path) -> LabelledImages:
     )
 
 
-def _from_sim(root: Path, manifest: dict, images: str) -> LabelledImages:
+def _from_sim(root: Path, manifest: dict[str, Any], images: str) -> LabelledImages:
     rigs = manifest.get("rigs") or []
     if not rigs:
         raise InputError(f"{root}: the sim render names no rig")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -41,7 +41,7 @@ class CoverageGrid:
         w, h = self.size
         cu = np.clip((pts[:, 0] / w * self.cols).astype(int), 0, self.cols - 1)
         cv = np.clip((pts[:, 1] / h * self.rows).astype(int), 0, self.rows - 1)
-        return cv * self.cols + cu
+        return cast("np.ndarray", cv * self.cols + cu)
 
     def new_cells(self, view: BoardView) -> int:
         """How many cells still short of ``need`` corners this view would add to."""

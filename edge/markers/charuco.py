@@ -19,7 +19,7 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -95,7 +95,7 @@ class CharucoSpec:
     def image(self, px_per_m: float) -> np.ndarray:
         """The board's artwork, edge to edge, uint8 grey."""
         w, h = (round(s * px_per_m) for s in self.size_m)
-        return self.board().generateImage((w, h), marginSize=0, borderBits=1)
+        return cast("np.ndarray", self.board().generateImage((w, h), marginSize=0, borderBits=1))
 
     def to_dict(self) -> dict[str, Any]:
         return {

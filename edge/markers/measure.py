@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
 
@@ -48,7 +49,7 @@ def chordal_mean(Rs: np.ndarray, weights: np.ndarray) -> np.ndarray:
     M = np.einsum("n,nij->ij", weights, Rs)
     U, _, Vt = np.linalg.svd(M)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    return U @ D @ Vt
+    return cast("np.ndarray", U @ D @ Vt)
 
 
 def average_poses(

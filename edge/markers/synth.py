@@ -11,6 +11,7 @@ Frames: ``R, t`` = ``T_cam←MCS`` (metres); an element's ``R, t`` = ``T_MCS←e
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from typing import cast
 
 import cv2
 import numpy as np
@@ -29,7 +30,7 @@ def artwork_homography(
     # artwork px (u, v) -> element plane (x, y): x = (u + 0.5)·s − size/2, y = size/2 − (v + 0.5)·s
     A = np.array([[s, 0.0, 0.5 * s - size_m / 2], [0.0, -s, size_m / 2 - 0.5 * s], [0, 0, 1.0]])
     P = K @ np.column_stack([R_cam_el[:, 0], R_cam_el[:, 1], np.reshape(t_cam_el, 3)])
-    return P @ A
+    return cast("np.ndarray", P @ A)
 
 
 def render_elements(

@@ -431,7 +431,9 @@ class RigTracker:
             return R2, t2, rms2
         return R, t, rms
 
-    def _joint(self, known: list[_Solved], intr: Intrinsics, prev):
+    def _joint(
+        self, known: list[_Solved], intr: Intrinsics, prev: tuple[np.ndarray, np.ndarray] | None
+    ) -> tuple[np.ndarray, np.ndarray, float, float, float | None, Any] | None:
         obj, img = _correspondences(known)
         starts = []
         for s in known:

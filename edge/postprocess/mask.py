@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from edge import geometry
-from edge.rig import Rig, square_corners
+from edge.rig import Rig, RigElement, square_corners
 from edge.types import CameraPose, Intrinsics
 
 EDGE_SAMPLES = 24  # points per square edge (distortion bends straight edges)
@@ -52,7 +52,9 @@ def cam_from_mcs(
     return geometry.compose(R_cf, t_cf, R_fm, t_fm)
 
 
-def element_outline_cam(element, R_cm: np.ndarray, t_cm: np.ndarray, margin_m: float):
+def element_outline_cam(
+    element: RigElement, R_cm: np.ndarray, t_cm: np.ndarray, margin_m: float
+) -> np.ndarray:
     """The grown square of one rig element as a dense closed polygon in the camera frame."""
     corners = square_corners(element.size_m + 2.0 * margin_m)
     s = np.linspace(0.0, 1.0, EDGE_SAMPLES, endpoint=False)[:, None]

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import cv2
 
-from edge import CameraError, ConfigError, Frame, Intrinsics, Registration, hookimpl
+from edge import CameraError, ConfigError, Frame, Intrinsics, PluginContext, Registration, hookimpl
 
 
 class FolderCamera:
@@ -23,7 +23,9 @@ class FolderCamera:
 
     live = False
 
-    def __init__(self, ctx, folder: str = "", fps: float = 10.0, hfov_deg: float = 60.0) -> None:
+    def __init__(
+        self, ctx: PluginContext, folder: str = "", fps: float = 10.0, hfov_deg: float = 60.0
+    ) -> None:
         if not folder or not Path(folder).is_dir():
             raise ConfigError(f"camera.example-camera.folder must be a folder, got {folder!r}")
         self.files = sorted(Path(folder).glob("*.png"))
@@ -59,7 +61,7 @@ class FolderCamera:
 
 
 @hookimpl
-def watchpose_register_cameras():
+def watchpose_register_cameras() -> list[Registration]:
     return [
         Registration("example-camera", FolderCamera, "example plugin: PNG frames from a folder")
     ]

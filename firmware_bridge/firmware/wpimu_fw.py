@@ -26,8 +26,37 @@ try:
     from micropython import const
 except ImportError:  # CPython
 
-    def const(x):
+    def const(x: int) -> int:
         return x
+
+
+# MicroPython has no typing module and never evaluates annotations; mypy takes any name
+# TYPE_CHECKING as true, so the protocols below exist for it alone.
+TYPE_CHECKING = False
+
+if TYPE_CHECKING:
+    from typing import Protocol
+
+    class I2C(Protocol):
+        """``machine.I2C`` (memory reads and writes of one device)."""
+
+        def writeto_mem(self, addr: int, reg: int, data: bytes) -> None: ...
+
+        def readfrom_mem(self, addr: int, reg: int, n: int) -> bytes: ...
+
+    class Writer(Protocol):
+        """The UART or USB serial the frames go to."""
+
+        def write(self, data: bytes) -> object: ...
+
+    class Clock(Protocol):
+        """MicroPython's ``time`` module (its microsecond ticks)."""
+
+        def ticks_us(self) -> int: ...
+
+        def ticks_diff(self, a: int, b: int) -> int: ...
+
+        def sleep_us(self, us: int) -> None: ...
 
 
 FW_VERSION = const(0x0100)
@@ -51,7 +80,7 @@ R_WHO_AM_I = const(0x75)
 WHO_AM_I_MPU6050 = const(0x68)
 
 
-def _crc_table():
+def _crc_table() -> list[int]:
     table = []
     for i in range(256):
         c = i << 8
@@ -64,13 +93,13 @@ def _crc_table():
 _CRC_TABLE = _crc_table()
 
 
-def crc16(data, crc: int = 0xFFFF):
+def crc16(data: bytes, crc: int = 0xFFFF) -> int:
     for b in data:
         crc = ((crc << 8) & 0xFFFF) ^ _CRC_TABLE[((crc >> 8) ^ b) & 0xFF]
     return crc
 
 
-def frame(kind, seq, payload):
+def frame(kind: int, seq: int, payload: bytes) -> bytes:
     body = bytes((PROTOCOL_VERSION, kind, len(payload), seq & 0xFF)) + payload
     c = crc16(body)
     return bytes((SYNC0, SYNC1)) + body + bytes((c & 0xFF, c >> 8))
@@ -79,23 +108,25 @@ def frame(kind, seq, payload):
 class Mpu6050:
     """The chip: wake it, set the rate and ranges, read one raw sample."""
 
-    def __init__(self, i2c, addr=MPU_ADDR) -> None:
+    def __init__(self, i2c: "I2C", addr: int = MPU_ADDR) -> None:
         self.i2c = i2c
         self.addr = addr
         self.fs_sel = 3  # +-2000 deg/s
         self.afs_sel = 2  # +-8 g
         self.rate_hz = 0
 
-    def _w(self, reg, value) -> None:
+    def _w(self, reg: int, value: int) -> None:
         self.i2c.writeto_mem(self.addr, reg, bytes((value,)))
 
-    def _r(self, reg, n):
+    def _r(self, reg: int, n: int) -> bytes:
         return self.i2c.readfrom_mem(self.addr, reg, n)
 
-    def who_am_i(self):
+    def who_am_i(self) -> int:
         return self._r(R_WHO_AM_I, 1)[0]
 
-    def setup(self, rate_hz: int = 200, fs_sel: int = 3, afs_sel: int = 2, dlpf_cfg: int = 2):
+    def setup(
+        self, rate_hz: int = 200, fs_sel: int = 3, afs_sel: int = 2, dlpf_cfg: int = 2
+    ) -> int:
         who = self.who_am_i()
         if who != WHO_AM_I_MPU6050:
             raise OSError(f"no MPU-6050 at 0x{self.addr:02x} (WHO_AM_I 0x{who:02x})")
@@ -111,10 +142,10 @@ class Mpu6050:
         self.rate_hz = 1000 // (div + 1)
         return who
 
-    def data_ready(self):
+    def data_ready(self) -> bool:
         return bool(self._r(R_INT_STATUS, 1)[0] & 0x01)
 
-    def read_raw(self):
+    def read_raw(self) -> tuple[int, ...]:
         """(ax, ay, az, temp, gx, gy, gz) raw counts."""
         return struct.unpack(">7h", self._r(R_ACCEL_XOUT_H, 14))
 
@@ -126,7 +157,9 @@ class Firmware:
     ``clock`` is MicroPython's ``time`` module on the board (``ticks_us``, ``ticks_diff``,
     ``sleep_us``); the tests hand in a simulated one."""
 
-    def __init__(self, i2c, out, clock, board: str = "pico", rate_hz: int = 200) -> None:
+    def __init__(
+        self, i2c: "I2C", out: "Writer", clock: "Clock", board: str = "pico", rate_hz: int = 200
+    ) -> None:
         self.imu = Mpu6050(i2c)
         self.out = out
         self.clock = clock
@@ -138,7 +171,7 @@ class Firmware:
         self._last = 0
         self.who = 0
 
-    def _send(self, kind, payload) -> None:
+    def _send(self, kind: int, payload: bytes) -> None:
         self.out.write(frame(kind, self.seq, payload))
         self.seq = (self.seq + 1) & 0xFF
 
@@ -151,7 +184,7 @@ class Firmware:
         self._last = self.clock.ticks_us()
         self.hello()
 
-    def now_us(self):
+    def now_us(self) -> int:
         """The device clock: microseconds since start, modulo 2^32 (ticks_us itself wraps
         at a port-dependent period, so differences are accumulated)."""
         now = self.clock.ticks_us()

@@ -24,7 +24,7 @@ naming the device.
 from __future__ import annotations
 
 import importlib
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 from edge import ConfigError
 
@@ -60,4 +60,4 @@ def transport_for_url(url: str, **options: Any) -> Transport:
             "no device given: expected a serial port (e.g. /dev/ttyUSB0) or hid://VID:PID"
         )
     module = importlib.import_module(SCHEMES.get(scheme_of(url), SERIAL_MODULE))
-    return module.Transport(url, **options)
+    return cast("Transport", module.Transport(url, **options))

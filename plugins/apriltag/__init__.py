@@ -9,7 +9,9 @@ means per family and :func:`plugins.apriltag.families.nested_rig` for nested rig
 
 from __future__ import annotations
 
-from edge import ConfigError, Registration, check_writable, hookimpl
+import argparse
+
+from edge import ConfigError, Registration, Subcommands, check_writable, hookimpl
 from plugins.apriltag.families import AprilTagFamily
 from plugins.apriltag.tracker import AprilTagTracker
 
@@ -31,7 +33,7 @@ def watchpose_register_marker_families() -> list[AprilTagFamily]:
 
 
 @hookimpl
-def watchpose_register_commands(subparsers) -> None:
+def watchpose_register_commands(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "apriltag-rig",
         help="write a recursively nested AprilTag rig file (and its artwork as PNG)",
@@ -56,7 +58,7 @@ def watchpose_register_commands(subparsers) -> None:
     p.set_defaults(func=_run_rig_command)
 
 
-def _run_rig_command(args) -> int:
+def _run_rig_command(args: argparse.Namespace) -> int:
     import cv2
 
     from plugins.apriltag.families import nested_rig, render_rig

@@ -191,7 +191,7 @@ class SharedDetector:
         params: DetectorParams,
         camera_params: tuple[float, float, float, float] | None = None,
         tag_size: float | None = None,
-    ):
+    ) -> list[Any]:
         """The library's own ``Detector.detect(gray)`` result (pupil ``Detection`` list),
         all loaded families included; for benchmarks against the raw call. With
         ``camera_params`` (fx, fy, cx, cy in the library's pixel convention) and
@@ -201,9 +201,12 @@ class SharedDetector:
         with self._lock:
             self._ensure(families)
             self._configure(params)
-            if camera_params is None:
-                return self._det.detect(gray)
-            return self._det.detect(gray, True, camera_params, tag_size)
+            found: list[Any] = (
+                self._det.detect(gray)
+                if camera_params is None
+                else self._det.detect(gray, True, camera_params, tag_size)
+            )
+            return found
 
     def detect(
         self, gray: np.ndarray, families: tuple[str, ...], params: DetectorParams

@@ -223,7 +223,7 @@ class AprilTagTracker:
 
     # -- per frame ---------------------------------------------------------------------
 
-    def raw_detect(self, gray: np.ndarray) -> list:
+    def raw_detect(self, gray: np.ndarray) -> list[Any]:
         """The raw ``pupil_apriltags.Detector.detect`` call with this tracker's settings
         (what benchmarks compare the whole tracker with)."""
         return self._detector.detect_raw(gray, self.families, self.params)

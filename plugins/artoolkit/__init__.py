@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from edge import ConfigError, Registration, hookimpl
+from edge import ConfigError, Registration, Subcommands, hookimpl
 from plugins.artoolkit.camparam import load_camera_param
 from plugins.artoolkit.family import ArtoolkitFamily, default_rig
 from plugins.artoolkit.pattern import DEFAULT_BORDER_RATIO
@@ -71,7 +71,7 @@ def _run_camparam(args: argparse.Namespace) -> int:
 
 
 @hookimpl
-def watchpose_register_commands(subparsers: argparse._SubParsersAction) -> None:
+def watchpose_register_commands(subparsers: Subcommands) -> None:
     p = subparsers.add_parser("artoolkit", help="ARToolKit pattern tools (learn a .patt)")
     sub = p.add_subparsers(dest="artoolkit_command", required=True)
     learn = sub.add_parser(

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -59,7 +60,7 @@ class Pattern:
 
     def upright_gray(self) -> np.ndarray:
         """Orientation 0 as grey (mean of B, G, R, as ARToolKit's mono matching), float."""
-        return self.rotations[0].astype(np.float64).mean(axis=0)
+        return cast("np.ndarray", self.rotations[0].astype(np.float64).mean(axis=0))
 
     @classmethod
     def from_upright(cls, name: str, image: np.ndarray) -> Pattern:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import cv2
 import numpy as np
@@ -47,7 +48,7 @@ def pattern_homography(corners: np.ndarray, border_ratio: float, out_px: int) ->
     r = border_ratio
     off = (1.0 - r) / 2.0 + r * 0.5 / out_px
     A = np.array([[r / out_px, 0.0, off], [0.0, r / out_px, off], [0.0, 0.0, 1.0]])
-    return H_marker @ A
+    return cast("np.ndarray", H_marker @ A)
 
 
 def sample_pattern(
@@ -115,7 +116,7 @@ class PatternMatcher:
     def _normalise(rows: np.ndarray) -> np.ndarray:
         rows = rows - rows.mean(axis=1, keepdims=True)
         norm = np.linalg.norm(rows, axis=1, keepdims=True)
-        return rows / np.maximum(norm, 1e-9)
+        return cast("np.ndarray", rows / np.maximum(norm, 1e-9))
 
     def correlations(self, sample: np.ndarray) -> np.ndarray | None:
         """ZNCC of ``sample`` with every (pattern, orientation): array P×4, or None for a
@@ -134,7 +135,7 @@ class PatternMatcher:
             T = self._gray
         v = v - v.mean()
         v /= max(float(np.linalg.norm(v)), 1e-9)
-        return (T @ v).reshape(len(self.patterns), 4)
+        return cast("np.ndarray | None", (T @ v).reshape(len(self.patterns), 4))
 
     def match(self, sample: np.ndarray) -> Match | None:
         """The best (pattern, orientation) for ``sample``; None for a flat sample."""

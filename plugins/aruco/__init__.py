@@ -7,6 +7,8 @@ around a white centre holding the inner ArUco marker).
 
 from __future__ import annotations
 
+from typing import Any
+
 from edge import Registration, hookimpl
 from plugins.aruco.families import ArucoFamily, NestedArucoFamily
 from plugins.aruco.tracker import ArucoTracker
@@ -24,5 +26,5 @@ def watchpose_register_trackers() -> list[Registration]:
 
 
 @hookimpl
-def watchpose_register_marker_families() -> list:
+def watchpose_register_marker_families() -> list[Any]:
     return [ArucoFamily(), NestedArucoFamily()]

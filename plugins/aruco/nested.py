@@ -12,6 +12,7 @@ corrected). Corners come out TL, TR, BR, BL in the marker's upright reading.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import cv2
 import numpy as np
@@ -67,7 +68,9 @@ def sample_cells(gray: np.ndarray, quad: np.ndarray) -> np.ndarray | None:
     warped = cv2.warpPerspective(gray, H, (n, n), flags=cv2.INTER_LINEAR)
     cells = warped.reshape(OUTER_CELLS, _CELL_PX, OUTER_CELLS, _CELL_PX)
     m = 1  # skip one pixel at each cell edge (the central 4×4 of 6×6)
-    return cells[:, m : _CELL_PX - m, :, m : _CELL_PX - m].mean(axis=(1, 3))
+    return cast(
+        "np.ndarray | None", cells[:, m : _CELL_PX - m, :, m : _CELL_PX - m].mean(axis=(1, 3))
+    )
 
 
 def decode_outer(

@@ -150,7 +150,7 @@ class ArucoTracker:
                 f"aruco tracker: needs a grey uint8 image, got {gray.dtype} {gray.shape}"
             )
         corners, ids, rejected = self.detector.detectMarkers(gray)
-        found: list[tuple[str, int, np.ndarray, dict]] = []  # family, id, quad, extra
+        found: list[tuple[str, int, np.ndarray, dict[str, Any]]] = []  # family, id, quad, extra
         quads: list[np.ndarray] = []  # unrefined quads of decoded ArUco markers
         if ids is not None:
             # the same marker may come twice (contours from two threshold windows): keep
@@ -212,7 +212,7 @@ class ArucoTracker:
         quad: np.ndarray,
         family: str,
         marker_id: int,
-        extra: dict,
+        extra: dict[str, Any],
         edges: bool,
     ) -> Detection:
         """A detection with refined corners (always ``lines`` with ``edges``), the edges'

@@ -32,7 +32,7 @@ import shutil
 import time
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -379,7 +379,7 @@ class DatasetSink:
         return {"format": "jpeg", "lossless": False, "jpeg_quality": self.jpeg_quality}
 
     def _new_manifest(
-        self, intrinsics: Intrinsics | None, rig: Rig | None, calibration: dict | None
+        self, intrinsics: Intrinsics | None, rig: Rig | None, calibration: dict[str, Any] | None
     ) -> dict[str, Any]:
         return {
             "format": fmt.FORMAT,
@@ -404,7 +404,7 @@ class DatasetSink:
         if source is None:
             return None
         if isinstance(source, dict):
-            return _json_roundtrip(source)
+            return cast("dict[str, Any] | None", _json_roundtrip(source))
         path = Path(source)
         data = read_json(path, "object calibration")
         if not isinstance(data, dict):
@@ -417,7 +417,7 @@ class DatasetSink:
         manifest: dict[str, Any],
         intrinsics: Intrinsics | None,
         rig: Rig | None,
-        calibration: dict | None,
+        calibration: dict[str, Any] | None,
     ) -> None:
         def fail(what: str) -> ConfigError:
             return ConfigError(

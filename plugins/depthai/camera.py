@@ -30,7 +30,7 @@ from __future__ import annotations
 import datetime as _dt
 import logging
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 from edge import CameraError, ConfigError, Frame, Intrinsics, PluginContext, load_camera_intrinsics
 from plugins.depthai.convert import dai_module, frame_from_img, intrinsics_from_calibration
@@ -190,7 +190,7 @@ class DepthAiCamera:
             return intrinsics_from_calibration(dai, self.calibration, socket, *size)
         if self._ctx_intrinsics is not None:
             self.intrinsics_source = "session.intrinsics"
-            return self._ctx_intrinsics
+            return cast("Intrinsics | None", self._ctx_intrinsics)
         return None
 
     def open(self) -> Intrinsics | None:

@@ -11,7 +11,16 @@ frames (:mod:`plugins.sim.hint_pacing`) so that a run is reproducible.
 
 from __future__ import annotations
 
-from edge import Registration, hookimpl
+from edge import (
+    Frame,
+    NavigationHint,
+    Registration,
+    SessionInfo,
+    SessionSummary,
+    Subcommands,
+    Tracking,
+    hookimpl,
+)
 from plugins.sim.flags import watchpose_add_arguments, watchpose_config_overrides  # noqa: F401
 from plugins.sim.imu_plugin import watchpose_register_motion_sources  # noqa: F401
 
@@ -30,14 +39,14 @@ def watchpose_register_cameras() -> list[Registration]:
 
 
 @hookimpl
-def watchpose_register_commands(subparsers) -> None:
+def watchpose_register_commands(subparsers: Subcommands) -> None:
     from plugins.sim import export
 
     export.register(subparsers)
 
 
 @hookimpl
-def watchpose_navigation_updated(hint) -> None:
+def watchpose_navigation_updated(hint: NavigationHint) -> None:
     """Forward the live view's hint (MCS) to the guided operators of open sim cameras."""
     from plugins.sim.camera import forward_hint
 
@@ -45,7 +54,7 @@ def watchpose_navigation_updated(hint) -> None:
 
 
 @hookimpl
-def watchpose_session_started(info) -> None:
+def watchpose_session_started(info: SessionInfo) -> None:
     """A session paces the open sim cameras' hints by its frames (reproducible runs)."""
     from plugins.sim.camera import open_cameras
 
@@ -54,7 +63,7 @@ def watchpose_session_started(info) -> None:
 
 
 @hookimpl
-def watchpose_frame_tracked(frame, tracking) -> None:
+def watchpose_frame_tracked(frame: Frame, tracking: Tracking) -> None:
     """The processing thread reached ``frame``: hints of earlier frames are all out."""
     from plugins.sim.camera import open_cameras
 
@@ -63,7 +72,7 @@ def watchpose_frame_tracked(frame, tracking) -> None:
 
 
 @hookimpl
-def watchpose_session_stopped(summary) -> None:
+def watchpose_session_stopped(summary: SessionSummary) -> None:
     from plugins.sim.camera import open_cameras
 
     for cam in open_cameras():

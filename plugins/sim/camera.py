@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import threading
 import weakref
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -352,7 +352,9 @@ class SimCamera:
 
     # -- rendering ---------------------------------------------------------------------
 
-    def render_frame(self, t: float, index: int) -> tuple[np.ndarray, np.ndarray | None, dict]:
+    def render_frame(
+        self, t: float, index: int
+    ) -> tuple[np.ndarray, np.ndarray | None, dict[str, Any]]:
         """The frame at trajectory time ``t`` with every enabled effect; the clean twin if
         ``render_clean``. Deterministic in ``(seed, index, t)``."""
         s = self.settings
@@ -384,7 +386,16 @@ class SimCamera:
             clean, _ = self._develop(poses, z, clean=True, t=t, meter=False, gain=gain)
         return img, clean, {"exposure_s": s.exposure_s, "gain": gain, "subframes": n}
 
-    def _develop(self, poses, z, *, clean: bool, t: float, meter: bool, gain: float | None = None):
+    def _develop(
+        self,
+        poses: list[tuple[np.ndarray, np.ndarray]],
+        z: np.ndarray | None,
+        *,
+        clean: bool,
+        t: float,
+        meter: bool,
+        gain: float | None = None,
+    ) -> tuple[np.ndarray, float]:
         s = self.settings
         assert self.renderer is not None and self._ae is not None
         outs = [self.renderer.render(R, C, clean=clean) for R, C in poses]
@@ -504,4 +515,4 @@ def truth_to_json(truth: dict[str, Any]) -> dict[str, Any]:
             return [conv(x) for x in v]
         return v
 
-    return conv(truth)
+    return cast("dict[str, Any]", conv(truth))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import cv2
 import numpy as np
@@ -164,7 +165,7 @@ def disc_kernel(radius_px: float) -> np.ndarray:
     xx, yy = np.meshgrid(g, g)
     inside = (xx * xx + yy * yy <= r * r).astype(np.float32)
     k = inside.reshape(2 * n + 1, ss, 2 * n + 1, ss).mean(axis=(1, 3))
-    return k / k.sum()
+    return cast("np.ndarray", k / k.sum())
 
 
 def defocus(img: np.ndarray, radius_px: float) -> np.ndarray:
@@ -208,7 +209,7 @@ class AutoExposure:
         s = self.settings
         bias = 2.0**s.exposure_bias_ev
         if not s.auto_exposure:
-            return bias
+            return cast("float", bias)
         gain = self.gain
         mean = _mean_value(image) / 255.0
         wanted = float(np.clip(s.ae_target / max(mean, 1e-3), *s.ae_gain_range))
@@ -220,7 +221,7 @@ class AutoExposure:
             a = 1.0 - math.exp(-dt / s.ae_time_constant_s)
             self.gain = self.gain + a * (wanted - self.gain)
         self._t = t_s
-        return gain * bias
+        return cast("float", gain * bias)
 
 
 def apply_gain(img: np.ndarray, gain: float) -> np.ndarray:
@@ -230,7 +231,7 @@ def apply_gain(img: np.ndarray, gain: float) -> np.ndarray:
     out = np.multiply(src, np.float32(gain), dtype=np.float32)  # (cv2.multiply: 2× slower)
     cv2.min(out, 255.0, dst=out)
     cv2.max(out, 0.0, dst=out)
-    return out.reshape(img.shape)
+    return cast("np.ndarray", out.reshape(img.shape))
 
 
 class NoiseBank:

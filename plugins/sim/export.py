@@ -28,7 +28,7 @@ from typing import Any
 
 import cv2
 
-from edge import ConfigError, PluginContext, WatchPoseError
+from edge import ConfigError, PluginContext, Subcommands, WatchPoseError
 from plugins.sim.camera import DEFAULT_HFOV_DEG, SimCamera, truth_to_json
 from plugins.sim.imu_plugin import register_imu_command
 
@@ -66,7 +66,7 @@ against `R`/`t`.
 """
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     """Add ``watchpose sim render``."""
     p = subparsers.add_parser("sim", help="simulator tools (render a synthetic dataset)")
     sub = p.add_subparsers(dest="sim_command", required=True, metavar="COMMAND")

@@ -43,11 +43,22 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
-from edge import ConfigError, ImuSample, MotionSourceError, PluginContext, Registration, hookimpl
+from edge import (
+    ConfigError,
+    ImuSample,
+    MotionSourceError,
+    PluginContext,
+    Registration,
+    Subcommands,
+    hookimpl,
+)
 from plugins.sim.imu import ImuNoise, SimImu
 from plugins.sim.trajectory import TRAJECTORY_KINDS, Trajectory, make_trajectory
+
+if TYPE_CHECKING:
+    from plugins.sim.trajectory import SceneLayout
 
 
 class SimImuSource:
@@ -148,10 +159,12 @@ class SimImuSource:
             layout = None
             if self.scene_name:
                 layout = self._layout()
-            return make_trajectory("scripted", layout, seed=self.seed, path=self.path)
-        return make_trajectory(self.kind, self._layout(), seed=self.seed)
+            return cast(
+                "Trajectory", make_trajectory("scripted", layout, seed=self.seed, path=self.path)
+            )
+        return cast("Trajectory", make_trajectory(self.kind, self._layout(), seed=self.seed))
 
-    def _layout(self):
+    def _layout(self) -> SceneLayout:
         from plugins.sim.scene import Scene  # the render engineer's scene loader
 
         return Scene.load(self.scene_name).layout()
@@ -274,10 +287,10 @@ def stream_to_pty(
             source.close()
         if device.error is not None:
             raise MotionSourceError(f"simulated {protocol} on {pty.port}: {device.error}")
-        return device.samples_written
+        return cast("int", device.samples_written)
 
 
-def register_imu_command(sim_subparsers: argparse._SubParsersAction) -> None:
+def register_imu_command(sim_subparsers: Subcommands) -> None:
     """Add ``watchpose sim imu-pty`` to the ``sim`` command's sub-parsers."""
     p = sim_subparsers.add_parser(
         "imu-pty",

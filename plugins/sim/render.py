@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -92,7 +92,7 @@ class Face:
 
     @property
     def centre(self) -> np.ndarray:
-        return self.polygon.mean(axis=0)
+        return cast("np.ndarray", self.polygon.mean(axis=0))
 
 
 @dataclass
@@ -143,7 +143,18 @@ def _shaded(img: np.ndarray, factor: float) -> np.ndarray:
 
 
 def _rect_face(
-    name, kind, centre, eu, ev, lu, lv, normal, tex, *, specular: float = 0.0, clean=None
+    name: str,
+    kind: str,
+    centre: np.ndarray,
+    eu: np.ndarray,
+    ev: np.ndarray,
+    lu: float,
+    lv: float,
+    normal: np.ndarray,
+    tex: np.ndarray,
+    *,
+    specular: float = 0.0,
+    clean: np.ndarray | None = None,
 ) -> Face:
     origin = centre - 0.5 * lu * eu - 0.5 * lv * ev
     poly = np.array([origin, origin + lu * eu, origin + lu * eu + lv * ev, origin + lv * ev])
@@ -572,7 +583,9 @@ class Renderer:
             np.broadcast_to(np.arange(ch, dtype=np.float32)[:, None], (ch, cw))
         )
 
-    def _distortion_maps(self):
+    def _distortion_maps(
+        self,
+    ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[int, int], tuple[int, int]]:
         w, h = self.intrinsics.size
         uu, vv = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         pts = np.stack([uu.ravel(), vv.ravel()], axis=1).reshape(-1, 1, 2)

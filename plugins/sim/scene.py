@@ -63,12 +63,15 @@ import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from edge import ConfigError, geometry
 from edge.markers import Rig, nestmarker
+
+if TYPE_CHECKING:
+    from plugins.sim.trajectory import SceneLayout
 
 SCENE_DIR = Path(__file__).resolve().parent / "scenes"
 RIG_DIR = Path(__file__).resolve().parent / "rigs"
@@ -137,7 +140,7 @@ def rotation_rpy(rpy_deg: np.ndarray) -> np.ndarray:
     Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
     Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
     Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
+    return cast("np.ndarray", Rz @ Ry @ Rx)
 
 
 def rot_z(yaw_rad: float) -> np.ndarray:
@@ -403,7 +406,7 @@ class Scene:
             )
         return out
 
-    def layout(self, shells_m: tuple[float, ...] | None = None):
+    def layout(self, shells_m: tuple[float, ...] | None = None) -> SceneLayout:
         """The :class:`plugins.sim.trajectory.SceneLayout` the trajectories need."""
         from plugins.sim.trajectory import SceneLayout
 

@@ -43,7 +43,13 @@ def _to_u8(img: np.ndarray) -> np.ndarray:
     return np.clip(img + 0.5, 0, 255).astype(np.uint8)
 
 
-def paint(rng, size, colour_bgr, *, variation: float = 0.04) -> np.ndarray:
+def paint(
+    rng: np.random.Generator,
+    size: tuple[int, int],
+    colour_bgr: tuple[int, int, int],
+    *,
+    variation: float = 0.04,
+) -> np.ndarray:
     """A large painted area: nearly uniform colour, faint low-frequency mottling, a few
     scratches."""
     w, h = size
@@ -60,7 +66,9 @@ def paint(rng, size, colour_bgr, *, variation: float = 0.04) -> np.ndarray:
     return _to_u8(img)
 
 
-def rust(rng, size, colour_bgr) -> np.ndarray:
+def rust(
+    rng: np.random.Generator, size: tuple[int, int], colour_bgr: tuple[int, int, int]
+) -> np.ndarray:
     """Paint with rust blotches (thresholded fractal noise mixed towards brown) and speckle."""
     w, h = size
     base = paint(rng, size, colour_bgr).astype(np.float32)
@@ -72,7 +80,13 @@ def rust(rng, size, colour_bgr) -> np.ndarray:
     return _to_u8(img)
 
 
-def stripes(rng, size, colour_bgr, *, band_frac: float = 0.22) -> np.ndarray:
+def stripes(
+    rng: np.random.Generator,
+    size: tuple[int, int],
+    colour_bgr: tuple[int, int, int],
+    *,
+    band_frac: float = 0.22,
+) -> np.ndarray:
     """Paint with a yellow/black diagonal hazard band across the bottom."""
     w, h = size
     img = paint(rng, size, colour_bgr).astype(np.float32)
@@ -86,7 +100,9 @@ def stripes(rng, size, colour_bgr, *, band_frac: float = 0.22) -> np.ndarray:
     return _to_u8(img)
 
 
-def label(rng, size, colour_bgr, text: str) -> np.ndarray:
+def label(
+    rng: np.random.Generator, size: tuple[int, int], colour_bgr: tuple[int, int, int], text: str
+) -> np.ndarray:
     """Paint with a white name plate: ``text`` in black, a bar code and a warning triangle."""
     w, h = size
     img = paint(rng, size, colour_bgr)
@@ -120,17 +136,21 @@ def label(rng, size, colour_bgr, text: str) -> np.ndarray:
     return img
 
 
-def metal(rng, size, colour_bgr) -> np.ndarray:
+def metal(
+    rng: np.random.Generator, size: tuple[int, int], colour_bgr: tuple[int, int, int]
+) -> np.ndarray:
     """Brushed metal: noise stretched along the texture's x axis."""
     w, h = size
-    n = rng.standard_normal((h, w)).astype(np.float32)
+    n: np.ndarray = rng.standard_normal((h, w)).astype(np.float32)
     n = cv2.blur(n, (max(3, w // 8), 1))
-    n /= max(1e-6, float(n.std()))
+    n = n / max(1e-6, float(n.std()))
     lum = 1.0 + 0.06 * n + 0.05 * fractal_noise(rng, w, h, max(w, h) / 2.0, 2)
     return _to_u8(_tint(colour_bgr, lum))
 
 
-def concrete(rng, size, colour_bgr) -> np.ndarray:
+def concrete(
+    rng: np.random.Generator, size: tuple[int, int], colour_bgr: tuple[int, int, int]
+) -> np.ndarray:
     """Concrete floor tile: multi-scale grey noise, stains, fine grain, expansion joints at
     the tile's edges (the tile repeats)."""
     w, h = size
@@ -163,7 +183,12 @@ def concrete(rng, size, colour_bgr) -> np.ndarray:
     return _to_u8(img)
 
 
-def wall(rng, size, colour_bgr, height_m: float) -> np.ndarray:
+def wall(
+    rng: np.random.Generator,
+    size: tuple[int, int],
+    colour_bgr: tuple[int, int, int],
+    height_m: float,
+) -> np.ndarray:
     """Painted block wall: a darker dado band up to 1.1 m, block joints every 0.2 m, grime
     near the floor. ``size`` covers the wall's full height ``height_m``."""
     w, h = size
@@ -184,7 +209,9 @@ def wall(rng, size, colour_bgr, height_m: float) -> np.ndarray:
     return _to_u8(img)
 
 
-def mat(rng, size, colour_bgr) -> np.ndarray:
+def mat(
+    rng: np.random.Generator, size: tuple[int, int], colour_bgr: tuple[int, int, int]
+) -> np.ndarray:
     """The homogeneous sheet a marker is printed on: uniform colour, very faint grain."""
     w, h = size
     lum = 1.0 + 0.01 * smooth_noise(rng, w, h, max(w, h) / 2.0)

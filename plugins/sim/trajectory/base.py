@@ -38,7 +38,7 @@ import bisect
 import itertools
 import math
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, cast, runtime_checkable
 
 import numpy as np
 
@@ -141,9 +141,10 @@ class SceneLayout:
 
     def mcs_to_world(self, x_mcs: np.ndarray) -> np.ndarray:
         """A point in MCS coordinates (m) to world coordinates (m)."""
-        return (
+        return cast(
+            "np.ndarray",
             self.T_world_mcs[:3, :3] @ np.asarray(x_mcs, dtype=np.float64).reshape(3)
-            + (self.T_world_mcs[:3, 3])
+            + (self.T_world_mcs[:3, 3]),
         )
 
 
@@ -248,7 +249,7 @@ class _BandNoise:
     def __call__(self, t: float) -> np.ndarray:
         if self.amp == 0.0:
             return np.zeros(self.freq.shape[0])
-        return self.amp * np.sin(self.freq * t + self.phase).sum(axis=1)
+        return cast("np.ndarray", self.amp * np.sin(self.freq * t + self.phase).sum(axis=1))
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -273,7 +274,9 @@ def look_at_fast(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
 def sph_to_cart(center: np.ndarray, sph: np.ndarray) -> np.ndarray:
     az, el, r = sph
     ce = math.cos(el)
-    return center + r * np.array([ce * math.cos(az), ce * math.sin(az), math.sin(el)])
+    return cast(
+        "np.ndarray", center + r * np.array([ce * math.cos(az), ce * math.sin(az), math.sin(el)])
+    )
 
 
 def cart_to_sph(center: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -297,7 +300,7 @@ class _Move:
 
     def at(self, t: float) -> np.ndarray:
         s = minimum_jerk((t - self.t0) / (self.t1 - self.t0))
-        return self.a + (self.b - self.a) * s
+        return cast("np.ndarray", self.a + (self.b - self.a) * s)
 
 
 class HandheldTrajectory(abc.ABC):

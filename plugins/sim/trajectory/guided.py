@@ -6,6 +6,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Callable
+from typing import cast
 
 import numpy as np
 
@@ -171,7 +172,7 @@ class GuidedOperator(MoveChain):
         a, b = self._aims[max(0, i - 1)], self._aims[i]
         if mv.t1 <= mv.t0 or np.array_equal(a, b):
             return b
-        return a + (b - a) * minimum_jerk((t - mv.t0) / (mv.t1 - mv.t0))
+        return cast("np.ndarray", a + (b - a) * minimum_jerk((t - mv.t0) / (mv.t1 - mv.t0)))
 
     def marker_for(self, position: np.ndarray) -> np.ndarray:
         """The centre (world, m) of the marker the operator at ``position`` keeps in view:
@@ -223,7 +224,7 @@ class GuidedOperator(MoveChain):
         if sep > 1e-6:
             need = 1.0 - MARKER_AIM_CONE_RAD * float(np.linalg.norm(position - marker)) / sep
             f = min(1.0, 0.5 * (f + need + math.hypot(f - need, _SMOOTH_MAX_WIDTH)))
-        return target + f * (marker - target)
+        return cast("np.ndarray", target + f * (marker - target))
 
     def _sph_at(self, t: float) -> np.ndarray:
         while self._end_time() <= t + 0.05:
