@@ -116,7 +116,7 @@ def code_bits(code: int) -> np.ndarray:
     return np.array([(code >> (19 - i)) & 1 for i in range(20)], dtype=np.uint8)
 
 
-def outer_grid(marker_id: int) -> np.ndarray:
+def outer_grid(marker_id: int | str) -> np.ndarray:
     """8×8 cell grid (0 black, 1 white) of nested-aruco outer marker ``marker_id``."""
     if not isinstance(marker_id, int | np.integer) or not 0 <= int(marker_id) < len(RING_CODES):
         raise ConfigError(
@@ -187,7 +187,7 @@ def get_dictionary(name: str) -> cv2.aruco.Dictionary:
     return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
 
 
-def aruco_grid(dictionary: cv2.aruco.Dictionary, marker_id: int) -> np.ndarray:
+def aruco_grid(dictionary: cv2.aruco.Dictionary, marker_id: int | str) -> np.ndarray:
     """(markerSize+2)² cell grid (0/1) of one ArUco marker with its 1-cell black border."""
     n = dictionary.markerSize + 2
     count = len(dictionary.bytesList)
@@ -208,7 +208,7 @@ class ArucoFamily:
 
     def artwork(self, element: RigElement, px_per_m: float) -> np.ndarray:
         d = get_dictionary(element.family_variant or "DICT_4X4_50")
-        return render_cells(aruco_grid(d, int(element.marker_id)), round(element.size_m * px_per_m))
+        return render_cells(aruco_grid(d, element.marker_id), round(element.size_m * px_per_m))
 
 
 @dataclass
@@ -219,4 +219,4 @@ class NestedArucoFamily:
     name: str = "nested-aruco"
 
     def artwork(self, element: RigElement, px_per_m: float) -> np.ndarray:
-        return render_cells(outer_grid(int(element.marker_id)), round(element.size_m * px_per_m))
+        return render_cells(outer_grid(element.marker_id), round(element.size_m * px_per_m))
