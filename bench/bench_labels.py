@@ -128,6 +128,7 @@ def printed_sheet(rig: Rig, host: PluginHost, dpi: float = 300.0) -> Artwork:
     → MCS map (from the sheet layout: MCS x0, y0 at the top-left margin corner, pixel
     centres at ``(i + 0.5) / k`` mm)."""
     from edge.cli import marker
+    from edge.cli.sheet import MARGIN_MM
 
     with tempfile.TemporaryDirectory() as tmp:
         marker.make(rig, host, Path(tmp), dpi, ["png"], "sheet")
@@ -137,8 +138,8 @@ def printed_sheet(rig: Rig, host: PluginHost, dpi: float = 300.0) -> Artwork:
     mm = 1e-3
     A = np.array(
         [
-            [mm / k, 0, (0.5 / k - marker.MARGIN_MM) * mm + sheet.x0_m],
-            [0, -mm / k, sheet.y0_m - (0.5 / k - marker.MARGIN_MM) * mm],
+            [mm / k, 0, (0.5 / k - MARGIN_MM) * mm + sheet.x0_m],
+            [0, -mm / k, sheet.y0_m - (0.5 / k - MARGIN_MM) * mm],
             [0, 0, 1.0],
         ]
     )

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from edge.cli import marker as sheet_writers
+from edge.cli import sheet as sheet_writers
 from edge.errors import ConfigError
 from edge.markers.charuco import CharucoSpec
 
