@@ -40,7 +40,6 @@ if TYPE_CHECKING:
 
     from edge.host.control import ControlChannel
     from edge.host.interfaces import Camera, MarkerFamily
-    from edge.host.registry import PluginHost
     from edge.host.session_info import SessionInfo, SessionSummary
     from edge.rig import Rig
     from edge.types import Alert, Frame, Intrinsics, NavigationHint, Sample, Tracking
@@ -68,6 +67,21 @@ class Subcommands(Protocol):
     def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser: ...
 
 
+class Host(Protocol):
+    """What a factory may ask of the plugin host (:class:`edge.host.registry.PluginHost`
+    follows it): build another plugin, look one up, find a marker family, fire a hook."""
+
+    def create(
+        self, kind: str, name: str, ctx: PluginContext, options: dict[str, Any] | None = None
+    ) -> Any: ...
+
+    def registration(self, kind: str, name: str) -> Registration: ...
+
+    def marker_family(self, family: str) -> Any: ...
+
+    def fire(self, hook_name: str, **kwargs: Any) -> None: ...
+
+
 @dataclass
 class PluginContext:
     """What a factory may use: the effective config, the rig, the output folder, the host;
@@ -78,7 +92,7 @@ class PluginContext:
     :class:`edge.host.loop.Session` built on these parts, before its sinks open — a live
     view or a remote control submits commands through it; None outside a session."""
 
-    host: PluginHost
+    host: Host
     config: dict[str, Any] = field(default_factory=dict)
     rig: Rig | None = None
     out_dir: Path | None = None
