@@ -50,8 +50,8 @@ from edge.localization import Evaluation, mean_pose
 from edge.localization.evaluation import table_rows
 from models import simdata
 from models.data import TrainData
-from models.nets import NetConfig
-from models.train import Inputs, TrainConfig, fit, input_spec, predict
+from models.nets import NetConfig, input_spec
+from models.train import Inputs, TrainConfig, fit, predict
 from plugins.sim.scene import Scene
 
 SCENE = "pump-room"

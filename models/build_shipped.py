@@ -33,8 +33,8 @@ from edge.localization import Evaluation, InputSpec
 from models import simdata
 from models.data import TrainData, concat
 from models.export import contract_for, export_onnx, parity, write_card
-from models.nets import NetConfig
-from models.train import TrainConfig, fit, input_spec
+from models.nets import NetConfig, input_spec
+from models.train import TrainConfig, fit
 
 REGISTRY = Path(__file__).resolve().parent / "registry"
 SCENE = "pump-room"

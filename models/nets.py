@@ -31,6 +31,8 @@ from typing import Any, cast
 import torch
 from torch import nn
 
+from edge.localization import InputSpec
+
 BACKBONES = ("efficientnet-lite0", "small")
 ROTATIONS = ("quat", "6d")
 
@@ -55,6 +57,12 @@ class NetConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def input_spec(net: NetConfig) -> InputSpec:
+    """The ONNX input contract of a network (RGB, [-1, 1] like efficientnet-lite's
+    TensorFlow original, centre crop to the input's aspect ratio)."""
+    return InputSpec(width=net.width, height=net.height)
 
 
 def _conv_bn(cin: int, cout: int, stride: int) -> nn.Sequential:

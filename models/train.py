@@ -32,7 +32,7 @@ from edge.errors import ConfigError
 from edge.localization import InputSpec, normalise, position_errors_mm, rotation_errors_deg
 from models.data import TrainData
 from models.losses import LOSSES, make_loss, matrix_term, position_term, quaternion_term
-from models.nets import NetConfig, PoseRegressor
+from models.nets import NetConfig, PoseRegressor, input_spec
 
 log = logging.getLogger("watchpose.train")
 CHECKPOINT = "checkpoint.pt"
@@ -63,12 +63,6 @@ class TrainConfig:
         d = asdict(self)
         d["net"] = self.net.to_dict()
         return d
-
-
-def input_spec(net: NetConfig) -> InputSpec:
-    """The ONNX input contract of a network (RGB, [-1, 1] like efficientnet-lite's
-    TensorFlow original, centre crop to the input's aspect ratio)."""
-    return InputSpec(width=net.width, height=net.height)
 
 
 @dataclass

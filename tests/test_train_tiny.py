@@ -56,8 +56,7 @@ def test_torch_and_onnxruntime_agree_within_1e_4(tiny) -> None:
     from edge.localization import open_labelled
     from models.data import from_labelled
     from models.export import parity
-    from models.nets import NetConfig, PoseRegressor
-    from models.train import input_spec
+    from models.nets import NetConfig, PoseRegressor, input_spec
 
     ck = torch.load(tiny["model"] / "checkpoint.pt", weights_only=False)
     net = NetConfig(**ck["config"]["net"])

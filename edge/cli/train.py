@@ -106,8 +106,8 @@ def run(args: argparse.Namespace) -> int:
 
     from models.data import from_labelled
     from models.export import contract_for, export_onnx, parity, write_card
-    from models.nets import NetConfig
-    from models.train import TrainConfig, fit, input_spec
+    from models.nets import NetConfig, input_spec
+    from models.train import TrainConfig, fit
 
     net = NetConfig(
         backbone=args.backbone,
