@@ -41,6 +41,7 @@ the blur of a frame an earlier gate rejected.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol, cast
 
@@ -270,6 +271,10 @@ class Gates:
         self._set_velocity = getattr(motion_monitor, "set_velocity", None)
         self.pose_motion = PoseMotion(limits.max_pose_gap_s, limits.max_resume_gap_s)
         self.counters = dict.fromkeys(self.ORDER, 0)
+        # the chain, in ORDER: gate NAME is the method NAME_gate (a missing one fails here)
+        self._chain: tuple[tuple[str, Callable[[Candidate], str | None]], ...] = tuple(
+            (name, getattr(self, f"{name}_gate")) for name in self.ORDER
+        )
         self._pinhole_of: Any = None
         self._pinhole: tuple[float, float, float, float, bool] = (1.0, 1.0, 0.0, 0.0, False)
         self.imu_stale = False
@@ -412,36 +417,21 @@ class Gates:
     # -- the chain -----------------------------------------------------------------------
 
     def run(self, c: Candidate) -> str | None:
-        """Run the gates in order; the first refusal's reason, or None when kept."""
-        k = self.counters
-        k["tracking"] += 1
-        reason = self.tracking_gate(c)
-        if reason is not None:
-            if reason == "not_tracked":
-                self.pose_motion.lost()
-            return reason
-        rp = c.tracking.rig_pose
-        assert rp is not None
-        k["shell"] += 1
-        reason = self.shell_gate(c)
-        assert c.pose is not None
-        self.pose_motion.update(c.frame.t_ns, c.pose.rotation_world_cam(), c.pose.position)
-        if reason is not None:
-            return reason
-        k["object_view"] += 1
-        reason = self.object_view_gate(c)
-        if reason is not None:
-            return reason
-        k["lambda"] += 1
-        reason = self.lambda_gate(c)
-        if reason is not None:
-            return reason
-        k["motion"] += 1
-        reason = self.motion_gate(c)
-        if reason is not None:
-            return reason
-        k["blur"] += 1
-        return self.blur_gate(c)
+        """Run the gates in :attr:`ORDER`; the first refusal's reason, or None when kept.
+
+        The pose-based motion estimate sees every pose the shell gate located (kept or
+        not) and forgets the last one when tracking is lost."""
+        for name, gate in self._chain:
+            self.counters[name] += 1
+            reason = gate(c)
+            if name == "shell":
+                assert c.pose is not None
+                self.pose_motion.update(c.frame.t_ns, c.pose.rotation_world_cam(), c.pose.position)
+            if reason is not None:
+                if reason == "not_tracked":
+                    self.pose_motion.lost()
+                return reason
+        return None
 
     def describe(self) -> dict[str, Any]:
         """Gate settings as a dataset manifest records them."""
