@@ -26,8 +26,8 @@ and :func:`normalise` are the preprocessing, shared by training (``models/``) an
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
-from typing import TYPE_CHECKING, Any
+from dataclasses import asdict, dataclass, field, fields
+from typing import TYPE_CHECKING, Any, TypeVar, get_type_hints
 
 import cv2
 import numpy as np
@@ -70,32 +70,15 @@ class InputSpec:
     layout: str = "NCHW"
 
     def to_json(self) -> str:
-        d = asdict(self)
-        d["mean"], d["std"] = list(self.mean), list(self.std)
-        return json.dumps(d, sort_keys=True)
+        return _spec_json(self)
 
     @classmethod
     def from_json(cls, text: str, where: str = "model") -> InputSpec:
-        d = _json_object(text, KEY_INPUT, where)
-        try:
-            spec = cls(
-                name=str(d["name"]),
-                width=int(d["width"]),
-                height=int(d["height"]),
-                color=str(d.get("color", "RGB")),
-                scale=float(d.get("scale", 1.0)),
-                mean=_triple(d.get("mean", (0.0, 0.0, 0.0)), "mean"),
-                std=_triple(d.get("std", (1.0, 1.0, 1.0)), "std"),
-                crop=str(d.get("crop", "none")),
-                layout=str(d.get("layout", "NCHW")),
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise InputError(
-                f"{where}: {KEY_INPUT} needs name, width, height (and color, scale, mean[3], "
-                f"std[3], crop): {type(exc).__name__}: {exc}"
-            ) from exc
-        spec.check(where)
-        return spec
+        # a key a model's metadata lacks means the contract's neutral value, not our default
+        absent = {"color": "RGB", "scale": 1.0, "mean": (0.0, 0.0, 0.0),
+                  "std": (1.0, 1.0, 1.0), "crop": "none", "layout": "NCHW"}  # fmt: skip
+        needs = "name, width, height (and color, scale, mean[3], std[3], crop)"
+        return _spec_from_json(cls, text, KEY_INPUT, where, absent, needs)
 
     def check(self, where: str = "model") -> None:
         """Raise one :class:`InputError` for the first value outside the contract."""
@@ -126,28 +109,12 @@ class OutputSpec:
     orientation: str = "camera-to-world"
 
     def to_json(self) -> str:
-        d = asdict(self)
-        d["vector"] = list(self.vector)
-        return json.dumps(d, sort_keys=True)
+        return _spec_json(self)
 
     @classmethod
     def from_json(cls, text: str, where: str = "model") -> OutputSpec:
-        d = _json_object(text, KEY_OUTPUT, where)
-        try:
-            spec = cls(
-                name=str(d["name"]),
-                position_unit=str(d["position_unit"]),
-                frame=str(d["frame"]),
-                vector=tuple(str(v) for v in d["vector"]),
-                orientation=str(d["orientation"]),
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise InputError(
-                f"{where}: {KEY_OUTPUT} needs name, vector, position_unit, frame and "
-                f"orientation: {type(exc).__name__}: {exc}"
-            ) from exc
-        spec.check(where)
-        return spec
+        needs = "name, vector, position_unit, frame and orientation"
+        return _spec_from_json(cls, text, KEY_OUTPUT, where, {}, needs)
 
     def check(self, where: str = "model") -> None:
         if self.position_unit not in POSITION_UNITS:
@@ -210,6 +177,45 @@ class PoseModelContract:
             position=v[:3] / POSITION_UNITS[self.output.position_unit],
             quaternion=canonical_quat(q),
         )
+
+
+Spec = TypeVar("Spec", InputSpec, OutputSpec)
+
+
+def _spec_json(spec: InputSpec | OutputSpec) -> str:
+    """A spec as its metadata value: every field, keys sorted (tuples as JSON lists)."""
+    return json.dumps(asdict(spec), sort_keys=True)
+
+
+def _spec_from_json(
+    cls: type[Spec], text: str, key: str, where: str, absent: dict[str, Any], needs: str
+) -> Spec:
+    """A spec from its metadata value, checked: each field converted to its annotated type;
+    a field in ``absent`` may be missing (that value is taken), any other is required."""
+    d = _json_object(text, key, where)
+    hints = get_type_hints(cls)
+    try:
+        spec = cls(
+            **{
+                f.name: _field_value(
+                    d[f.name] if f.name in d else absent[f.name], hints[f.name], f.name
+                )
+                for f in fields(cls)
+            }
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{where}: {key} needs {needs}: {type(exc).__name__}: {exc}") from exc
+    spec.check(where)
+    return spec
+
+
+def _field_value(value: Any, annotation: Any, name: str) -> Any:
+    """``value`` as a spec field of type ``annotation`` (str, int, float, 3 floats, strs)."""
+    if annotation == tuple[float, float, float]:
+        return _triple(value, name)
+    if annotation == tuple[str, ...]:
+        return tuple(str(v) for v in value)
+    return annotation(value)
 
 
 def _triple(values: Any, what: str) -> tuple[float, float, float]:
