@@ -16,45 +16,32 @@ Config (``[motion_source.simplebgc]``)::
 Protocol: :mod:`firmware_bridge.simplebgc`.
 """
 
-from __future__ import annotations
-
+from dataclasses import dataclass
 from typing import Literal
 
-from edge import PluginContext, Registration, hookimpl
-from firmware_bridge.codec import DEFAULT_MOUNT, parse_mount
+from edge import Registration, hookimpl
+from firmware_bridge.reader import ImuReader
 from firmware_bridge.simplebgc import simplebgc_reader
-from firmware_bridge.source import ReaderSource
+from firmware_bridge.source import SerialImuSource
 
 
-class SimpleBgcSource(ReaderSource):
+@dataclass(frozen=True, kw_only=True, eq=False)
+class SimpleBgcSource(SerialImuSource):
     """:class:`edge.MotionSource` of a SimpleBGC controller on ``port``."""
 
-    def __init__(
-        self,
-        ctx: PluginContext | None,
-        *,
-        port: str,
-        baudrate: int = 115200,
-        version: Literal[1, 2] = 2,
-        stream: Literal["custom", "rt4"] = "custom",
-        interval_ms: int = 5,
-        mount: str = DEFAULT_MOUNT,
-        timestamps: Literal["host", "device"] = "device",
-        queue_size: int = 2048,
-        reconnect_s: float = 10.0,
-    ) -> None:
-        super().__init__(
-            simplebgc_reader(
-                port,
-                baudrate=baudrate,
-                R_cam_dev=parse_mount(mount, "SimpleBGC"),
-                version=version,
-                interval_ms=interval_ms,
-                stream=stream,
-                timestamps=timestamps,
-                queue_size=queue_size,
-                reconnect_s=reconnect_s,
-            )
+    device = "SimpleBGC"
+    baudrate: int = 115200
+    version: Literal[1, 2] = 2
+    stream: Literal["custom", "rt4"] = "custom"
+    interval_ms: int = 5
+
+    def make_reader(self) -> ImuReader:
+        return simplebgc_reader(
+            self.port,
+            version=self.version,
+            interval_ms=self.interval_ms,
+            stream=self.stream,
+            **self.link(),
         )
 
 

@@ -13,40 +13,24 @@ Config (``[motion_source.wpimu]``)::
 Protocol: :mod:`firmware_bridge.wpimu`.
 """
 
-from __future__ import annotations
+from dataclasses import dataclass
+from typing import Any
 
-from typing import Any, Literal
-
-from edge import PluginContext, Registration, hookimpl
-from firmware_bridge.codec import DEFAULT_MOUNT, parse_mount
-from firmware_bridge.source import ReaderSource
+from edge import Registration, hookimpl
+from firmware_bridge.reader import ImuReader
+from firmware_bridge.source import SerialImuSource
 from firmware_bridge.wpimu import wpimu_reader
 
 
-class WpImuSource(ReaderSource):
+@dataclass(frozen=True, kw_only=True, eq=False)
+class WpImuSource(SerialImuSource):
     """:class:`edge.MotionSource` of the wpimu board on ``port``."""
 
-    def __init__(
-        self,
-        ctx: PluginContext | None,
-        *,
-        port: str,
-        baudrate: int = 460800,
-        mount: str = DEFAULT_MOUNT,
-        timestamps: Literal["host", "device"] = "device",
-        queue_size: int = 2048,
-        reconnect_s: float = 10.0,
-    ) -> None:
-        super().__init__(
-            wpimu_reader(
-                port,
-                baudrate=baudrate,
-                R_cam_dev=parse_mount(mount, "wpimu"),
-                timestamps=timestamps,
-                queue_size=queue_size,
-                reconnect_s=reconnect_s,
-            )
-        )
+    device = "wpimu"
+    baudrate: int = 460800
+
+    def make_reader(self) -> ImuReader:
+        return wpimu_reader(self.port, **self.link())
 
     def stats(self) -> dict[str, Any]:
         out = super().stats()

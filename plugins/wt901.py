@@ -14,42 +14,26 @@ Config (``[motion_source.wt901]``), the factory's keywords::
 Protocol and axes: :mod:`firmware_bridge.wt901`; reader: :mod:`firmware_bridge.reader`.
 """
 
-from __future__ import annotations
-
+from dataclasses import dataclass
 from typing import Literal
 
-from edge import PluginContext, Registration, hookimpl
-from firmware_bridge.codec import DEFAULT_MOUNT
-from firmware_bridge.source import ReaderSource
-from firmware_bridge.wt901 import parse_mount, wt901_reader
+from edge import Registration, hookimpl
+from firmware_bridge.reader import ImuReader
+from firmware_bridge.source import SerialImuSource
+from firmware_bridge.wt901 import wt901_reader
 
 
-class Wt901Source(ReaderSource):
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Wt901Source(SerialImuSource):
     """:class:`edge.MotionSource` of a WT901 on ``port``."""
 
-    def __init__(
-        self,
-        ctx: PluginContext | None,
-        *,
-        port: str,
-        baudrate: int = 9600,
-        mount: str = DEFAULT_MOUNT,
-        timestamps: Literal["host", "device"] = "host",
-        strict: bool = False,
-        queue_size: int = 2048,
-        reconnect_s: float = 10.0,
-    ) -> None:
-        super().__init__(
-            wt901_reader(
-                port,
-                baudrate=baudrate,
-                R_cam_dev=parse_mount(mount),
-                timestamps=timestamps,
-                strict=strict,
-                queue_size=queue_size,
-                reconnect_s=reconnect_s,
-            )
-        )
+    device = "WT901"
+    baudrate: int = 9600
+    timestamps: Literal["host", "device"] = "host"
+    strict: bool = False
+
+    def make_reader(self) -> ImuReader:
+        return wt901_reader(self.port, strict=self.strict, **self.link())
 
 
 @hookimpl
