@@ -24,6 +24,8 @@ The wings of the package, in the order of the pipeline::
 Conventions (frames, units, the 7-D pose) are in :mod:`edge.types`.
 """
 
+import importlib.metadata
+
 from edge.camera_store import load_camera_intrinsics, save_camera_intrinsics
 from edge.errors import (
     CameraError,
@@ -61,7 +63,7 @@ from edge.types import (
     Tracking,
 )
 
-__version__ = "0.1.0"
+__version__ = importlib.metadata.version("watchpose")  # pyproject.toml's, as installed
 
 __all__ = [
     "COMMANDS",

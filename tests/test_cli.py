@@ -176,3 +176,16 @@ def test_example_plugin_is_listed_and_swaps_the_camera(example_site, frames_dir,
     s = json.loads(out.read_text())
     assert s["end_reason"] == "end of stream" and s["captured"] == 25
     assert s["captured"] == s["processed"] + s["dropped"]
+
+
+def test_version_is_the_package_metadata() -> None:
+    """``--version`` and ``edge.__version__`` are pyproject.toml's version, read from the
+    installed metadata (not a copy kept by hand)."""
+    import tomllib
+
+    import edge
+
+    version = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
+    assert edge.__version__ == version
+    r = watchpose("--version")
+    assert r.returncode == 0 and r.stdout.strip() == f"watchpose {version}"
