@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, TypeVar, get_type_hints
 
 from edge.errors import ConfigError
-from edge.host.registry import KINDS, coerce
+from edge.host.schema import KINDS, coerce
 
 _SECTIONS: dict[str, type] = {}
 T = TypeVar("T")
