@@ -40,6 +40,7 @@ import numpy as np
 
 from bench.harness import Bench
 from edge import geometry
+from edge.cli.startup import register_config_sections
 from edge.collection.balls import SphereGrid, nearest_brute_force
 from edge.collection.blur import BlurMeter, blur_effect
 from edge.collection.gates import Candidate
@@ -414,6 +415,7 @@ SECTIONS: dict[str, Callable[[argparse.Namespace], Bench]] = {
 
 
 def main(argv: list[str] | None = None) -> int:
+    register_config_sections()  # the wings' config tables, as `watchpose` starts
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--only", nargs="*", choices=sorted(SECTIONS), help="sections to run")
     p.add_argument("--repeat", type=int, default=200, help="timed calls per fast case")

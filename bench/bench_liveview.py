@@ -39,6 +39,7 @@ from edge.types import Frame
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from browser import chromium  # (the tests' Chromium launcher, same flags)
 
+from edge.cli.startup import register_config_sections
 from edge.host.loop import Session
 from edge.types import Intrinsics
 
@@ -238,6 +239,7 @@ def cpu_run(page: Any, name: str, frames: int, tmp: Path) -> tuple[float, int, i
 
 
 def main() -> None:
+    register_config_sections()  # the wings' config tables, as `watchpose` starts
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -30,6 +30,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from edge.cli.startup import register_config_sections
 from edge.host import config as config_mod
 from edge.host.hookspecs import PluginContext
 from edge.host.loop import Session
@@ -135,6 +136,7 @@ def loop_fps(frames: int) -> dict[str, Any]:
 
 
 def main() -> int:
+    register_config_sections()  # the wings' config tables, as `watchpose` starts
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--rounds", type=int, default=7)
     p.add_argument("--per-round", type=int, default=20)

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from edge.cli.startup import register_config_sections
 from edge.host import config as config_mod
 from edge.host.hookspecs import PluginContext, Registration, hookimpl
 from edge.host.loop import Session
@@ -124,6 +125,7 @@ def through_loop(n: int, host: PluginHost) -> tuple[float, dict[str, Any]]:
 
 
 def main() -> None:
+    register_config_sections()  # the wings' config tables, as `watchpose` starts
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -43,6 +43,7 @@ import numpy as np
 
 from edge import geometry
 from edge.cli import main as cli
+from edge.cli.startup import register_config_sections
 from edge.collection.object_calibration import ObjectCalibration
 from edge.dataset import Dataset
 from edge.host.registry import PluginHost
@@ -176,6 +177,7 @@ def train_and_test(
 
 
 def main(argv: list[str] | None = None) -> int:
+    register_config_sections()  # the wings' config tables, as `watchpose` starts
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("runs/paper"))
     p.add_argument("--frames", type=int, default=1500, help="collection session length")

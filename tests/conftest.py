@@ -9,8 +9,16 @@ import cv2
 import numpy as np
 import pytest
 
+from edge.cli.startup import register_config_sections
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """The test process starts like the ``watchpose`` host: the wings' config tables are
+    registered before any test loads a config."""
+    register_config_sections()
 
 
 @pytest.fixture(autouse=True)

@@ -14,6 +14,7 @@ import typing
 from collections.abc import Iterator
 
 from edge import __version__
+from edge.cli.startup import register_config_sections
 from edge.errors import ConfigError, InputError, WatchPoseError
 from edge.host.registry import PluginHost
 from edge.host.text import plain_text
@@ -173,6 +174,7 @@ def _early_log_level(argv: list[str]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    register_config_sections()
     try:
         level = _early_log_level(argv)
         setup_logging(level if level in LOG_LEVELS else "info")

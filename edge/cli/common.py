@@ -7,7 +7,6 @@ import signal
 from pathlib import Path
 from typing import Any, cast
 
-import edge.collection.processor  # noqa: F401  (registers the [collect] config table)
 from edge.errors import ConfigError
 from edge.files import write_json
 from edge.host import config as config_mod

@@ -12,9 +12,12 @@ Layout of the file (every table optional)::
     [tracker.aruco]           # likewise for [sink.NAME], [estimator.NAME], [motion_source.NAME]
     [collect]                 # the collection session's settings (edge.collection.processor)
 
-Host sections are dataclasses registered with :func:`register_section`; their fields are
-the valid keys and their annotations the types. A wrong key or value raises one
-:class:`ConfigError` naming the key and what would be valid.
+Tables are dataclasses: their fields are the valid keys and their annotations the types.
+The host's own (``[session]``, ``[plugins]``) are known here; a wing's table is added by
+its owner when the host starts (:func:`add_section`, called from
+:func:`edge.cli.startup.register_config_sections`), never as a side effect of an import,
+so what validates does not depend on what happens to be imported. A wrong key or value
+raises one :class:`ConfigError` naming the key and what would be valid.
 """
 
 from __future__ import annotations
@@ -29,18 +32,43 @@ from typing import Any, TypeVar, get_type_hints
 from edge.errors import ConfigError
 from edge.host.schema import KINDS, coerce
 
-_SECTIONS: dict[str, type] = {}
 T = TypeVar("T")
+SECTION_ATTR = "__config_section__"
 
 
 def register_section(name: str) -> Callable[[type[T]], type[T]]:
-    """Class decorator: make a dataclass the schema of config table ``[name]``."""
+    """Class decorator that names a dataclass the schema of config table ``[name]``. A
+    marker only: it registers nothing; the table's owner registers the class when the
+    host starts, with :func:`add_section`."""
 
     def deco(cls: type[T]) -> type[T]:
-        _SECTIONS[name] = cls
+        setattr(cls, SECTION_ATTR, name)
         return cls
 
     return deco
+
+
+def add_section(cls: type, name: str | None = None) -> None:
+    """Make dataclass ``cls`` the schema of config table ``[name]`` (default: the name its
+    :func:`register_section` marker gives). Called by the table's owner at host start-up;
+    adding the same class again changes nothing, another class under a taken name is a
+    ``ValueError``."""
+    name = name or getattr(cls, SECTION_ATTR, None)
+    if not name:
+        raise ValueError(f"{cls.__name__}: no table name (give one, or mark the class)")
+    if not dataclasses.is_dataclass(cls):
+        raise ValueError(f"[{name}]: {cls.__name__} is not a dataclass")
+    known = _SECTIONS.get(name)
+    if known is not None and known is not cls:
+        raise ValueError(
+            f"[{name}] is {known.__qualname__}'s table already, not {cls.__qualname__}'s"
+        )
+    _SECTIONS[name] = cls
+
+
+def sections() -> dict[str, type]:
+    """The config tables known now (name → dataclass), the host's first."""
+    return dict(_SECTIONS)
 
 
 @register_section("session")
@@ -93,6 +121,10 @@ class PluginsConfig:
     load: list[str] | None = None
 
 
+# The host's own tables; the wings' are added at start-up (add_section).
+_SECTIONS: dict[str, type] = {"session": SessionConfig, "plugins": PluginsConfig}
+
+
 @dataclass
 class Config:
     """The effective configuration: validated host sections plus raw plugin tables."""
@@ -106,6 +138,11 @@ class Config:
         return section
 
     def section(self, name: str) -> Any:
+        if name not in self.sections:
+            raise KeyError(
+                f"no config table [{name}] in this config: it was loaded before its owner "
+                "registered it (edge.cli.startup.register_config_sections() at start-up)"
+            )
         return self.sections[name]
 
     def options(self, kind: str, name: str) -> dict[str, Any]:
