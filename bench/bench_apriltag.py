@@ -35,15 +35,8 @@ HFOV_DEG = 60.0
 NOISE = 2.0
 
 
-def _scene(
-    rig: Rig,
-    intr: Intrinsics,
-    dist: float,
-    tilt: float,
-    az: float,
-    roll: float,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _scene(rig: Rig, intr: Intrinsics, dist: float, tilt: float, az: float, roll: float,
+           rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     R, t = synth.look_at_pose(dist, tilt, az, roll_deg=roll)
     img = synth.render_elements(rig.elements, fams.AprilTagFamily().artwork, R, t, intr, 200)
     return synth.add_noise(img, NOISE, rng), R, t

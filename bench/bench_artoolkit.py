@@ -45,15 +45,8 @@ NOISE = 2.0
 FAMILY = ArtoolkitFamily()
 
 
-def _view(
-    rig: Rig,
-    intr: Intrinsics,
-    dist: float,
-    tilt: float,
-    az: float,
-    roll: float,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _view(rig: Rig, intr: Intrinsics, dist: float, tilt: float, az: float, roll: float,
+          rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     R, t = synth.look_at_pose(dist, tilt, az, roll_deg=roll)
     img = synth.render_elements(rig.elements, FAMILY.artwork, R, t, intr, 200)
     return synth.add_noise(img, NOISE, rng), R, t

@@ -36,7 +36,7 @@ from edge.errors import (
     SessionAbort,
     WatchPoseError,
 )
-from edge.files import check_writable, read_json
+from edge.files import check_creatable, check_writable, read_json
 from edge.host.control import COMMANDS, Ack, Command, CommandRefused
 from edge.host.hookspecs import PluginContext, Registration, Subcommands, hookimpl
 from edge.host.interfaces import (
@@ -102,6 +102,7 @@ __all__ = [
     "Tracking",
     "WatchPoseError",
     "__version__",
+    "check_creatable",
     "check_writable",
     "hookimpl",
     "load_camera_intrinsics",

@@ -20,9 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from edge.errors import InputError
+from edge import InputError, Intrinsics
 from edge.localization import InputSpec, LabelledImages, crop_resize, input_intrinsics
-from edge.types import Intrinsics
 
 
 def data_sha256(images: np.ndarray, poses: np.ndarray) -> str:

@@ -3,9 +3,14 @@
 * ``plugins/``, ``examples/`` and ``firmware_bridge/`` import only the public API: the
   top-level ``edge`` (names in ``edge.__all__``), ``edge.geometry``, ``edge.markers`` and
   ``edge.dataset`` (names in their ``__all__``).
+* ``models/`` (training, export, the shipped model's build) stands above the plugins: it
+  imports the public API, the plugins (the simulator renders its training views) and the
+  plugin host (``edge.host.registry.PluginHost``, to run them); nothing in ``edge/``,
+  ``plugins/`` or ``firmware_bridge/`` imports it — the host reaches it only through the
+  ``train`` command it registers (``watchpose_register_commands``).
 * Inside ``edge/``, each wing imports only the wings below it in the pipeline; imports under
   ``if TYPE_CHECKING:`` are annotations, not dependencies, and are not counted.
-* Nothing in ``edge/`` imports ``firmware_bridge`` or a plugin.
+* Nothing in ``edge/`` imports ``firmware_bridge``, a plugin or ``models``.
 """
 
 from __future__ import annotations
@@ -73,12 +78,21 @@ def runtime_imports(path: Path) -> list[tuple[int, str, list[str]]]:
     return out
 
 
-def public_api_violations(path: Path) -> list[str]:
+# what models/ may import besides the public API: the host that runs the simulator plugins
+MODELS_ALSO = {"edge.host.registry": {"PluginHost"}}
+
+
+def public_api_violations(path: Path, also: dict[str, set[str]] | None = None) -> list[str]:
     bad = []
     for line, module, names in runtime_imports(path):
         if module != "edge" and not module.startswith("edge."):
             continue
         where = f"{path.relative_to(ROOT)}:{line}"
+        if also and module in also:
+            bad += [
+                f"{where}: {module}.{n} is not open to it" for n in names if n not in also[module]
+            ]
+            continue
         if module not in PUBLIC_PACKAGES:
             bad.append(f"{where}: imports internal module {module}")
             continue
@@ -94,6 +108,33 @@ def public_api_violations(path: Path) -> list[str]:
 @pytest.mark.parametrize("folder", ["plugins", "examples", "firmware_bridge"])
 def test_outside_edge_only_the_public_api_is_imported(folder: str) -> None:
     bad = [v for p in python_files(folder) for v in public_api_violations(p)]
+    assert not bad, "\n".join(bad)
+
+
+def test_models_import_the_public_api_and_the_plugin_host_only() -> None:
+    bad = [v for p in python_files("models") for v in public_api_violations(p, MODELS_ALSO)]
+    assert not bad, "\n".join(bad)
+
+
+# edge/cli/new_object.py reads models.train.CHECKPOINT until its owner's change takes
+# edge.cli.train.CHECKPOINT (the train command's contract on the host's side) instead
+NAMES_MODELS_FOR_NOW = {"edge/cli/new_object.py"}
+
+
+@pytest.mark.parametrize("folder", ["edge", "plugins", "firmware_bridge"])
+def test_nothing_below_models_imports_it(folder: str) -> None:
+    """The host reaches ``models/`` only through the ``train`` command it registers."""
+    bad = []
+    for path in python_files(folder):
+        rel = str(path.relative_to(ROOT))
+        for node in ast.walk(ast.parse(path.read_text())):
+            mods = []
+            if isinstance(node, ast.Import):
+                mods = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                mods = [node.module]
+            if any(m.split(".")[0] == "models" for m in mods) and rel not in NAMES_MODELS_FOR_NOW:
+                bad.append(f"{rel}:{node.lineno} imports models")
     assert not bad, "\n".join(bad)
 
 

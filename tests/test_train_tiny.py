@@ -109,3 +109,12 @@ def test_train_without_torch_is_one_line_and_exit_2(tmp_path: Path) -> None:
         .splitlines()[-1]
         .startswith("watchpose: error: watchpose train needs torch")
     )
+
+
+def test_the_host_knows_the_checkpoint_the_train_command_writes() -> None:
+    """``edge.cli.train.CHECKPOINT`` (what new-object resumes) is models.train's."""
+    pytest.importorskip("torch")
+    from edge.cli import train as host_side
+    from models import train
+
+    assert host_side.CHECKPOINT == train.CHECKPOINT

@@ -19,7 +19,8 @@ from edge.errors import ConfigError, InputError, WatchPoseError
 from edge.host.registry import PluginHost
 from edge.host.text import plain_text
 
-# Host sub-commands, one module each in edge/cli/.
+# Host sub-commands, one module each in edge/cli/ (`train` is the models package's own,
+# registered through watchpose_register_commands like a plugin's: models/command.py).
 HOST_COMMANDS = (
     "plugins",
     "config_show",
@@ -34,7 +35,6 @@ HOST_COMMANDS = (
     "postprocess",
     "export",
     "dataset",
-    "train",
     "eval",
     "localize",
     "new_object",

@@ -36,7 +36,7 @@ from edge.localization.evaluation import (
     rotation_errors_deg,
     summarise,
 )
-from edge.localization.posedata import LabelledImages, open_labelled
+from edge.localization.posedata import IMAGE_KINDS, LabelledImages, open_labelled
 from edge.localization.registry import (
     CARD_FORMAT,
     CARD_NAME,
@@ -49,6 +49,7 @@ __all__ = [
     "CARD_FORMAT",
     "CARD_NAME",
     "FORMAT",
+    "IMAGE_KINDS",
     "POSE_VECTOR",
     "THRESHOLDS",
     "ErrorSummary",
