@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol, cast
+from typing import Any, Protocol, cast, runtime_checkable
 
 import cv2
 import numpy as np
@@ -106,9 +106,17 @@ class MotionStateLike(Protocol):
 class MotionMonitorLike(Protocol):
     """What the gates ask of a motion monitor (``edge.collection.motion.MotionMonitor``):
     the state at a frame time, with the marker depth (m) for the translational blur.
-    ``set_velocity(t_ns, v_cam_mps)`` is used when the monitor offers it."""
+    A monitor that is also :class:`TakesVelocity` gets the poses' velocity."""
 
     def state_at(self, t_ns: int, depth_m: float | None = None) -> MotionStateLike: ...
+
+
+@runtime_checkable
+class TakesVelocity(Protocol):
+    """A motion monitor that takes the camera's velocity from the tracked poses
+    (``set_velocity(t_ns, v_cam_mps)``, camera frame, m/s), as the IMU alone has none."""
+
+    def set_velocity(self, t_ns: int, velocity_cam_mps: np.ndarray) -> None: ...
 
 
 @dataclass
@@ -268,7 +276,9 @@ class Gates:
         self.blur_meter = blur_meter
         self.to_ball_frame = to_ball_frame  # CameraPose(MCS) -> CameraPose(ball frame)
         self.motion_monitor = motion_monitor
-        self._set_velocity = getattr(motion_monitor, "set_velocity", None)
+        self._set_velocity = (
+            motion_monitor.set_velocity if isinstance(motion_monitor, TakesVelocity) else None
+        )
         self.pose_motion = PoseMotion(limits.max_pose_gap_s, limits.max_resume_gap_s)
         self.counters = dict.fromkeys(self.ORDER, 0)
         # the chain, in ORDER: gate NAME is the method NAME_gate (a missing one fails here)

@@ -5,6 +5,7 @@ Units and frames are those of :mod:`edge.types`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 if TYPE_CHECKING:
@@ -75,7 +76,8 @@ class Sink(Protocol):
 
     Optional: ``drop_frames = False`` gives the sink every frame (the loop waits when its
     queue is full: a lossless recorder); ``wants_overlay = False`` says it does not use
-    ``result.overlay`` (the loop then draws none for it). A sink with ``on_imu(sample)`` receives every IMU sample of the session's
+    ``result.overlay`` (the loop then draws none for it). A sink with ``on_imu(sample)``
+    (:class:`ImuSink`) receives every IMU sample of the session's
     motion source (:class:`edge.host.motion_feed.MotionTap`), on the motion feed's thread —
     a recorder stores them; keep it cheap and thread-safe. A sink that writes files may
     count them in ``bytes_written`` (int, read from the processing thread): the status
@@ -93,6 +95,15 @@ class Sink(Protocol):
     def close(self, summary: SessionSummary) -> None: ...
 
 
+@runtime_checkable
+class ImuSink(Protocol):
+    """A sink that records the session's IMU samples (the MCAP recorder): ``on_imu`` gets
+    every sample of the motion source, on the motion feed's thread (keep it cheap and
+    thread-safe)."""
+
+    def on_imu(self, sample: ImuSample) -> None: ...
+
+
 class PoseEstimator(Protocol):
     """Regresses the camera pose from the image alone (MCS or object frame)."""
 
@@ -103,7 +114,9 @@ class MotionSource(Protocol):
     """IMU or gimbal samples, camera frame, on a monotonic ns clock.
 
     ``open`` and ``read`` raise :class:`edge.errors.MotionSourceError` when the device
-    fails (unplugged port, protocol gone); the session then carries on without it.
+    fails (unplugged port, protocol gone); the session then carries on without it. A
+    source may also be :class:`ReportsConnection` (its connection alerts) and
+    :class:`FollowsFrames` (paced by a non-live camera's frames).
     """
 
     def open(self) -> None: ...
@@ -112,6 +125,23 @@ class MotionSource(Protocol):
         """Next sample, or None if none arrived within ``timeout_s``."""
 
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class ReportsConnection(Protocol):
+    """A motion source that reports its connection (lost, back, failed) as alerts, taken
+    after each read and handed to the motion sink's :meth:`NotesAlerts.note`."""
+
+    def take_alerts(self) -> list[Alert]: ...
+
+
+@runtime_checkable
+class FollowsFrames(Protocol):
+    """A motion source that is paced by the session's frames (a simulated or replayed
+    IMU with a non-live camera): ``follow(clock)`` with the loop's frame clock (ns of the
+    frame being processed, None before the first)."""
+
+    def follow(self, clock: Callable[[], int | None]) -> None: ...
 
 
 class MotionSink(Protocol):
@@ -124,6 +154,14 @@ class MotionSink(Protocol):
 
     def push(self, sample: ImuSample) -> None:
         """Add one sample (called from the feed's thread; must be thread-safe)."""
+
+
+@runtime_checkable
+class NotesAlerts(Protocol):
+    """A motion sink that shows the motion source's connection alerts (the collection's
+    motion monitor raises them as the session's warnings)."""
+
+    def note(self, alert: Alert) -> None: ...
 
 
 class Processor(Protocol):

@@ -44,7 +44,7 @@ from edge.errors import CameraError, ConfigError
 from edge.host.config import Config
 from edge.host.control import Command, CommandRefused, ControlChannel
 from edge.host.held_logs import info_held_until_success
-from edge.host.interfaces import MotionSink, Processor
+from edge.host.interfaces import FollowsFrames, MotionSink, Processor
 from edge.host.motion_feed import MotionFeed
 from edge.host.parts import SessionParts
 from edge.host.queues import END, FrameQueue
@@ -352,9 +352,8 @@ class Session:
         if intrinsics is not None:
             monitor.focal_px = float(intrinsics.fx)
         live = bool(getattr(parts.camera, "live", False))
-        follow = getattr(parts.motion_source, "follow", None)
-        if not live and callable(follow):
-            follow(self.frame_clock)
+        if not live and isinstance(parts.motion_source, FollowsFrames):
+            parts.motion_source.follow(self.frame_clock)
         self._motion_pacing = not live
         feed = MotionFeed(parts.motion_source_name, parts.motion_source, monitor)
         self.motion_feed = feed

@@ -11,10 +11,16 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from edge.host.interfaces import MotionSink, MotionSource
+from edge.host.interfaces import (
+    FollowsFrames,
+    MotionSink,
+    MotionSource,
+    NotesAlerts,
+    ReportsConnection,
+)
 
 if TYPE_CHECKING:
-    from edge.types import ImuSample
+    from edge.types import Alert, ImuSample
 
 log = logging.getLogger("watchpose.loop")
 
@@ -29,8 +35,9 @@ class MotionTap:
     sink has ``on_imu(sample)``: the sink then sees every IMU sample the processor's
     monitor gets, in order, on the motion feed's thread (keep it cheap and thread-safe).
     A listener that raises is logged and, after :data:`MAX_TAP_FAILURES` in a row,
-    dropped; the feed goes on. Every other attribute (``follow``, ``stats`` …) is the
-    wrapped source's, so the loop treats the tap as the source itself.
+    dropped; the feed goes on. The source's optional capabilities pass through: ``follow``
+    and ``take_alerts`` (no-ops when the source has none) and every other attribute
+    (``stats`` …), so the loop treats the tap as the source itself.
     """
 
     def __init__(
@@ -61,6 +68,13 @@ class MotionTap:
 
     def close(self) -> None:
         self.source.close()
+
+    def follow(self, clock: Callable[[], int | None]) -> None:
+        if isinstance(self.source, FollowsFrames):
+            self.source.follow(clock)
+
+    def take_alerts(self) -> list[Alert]:
+        return self.source.take_alerts() if isinstance(self.source, ReportsConnection) else []
 
     def __getattr__(self, name: str) -> Any:
         if name == "source":  # not set yet (copy, unpickling): no recursion
@@ -119,14 +133,16 @@ class MotionFeed:
 
     def _run(self) -> None:
         monitor = self.monitor
-        take_alerts = getattr(self.source, "take_alerts", None)  # connection lost / back
-        note = getattr(monitor, "note", None)
+        source = self.source
+        # connection lost / back: from a source that reports it to a sink that shows it
+        reports = source if isinstance(source, ReportsConnection) else None
+        shows = monitor if isinstance(monitor, NotesAlerts) else None
         try:
             while not self._stop.is_set():
-                sample = self.source.read(0.1)
-                if callable(take_alerts) and callable(note):
-                    for alert in take_alerts():
-                        note(alert)
+                sample = source.read(0.1)
+                if reports is not None and shows is not None:
+                    for alert in reports.take_alerts():
+                        shows.note(alert)
                 if sample is None:
                     continue
                 monitor.push(sample)

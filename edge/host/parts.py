@@ -11,7 +11,7 @@ from typing import Any
 from edge.errors import ConfigError
 from edge.host.config import Config
 from edge.host.hookspecs import PluginContext
-from edge.host.interfaces import Camera, KnowsItsMarker, MotionSource, Sink, Tracker
+from edge.host.interfaces import Camera, ImuSink, KnowsItsMarker, MotionSource, Sink, Tracker
 from edge.host.motion_feed import MotionTap
 from edge.host.registry import PluginHost, validate_options
 from edge.rig import Rig
@@ -126,9 +126,8 @@ def build_parts(host: PluginHost, config: Config, *, need_tracker: bool = False)
         )
         taps: list[tuple[str, Callable[[ImuSample], Any]]] = []
         for n, sink in sinks.items():
-            on_imu = getattr(sink, "on_imu", None)
-            if callable(on_imu):
-                taps.append((n, on_imu))
+            if isinstance(sink, ImuSink):
+                taps.append((n, sink.on_imu))
         if taps:  # sinks that record IMU samples (a recorder) see what the monitor sees
             motion_source = MotionTap(motion_source, taps)
     return SessionParts(
