@@ -29,10 +29,10 @@ from edge.localization import (
     normalise,
 )
 from models.data import TrainData
-from models.graph import export_module
 from models.nets import PoseRegressor, input_spec
 
 log = logging.getLogger("watchpose.export")
+OPSET = 18
 
 
 def contract_for(
@@ -75,6 +75,32 @@ def export_onnx(model: PoseRegressor, contract: PoseModelContract, path: str | P
     onnx.checker.check_model(proto)
     onnx.save_model(proto, str(path))
     return path
+
+
+def export_module(
+    model: torch.nn.Module, x: torch.Tensor, input_name: str, output_name: str, path: Path
+) -> onnx.ModelProto:
+    """Export ``model`` (in eval mode; one input, one output, the batch axis symbolic)
+    to ``path`` and return the graph read back (the caller may add metadata and save it
+    again)."""
+    import contextlib
+    import io
+    import warnings
+
+    with contextlib.redirect_stdout(io.StringIO()), torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the exporter's deprecation notes
+        torch.onnx.export(
+            model,
+            (x,),
+            str(path),
+            input_names=[input_name],
+            output_names=[output_name],
+            opset_version=OPSET,
+            dynamo=False,
+            dynamic_axes={input_name: {0: "N"}, output_name: {0: "N"}},
+            verbose=False,
+        )
+    return onnx.load_model(str(path))
 
 
 def parity(model: PoseRegressor, onnx_path: str | Path, images: np.ndarray) -> dict[str, float]:

@@ -36,7 +36,7 @@ def prefix_session(
     ``threads`` intra-op threads; the ONNX file is temporary (the session holds the graph)."""
     import onnxruntime as ort
 
-    from models.graph import export_module
+    from models.export import export_module
 
     prefix.eval()
     with tempfile.TemporaryDirectory(prefix="watchpose-prefix-") as tmp:

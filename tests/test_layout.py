@@ -4,8 +4,9 @@
   top-level ``edge`` (names in ``edge.__all__``), ``edge.geometry``, ``edge.markers`` and
   ``edge.dataset`` (names in their ``__all__``).
 * ``models/`` (training, export, the shipped model's build) stands above the plugins: it
-  imports the public API, the plugins (the simulator renders its training views) and the
-  plugin host (``edge.host.registry.PluginHost``, to run them); nothing in ``edge/``,
+  imports the public API, the plugins (the simulator renders its training views), the
+  plugin host (``edge.host.registry.PluginHost``, to run them) and the core's file helpers
+  (``edge.files``: atomic writes); nothing in ``edge/``,
   ``plugins/`` or ``firmware_bridge/`` imports it — the host reaches it only through the
   ``train`` command it registers (``watchpose_register_commands``).
 * Inside ``edge/``, each wing imports only the wings below it in the pipeline; imports under
@@ -79,19 +80,21 @@ def runtime_imports(path: Path) -> list[tuple[int, str, list[str]]]:
 
 
 # what models/ may import besides the public API: the host that runs the simulator plugins
-MODELS_ALSO = {"edge.host.registry": {"PluginHost"}}
+# and the core's file helpers (atomic writes); None: any name of the module
+MODELS_ALSO: dict[str, set[str] | None] = {"edge.host.registry": {"PluginHost"}, "edge.files": None}
 
 
-def public_api_violations(path: Path, also: dict[str, set[str]] | None = None) -> list[str]:
+def public_api_violations(path: Path, also: dict[str, set[str] | None] | None = None) -> list[str]:
     bad = []
     for line, module, names in runtime_imports(path):
         if module != "edge" and not module.startswith("edge."):
             continue
         where = f"{path.relative_to(ROOT)}:{line}"
         if also and module in also:
-            bad += [
-                f"{where}: {module}.{n} is not open to it" for n in names if n not in also[module]
-            ]
+            open_names = also[module]
+            if open_names is not None:
+                bad += [f"{where}: {module}.{n} is not open to it" for n in names
+                        if n not in open_names]  # fmt: skip
             continue
         if module not in PUBLIC_PACKAGES:
             bad.append(f"{where}: imports internal module {module}")
