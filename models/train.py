@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from edge import ConfigError
+from edge.errors import ConfigError
 from edge.localization import InputSpec, normalise, position_errors_mm, rotation_errors_deg
 from models.data import TrainData
 from models.losses import LOSSES, make_loss, matrix_term, position_term, quaternion_term

@@ -79,9 +79,14 @@ def runtime_imports(path: Path) -> list[tuple[int, str, list[str]]]:
     return out
 
 
-# what models/ may import besides the public API: the host that runs the simulator plugins
-# and the core's file helpers (atomic writes); None: any name of the module
-MODELS_ALSO: dict[str, set[str] | None] = {"edge.host.registry": {"PluginHost"}, "edge.files": None}
+# what models/ may import besides the public API: the host that runs the simulator plugins,
+# the core's file helpers (atomic writes) and its errors (all public through edge too);
+# None: any name of the module
+MODELS_ALSO: dict[str, set[str] | None] = {
+    "edge.host.registry": {"PluginHost"},
+    "edge.files": None,
+    "edge.errors": None,
+}
 
 
 def public_api_violations(path: Path, also: dict[str, set[str] | None] | None = None) -> list[str]:

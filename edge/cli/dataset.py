@@ -7,15 +7,17 @@ import argparse
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from edge.cli.postprocess import open_dataset
 from edge.collection.balls import VirtualBalls
 from edge.errors import ConfigError
-from edge.host.hookspecs import Subcommands
 from edge.types import Sample
+
+if TYPE_CHECKING:
+    from edge.host.hookspecs import Subcommands
 
 
 def _indices(text: str) -> list[int]:

@@ -6,9 +6,12 @@ COLMAP text, nerfstudio, kapture 1.1; each in its own conventions (docs/postproc
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from edge.cli.postprocess import open_dataset
-from edge.host.hookspecs import Subcommands
+
+if TYPE_CHECKING:
+    from edge.host.hookspecs import Subcommands
 
 
 def register(subparsers: Subcommands) -> None:

@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, Any
 
 from edge.collection.balls import shell_intervals
 from edge.errors import ConfigError, InputError
-from edge.host.hookspecs import Subcommands
 
 if TYPE_CHECKING:
     from edge.dataset import Dataset
+    from edge.host.hookspecs import Subcommands
     from edge.postprocess.pipeline import PostprocessSettings
 
 

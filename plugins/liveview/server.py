@@ -39,12 +39,14 @@ import urllib.parse
 from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from edge import ConfigError
 from plugins.liveview.hub import Client, Hub
-from plugins.liveview.options import ServerOptions
 from plugins.liveview.ws import WebSocket, accept_key, valid_key
+
+if TYPE_CHECKING:
+    from plugins.liveview.options import ServerOptions
 
 log = logging.getLogger("watchpose.liveview")
 
