@@ -33,18 +33,21 @@ import argparse
 import json
 import math
 from collections.abc import Callable
+from typing import Any, cast
 
 import cv2
 import numpy as np
 
 from bench.harness import Bench
 from edge import geometry
+from edge.cli.startup import register_config_sections
 from edge.collection.balls import SphereGrid, nearest_brute_force
 from edge.collection.blur import BlurMeter, blur_effect
 from edge.collection.gates import Candidate
 from edge.collection.processor import CollectConfig, CollectionProcessor
+from edge.host.interfaces import MotionSink
 from edge.host.loop import TrackingOnly
-from edge.host.session_info import FrameResult
+from edge.host.session_info import FrameResult, SessionInfo
 from edge.rig import nestmarker
 from edge.types import Frame, Intrinsics, RigPose, Tracking
 
@@ -61,7 +64,7 @@ def textured(h: int, w: int, seed: int = 0, sigma: float = 0.8) -> np.ndarray:
 
 def random_unit(rng: np.random.Generator, n: int) -> np.ndarray:
     v = rng.normal(size=(n, 3))
-    return v / np.linalg.norm(v, axis=1, keepdims=True)
+    return cast("np.ndarray", v / np.linalg.norm(v, axis=1, keepdims=True))
 
 
 def tracking_at(eye: np.ndarray) -> Tracking:
@@ -107,11 +110,11 @@ def bench_nn(args: argparse.Namespace) -> Bench:
         for p in pts:
             grid.add(p)
 
-        def brute(pts=pts) -> None:
+        def brute(pts: np.ndarray = pts) -> None:
             for q in queries:
                 nearest_brute_force(pts, q)
 
-        def hashed(grid=grid, lam=lam) -> None:
+        def hashed(grid: SphereGrid = grid, lam: float = lam) -> None:
             for q in queries:
                 grid.nearest_within(q, lam)
 
@@ -170,7 +173,7 @@ def bench_processor(args: argparse.Namespace) -> Bench:
     base = b.time("typical reject path (rejected: lambda)", reject_lambda, repeat=args.repeat)
     # accept path: fresh viewpoints in the free half, λ apart, slow motion
     rng = np.random.default_rng(9)
-    free = []
+    free: list[np.ndarray] = []
     grid = SphereGrid(lam)
     while len(free) < args.repeat + 10:
         v = random_unit(rng, 1)[0]
@@ -209,7 +212,9 @@ def bench_gates(args: argparse.Namespace) -> Bench:
     c = Candidate(frame=Frame(image, 0, INTR, "bench", 0, exposure_s=0.004), tracking=tr)
     g.pose_motion.update(-30_000_000, np.eye(3), np.zeros(3))  # a previous pose: pose speeds
     g.shell_gate(c)
-    g.pose_motion.update(0, c.pose.rotation_world_cam(), c.pose.position)
+    pose = c.pose
+    assert pose is not None  # the shell gate found the rig
+    g.pose_motion.update(0, pose.rotation_world_cam(), pose.position)
     base = b.time("tracking", lambda: g.tracking_gate(c), repeat=args.repeat * 10)
     b.time("shell (pose to the ball frame, locate)", lambda: g.shell_gate(c),
            repeat=args.repeat * 10, baseline=base)  # fmt: skip
@@ -272,16 +277,20 @@ def make_pictures(out_dir: str, frames: int = 300) -> list[str]:
     proc = processor_factory(cfg)(info)
     rig = parts.rig or getattr(parts.tracker, "rig", None)
     proc.rig = rig
-    best = None
+    best: tuple[Frame, FrameResult, float] | None = None
+    tracker = parts.tracker
+    assert tracker is not None  # the sim camera knows its marker (need_tracker)
     try:
         while True:
             fr = parts.camera.read()
             if fr is None:
                 break
-            res = proc.process(fr, parts.tracker.track(fr))
+            res = proc.process(fr, tracker.track(fr))
             d = res.metrics.get("distance_m")
-            candidate = res.tracking.tracked and res.hint is not None and d is not None
-            if candidate and (best is None or abs(d - 1.0) < best[2]):  # the view nearest 1 m
+            candidate = res.tracking.tracked and res.hint is not None
+            if (
+                candidate and d is not None and (best is None or abs(d - 1.0) < best[2])
+            ):  # the view nearest 1 m
                 best = (fr, res, abs(d - 1.0))
     finally:
         parts.camera.close()
@@ -299,8 +308,11 @@ class _CoverageRecorder(TrackingOnly):
 
     def __init__(self, proc: CollectionProcessor) -> None:
         self.proc = proc
-        self.motion_monitor = proc.motion_monitor
         self.curve: list[tuple[int, float, int]] = []  # (frames seen, mean coverage, kept)
+
+    @property
+    def motion_monitor(self) -> MotionSink | None:
+        return self.proc.motion_monitor
 
     def process(self, frame: Frame, tracking: Tracking) -> FrameResult:
         r = self.proc.process(frame, tracking)
@@ -311,7 +323,7 @@ class _CoverageRecorder(TrackingOnly):
     def status(self) -> str:
         return self.proc.status()
 
-    def summary_extra(self) -> dict:
+    def summary_extra(self) -> dict[str, Any]:
         return self.proc.summary_extra()
 
 
@@ -323,7 +335,7 @@ def coverage_study(
     scene: str = "pump-room",
     object_calibration: str = "",
     config: str | None = None,
-) -> list[dict]:
+) -> list[dict[str, Any]]:
     """Coverage reached against frames seen, per trajectory and λ (the paper's Table 5
     idea), through the real loop: sim camera → aruco → collection processor (the guided
     operator follows the published hints). ``object_calibration`` (from ``watchpose
@@ -363,7 +375,11 @@ def coverage_study(
             made = processor_factory(cfg)
             holder: list[_CoverageRecorder] = []
 
-            def factory(info, made=made, holder=holder) -> _CoverageRecorder:
+            def factory(
+                info: SessionInfo,
+                made: Callable[[SessionInfo], CollectionProcessor] = made,
+                holder: list[_CoverageRecorder] = holder,
+            ) -> _CoverageRecorder:
                 holder.append(_CoverageRecorder(made(info)))
                 return holder[0]
 
@@ -399,6 +415,7 @@ SECTIONS: dict[str, Callable[[argparse.Namespace], Bench]] = {
 
 
 def main(argv: list[str] | None = None) -> int:
+    register_config_sections()  # the wings' config tables, as `watchpose` starts
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--only", nargs="*", choices=sorted(SECTIONS), help="sections to run")
     p.add_argument("--repeat", type=int, default=200, help="timed calls per fast case")

@@ -18,12 +18,14 @@ import argparse
 import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
-from bench.harness import Bench
+from bench.harness import Bench, imread
 from edge.host.hookspecs import PluginContext
 from edge.host.registry import PluginHost
 from edge.host.session_info import SessionInfo, SessionSummary
@@ -40,7 +42,7 @@ PHOTO = (
 def test_frame() -> tuple[np.ndarray, str]:
     rng = np.random.default_rng(0)
     if PHOTO.is_file():
-        grey = cv2.imread(str(PHOTO), cv2.IMREAD_GRAYSCALE)
+        grey = imread(str(PHOTO), cv2.IMREAD_GRAYSCALE)
         img = cv2.cvtColor(
             cv2.resize(grey, (W, H), interpolation=cv2.INTER_LINEAR), cv2.COLOR_GRAY2BGR
         )
@@ -69,7 +71,7 @@ def main() -> None:
     b = Bench(f"dataset sink per sample, 1280x720 BGR ({what})")
     sizes = {}
 
-    def encode(ext: str, params: list[int]):
+    def encode(ext: str, params: list[int]) -> Callable[[], object]:
         def fn() -> None:
             _ok, buf = cv2.imencode(ext, image, params)
             sizes[(ext, tuple(params))] = buf.size
@@ -78,7 +80,7 @@ def main() -> None:
 
     sinks = []
 
-    def sink_case(name: str, **opts):
+    def sink_case(name: str, **opts: Any) -> Callable[[], object]:
         out = base_dir / name
         sink = host.create(
             "sink", "dataset", PluginContext(host=host, out_dir=out), {"min_free_mb": 0.0, **opts}
@@ -87,7 +89,7 @@ def main() -> None:
         sinks.append(sink)
         return lambda: sink.on_sample(Sample(frame_index=0, t_ns=0, pose=pose), frame)
 
-    cases = [
+    cases: list[tuple[str, str, dict[str, Any]]] = [
         ("on_sample PNG fast (default), fsync", "png", {}),
         ("on_sample PNG fast, no fsync", "png_n", {"fsync": False}),
         ("on_sample PNG zlib level 1, fsync", "png_z", {"png_fast": False}),

@@ -36,12 +36,14 @@ import logging
 import math
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
 from edge import geometry
 from edge.cli import main as cli
+from edge.cli.startup import register_config_sections
 from edge.collection.object_calibration import ObjectCalibration
 from edge.dataset import Dataset
 from edge.host.registry import PluginHost
@@ -49,8 +51,9 @@ from edge.localization import Evaluation, mean_pose
 from edge.localization.evaluation import table_rows
 from models import simdata
 from models.data import TrainData
-from models.nets import NetConfig
-from models.train import Inputs, TrainConfig, fit, input_spec, predict
+from models.nets import NetConfig, input_spec
+from models.train import Inputs, TrainConfig, fit, predict
+from plugins.sim.scene import Scene
 
 SCENE = "pump-room"
 ROT_DEG = 20.0
@@ -72,7 +75,7 @@ def collect_watchpose(out: Path, frames: int) -> Path:
     return ds
 
 
-def world_views(ds_path: Path, scene) -> list[tuple[np.ndarray, np.ndarray]]:
+def world_views(ds_path: Path, scene: Scene) -> list[tuple[np.ndarray, np.ndarray]]:
     """The collected samples' camera poses as world views ``(R_world←cam, centre)``."""
     ds = Dataset.open(ds_path)
     cal = ds.object_calibration
@@ -89,7 +92,7 @@ def world_views(ds_path: Path, scene) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def traditional_views(scene, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def traditional_views(scene: Scene, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """``n`` frames uniformly subsampled from the traditional capture (2 Hz video)."""
     from plugins.sim.trajectory import make_trajectory
 
@@ -99,7 +102,9 @@ def traditional_views(scene, n: int, seed: int) -> list[tuple[np.ndarray, np.nda
     return [traj.pose(float(times[k])) for k in pick]
 
 
-def visible_test_views(host, scene, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def visible_test_views(
+    host: PluginHost, scene: Scene, n: int, seed: int
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """``n`` random views 0.5–2 m on which the primary rig is wholly visible."""
     from edge import PluginContext
     from plugins.sim.camera import SimCamera
@@ -124,6 +129,7 @@ def visible_test_views(host, scene, n: int, seed: int) -> list[tuple[np.ndarray,
 def augment(data: TrainData, centre_mm: np.ndarray) -> TrainData:
     """The data plus, per image, in-plane rotations by ±ROT_DEG and zooms by ZOOMS (see the
     module doc); ``centre_mm`` is the object's reference point in the labels' frame."""
+    assert data.intrinsics is not None  # rendered views carry the camera's intrinsics
     K = data.intrinsics.K
     c = (float(K[0, 2]), float(K[1, 2]))
     h, w = data.images.shape[1:3]
@@ -153,11 +159,13 @@ def augment(data: TrainData, centre_mm: np.ndarray) -> TrainData:
                      data.intrinsics, data.rig_names, data.sources)  # fmt: skip
 
 
-def train_and_test(name: str, cfg: TrainConfig, train: TrainData, tests: dict[str, TrainData]):
+def train_and_test(
+    name: str, cfg: TrainConfig, train: TrainData, tests: dict[str, TrainData]
+) -> dict[str, Any]:
     t0 = time.monotonic()
     res = fit(cfg, train, None, None, progress=False)
     spec = input_spec(cfg.net)
-    out = {"train_images": len(train), "seconds": time.monotonic() - t0,
+    out: dict[str, Any] = {"train_images": len(train), "seconds": time.monotonic() - t0,
            "epoch_seconds": res.epoch_seconds}  # fmt: skip
     base = mean_pose(train.poses)
     for tname, test in tests.items():
@@ -169,6 +177,7 @@ def train_and_test(name: str, cfg: TrainConfig, train: TrainData, tests: dict[st
 
 
 def main(argv: list[str] | None = None) -> int:
+    register_config_sections()  # the wings' config tables, as `watchpose` starts
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("runs/paper"))
     p.add_argument("--frames", type=int, default=1500, help="collection session length")
@@ -206,16 +215,16 @@ def main(argv: list[str] | None = None) -> int:
     centre_mm = 1000.0 * (pl.R_world_mcs.T @ (scene.reference_m - pl.t_world_mcs))
     cfg = TrainConfig(net=net, loss=args.loss, beta=args.beta, epochs=args.epochs,
                       threads=args.threads, batch=16)  # fmt: skip
-    tests = {"test_clean": test.clean, "test_marker": test.marker}
+    tests = {"test_clean": test.without_marker(), "test_marker": test.marker}
     runs = {
-        "traditional": train_and_test("traditional", cfg, trad.clean, tests),
-        "watchpose": train_and_test("watchpose", cfg, wp.clean, tests),
+        "traditional": train_and_test("traditional", cfg, trad.without_marker(), tests),
+        "watchpose": train_and_test("watchpose", cfg, wp.without_marker(), tests),
         "watchpose_with_marker": train_and_test("watchpose_with_marker", cfg, wp.marker, tests),
         "traditional_augmented": train_and_test(
-            "traditional_augmented", cfg, augment(trad.clean, centre_mm), tests
+            "traditional_augmented", cfg, augment(trad.without_marker(), centre_mm), tests
         ),
         "watchpose_augmented": train_and_test(
-            "watchpose_augmented", cfg, augment(wp.clean, centre_mm), tests
+            "watchpose_augmented", cfg, augment(wp.without_marker(), centre_mm), tests
         ),
     }
     print(f"\n{n} training images per set, {len(test_views)} test views (without marker)\n")
@@ -249,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\ntraditional / WatchPose mean error: original {r2[0]:.1f}× location, {r2[1]:.1f}× "
           f"orientation (paper 4.7×, 3.9×); augmented {r4[0]:.1f}×, {r4[1]:.1f}× (paper 23×, 15×)")  # fmt: skip
 
-    def js(v):
+    def js(v: Any) -> Any:
         if isinstance(v, dict):
             return {k: js(x) for k, x in v.items()}
         return v.to_dict() if hasattr(v, "to_dict") else v

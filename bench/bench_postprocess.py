@@ -49,15 +49,18 @@ from typing import Any
 import cv2
 import numpy as np
 
+from bench.harness import imread
 from bench.simdata import make_dataset
 from edge import geometry
 from edge.dataset import Dataset, ball_centre, frame_to_mcs
-from edge.host.registry import PluginContext, PluginHost
+from edge.host.hookspecs import PluginContext
+from edge.host.registry import PluginHost
 from edge.postprocess.augment import View, augment, object_depth
 from edge.postprocess.inpaint import InpaintSettings, inpaint
 from edge.postprocess.mask import cam_from_mcs, marker_mask
 from edge.postprocess.quality import psnr_in, ssim_in
-from edge.types import Frame
+from edge.rig import Rig
+from edge.types import Frame, Intrinsics
 
 DISTANCES = [0.5, 1.0, 2.0]
 METHODS = ["telea", "ns", "exemplar", "patchmatch"]
@@ -65,6 +68,13 @@ TRACKERS = ("aruco", "apriltag", "artoolkit")
 
 
 SPARE_VIEWS = 1.6  # candidates rendered per wanted view: some are not tracked at 1-2 m
+
+
+def camera_and_rig(ds: Dataset) -> tuple[Intrinsics, Rig]:
+    """The intrinsics and rig of a dataset this bench made (its manifest has both)."""
+    if ds.intrinsics is None or ds.rig is None:
+        raise RuntimeError(f"{ds.root}: a bench dataset without intrinsics or rig")
+    return ds.intrinsics, ds.rig
 
 
 def views_dataset(
@@ -103,7 +113,7 @@ def views_dataset(
     return ds, truth, chosen
 
 
-def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
+def bench_inpaint(args: argparse.Namespace, work: Path, host: PluginHost) -> dict[str, Any]:
     ds, truth, chosen = views_dataset(work, args.views, host)
     trackers = {
         n: host.create("tracker", n, PluginContext(host=host, intrinsics=ds.intrinsics), {})
@@ -112,19 +122,17 @@ def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
     trackers["scene rig"] = host.create(
         "tracker", "aruco", PluginContext(host=host, rig=ds.rig, intrinsics=ds.intrinsics), {}
     )
-    rows: dict[tuple[str, float], dict[str, list]] = {}
-    pictures: dict[str, list] = {}
+    rows: dict[tuple[str, float], dict[str, list[Any]]] = {}
+    pictures: dict[str, list[Any]] = {}
     count: dict[float, int] = {}
     for i, rec, d in chosen:
         count[d] = count.get(d, 0) + 1
         img = ds.load_image(i)
-        clean = cv2.imread(str(truth / "clean" / f"{rec.index:06d}.png"))
+        clean = imread(str(truth / "clean" / f"{rec.index:06d}.png"))
         R_cm, t_cm = cam_from_mcs(
             rec.sample.pose, *frame_to_mcs(ds.manifest, rec.sample.pose_frame)
         )
-        mask = marker_mask(
-            ds.intrinsics, ds.rig, R_cm, t_cm, extra_px=rec.sample.reprojection_error
-        )
+        mask = marker_mask(*camera_and_rig(ds), R_cm, t_cm, extra_px=rec.sample.reprojection_error)
         for method in METHODS:
             if method == "patchmatch" and count[d] > args.patchmatch_views:
                 continue
@@ -171,10 +179,10 @@ def bench_inpaint(args, work: Path, host: PluginHost) -> dict:
     return {"inpaint": table}
 
 
-def bench_pictures(args, work: Path, host: PluginHost) -> dict:
+def bench_pictures(args: argparse.Namespace, work: Path, host: PluginHost) -> dict[str, Any]:
     """Only the sample pictures of ``inpaint`` (the first view at each distance)."""
     ds, truth, chosen = views_dataset(work, args.views, host)
-    pictures: dict[str, list] = {}
+    pictures: dict[str, list[Any]] = {}
     for i, rec, d in chosen:
         key = f"{d:g}"
         if key in pictures:
@@ -183,9 +191,7 @@ def bench_pictures(args, work: Path, host: PluginHost) -> dict:
         R_cm, t_cm = cam_from_mcs(
             rec.sample.pose, *frame_to_mcs(ds.manifest, rec.sample.pose_frame)
         )
-        mask = marker_mask(
-            ds.intrinsics, ds.rig, R_cm, t_cm, extra_px=rec.sample.reprojection_error
-        )
+        mask = marker_mask(*camera_and_rig(ds), R_cm, t_cm, extra_px=rec.sample.reprojection_error)
         items = [("raw", img, mask)]
         for method in METHODS:
             items.append(
@@ -195,15 +201,13 @@ def bench_pictures(args, work: Path, host: PluginHost) -> dict:
                     mask,
                 )
             )
-        items.append(
-            ("clean render", cv2.imread(str(truth / "clean" / f"{rec.index:06d}.png")), mask)
-        )
+        items.append(("clean render", imread(str(truth / "clean" / f"{rec.index:06d}.png")), mask))
         pictures[key] = items
     write_pictures(Path(args.pictures or "docs/img"), pictures)
     return {}
 
 
-def write_pictures(folder: Path, pictures: dict[str, list]) -> None:
+def write_pictures(folder: Path, pictures: dict[str, list[Any]]) -> None:
     """One strip per distance: raw, each method, clean render (crops around the marker)."""
     folder.mkdir(parents=True, exist_ok=True)
     for d, items in pictures.items():
@@ -231,10 +235,10 @@ def write_pictures(folder: Path, pictures: dict[str, list]) -> None:
         )
 
 
-def bench_zoom(args, work: Path, host: PluginHost) -> dict:
+def bench_zoom(args: argparse.Namespace, work: Path, host: PluginHost) -> dict[str, Any]:
     ds, _, chosen = views_dataset(work, args.views, host)
-    big = ds.rig.element("big").corners_mcs()
-    K = ds.intrinsics
+    K, rig = camera_and_rig(ds)
+    big = rig.element("big").corners_mcs()
     zooms = [1.0 / 0.9, 1.25, 1.0 / 0.7, 1.0 / 0.6]
     out = []
     print("\n== forward-move zoom: label error against the exact (focal-scaled) zoom")
@@ -315,13 +319,15 @@ def rolled_renders(
     out = {}
     try:
         for key in keys:
-            out[key] = cam.read().image
+            frame = cam.read()
+            assert frame is not None  # one frame per view
+            out[key] = frame.image
     finally:
         cam.close()
     return out
 
 
-def bench_retrack(args, work: Path, host: PluginHost) -> dict:
+def bench_retrack(args: argparse.Namespace, work: Path, host: PluginHost) -> dict[str, Any]:
     """Rotation labels against re-tracking, per distance: the augmented image, and — the
     floor — the simulator's render of the camera really rolled by the same angle, both
     tracked and compared with the same label (the augmentation applied to the tracked
@@ -343,9 +349,9 @@ def bench_retrack(args, work: Path, host: PluginHost) -> dict:
         dist = float(np.linalg.norm(label.position))
         return rot, 100 * geometry.translation_error(got.position, label.position) / dist
 
-    by_d: dict[float, dict[str, dict[str, list]]] = {}
+    by_d: dict[float, dict[str, dict[str, list[Any]]]] = {}
     for i, rec, d in chosen:
-        view = View(ds.load_image(i), ds.intrinsics, rec.sample.pose)
+        view = View(ds.load_image(i), camera_and_rig(ds)[0], rec.sample.pose)
         for angle in ROLLS_DEG:
             out = augment(view, angle)
             for kind, image in (("augmented", out.image), ("real roll", real[(i, angle)])):
@@ -401,7 +407,7 @@ def throughput_dataset(work: Path, n: int, unique: int, host: PluginHost) -> Pat
     return root
 
 
-def bench_throughput(args, work: Path, host: PluginHost) -> dict:
+def bench_throughput(args: argparse.Namespace, work: Path, host: PluginHost) -> dict[str, Any]:
     root = throughput_dataset(work, args.images, args.unique, host)
     cli = [sys.executable, "-m", "edge.cli", "--log-level", "warning", "postprocess", str(root)]
     results = []

@@ -24,6 +24,8 @@ The wings of the package, in the order of the pipeline::
 Conventions (frames, units, the 7-D pose) are in :mod:`edge.types`.
 """
 
+import importlib.metadata
+
 from edge.camera_store import load_camera_intrinsics, save_camera_intrinsics
 from edge.errors import (
     CameraError,
@@ -34,9 +36,9 @@ from edge.errors import (
     SessionAbort,
     WatchPoseError,
 )
-from edge.files import check_writable, read_json
+from edge.files import check_creatable, check_writable, read_json
 from edge.host.control import COMMANDS, Ack, Command, CommandRefused
-from edge.host.hookspecs import PluginContext, Registration, hookimpl
+from edge.host.hookspecs import PluginContext, Registration, Subcommands, hookimpl
 from edge.host.interfaces import (
     Camera,
     KnowsItsMarker,
@@ -63,7 +65,7 @@ from edge.types import (
     Tracking,
 )
 
-__version__ = "0.1.0"
+__version__ = importlib.metadata.version("watchpose")  # pyproject.toml's, as installed
 
 __all__ = [
     "COMMANDS",
@@ -99,10 +101,12 @@ __all__ = [
     "SessionInfo",
     "SessionSummary",
     "Sink",
+    "Subcommands",
     "Tracker",
     "Tracking",
     "WatchPoseError",
     "__version__",
+    "check_creatable",
     "check_writable",
     "hookimpl",
     "load_camera_intrinsics",

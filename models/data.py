@@ -14,15 +14,14 @@ float64 ``[x, y, z (mm), qw, qx, qy, qz]``.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from edge.errors import InputError
+from edge import InputError, Intrinsics
 from edge.localization import InputSpec, LabelledImages, crop_resize, input_intrinsics
-from edge.types import Intrinsics
 
 
 def data_sha256(images: np.ndarray, poses: np.ndarray) -> str:
@@ -132,7 +131,7 @@ def from_labelled(
     with tqdm(total=total, desc="load", unit="img", disable=not progress) as bar:
         for s in sets:
 
-            def images(s=s):
+            def images(s: LabelledImages = s) -> Iterator[np.ndarray]:
                 for i in range(len(s)):
                     bar.update(1)
                     yield s.load(i)

@@ -32,8 +32,7 @@ from edge.localization import (
     sha256_file,
 )
 from models.data import TrainData
-from models.nets import PoseRegressor
-from models.train import input_spec
+from models.nets import PoseRegressor, input_spec
 
 log = logging.getLogger("watchpose.export")
 OPSET = 18

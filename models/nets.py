@@ -26,10 +26,12 @@ from __future__ import annotations
 import contextlib
 import io
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import nn
+
+from edge.localization import InputSpec
 
 BACKBONES = ("efficientnet-lite0", "small")
 ROTATIONS = ("quat", "6d")
@@ -53,8 +55,14 @@ class NetConfig:
     dropout: float = 0.2
     pretrained: bool = True
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def input_spec(net: NetConfig) -> InputSpec:
+    """The ONNX input contract of a network (RGB, [-1, 1] like efficientnet-lite's
+    TensorFlow original, centre crop to the input's aspect ratio)."""
+    return InputSpec(width=net.width, height=net.height)
 
 
 def _conv_bn(cin: int, cout: int, stride: int) -> nn.Sequential:
@@ -129,7 +137,7 @@ def quat_from_matrix(R: torch.Tensor) -> torch.Tensor:
     y = y * torch.sign(R[:, 0, 2] - R[:, 2, 0] + 1e-12)
     z = z * torch.sign(R[:, 1, 0] - R[:, 0, 1] + 1e-12)
     q = torch.stack([w, x, y, z], dim=1)
-    return q / torch.linalg.vector_norm(q, dim=1, keepdim=True)
+    return cast("torch.Tensor", q / torch.linalg.vector_norm(q, dim=1, keepdim=True))
 
 
 def matrix_from_6d(r: torch.Tensor) -> torch.Tensor:
@@ -215,7 +223,7 @@ class PoseRegressor(nn.Module):
 
     def forward_raw(self, feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """From prefix features: normalised translation (N×3) and raw rotation."""
-        return self.head(self.suffix(feats))
+        return cast("tuple[torch.Tensor, torch.Tensor]", self.head(self.suffix(feats)))
 
     def rotation_matrix(self, r: torch.Tensor) -> torch.Tensor | None:
         """N×3×3 of a 6-D rotation output (None for the quaternion head)."""

@@ -15,13 +15,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from edge import PluginContext
 from edge.localization import InputSpec, crop_resize, input_intrinsics
 from models.data import TrainData
+
+if TYPE_CHECKING:
+    from plugins.sim.trajectory import Kinematics
 
 DEFAULT_SIZE = (640, 360)  # 16:9, rendered then area-resized like a 1280×720 frame
 
@@ -34,23 +37,29 @@ class RenderedViews:
     clean: TrainData | None
     seconds: float
 
+    def without_marker(self) -> TrainData:
+        """The views without the marker (rendered with ``clean=True``)."""
+        if self.clean is None:
+            raise ValueError("these views were rendered without their clean images")
+        return self.clean
+
 
 class _Poses:
     """A trajectory of fixed static views ``(R_world←cam, position_world)``."""
 
     static_views = True
 
-    def __init__(self, views: Sequence[tuple[np.ndarray, np.ndarray]], fps: float = 1.0):
+    def __init__(self, views: Sequence[tuple[np.ndarray, np.ndarray]], fps: float = 1.0) -> None:
         self.views = list(views)
         self.fps = fps
         self.duration_s = len(self.views) / fps
 
-    def pose(self, t_s: float):
+    def pose(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         k = int(min(len(self.views) - 1, max(0, np.floor(t_s * self.fps + 1e-9))))
         R, p = self.views[k]
         return R.copy(), p.copy()
 
-    def kinematics(self, t_s: float, lever_arm_cam=None):
+    def kinematics(self, t_s: float, lever_arm_cam: np.ndarray | None = None) -> Kinematics:
         from plugins.sim.trajectory import Kinematics
 
         R, p = self.pose(t_s)
@@ -118,6 +127,7 @@ def render(
     try:
         with tqdm(total=total, desc=f"render {scene}", unit="view", disable=not progress) as bar:
             while (f := cam.read()) is not None:
+                assert f.truth is not None  # the simulator's frames carry their ground truth
                 v = np.asarray(f.truth["rigs"][primary]["camera_pose_mcs"], dtype=np.float64)
                 poses.append(np.concatenate([v[:3] * 1000.0, v[3:]]))
                 imgs.append(crop_resize(f.image, spec))  # small at once: thousands of views

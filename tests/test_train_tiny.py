@@ -56,8 +56,7 @@ def test_torch_and_onnxruntime_agree_within_1e_4(tiny) -> None:
     from edge.localization import open_labelled
     from models.data import from_labelled
     from models.export import parity
-    from models.nets import NetConfig, PoseRegressor
-    from models.train import input_spec
+    from models.nets import NetConfig, PoseRegressor, input_spec
 
     ck = torch.load(tiny["model"] / "checkpoint.pt", weights_only=False)
     net = NetConfig(**ck["config"]["net"])
@@ -110,3 +109,12 @@ def test_train_without_torch_is_one_line_and_exit_2(tmp_path: Path) -> None:
         .splitlines()[-1]
         .startswith("watchpose: error: watchpose train needs torch")
     )
+
+
+def test_the_host_knows_the_checkpoint_the_train_command_writes() -> None:
+    """``edge.cli.train.CHECKPOINT`` (what new-object resumes) is models.train's."""
+    pytest.importorskip("torch")
+    from edge.cli import train as host_side
+    from models import train
+
+    assert host_side.CHECKPOINT == train.CHECKPOINT

@@ -14,11 +14,13 @@ import typing
 from collections.abc import Iterator
 
 from edge import __version__
+from edge.cli.startup import register_config_sections
 from edge.errors import ConfigError, InputError, WatchPoseError
 from edge.host.registry import PluginHost
 from edge.host.text import plain_text
 
-# Host sub-commands, one module each in edge/cli/.
+# Host sub-commands, one module each in edge/cli/ (`train` is the models package's own,
+# registered through watchpose_register_commands like a plugin's: models/command.py).
 HOST_COMMANDS = (
     "plugins",
     "config_show",
@@ -33,7 +35,6 @@ HOST_COMMANDS = (
     "postprocess",
     "export",
     "dataset",
-    "train",
     "eval",
     "localize",
     "models",
@@ -193,6 +194,7 @@ def _early_log_level(argv: list[str]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    register_config_sections()
     try:
         level = _early_log_level(argv)
         setup_logging(level if level in LOG_LEVELS else "info")

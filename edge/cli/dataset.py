@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -14,6 +16,9 @@ from edge.collection.balls import VirtualBalls
 from edge.errors import ConfigError, InputError
 from edge.files import check_creatable
 from edge.types import Sample
+
+if TYPE_CHECKING:
+    from edge.host.hookspecs import Subcommands
 
 
 def _indices(text: str) -> list[int]:
@@ -36,7 +41,7 @@ def _indices(text: str) -> list[int]:
     return out
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser("dataset", help="review, check, edit, merge and pack datasets")
     sub = p.add_subparsers(dest="dataset_command", required=True, metavar="COMMAND")
     r = sub.add_parser("review", help="contact sheets per shell (index, pose, gate figures)")
@@ -98,7 +103,7 @@ def run_review(args: argparse.Namespace) -> int:
     return 0
 
 
-def shell_locator(manifest: dict):
+def shell_locator(manifest: dict[str, Any]) -> Callable[[Sample], bool]:
     """A function sample → inside some shell, from the manifest's collect settings."""
     from edge.cli.coverage import collect_settings
     from edge.dataset import ball_centre

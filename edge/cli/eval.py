@@ -14,7 +14,7 @@ import numpy as np
 from edge.collection.object_calibration import ObjectCalibration
 from edge.errors import ConfigError, WatchPoseError
 from edge.files import write_text_atomic, writing
-from edge.host.hookspecs import PluginContext
+from edge.host.hookspecs import PluginContext, Subcommands
 from edge.host.registry import PluginHost
 from edge.localization.evaluation import (
     Evaluation,
@@ -29,7 +29,7 @@ from edge.types import CameraPose, Frame, ObjectInfo
 log = logging.getLogger("watchpose.eval")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "eval",
         help="evaluate a pose model on a labelled dataset (paper's Tables 2 and 4)",
@@ -77,7 +77,7 @@ class HasRegressors(Protocol):
     def model(self, object_id: str) -> Any: ...
 
 
-def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
+def predict(args: argparse.Namespace) -> tuple[Evaluation, dict[str, Any]]:
     """Run the estimator over the dataset; returns the evaluation (of the views it gave a
     pose for) and what describes it (how many it localized, and confidently)."""
     data = open_labelled(args.dataset, args.images, getattr(args, "labels", "marker"))
@@ -138,7 +138,7 @@ def predict(args: argparse.Namespace) -> tuple[Evaluation, dict]:
                       names=names), meta  # fmt: skip
 
 
-def _frame_map(info: ObjectInfo, data_frame: str) -> Callable | None:
+def _frame_map(info: ObjectInfo, data_frame: str) -> Callable[..., Any] | None:
     """None when the model predicts in the dataset's frame; for an object-frame model on
     MCS-labelled images (a simulator render) the map of its predictions to the MCS through
     the object's calibration (then the error includes the calibration's);

@@ -6,12 +6,16 @@ COLMAP text, nerfstudio, kapture 1.1; each in its own conventions (docs/postproc
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from edge.cli.postprocess import open_dataset
 from edge.files import check_creatable
 
+if TYPE_CHECKING:
+    from edge.host.hookspecs import Subcommands
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+
+def register(subparsers: Subcommands) -> None:
     from edge.postprocess.exports import FORMATS
     from edge.postprocess.split import RULES
 

@@ -11,13 +11,19 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from edge.collection.balls import shell_intervals
 from edge.errors import ConfigError, InputError
 from edge.files import check_creatable
 
+if TYPE_CHECKING:
+    from edge.dataset import Dataset
+    from edge.host.hookspecs import Subcommands
+    from edge.postprocess.pipeline import PostprocessSettings
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "postprocess",
         help="inpaint the marker and augment a dataset into a new one",
@@ -65,7 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def open_dataset(path: str):
+def open_dataset(path: str) -> Dataset:
     """:class:`edge.dataset.Dataset` at ``path``; a folder that is not one is a usage error."""
     from edge.dataset import Dataset
 
@@ -75,7 +81,7 @@ def open_dataset(path: str):
         raise ConfigError(str(exc)) from exc
 
 
-def zoom_ranges(manifest: dict) -> dict[str, tuple[float, float]]:
+def zoom_ranges(manifest: dict[str, Any]) -> dict[str, tuple[float, float]]:
     """Per shell key the distances the zooms imitate: from the next smaller shell (the
     smallest shell's lower bound for the smallest) to the shell."""
     from edge.cli.coverage import collect_settings
@@ -91,7 +97,7 @@ def zoom_ranges(manifest: dict) -> dict[str, tuple[float, float]]:
     return out
 
 
-def settings_from_args(args: argparse.Namespace, manifest: dict):
+def settings_from_args(args: argparse.Namespace, manifest: dict[str, Any]) -> PostprocessSettings:
     from edge.postprocess.exemplar import ExemplarSettings
     from edge.postprocess.inpaint import InpaintSettings
     from edge.postprocess.mask import MaskSettings

@@ -49,7 +49,7 @@ from edge.localization.featuremap import (
     make_detector,
 )
 from edge.localization.featuremap import detect as detect_features
-from edge.localization.posedata import LabelledImages, open_labelled
+from edge.localization.posedata import IMAGE_KINDS, LabelledImages, open_labelled
 from edge.localization.registry import (
     CARD_FORMAT,
     CARD_NAME,
@@ -72,6 +72,7 @@ __all__ = [
     "CARD_FORMAT",
     "CARD_NAME",
     "FORMAT",
+    "IMAGE_KINDS",
     "MAP_FORMAT",
     "POSE_VECTOR",
     "SOURCES",

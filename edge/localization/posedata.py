@@ -28,6 +28,7 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -127,7 +128,7 @@ def _from_dataset(root: Path, labels: str = "marker") -> LabelledImages:
     )
 
 
-def _from_sim(root: Path, manifest: dict, images: str) -> LabelledImages:
+def _from_sim(root: Path, manifest: dict[str, Any], images: str) -> LabelledImages:
     rigs = manifest.get("rigs") or []
     if not rigs:
         raise InputError(f"{root}: the sim render names no rig")

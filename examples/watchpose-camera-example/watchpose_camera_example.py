@@ -15,7 +15,7 @@ from pathlib import Path
 
 import cv2
 
-from edge import CameraError, ConfigError, Frame, Intrinsics, Registration, hookimpl
+from edge import CameraError, ConfigError, Frame, Intrinsics, PluginContext, Registration, hookimpl
 
 
 class FolderCamera:
@@ -23,7 +23,9 @@ class FolderCamera:
 
     live = False
 
-    def __init__(self, ctx, folder: str = "", fps: float = 10.0, hfov_deg: float = 60.0) -> None:
+    def __init__(
+        self, ctx: PluginContext, folder: str = "", fps: float = 10.0, hfov_deg: float = 60.0
+    ) -> None:
         if not folder or not Path(folder).is_dir():
             raise ConfigError(f"camera.example-camera.folder must be a folder, got {folder!r}")
         self.files = sorted(Path(folder).glob("*.png"))
@@ -35,7 +37,10 @@ class FolderCamera:
     def open(self) -> Intrinsics | None:
         if not self.files:
             raise CameraError("example-camera: the folder holds no PNG files")
-        h, w = cv2.imread(str(self.files[0])).shape[:2]
+        first = cv2.imread(str(self.files[0]))
+        if first is None:
+            raise CameraError(f"example-camera: cannot read {self.files[0]}")
+        h, w = first.shape[:2]
         self.intrinsics = Intrinsics.from_fov(w, h, self.hfov_deg)
         return self.intrinsics
 
@@ -56,7 +61,7 @@ class FolderCamera:
 
 
 @hookimpl
-def watchpose_register_cameras():
+def watchpose_register_cameras() -> list[Registration]:
     return [
         Registration("example-camera", FolderCamera, "example plugin: PNG frames from a folder")
     ]

@@ -34,6 +34,7 @@ import atexit
 import ctypes
 import threading
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -99,7 +100,7 @@ class SharedDetector:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._det = None  # pupil_apriltags.Detector, created on first use
+        self._det: Any = None  # pupil_apriltags.Detector (no type hints), created on first use
         self._families: list[str] = []
         self.created = 0  # how many pupil Detectors this process made (always ≤ 1)
         self._released = False
@@ -190,7 +191,7 @@ class SharedDetector:
         params: DetectorParams,
         camera_params: tuple[float, float, float, float] | None = None,
         tag_size: float | None = None,
-    ):
+    ) -> list[Any]:
         """The library's own ``Detector.detect(gray)`` result (pupil ``Detection`` list),
         all loaded families included; for benchmarks against the raw call. With
         ``camera_params`` (fx, fy, cx, cy in the library's pixel convention) and
@@ -200,9 +201,12 @@ class SharedDetector:
         with self._lock:
             self._ensure(families)
             self._configure(params)
-            if camera_params is None:
-                return self._det.detect(gray)
-            return self._det.detect(gray, True, camera_params, tag_size)
+            found: list[Any] = (
+                self._det.detect(gray)
+                if camera_params is None
+                else self._det.detect(gray, True, camera_params, tag_size)
+            )
+            return found
 
     def detect(
         self, gray: np.ndarray, families: tuple[str, ...], params: DetectorParams

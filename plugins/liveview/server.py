@@ -51,12 +51,15 @@ import urllib.parse
 from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from edge import ConfigError
 from plugins.liveview.hub import Client, Hub
 from plugins.liveview.ratelimit import FailureLimiter
 from plugins.liveview.ws import WebSocket, accept_key, valid_key
+
+if TYPE_CHECKING:
+    from plugins.liveview.options import ServerOptions
 
 log = logging.getLogger("watchpose.liveview")
 
@@ -179,16 +182,16 @@ class LiveServer:
     def __init__(
         self,
         hub: Hub,
-        host: str = "127.0.0.1",
-        port: int = 8321,
-        token: str = "",
-        allowed_origins: tuple[str, ...] = (),
+        options: ServerOptions,
         on_message: Callable[[Client, dict[str, Any]], None] | None = None,
         hello: Callable[[], dict[str, Any]] | None = None,
         clock: Callable[[], float] = time.monotonic,
         idle_timeout_s: float = IDLE_TIMEOUT_S,
         max_pending: int = MAX_PENDING,
     ) -> None:
+        host, port, token, allowed_origins = (
+            options.host, options.port, options.token, options.allowed_origins
+        )  # fmt: skip
         self.hub = hub
         self.idle_timeout_s = idle_timeout_s
         self.host = host

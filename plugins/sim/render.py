@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -92,7 +92,7 @@ class Face:
 
     @property
     def centre(self) -> np.ndarray:
-        return self.polygon.mean(axis=0)
+        return cast("np.ndarray", self.polygon.mean(axis=0))
 
 
 @dataclass
@@ -143,7 +143,18 @@ def _shaded(img: np.ndarray, factor: float) -> np.ndarray:
 
 
 def _rect_face(
-    name, kind, centre, eu, ev, lu, lv, normal, tex, *, specular=0.0, clean=None
+    name: str,
+    kind: str,
+    centre: np.ndarray,
+    eu: np.ndarray,
+    ev: np.ndarray,
+    lu: float,
+    lv: float,
+    normal: np.ndarray,
+    tex: np.ndarray,
+    *,
+    specular: float = 0.0,
+    clean: np.ndarray | None = None,
 ) -> Face:
     origin = centre - 0.5 * lu * eu - 0.5 * lv * ev
     poly = np.array([origin, origin + lu * eu, origin + lu * eu + lv * ev, origin + lv * ev])
@@ -572,7 +583,9 @@ class Renderer:
             np.broadcast_to(np.arange(ch, dtype=np.float32)[:, None], (ch, cw))
         )
 
-    def _distortion_maps(self):
+    def _distortion_maps(
+        self,
+    ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[int, int], tuple[int, int]]:
         w, h = self.intrinsics.size
         uu, vv = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         pts = np.stack([uu.ravel(), vv.ravel()], axis=1).reshape(-1, 1, 2)
@@ -920,8 +933,9 @@ class Renderer:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Pyramid level of face ``index`` for this view and the homography (canvas pixels ←
         padded texels of that level); camera-frame normal, origin and texture axes."""
-        if clean and face.clean_levels is not None:
-            levels, texel = face.clean_levels, self._texel_clean[index]
+        clean_texel = self._texel_clean[index] if clean else None
+        if clean_texel is not None and face.clean_levels is not None:
+            levels, texel = face.clean_levels, clean_texel
         else:
             levels, texel = face.levels, self._texel[index]
         Kc = self.canvas_K
