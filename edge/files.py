@@ -71,7 +71,7 @@ class _RawFile(io.FileIO):
 
     attempted = 0
 
-    def write(self, data: Any) -> int:  # type: ignore[override]
+    def write(self, data: Any) -> int:
         self.attempted += len(data)
         return _write(self, data)
 
@@ -158,7 +158,7 @@ def atomic_file(
     try:
         raw = _open_new(tmp)
         with io.BufferedWriter(raw, 1 << 20) as fh:
-            yield fh  # type: ignore[misc]
+            yield fh
             fh.flush()
             if fsync:
                 os.fsync(raw.fileno())

@@ -124,11 +124,6 @@ def test_models_import_the_public_api_and_the_plugin_host_only() -> None:
     assert not bad, "\n".join(bad)
 
 
-# edge/cli/new_object.py reads models.train.CHECKPOINT until its owner's change takes
-# edge.cli.train.CHECKPOINT (the train command's contract on the host's side) instead
-NAMES_MODELS_FOR_NOW = {"edge/cli/new_object.py"}
-
-
 @pytest.mark.parametrize("folder", ["edge", "plugins", "firmware_bridge"])
 def test_nothing_below_models_imports_it(folder: str) -> None:
     """The host reaches ``models/`` only through the ``train`` command it registers."""
@@ -141,7 +136,7 @@ def test_nothing_below_models_imports_it(folder: str) -> None:
                 mods = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.module:
                 mods = [node.module]
-            if any(m.split(".")[0] == "models" for m in mods) and rel not in NAMES_MODELS_FOR_NOW:
+            if any(m.split(".")[0] == "models" for m in mods):
                 bad.append(f"{rel}:{node.lineno} imports models")
     assert not bad, "\n".join(bad)
 

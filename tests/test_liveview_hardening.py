@@ -15,6 +15,7 @@ from liveview_client import WsClient, http_get
 
 from edge import ConfigError
 from plugins.liveview.hub import Hub
+from plugins.liveview.options import ServerOptions
 from plugins.liveview.ratelimit import FailureLimiter
 from plugins.liveview.server import (
     IDLE_TIMEOUT_S,
@@ -44,7 +45,7 @@ def serve():
     made: list[LiveServer] = []
 
     def make(**kw) -> LiveServer:
-        srv = LiveServer(Hub(), port=0, **kw)
+        srv = LiveServer(Hub(), ServerOptions(port=0, token=kw.pop("token", "")), **kw)
         srv.start()
         made.append(srv)
         return srv
@@ -99,13 +100,13 @@ def test_at_most_max_pending_idle_sockets_are_held(serve) -> None:
 
 def test_a_short_token_is_refused_off_loopback() -> None:
     with pytest.raises(ConfigError, match="at least 16 characters, got 1"):
-        Station(host="0.0.0.0", port=0, token="x")
-    st = Station(host="0.0.0.0", port=0)
+        Station(ServerOptions(host="0.0.0.0", port=0, token="x"))
+    st = Station(ServerOptions(host="0.0.0.0", port=0))
     try:  # generated: 16 random bytes = 128 bits, URL-safe base64 without padding
         assert st.server.generated_token and len(st.server.token) == 22
     finally:
         st.close()
-    st = Station(host="0.0.0.0", port=0, token="sixteen-chars-ok")
+    st = Station(ServerOptions(host="0.0.0.0", port=0, token="sixteen-chars-ok"))
     st.close()
 
 
@@ -141,7 +142,7 @@ def test_failures_older_than_a_minute_do_not_count() -> None:
 def test_the_token_is_never_logged(caplog, capsys, monkeypatch) -> None:
     monkeypatch.setattr("sys.stdout.isatty", lambda: False)
     caplog.set_level(logging.DEBUG, logger="watchpose")
-    st = Station(host="0.0.0.0", port=0, token=TOKEN)
+    st = Station(ServerOptions(host="0.0.0.0", port=0, token=TOKEN))
     st.start()
     try:
         assert http_get(st.server.port, f"/?token={TOKEN}")[0] == 200
@@ -157,7 +158,7 @@ def test_the_token_is_never_logged(caplog, capsys, monkeypatch) -> None:
 
 def test_a_generated_token_is_printed_once_and_not_logged(caplog, capsys) -> None:
     caplog.set_level(logging.DEBUG, logger="watchpose")
-    st = Station(host="0.0.0.0", port=0)
+    st = Station(ServerOptions(host="0.0.0.0", port=0))
     st.start()
     st.close()
     assert capsys.readouterr().out.count(st.server.token) == 1

@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from edge.cli.common import add_session_arguments, host_for, load_config, run_session
 from edge.files import check_creatable
 from edge.host.config import Config
+from edge.host.hookspecs import Subcommands
 from edge.host.loop import Session
 from edge.host.parts import build_parts
 from edge.localization.processor import LocalizeConfig, processor_factory
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "localize",
         help="localize the camera live with a pose model (ONNX)",
@@ -48,10 +50,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def localize_flags(args: argparse.Namespace, estimator: str) -> dict:
+def localize_flags(args: argparse.Namespace, estimator: str) -> dict[str, Any]:
     """The localization flags as dotted config keys; ``--model`` and ``--threads`` go to
     ``estimator``, the one that runs (the flag's, else the config's)."""
-    flags: dict = {"localize.estimator": args.estimator, "localize.smoothing_s": args.smoothing}
+    flags: dict[str, Any] = {
+        "localize.estimator": args.estimator,
+        "localize.smoothing_s": args.smoothing,
+    }
     flags[f"estimator.{estimator}.model"] = args.model
     flags[f"estimator.{estimator}.threads"] = args.threads
     return flags

@@ -18,9 +18,10 @@ from pathlib import Path
 from typing import Any
 
 from edge.errors import ConfigError, InputError
+from edge.host.hookspecs import Subcommands
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "map",
         help="build the object's 3D feature map from collected datasets",

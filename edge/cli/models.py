@@ -9,10 +9,11 @@ import shutil
 from typing import Any
 
 from edge.errors import ConfigError
+from edge.host.hookspecs import Subcommands
 from edge.localization import find_entry, registry_search_path, scan_registry
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "models",
         help="list the registered pose models (user registry first, then the shipped one)",

@@ -39,6 +39,7 @@ from edge.cli.collect import parse_floats
 from edge.collection.object_calibration import ObjectCalibration
 from edge.errors import ConfigError, WatchPoseError
 from edge.files import check_creatable, read_json, write_json_atomic
+from edge.host.hookspecs import Subcommands
 from edge.pipeline import goal
 from edge.pipeline.report import build_report, write_report
 from edge.pipeline.state import STATE_NAME, RunState
@@ -61,7 +62,7 @@ HELDOUT_SEED = 7
 LIVE_SEED = 3
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
         "new-object",
         help="from a new object to a registered pose model and a live check, in one command",
@@ -317,10 +318,9 @@ class Run:
         return {"train_data": str(self.train_data)}
 
     def train(self) -> dict[str, Any]:
-        from edge.cli.train import require_torch
+        from edge.cli.train import CHECKPOINT, require_torch
 
         require_torch()  # before anything runs: one line, exit 2
-        from models.train import CHECKPOINT
 
         resume = (self.model_dir / CHECKPOINT).is_file()
         argv = ["train", str(self.train_data), "--out", str(self.model_dir), *self.train_args]

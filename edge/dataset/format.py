@@ -37,7 +37,8 @@ import numpy as np
 
 from edge.dataset import schema
 from edge.errors import InputError
-from edge.files import TEMP_PREFIX, read_inside, stat_inside
+from edge.files import TEMP_PREFIX as TEMP_PREFIX
+from edge.files import read_inside, stat_inside
 from edge.rig import Rig
 from edge.types import CameraPose, Intrinsics, Sample
 
@@ -281,7 +282,7 @@ def read_manifest(root: str | Path) -> dict[str, Any]:
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise InputError(f"{path}: cannot read the manifest: {exc}") from exc
     schema.check_manifest(manifest, path)
-    return manifest
+    return dict(manifest)
 
 
 @dataclass
@@ -441,7 +442,7 @@ class Dataset:
 
     @property
     def pose_unit(self) -> str:
-        return self.manifest["pose_unit"]
+        return str(self.manifest["pose_unit"])
 
     @property
     def intrinsics(self) -> Intrinsics | None:

@@ -85,6 +85,6 @@ def ball_centre(manifest: dict[str, Any], pose_frame: str) -> np.ndarray:
         R, t = frame_to_mcs(manifest, "object")
         cal = manifest["object_calibration"]
         c = np.asarray(cal.get("ball_centre_mcs", t), dtype=np.float64).reshape(3)
-        return R.T @ (c - t)
+        return np.asarray(R.T @ (c - t))
     gates = manifest.get("gates") or {}
     return np.asarray(gates.get("ball_centre_m", [0.0, 0.0, 0.0]), dtype=np.float64).reshape(3)

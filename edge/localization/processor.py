@@ -37,7 +37,9 @@ import numpy as np
 from edge.collection.balls import VirtualBalls
 from edge.collection.object_calibration import ObjectCalibration
 from edge.collection.overlay import BLUE, GREEN, ORANGE, OverlayRenderer
-from edge.collection.processor import CollectConfig  # registers [collect]: the balls
+from edge.collection.processor import (
+    CollectConfig,  # the balls (shells, centre, object calibration)
+)
 from edge.errors import ConfigError
 from edge.geometry import rotation_error_deg
 from edge.host.config import register_section

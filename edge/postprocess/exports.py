@@ -149,8 +149,9 @@ def export(
     return ExportReport(out, fmt, unit, len(train), len(test))
 
 
-def _intrinsics(ds: Dataset, rec: DatasetRecord) -> Intrinsics:
-    k = rec.intrinsics if rec.intrinsics is not None else ds.intrinsics
+def _intrinsics(ds: Dataset, rec: DatasetRecord | None = None) -> Intrinsics:
+    """The image's own intrinsics (a focal-scaled zoom), else the manifest's."""
+    k = rec.intrinsics if rec is not None and rec.intrinsics is not None else ds.intrinsics
     if k is None:
         raise InputError(f"{ds.root}: the manifest has no intrinsics")
     return k
@@ -170,15 +171,29 @@ def _into(folder: Path) -> Callable[[DatasetRecord], Path]:
     return lambda r: folder / Path(r.image).name
 
 
-def _cambridge(ds, out, train, test, unit, scale) -> None:
+def _cambridge(
+    ds: Dataset,
+    out: Path,
+    train: list[DatasetRecord],
+    test: list[DatasetRecord],
+    unit: str,
+    scale: float,
+) -> None:
     _place_all(ds, [*train, *test], lambda r: out / r.image)
     title = f"WatchPose {ds.object_id or ds.root.name}"
     write_pose_txt(out / "dataset_train.txt", out, train, unit, "cambridge", title)
     write_pose_txt(out / "dataset_test.txt", out, test, unit, "cambridge", title)
 
 
-def _seven_scenes(ds, out, train, test, unit, scale) -> None:
-    write_text(out / "intrinsics.json", json.dumps(ds.intrinsics.to_dict(), indent=2) + "\n")
+def _seven_scenes(
+    ds: Dataset,
+    out: Path,
+    train: list[DatasetRecord],
+    test: list[DatasetRecord],
+    unit: str,
+    scale: float,
+) -> None:
+    write_text(out / "intrinsics.json", json.dumps(_intrinsics(ds).to_dict(), indent=2) + "\n")
     position = {r.index: i for i, r in enumerate(ds.records)}
     lines = ["# sequence frame watchpose_index"]
     for seq, recs in (("seq-01", train), ("seq-02", test)):
@@ -222,7 +237,14 @@ def _camera_ids(
     return ids, cams
 
 
-def _colmap(ds, out, train, test, unit, scale) -> None:
+def _colmap(
+    ds: Dataset,
+    out: Path,
+    train: list[DatasetRecord],
+    test: list[DatasetRecord],
+    unit: str,
+    scale: float,
+) -> None:
     recs = [*train, *test]
     model = out / "sparse" / "0"
     mkdir(model)
@@ -276,8 +298,15 @@ def _ns_camera(k: Intrinsics) -> dict[str, Any]:
     }
 
 
-def _nerfstudio(ds, out, train, test, unit, scale) -> None:
-    base = ds.intrinsics
+def _nerfstudio(
+    ds: Dataset,
+    out: Path,
+    train: list[DatasetRecord],
+    test: list[DatasetRecord],
+    unit: str,
+    scale: float,
+) -> None:
+    base = _intrinsics(ds)
     doc: dict[str, Any] = {"camera_model": "OPENCV", **_ns_camera(base), "frames": []}
     _place_all(ds, [*train, *test], lambda r: out / r.image)
     for rec in [*train, *test]:
@@ -301,7 +330,14 @@ def _nerfstudio(ds, out, train, test, unit, scale) -> None:
     write_text(out / "transforms.json", json.dumps(doc, indent=2) + "\n")
 
 
-def _kapture(ds, out, train, test, unit, scale) -> None:
+def _kapture(
+    ds: Dataset,
+    out: Path,
+    train: list[DatasetRecord],
+    test: list[DatasetRecord],
+    unit: str,
+    scale: float,
+) -> None:
     for part, recs in (("mapping", train), ("query", test)):
         if not recs:
             continue

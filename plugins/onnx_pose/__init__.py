@@ -18,9 +18,12 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from edge import ConfigError, Frame, InputError, ObjectInfo, PoseEstimate, Registration, hookimpl
+
+if TYPE_CHECKING:
+    from plugins.onnx_pose.model import OnnxPoseModel
 
 log = logging.getLogger("watchpose.onnx_pose")
 
@@ -89,7 +92,7 @@ class OnnxPoseEstimator:
         self._rig_to_object = {r: oid for oid, c in self.cards.items() for r in c.rigs}
         self.model(self.current)  # load (and check) the first model now, not on frame 1
 
-    def model(self, object_id: str | None = None):
+    def model(self, object_id: str | None = None) -> OnnxPoseModel:
         """The :class:`~plugins.onnx_pose.model.OnnxPoseModel` of ``object_id`` (default:
         the current object), loaded on first use."""
         from plugins.onnx_pose.model import OnnxPoseModel

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import onnxruntime as ort
@@ -29,7 +30,7 @@ log = logging.getLogger("watchpose.onnx_pose")
 FOCAL_TOLERANCE = 0.02
 
 
-def _dims(shape: list) -> list:
+def _dims(shape: list[Any]) -> list[int | str | None]:
     """onnxruntime's shape: ints, symbolic names (str) or None."""
     return [d if isinstance(d, int | str) else None for d in shape]
 
