@@ -122,6 +122,7 @@ class ImuSink(Protocol):
     def on_imu(self, sample: ImuSample) -> None: ...
 
 
+@runtime_checkable
 class PoseEstimator(Protocol):
     """Localizes the camera from the image alone, for one or more objects.
 

@@ -131,6 +131,7 @@ class LocalizationProcessor(TrackingOnly):
         self.rotation_errors_deg: list[float] = []
         self.sources: collections.Counter[str] = collections.Counter()
         self.confident = 0
+        self.estimator_errors = 0
         self.object_id: str = estimator.select_for_rig(None)
         self._info: dict[str, ObjectInfo] = {}
         self.current_shell: int | None = None
@@ -215,7 +216,14 @@ class LocalizationProcessor(TrackingOnly):
         rp = tracking.rig_pose
         self.object_id = self.estimator.select_for_rig(rp.rig if rp is not None else None)
         t0 = time.perf_counter()
-        est = self.estimator.estimate(frame, self.object_id)
+        try:
+            est = self.estimator.estimate(frame, self.object_id)
+        except Exception as exc:  # a plugin that raises is isolated: this frame has no pose
+            self.estimator_errors += 1
+            if self.estimator_errors == 1:
+                log.error("localize: the estimator raised on frame %d (%s: %s); such frames "
+                          "get no pose", frame.index, type(exc).__name__, exc)  # fmt: skip
+            est = PoseEstimate.none()
         latency_ms = (time.perf_counter() - t0) * 1000.0
         self.latencies_ms.append(latency_ms)
         pred = est.pose
@@ -379,6 +387,8 @@ class LocalizationProcessor(TrackingOnly):
         }
         if self.mismatch:
             out["mismatch"] = self.mismatch
+        if self.estimator_errors:
+            out["estimator_errors"] = self.estimator_errors
         if self._poses is not None:
             self._poses.close()
             self._poses = None
