@@ -154,3 +154,8 @@ def test_in_process_bad_options(module, tmp_path):
         module.NearestViewEstimator(None)
     with pytest.raises(ConfigError, match="not a WatchPose dataset"):
         module.NearestViewEstimator(None, dataset=str(tmp_path))
+    empty = tmp_path / "empty"  # the sim's first frames see no marker: nothing is kept
+    r = watchpose("collect", "--camera", "sim", "--out", str(empty), "--max-frames", "2", *SIM_SIZE)
+    assert r.returncode == 0, r.stderr
+    with pytest.raises(ConfigError, match="holds no samples"):
+        module.NearestViewEstimator(None, dataset=str(empty))
