@@ -7,8 +7,9 @@ once per session, first match wins:
 
 1. ``[collect] object_id`` (``--set collect.object_id=pump-101``);
 2. an ``object_id`` key in the object calibration JSON (if the user added one);
-3. the camera's ``scene`` option (the simulator's scene name, e.g. ``pump-room``; a
-   scene file gives its stem);
+3. the camera's ``scene`` option when the session's config sets it (the simulator's
+   scene name, e.g. ``pump-room``; a scene file gives its stem; a plugin default is not
+   in the config and does not count);
 4. ``"unnamed"`` (``watchpose dataset check`` reports it).
 
 Ids are 1–64 characters of ``A–Z a–z 0–9 . _ -`` (they become file and registry names).
