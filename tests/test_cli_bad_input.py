@@ -364,6 +364,8 @@ CASES: list[tuple[list[str], str]] = [
     (["new-object", "n", "--set", "localize.nope=1"], "unknown key 'localize.nope'"),
     (["new-object", "pump-room"], "models/registry already has pump-room/ not made by new-obje"),
     (["models", "--registry", "missing"], "model registry missing: no such folder"),
+    (["map", "missing-dataset", "--out", "m"], "missing-dataset: no such dataset folder"),
+    (["map", "ds", "--out", "m", "--features", "3"], "--features must be ≥ 100, got 3"),
     (["models", "remove", "pump-room"], "pump-room is a shipped model: read-only, not removed"),
     (["models", "remove", "nope"], "no model 'nope' in "),
     (

@@ -222,6 +222,8 @@ def check_models(host: PluginHost, registry: str | None) -> list[Check]:
             out.append(Check("fail", what, str(exc), "watchpose models remove NAME, or restore it"))
             continue
         for oid, card in sorted(cards.items()):
+            if card.model_path is None:  # a map-only entry
+                continue
             try:
                 import onnxruntime as ort
 

@@ -11,7 +11,7 @@ from edge.host.config import Config
 from edge.host.hookspecs import Subcommands
 from edge.host.loop import Session
 from edge.host.parts import build_parts
-from edge.localization.processor import LocalizeConfig, processor_factory
+from edge.localization.processor import LocalizeConfig, make_estimator, processor_factory
 
 
 def register(subparsers: Subcommands) -> None:
@@ -38,11 +38,17 @@ def register(subparsers: Subcommands) -> None:
     g.add_argument(
         "--model",
         metavar="M",
-        help="an .onnx file, a model card, a registry folder or an object id of the registry "
-        "(shortcut for --set estimator.onnx.model=M; default: the shipped registry)",
+        help="the object's registry entry (an object id, a card or an entry folder), or an "
+        ".onnx file or a registry folder for the onnx estimator (estimator.NAME.model of the "
+        "estimator that runs; default: the registry's search path)",
     )
-    g.add_argument("--estimator", metavar="NAME", help="estimator plugin (default onnx)")
-    g.add_argument("--threads", type=int, metavar="N", help="onnxruntime threads (default 1)")
+    g.add_argument(
+        "--estimator",
+        metavar="NAME",
+        help="estimator plugin: feature-map, onnx, … (default auto: the object's feature map "
+        "when its registry entry has one, else the onnx regressor)",
+    )
+    g.add_argument("--threads", type=int, metavar="N", help="the estimator's threads (default 1)")
     g.add_argument(
         "--smoothing", type=float, metavar="S", help="smoothing time constant in s (0 = off)"
     )
@@ -50,15 +56,16 @@ def register(subparsers: Subcommands) -> None:
     p.set_defaults(func=run)
 
 
-def localize_flags(args: argparse.Namespace, estimator: str) -> dict[str, Any]:
+def localize_flags(args: argparse.Namespace, estimators: list[str]) -> dict[str, Any]:
     """The localization flags as dotted config keys; ``--model`` and ``--threads`` go to
-    ``estimator``, the one that runs (the flag's, else the config's)."""
+    the estimator that runs (the flag's, else the config's; for ``auto`` each candidate)."""
     flags: dict[str, Any] = {
         "localize.estimator": args.estimator,
         "localize.smoothing_s": args.smoothing,
     }
-    flags[f"estimator.{estimator}.model"] = args.model
-    flags[f"estimator.{estimator}.threads"] = args.threads
+    for name in estimators:
+        flags[f"estimator.{name}.model"] = args.model
+        flags[f"estimator.{name}.threads"] = args.threads
     return flags
 
 
@@ -73,23 +80,21 @@ def drop_dataset_sink(cfg: Config) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    chosen = args.estimator or load_config(args).section("localize").estimator
-    cfg = load_config(args, localize_flags(args, chosen))
+    first: LocalizeConfig = load_config(args).section("localize")
+    chosen = args.estimator or first.estimator
+    candidates = first.auto_estimators if chosen == "auto" else [chosen]
+    cfg = load_config(args, localize_flags(args, candidates))
     note = drop_dataset_sink(cfg)
     if args.summary_json:
         check_creatable(args.summary_json, "--summary-json")  # e.g. in --out
     host = host_for(cfg, args)
-    settings: LocalizeConfig = cfg.section("localize")
     parts = build_parts(host, cfg)
-    estimator = host.create(
-        "estimator", settings.estimator, parts.ctx, cfg.options("estimator", settings.estimator)
-    )
+    estimator, name = make_estimator(host, parts.ctx, cfg)
     session = Session(host, cfg, parts, processor_factory=processor_factory(cfg, estimator))
+    session.parts.notes.append(f"estimator {name}: {', '.join(estimator.objects())}")
     if note:
         session.parts.notes.append(note)
     try:
         return run_session(session, args.summary_json)
     finally:
-        close = getattr(estimator, "close", None)
-        if callable(close):
-            close()
+        estimator.close()

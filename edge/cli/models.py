@@ -50,6 +50,7 @@ def entries(registry: str | None) -> list[dict[str, Any]]:
             continue
         for oid, card in sorted(scan_registry(root, kind).items()):
             files = card.data.get("files") or [{"path": card.data["model"]}]
+            what = [k for k in ("model", "map") if card.data.get(k)]
             size = sum((card.folder / f["path"]).stat().st_size for f in files)
             out.append(
                 {
@@ -58,6 +59,7 @@ def entries(registry: str | None) -> list[dict[str, Any]]:
                     "folder": str(card.folder),
                     "frame": card.frame,
                     "rigs": list(card.rigs),
+                    "holds": what,
                     "files": [f["path"] for f in files],
                     "bytes": size,
                     "in_use": oid not in seen,
@@ -96,8 +98,9 @@ def run(args: argparse.Namespace) -> int:
         print("no models (watchpose new-object NAME trains and registers one)")
     for r in rows:
         shadow = "" if r["in_use"] else "  (shadowed by the user's)"
+        holds = " + ".join("regressor" if h == "model" else "feature map" for h in r["holds"])
         print(
             f"  {r['object_id']:<16} {r['registry']:<8} {r['bytes'] / 1e6:6.1f} MB  "
-            f"{', '.join(r['files'])}  {r['folder']}{shadow}"
+            f"{holds:<23} {r['folder']}{shadow}"
         )
     return 0

@@ -28,7 +28,7 @@ import json
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -61,7 +61,9 @@ POSES_NAME = "poses.jsonl"
 class LocalizeConfig:
     """The ``[localize]`` table.
 
-    ``estimator`` names the estimator plugin (its options: ``[estimator.NAME]``);
+    ``estimator`` names the estimator plugin (its options: ``[estimator.NAME]``), or
+    ``"auto"``: the first of ``auto_estimators`` that can be built with its options — the
+    feature map of the object's registry entry when it has one, else the regressor;
     ``smoothing_s`` the smoothing time constant in seconds (0 = off); a viewpoint is
     marked "collect more here" when the live error exceeds ``collect_more_position_mm``
     or ``collect_more_rotation_deg``, marks at least ``collect_more_lambda`` (chord on the
@@ -69,7 +71,8 @@ class LocalizeConfig:
     balls (shells, centre, object calibration) are the ``[collect]`` table's.
     """
 
-    estimator: str = "onnx"
+    estimator: str = "auto"
+    auto_estimators: list[str] = field(default_factory=lambda: ["feature-map", "onnx"])
     smoothing_s: float = 0.0
     collect_more_position_mm: float = 50.0
     collect_more_rotation_deg: float = 5.0
@@ -398,6 +401,35 @@ class LocalizationProcessor(TrackingOnly):
             path = self.needs.save(self.out_dir / self.settings.collect_more_file)
             out["collect_more_file"] = str(path)
         return {"localization": out}
+
+
+def make_estimator(host: Any, ctx: Any, cfg: Any) -> tuple[PoseEstimator, str]:
+    """The estimator ``[localize] estimator`` names and its name; for ``"auto"`` the first
+    of ``auto_estimators`` that is installed and builds with its options (an estimator
+    that cannot — no map for this object — is passed over, its reason logged)."""
+    settings: LocalizeConfig = cfg.section("localize")
+    if settings.estimator != "auto":
+        name = settings.estimator
+        return host.create("estimator", name, ctx, cfg.options("estimator", name)), name
+    installed = host.available("estimator")
+    passed: list[tuple[str, ConfigError]] = []
+    for name in settings.auto_estimators:
+        if name not in installed:
+            continue
+        try:
+            est = host.create("estimator", name, ctx, cfg.options("estimator", name))
+        except ConfigError as exc:
+            passed.append((name, exc))
+            continue
+        why = "; ".join(f"not {n}: {e}" for n, e in passed)
+        log.info("localize: estimator %s%s", name, f" ({why})" if why else "")
+        return est, name
+    if passed:
+        raise passed[-1][1]
+    raise ConfigError(
+        f"localize.auto_estimators: none of {settings.auto_estimators} is installed; "
+        f"installed estimators: {', '.join(sorted(installed)) or '(none)'}"
+    )
 
 
 def processor_factory(

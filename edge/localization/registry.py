@@ -5,7 +5,10 @@ An entry is a folder with a model card and the files it lists::
 
     REGISTRY/<object_id>/card.json    the model card (format watchpose-model-card/1)
     REGISTRY/<object_id>/model.onnx   the ONNX pose regressor the card names ("model")
-    REGISTRY/<object_id>/…            further files the card lists (the feature map's)
+    REGISTRY/<object_id>/map/…        the feature map the card names ("map"), if any
+
+An entry has a regressor, a map, or both (``"model": null`` with a map: built by
+``watchpose new-object --no-regressor``); every file of either is in the card's list.
 
 **The search path** (:func:`registry_search_path`): the *user registry* first —
 ``$WATCHPOSE_HOME/models`` when ``WATCHPOSE_HOME`` is set, else
@@ -139,7 +142,7 @@ class ModelCard:
     """One registry entry (verified: see the module doc)."""
 
     object_id: str
-    model_path: Path
+    model_path: Path | None  # the regressor; None for an entry with a map only
     rigs: tuple[str, ...] = ()
     frame: str = "mcs"
     object_calibration: dict[str, Any] | None = None
@@ -150,7 +153,10 @@ class ModelCard:
     @property
     def folder(self) -> Path:
         """The entry's folder (the card's)."""
-        return self.model_path.parent if self.path is None else self.path.parent
+        if self.path is not None:
+            return self.path.parent
+        assert self.model_path is not None, "a card without a path has a model"
+        return self.model_path.parent
 
     def file(self, rel: str) -> Path:
         """A file of this entry that its card lists (checked when the card loaded)."""
@@ -172,8 +178,9 @@ class ModelCard:
         if not isinstance(d, dict) or d.get("format") != CARD_FORMAT:
             got = d.get("format") if isinstance(d, dict) else type(d).__name__
             raise InputError(f"{what}: format {got!r}; expected {CARD_FORMAT!r}")
-        if "object_id" not in d or not isinstance(d.get("model"), str):
-            raise InputError(f"{what}: needs object_id and model")
+        model = d.get("model")
+        if "object_id" not in d or not (isinstance(model, str) or (model is None and d.get("map"))):
+            raise InputError(f"{what}: needs object_id and model (or a map)")
         folder = path.parent
         files = d.get("files")
         if files is not None:
@@ -183,8 +190,10 @@ class ModelCard:
                 if not isinstance(entry, dict):
                     raise InputError(f"{what}: a files entry must be an object: {entry!r}")
                 _verify(folder, entry, what)
-            if d["model"] not in {f.get("path") for f in files}:
-                raise InputError(f"{what}: its model {d['model']!r} is not in its files list")
+            if model is not None and model not in {f.get("path") for f in files}:
+                raise InputError(f"{what}: its model {model!r} is not in its files list")
+        elif model is None:
+            raise InputError(f"{what}: an entry without a model needs a files list")
         else:  # an older card: its model, by model_sha256 / model_bytes where given
             _verify(
                 folder,
@@ -201,7 +210,7 @@ class ModelCard:
         calibration = d.get("object_calibration")
         return cls(
             object_id=str(d["object_id"]),
-            model_path=folder / d["model"],
+            model_path=None if model is None else folder / model,
             rigs=tuple(str(r) for r in rigs),
             frame=str(d.get("frame", "mcs")),
             object_calibration=calibration if isinstance(calibration, dict) else None,

@@ -26,7 +26,10 @@ regressor's prior exists, within ``prior_max_m`` / ``prior_max_deg`` of it.
 The frame's own intrinsics are used (a 1280×720 camera on a map built at 1024×768
 works: the keypoints are matched in the frame's own pixels).
 
-Options (``[estimator.feature-map]``): ``map`` — the map folder (required); ``threads``
+Options (``[estimator.feature-map]``): ``model`` — the registry entry whose map to use (an
+object id on the registry's search path, a card or an entry folder; empty: the only
+entry with a map), its regressor the prior (``registry``: one registry folder instead of
+the search path); ``map`` — a map folder instead of an entry; ``threads``
 — OpenCV's threads (default 1); ``features`` — keypoints per frame (default 2000);
 ``views`` — nearest mapping views whose points are candidates (6); ``radius_px`` —
 guided search radius (40); ``min_inliers`` (20); ``max_rms_px`` (2.5); ``min_spread``
@@ -56,7 +59,14 @@ from edge import (
     hookimpl,
 )
 from edge.geometry import rotation_error_deg
-from edge.localization import FeatureMap, PoseEstimate, detect_features, load_map, make_detector
+from edge.localization import (
+    FeatureMap,
+    ModelCard,
+    PoseEstimate,
+    detect_features,
+    load_map,
+    make_detector,
+)
 
 log = logging.getLogger("watchpose.feature_map")
 
@@ -83,13 +93,20 @@ class FeatureMapEstimator:
         prior_max_deg: float = 20.0,
         max_position_std_m: float = 0.005,
         object_id: str = "",
+        model: str = "",
+        registry: str = "",
     ) -> None:
         from dataclasses import replace
 
+        from plugins.feature_map.entry import map_entry
         from plugins.feature_map.localizer import MapMatcher
 
-        if not map:
-            raise ConfigError("estimator.feature-map.map: give the map folder (watchpose map)")
+        self.card: ModelCard | None = None
+        if not map:  # a registry entry's map, and its regressor as the prior
+            map_dir, self.card = map_entry(model or object_id, registry)
+            map = str(map_dir)
+            if not prior_model and self.card.data.get("model"):
+                prior_model = str(self.card.path)
         if threads < 1 or features < 50 or min_inliers < 6 or views < 1:
             raise ConfigError(
                 "estimator.feature-map: threads ≥ 1, features ≥ 50, min_inliers ≥ 6, views ≥ 1"
@@ -135,9 +152,21 @@ class FeatureMapEstimator:
         return [self.map.object_id]
 
     def object_info(self, object_id: str) -> ObjectInfo:
-        """The map's frame; the rigs, object calibration and rig its dataset had (the map
-        manifest's ``rigs``, ``object_calibration``, ``rig``)."""
+        """The map's frame; the rigs, object calibration and rig of the registry entry's
+        card, else those its dataset had (the map manifest's ``rigs``,
+        ``object_calibration``, ``rig``)."""
         self._check_object(object_id)
+        card = self.card
+        if card is not None:
+            rig = card.data.get("rig")
+            return ObjectInfo(
+                object_id=self.map.object_id,
+                frame=self.map.frame,
+                rigs=card.rigs,
+                object_calibration=card.object_calibration,
+                rig=rig if isinstance(rig, dict) else None,
+                source=str(card.path),
+            )
         m = self.map.manifest
         return ObjectInfo(
             object_id=self.map.object_id,

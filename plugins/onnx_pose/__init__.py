@@ -79,6 +79,8 @@ class OnnxPoseEstimator:
                 self.cards = found
         except InputError as exc:
             raise ConfigError(str(exc)) from exc
+        # an entry with a map and no regressor is the feature-map estimator's alone
+        self.cards = {oid: c for oid, c in self.cards.items() if c.model_path is not None}
         objects = sorted(set(self._models) | set(self.cards))
         if not objects:
             raise ConfigError("estimator onnx: no pose model found (give --model FILE)")
@@ -104,6 +106,7 @@ class OnnxPoseEstimator:
             if card is None:
                 raise ConfigError(f"no pose model for object {oid!r}; objects: {self._objects}")
             try:
+                assert card.model_path is not None  # cards without a model were left out
                 m = OnnxPoseModel(card.model_path, self.threads)
             except InputError as exc:
                 raise ConfigError(str(exc)) from exc
