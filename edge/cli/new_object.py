@@ -11,17 +11,24 @@ stop — Ctrl-C, ``kill -9``, a crash — resumes at the stage that was running)
    ``new-object-goal`` sink ends the session; on the simulator the guided operator
    follows the hints unattended), at most ``--max-collect-frames``; resumed with
    ``--resume``;
-3. ``postprocess`` — ``postprocess`` (marker inpainted, rotations × zooms);
-4. ``train`` — ``train`` (checkpoint per epoch; a rerun continues it with ``--resume``);
-5. ``register`` — the model and its card (with the object calibration) copied into the
-   registry as ``REGISTRY/NAME/``, atomically, then loaded through the ``onnx`` estimator;
-6. ``heldout`` — simulator only: ``sim render`` of random views 0.5–2 m never used in
-   training, ``eval`` on them without and with the marker;
-7. ``live`` — ``localize`` with the registered model and the marker tracker: the live
-   error against the marker and the model's latency;
-8. ``report`` — ``WORK/report.json`` and ``report.md``: coverage per shell, images kept,
-   label accuracy (simulator), errors held-out and live, where on the balls the model is
-   weak, the time per stage.
+3. ``map`` — ``map``: the object's 3D feature map from the collected views and their
+   marker labels (bundle-adjusted; the refined poses become the dataset's ``refined``
+   label set);
+4. ``postprocess`` — ``postprocess`` (marker inpainted, rotations × zooms);
+5. ``train`` — ``train`` (checkpoint per epoch; a rerun continues it with ``--resume``);
+   ``--no-regressor`` skips this stage and the one before: the entry holds the map alone;
+6. ``register`` — the map, the model and their card (with the object calibration and
+   every file's SHA-256) copied into the registry as ``REGISTRY/NAME/``, atomically, then
+   loaded through the estimators;
+7. ``heldout`` — simulator only: ``sim render`` of random views 0.5–2 m never used in
+   training or mapping, ``eval`` on them: the feature map without the marker, the
+   regressor without and with it;
+8. ``live`` — ``localize`` with the registered entry and the marker tracker, once per
+   estimator: the live error against the marker and the latency;
+9. ``report`` — ``WORK/report.json`` and ``report.md``: coverage per shell, images kept,
+   label accuracy (simulator; the marker's and the map's refined labels), both
+   estimators' errors held-out and live, where on the balls the regressor is weak, the
+   time per stage.
 """
 
 from __future__ import annotations
@@ -46,7 +53,9 @@ from edge.pipeline.state import STATE_NAME, RunState
 
 log = logging.getLogger("watchpose.new_object")
 
-STAGES = ("calibrate", "collect", "postprocess", "train", "register", "heldout", "live", "report")
+STAGES = (
+    "calibrate", "collect", "map", "postprocess", "train", "register", "heldout", "live", "report",
+)  # fmt: skip
 # the collection's goal and density: measured against collect's λ 0.2 and goal 0.8 in three
 # pairs of runs, the denser collection was 10–34 % better inside the collected region
 # (docs/new-object.md, runs 6–12)
@@ -111,6 +120,11 @@ def register(subparsers: Subcommands) -> None:
     g = p.add_argument_group("post-processing and training (the commands' own flags)")
     g.add_argument("--postprocess-args", default="", metavar="ARGS",
                    help="extra flags for `watchpose postprocess`, e.g. \"--zooms 2\"")  # fmt: skip
+    g.add_argument("--no-regressor", action="store_true",
+                   help="no post-processing and no regressor: the entry holds the feature map "
+                        "alone (localization without a coarse prior)")  # fmt: skip
+    g.add_argument("--map-args", default="", metavar="ARGS",
+                   help="extra flags for `watchpose map`, e.g. \"--features 4000\"")  # fmt: skip
     g.add_argument("--train-args", default="", metavar="ARGS",
                    help="extra flags for `watchpose train` after new-object's "
                    f"({' '.join(TRAIN_DEFAULTS)}), e.g. \"--epochs 30\"")  # fmt: skip
@@ -202,6 +216,7 @@ class Run:
         check_creatable(self.work, "--work", folder=True)
         check_creatable(self.registry, "--registry", folder=True)
         self.postprocess_args = shlex.split(args.postprocess_args)
+        self.map_args = shlex.split(args.map_args)
         self.train_args = [*TRAIN_DEFAULTS, *shlex.split(args.train_args)]
         w = self.work
         self.calibration = w / "object_calibration.json"
@@ -211,10 +226,14 @@ class Run:
         self.label_truth = w / "label_truth.jsonl"
         self.train_data = w / "train_data"
         self.model_dir = w / "model"
+        self.map_dir = w / "map"
+        self.map_report = w / "map_report.json"
         self.entry = self.registry / self.name
         self.heldout = w / "heldout"
         self.live_dir = w / "live"
         self.live_summary = w / "live_summary.json"
+        self.live_map_dir = w / "live-map"
+        self.live_map_summary = w / "live_map_summary.json"
 
     def settings(self) -> dict[str, Any]:
         """What must not change between a run and its resumption."""
@@ -232,6 +251,8 @@ class Run:
             "max_collect_frames": a.max_collect_frames,
             "stall_frames": a.stall_frames,
             "postprocess_args": self.postprocess_args,
+            "map_args": self.map_args,
+            "regressor": not a.no_regressor,
             "train_args": self.train_args,
             "heldout_views": a.heldout_views,
             "heldout_size": list(self.heldout_size),
@@ -312,6 +333,11 @@ class Run:
         return {"dataset": str(self.dataset), "resumed": resume, "frames_before": done,
                 "goal": summary.get("goal"), "kept": summary.get("accepted")}  # fmt: skip
 
+    def build_map(self) -> dict[str, Any]:
+        command(self.args, ["map", str(self.dataset), "--out", str(self.map_dir),
+                            "--json", str(self.map_report), "--no-progress", *self.map_args])  # fmt: skip
+        return {"map": str(self.map_dir), "report": str(self.map_report)}
+
     def postprocess(self) -> dict[str, Any]:
         command(self.args, ["postprocess", str(self.dataset), "--out", str(self.train_data),
                             "--no-progress", *self.postprocess_args])  # fmt: skip
@@ -328,18 +354,37 @@ class Run:
         return {"model_dir": str(self.model_dir), "resumed_from_checkpoint": resume}
 
     def register_model(self) -> dict[str, Any]:
-        """Copy model + card (with the object calibration and this run's provenance) into
-        ``REGISTRY/NAME`` through a temporary folder and a rename, then load it."""
+        """Copy map, model and card (with the object calibration, this run's provenance and
+        every file's size and SHA-256) into ``REGISTRY/NAME`` through a temporary folder and
+        a rename, then load it through both estimators."""
+        from edge.dataset import Dataset
         from edge.host.hookspecs import PluginContext
+        from edge.localization import CARD_FORMAT, card_files
 
-        src_card = self.model_dir / "card.json"
-        card = read_json(src_card, "model card")
         self.check_registry_entry()
         self.registry.mkdir(parents=True, exist_ok=True)
         tmp = self.registry / f".tmp-{self.name}"
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
-        shutil.copyfile(self.model_dir / card["model"], tmp / card["model"])
+        if self.args.no_regressor:
+            ds = Dataset.open(self.dataset)
+            frames = {s.pose_frame for s in ds.samples()}
+            card: dict[str, Any] = {
+                "format": CARD_FORMAT, "object_id": self.name, "model": None,
+                "rigs": [ds.rig.name] if ds.rig is not None else [],
+                "frame": frames.pop() if len(frames) == 1 else "mcs",
+                "rig": ds.rig.to_dict() if ds.rig is not None else None,
+            }  # fmt: skip
+            files: list[str] = []
+        else:
+            card = read_json(self.model_dir / "card.json", "model card")
+            shutil.copyfile(self.model_dir / card["model"], tmp / card["model"])
+            files = [card["model"]]
+        shutil.copytree(self.map_dir, tmp / "map")
+        card["map"] = "map"
+        files += sorted(p.relative_to(tmp).as_posix() for p in (tmp / "map").rglob("*")
+                        if p.is_file())  # fmt: skip
+        card["files"] = card_files(tmp, files)
         card["object_calibration"] = read_json(self.calibration, "object calibration")
         card["new_object"] = {"work": str(self.work.resolve()), "registered_unix_s": time.time()}
         write_json_atomic(tmp / "card.json", card)
@@ -351,12 +396,14 @@ class Run:
             shutil.rmtree(trash)
         else:
             tmp.rename(self.entry)
-        host = self.args.host
-        est = host.create("estimator", "onnx", PluginContext(host=host),
-                          {"model": str(self.entry / "card.json")})  # fmt: skip
-        loaded = est.model(self.name)
+        host, card_path = self.args.host, str(self.entry / "card.json")
+        loaded = []
+        for name in ("feature-map", *(() if self.args.no_regressor else ("onnx",))):
+            est = host.create("estimator", name, PluginContext(host=host), {"model": card_path})
+            loaded.append(f"{name}: {', '.join(est.objects())}")
+            est.close()
         return {"entry": str(self.entry), "model_bytes": card.get("model_bytes"),
-                "loaded": str(getattr(loaded, "path", ""))}  # fmt: skip
+                "files": len(files), "loaded": loaded}  # fmt: skip
 
     def check_registry_entry(self) -> None:
         """Refuse a NAME that an entry new-object did not make already has on the
@@ -382,27 +429,37 @@ class Run:
                             "--no-auto-exposure", "--force", "--out", str(self.heldout)])  # fmt: skip
         card = str(self.entry / "card.json")
         out = {}
-        for images, folder in (("clean", "eval-clean"), ("frames", "eval-marker")):
+        runs = [("feature-map", "clean", "eval-map-clean")]
+        if not self.args.no_regressor:
+            runs += [("onnx", "clean", "eval-clean"), ("onnx", "frames", "eval-marker")]
+        for estimator, images, folder in runs:
             command(self.args, ["eval", card, str(self.heldout), "--images", images,
-                                "--out", str(self.work / folder)])  # fmt: skip
-            out[images] = str(self.work / folder)
+                                "--estimator", estimator, "--out", str(self.work / folder)])  # fmt: skip
+            out[folder] = str(self.work / folder)
         return out
 
     def live(self) -> dict[str, Any]:
         # on the simulator the check uses static random views: the config's camera table
         # (the guided operator's options) does not apply to them, so it is left out
         flags = self._session_flags(config=not self.sim)
-        argv = ["localize", *flags, "--model", str(self.entry / "card.json"),
-                "--out", str(self.live_dir), "--max-frames", str(self.args.live_frames),
-                "--summary-json", str(self.live_summary),
-                "--set", f"collect.object_calibration={self.calibration}"]  # fmt: skip
-        if self.sim:
-            w, h = self.live_size
-            argv += ["--scene", str(self.scene), "--trajectory", "random",
-                     "--set", f"camera.sim.width={w}", "--set", f"camera.sim.height={h}",
-                     "--set", f"camera.sim.seed={LIVE_SEED}"]  # fmt: skip
-        command(self.args, argv)
-        return {"summary": str(self.live_summary)}
+        runs = [("feature-map", self.live_map_dir, self.live_map_summary)]
+        if not self.args.no_regressor:
+            runs.append(("onnx", self.live_dir, self.live_summary))
+        out = {}
+        for estimator, folder, summary in runs:
+            argv = ["localize", *flags, "--estimator", estimator,
+                    "--model", str(self.entry / "card.json"),
+                    "--out", str(folder), "--max-frames", str(self.args.live_frames),
+                    "--summary-json", str(summary),
+                    "--set", f"collect.object_calibration={self.calibration}"]  # fmt: skip
+            if self.sim:
+                w, h = self.live_size
+                argv += ["--scene", str(self.scene), "--trajectory", "random",
+                         "--set", f"camera.sim.width={w}", "--set", f"camera.sim.height={h}",
+                         "--set", f"camera.sim.seed={LIVE_SEED}"]  # fmt: skip
+            command(self.args, argv)
+            out[estimator] = str(summary)
+        return out
 
 
 def check_stage_flags(args: argparse.Namespace, r: Run) -> None:
@@ -430,6 +487,7 @@ def check_stage_flags(args: argparse.Namespace, r: Run) -> None:
         Rig.load(cfg.session.rig)
     if cfg.session.intrinsics:
         load_intrinsics(cfg.session.intrinsics)
+    parser.parse_args(["map", "DATASET", "--out", "OUT", *r.map_args])
     parser.parse_args(["postprocess", "DATASET", "--out", "OUT", *r.postprocess_args])
     parser.parse_args(["train", "DATASET", "--out", "OUT", *r.train_args])
     r.check_registry_entry()
@@ -440,18 +498,23 @@ def run(args: argparse.Namespace) -> int:
     check_stage_flags(args, r)
     if args.restart and (r.work / STATE_NAME).exists():
         (r.work / STATE_NAME).unlink()
-        for folder in (r.dataset, r.train_data, r.model_dir, r.heldout, r.live_dir):
+        for folder in (r.dataset, r.map_dir, r.train_data, r.model_dir, r.heldout, r.live_dir,
+                       r.live_map_dir):  # fmt: skip
             shutil.rmtree(folder, ignore_errors=True)
     state = RunState.open(r.work, r.name, STAGES, r.settings())
     bodies = {
         "calibrate": r.calibrate,
         "collect": r.collect,
+        "map": r.build_map,
         "postprocess": r.postprocess,
         "train": r.train,
         "register": r.register_model,
         "heldout": r.heldout_check,
         "live": r.live,
     }
+    for stage in ("postprocess", "train") if args.no_regressor else ():
+        if not state.is_finished(stage):
+            state.skip(stage, "--no-regressor")
     if (not r.sim or args.heldout_views == 0) and not state.is_finished("heldout"):
         state.skip("heldout", "no ground truth off the simulator" if not r.sim else "0 views")
     print(f"new-object {r.name}: work folder {r.work} (state {r.work / STATE_NAME})", flush=True)

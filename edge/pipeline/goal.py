@@ -209,6 +209,9 @@ class GoalSink:
             "rotation_error_deg": geometry.rotation_error_deg(
                 sample.pose.quaternion, true.quaternion
             ),
+            # the truth itself (mm, the sample's frame), for label sets made later (the
+            # feature map's refined poses)
+            "true_pose_mm": [float(v) for v in true.as_vector("mm")],
         }
         self._fh.write(json.dumps(rec) + "\n")
         self._fh.flush()

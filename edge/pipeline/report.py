@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from edge import geometry
 from edge.collection.balls import shell_key
 from edge.collection.object_calibration import ObjectCalibration
 from edge.collection.processor import CollectConfig
@@ -42,10 +43,14 @@ from edge.pipeline.state import RunState
 from edge.types import CameraPose
 
 # the stages up to the registered model (the issue's "≤ 30 minutes" is measured on them)
-TO_MODEL = ("calibrate", "collect", "postprocess", "train", "register")
+TO_MODEL = ("calibrate", "collect", "map", "postprocess", "train", "register")
+# to a localizing map: what the map needs (the entry is registered once the regressor is
+# trained, or right after the map with --no-regressor)
+TO_MAP = ("calibrate", "collect", "map")
 SECTORS = 8  # azimuth sectors of 45°
 GOALS = {"minutes_to_model": 30.0, "heldout_mean_mm": 20.0, "heldout_mean_deg": 3.0,
-         "model_fps": 30.0}  # fmt: skip
+         "model_fps": 30.0, "minutes_to_map": 10.0, "heldout_map_mean_mm": 5.0,
+         "heldout_map_mean_deg": 0.5, "refined_labels_mean_mm": 1.0}  # fmt: skip
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -68,9 +73,43 @@ def stage_times(state: RunState) -> dict[str, Any]:
         for name, st in state.stages.items()
     }  # fmt: skip
     to_model = sum(state.stages[n].total_seconds for n in TO_MODEL if n in state.stages)
-    slowest = max(TO_MODEL, key=lambda n: state.stages[n].total_seconds)
+    to_map = sum(state.stages[n].total_seconds for n in TO_MAP if n in state.stages)
+    slowest = max((n for n in TO_MODEL if n in state.stages),
+                  key=lambda n: state.stages[n].total_seconds)  # fmt: skip
     return {"stages": stages, "seconds_to_registered_model": to_model,
-            "slowest_stage_to_model": slowest}  # fmt: skip
+            "seconds_to_map": to_map, "slowest_stage_to_model": slowest}  # fmt: skip
+
+
+def refined_label_accuracy(work: Path) -> dict[str, Any]:
+    """The feature map's refined labels against the simulator's truth (``true_pose_mm``
+    of the label trace), beside the marker's on the same samples."""
+    from edge.dataset import Dataset
+    from edge.dataset.labels import read_label_set
+
+    rows = {r["frame_index"]: r for r in _jsonl(work / "label_truth.jsonl") if "true_pose_mm" in r}
+    if not rows or not (work / "dataset" / "manifest.json").is_file():
+        return {}
+    ds = Dataset.open(work / "dataset")
+    try:
+        refined = read_label_set(ds, "refined")
+    except InputError:
+        return {}
+    out: dict[str, list[float]] = {"marker_mm": [], "refined_mm": [], "marker_deg": [],
+                                   "refined_deg": []}  # fmt: skip
+    for s in ds.samples():
+        truth = rows.get(s.frame_index)
+        pose = refined.get(s.index)
+        if truth is None or pose is None:
+            continue
+        t = np.asarray(truth["true_pose_mm"], dtype=np.float64)
+        for kind, p in (("marker", s.pose), ("refined", pose)):
+            v = p.as_vector("mm")
+            out[f"{kind}_mm"].append(float(np.linalg.norm(v[:3] - t[:3])))
+            out[f"{kind}_deg"].append(geometry.rotation_error_deg(v[3:], t[3:]))
+    if not out["marker_mm"]:
+        return {}
+    return {k: {"n": len(v), "mean": float(np.mean(v)), "median": float(np.median(v)),
+                "max": float(np.max(v))} for k, v in out.items()}  # fmt: skip
 
 
 def label_accuracy(path: Path) -> dict[str, Any]:
@@ -122,12 +161,16 @@ def weak_spots(truth_mcs_mm: np.ndarray, pos_err: np.ndarray, rot_err: np.ndarra
 
 def heldout(work: Path, cfg: CollectConfig | None, cal: ObjectCalibration | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for kind, folder in (("without_marker", "eval-clean"), ("with_marker", "eval-marker")):
+    kinds = (("map_without_marker", "eval-map-clean"), ("without_marker", "eval-clean"),
+             ("with_marker", "eval-marker"))  # fmt: skip
+    for kind, folder in kinds:
         path = work / folder / "predictions.jsonl"
         if not path.is_file():
             continue
-        ev, _meta = load_predictions(path)
+        ev, meta = load_predictions(path)
         rep = ev.report()
+        rep["views"], rep["localized"] = meta.get("views"), meta.get("localized")
+        rep["confident"] = meta.get("confident")
         if kind == "without_marker" and cfg is not None:
             pe, re = ev.errors()
             rep["weak_spots"] = weak_spots(ev.truth, pe, re, cfg, cal)
@@ -157,17 +200,24 @@ def live(path: Path) -> dict[str, Any]:
     lat = (loc.get("latency_ms") or {}).get("median")
     return {"frames": s.get("processed"), "loop_fps": s.get("fps"),
             "live_error": loc.get("live_error"), "latency_ms": loc.get("latency_ms"),
+            "sources": loc.get("sources"), "confident": loc.get("confident"),
             "model_fps": 1000.0 / lat if lat else None}  # fmt: skip
 
 
 def goals(report: dict[str, Any]) -> dict[str, Any]:
     """Each goal: the measured value, the goal, met, measured/goal."""
     held = (report.get("heldout") or {}).get("without_marker", {}).get("model", {})
+    mapped = (report.get("heldout") or {}).get("map_without_marker", {}).get("model", {})
+    refined = (report.get("refined_labels") or {}).get("refined_mm") or {}
     measured = {
         "minutes_to_model": report["time"]["seconds_to_registered_model"] / 60.0,
         "heldout_mean_mm": (held.get("position_mm") or {}).get("mean"),
         "heldout_mean_deg": (held.get("rotation_deg") or {}).get("mean"),
         "model_fps": (report.get("live") or {}).get("model_fps"),
+        "minutes_to_map": report["time"].get("seconds_to_map", 0.0) / 60.0,
+        "heldout_map_mean_mm": (mapped.get("position_mm") or {}).get("mean"),
+        "heldout_map_mean_deg": (mapped.get("rotation_deg") or {}).get("mean"),
+        "refined_labels_mean_mm": refined.get("mean"),
     }
     out = {}
     for key, target in GOALS.items():
@@ -218,7 +268,11 @@ def build_report(work: Path, state: RunState, registry: Path, name: str) -> dict
                               "architecture": t.get("architecture"),
                               "parity_torch_onnxruntime": t.get("parity_torch_onnxruntime")}  # fmt: skip
     report["heldout"] = heldout(work, cfg, cal)
+    report["refined_labels"] = refined_label_accuracy(work)
+    mr = work / "map_report.json"
+    report["map"] = read_json(mr, "map report", InputError) if mr.is_file() else {}
     report["live"] = live(work / "live_summary.json")
+    report["live_map"] = live(work / "live_map_summary.json")
     report["goals"] = goals(report)
     return report
 
@@ -246,8 +300,9 @@ def markdown(r: dict[str, Any]) -> str:
     """The report for people (the JSON has every figure)."""
     t = r["time"]
     lines = [f"# New object {r['object_id']}: report", "",
-             f"Registered model: `{r['registry_entry']}`; time from the start to it "
-             f"{t['seconds_to_registered_model'] / 60:.1f} min (slowest stage: "
+             f"Registered entry: `{r['registry_entry']}`; time from the start to the "
+             f"feature map {t.get('seconds_to_map', 0.0) / 60:.1f} min, to the registered "
+             f"entry {t['seconds_to_registered_model'] / 60:.1f} min (slowest stage: "
              f"{t['slowest_stage_to_model']}).", "",
              "| stage | status | attempts | seconds |", "| --- | --- | ---: | ---: |"]  # fmt: skip
     for name, s in t["stages"].items():
@@ -271,6 +326,13 @@ def markdown(r: dict[str, Any]) -> str:
         le = (f"{_f(lab['position_mm'].get('median'), 2)} / "
               f"{_f(lab['rotation_deg'].get('median'), 3)}") if lab else "–"  # fmt: skip
         lines.append(f"| {key} | {cov[key]:.0%} | {kept.get(key, 0)} | {le} |")
+    rl = r.get("refined_labels") or {}
+    if rl:
+        lines += ["", "Labels against the truth, the marker's and the map's refined ones "
+                  f"({rl['marker_mm']['n']} samples): mean {_f(rl['marker_mm']['mean'], 2)} → "
+                  f"{_f(rl['refined_mm']['mean'], 2)} mm, max {_f(rl['marker_mm']['max'], 1)} → "
+                  f"{_f(rl['refined_mm']['max'], 1)} mm; rotation mean "
+                  f"{_f(rl['marker_deg']['mean'], 3)} → {_f(rl['refined_deg']['mean'], 3)}°."]  # fmt: skip
     im = r.get("images") or {}
     lines += ["", f"Images: {im.get('samples_kept')} samples kept, "
               f"{im.get('training_images')} training images after post-processing."]  # fmt: skip
@@ -278,7 +340,14 @@ def markdown(r: dict[str, Any]) -> str:
     if h:
         lines += ["", "| held-out random views 0.5–2 m | n | mean mm | mean ° | median mm | "
                   "median ° |", "| --- | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
-        rows = [(f"model, {k.replace('_', ' ')}", v["model"]) for k, v in h.items()]
+
+        def label(k: str, v: dict[str, Any]) -> str:
+            if k.startswith("map_"):
+                return (f"feature map, {k[4:].replace('_', ' ')} (a pose for {v.get('localized')}"
+                        f" of {v.get('views')}, {v.get('confident')} confident)")  # fmt: skip
+            return f"regressor, {k.replace('_', ' ')}"
+
+        rows = [(label(k, v), v["model"]) for k, v in h.items()]
         if "in_region" in h.get("without_marker", {}):
             rows.append(("model, without marker, inside the collected region",
                          h["without_marker"]["in_region"]))  # fmt: skip
@@ -299,17 +368,8 @@ def markdown(r: dict[str, Any]) -> str:
                 lines.append(f"| {w['shell']} | {a0:.0f}–{a1:.0f} | {w['n']} | "
                              f"{_f(w['mean_mm'])} | {_f(w['mean_deg'], 2)} | "
                              f"{w['in_region_share']:.0%} |")  # fmt: skip
-    lv: dict[str, Any] = r.get("live") or {}
-    if lv:
-        err: dict[str, Any] = lv.get("live_error") or {}
-        pos, rot = err.get("position_mm") or {}, err.get("rotation_deg") or {}
-        lines += ["", f"Live check: {lv.get('frames')} frames, marker tracked on "
-                  f"{err.get('frames')}; live error mean {_f(pos.get('mean'))} mm, "
-                  f"{_f(rot.get('mean'), 2)}° (median {_f(pos.get('median'))} mm, "
-                  f"{_f(rot.get('median'), 2)}°); model latency median "
-                  f"{_f((lv.get('latency_ms') or {}).get('median'))} ms = "
-                  f"{_f(lv.get('model_fps'))} frames/s; whole loop {_f(lv.get('loop_fps'))} "
-                  "frames/s."]  # fmt: skip
+    for title, key in (("Live check, feature map", "live_map"), ("Live check, regressor", "live")):
+        lines += _live_lines(title, r.get(key) or {})
     lines += ["", "| goal | target | measured | met | measured / target |",
               "| --- | ---: | ---: | --- | ---: |"]  # fmt: skip
     for key, g in r["goals"].items():
@@ -317,6 +377,21 @@ def markdown(r: dict[str, Any]) -> str:
         lines.append(f"| {key} | {g['goal']:g} | {_f(g['measured'], 2)} | {met} | "
                      f"{_f(g.get('ratio'), 2)} |")  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def _live_lines(title: str, lv: dict[str, Any]) -> list[str]:
+    lines: list[str] = []
+    if lv:
+        err: dict[str, Any] = lv.get("live_error") or {}
+        pos, rot = err.get("position_mm") or {}, err.get("rotation_deg") or {}
+        lines += ["", f"{title}: {lv.get('frames')} frames, marker tracked on "
+                  f"{err.get('frames')}; live error mean {_f(pos.get('mean'))} mm, "
+                  f"{_f(rot.get('mean'), 2)}° (median {_f(pos.get('median'))} mm, "
+                  f"{_f(rot.get('median'), 2)}°); model latency median "
+                  f"{_f((lv.get('latency_ms') or {}).get('median'))} ms = "
+                  f"{_f(lv.get('model_fps'))} frames/s; whole loop {_f(lv.get('loop_fps'))} "
+                  "frames/s."]  # fmt: skip
+    return lines
 
 
 def write_report(work: Path, report: dict[str, Any]) -> dict[str, Path]:
