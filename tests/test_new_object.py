@@ -145,7 +145,7 @@ def test_a_rerun_skips_every_stage_and_changed_settings_are_refused(
     before = _state(work)
     assert main(argv) == 0
     out = capsys.readouterr().out
-    assert out.count("done earlier") == 8
+    assert out.count("done earlier") == 9
     after = _state(work)
     assert {k: v["attempts"] for k, v in after["stages"].items()} == {
         k: v["attempts"] for k, v in before["stages"].items()

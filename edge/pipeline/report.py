@@ -341,15 +341,9 @@ def markdown(r: dict[str, Any]) -> str:
         lines += ["", "| held-out random views 0.5–2 m | n | mean mm | mean ° | median mm | "
                   "median ° |", "| --- | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
 
-        def label(k: str, v: dict[str, Any]) -> str:
-            if k.startswith("map_"):
-                return (f"feature map, {k[4:].replace('_', ' ')} (a pose for {v.get('localized')}"
-                        f" of {v.get('views')}, {v.get('confident')} confident)")  # fmt: skip
-            return f"regressor, {k.replace('_', ' ')}"
-
-        rows = [(label(k, v), v["model"]) for k, v in h.items()]
+        rows = [(_heldout_label(k, v), v["model"]) for k, v in h.items()]
         if "in_region" in h.get("without_marker", {}):
-            rows.append(("model, without marker, inside the collected region",
+            rows.append(("regressor, without marker, inside the collected region",
                          h["without_marker"]["in_region"]))  # fmt: skip
         if "mean_pose_baseline" in h.get("without_marker", {}):
             rows.append(("mean-pose baseline", h["without_marker"]["mean_pose_baseline"]))
@@ -377,6 +371,13 @@ def markdown(r: dict[str, Any]) -> str:
         lines.append(f"| {key} | {g['goal']:g} | {_f(g['measured'], 2)} | {met} | "
                      f"{_f(g.get('ratio'), 2)} |")  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def _heldout_label(kind: str, rep: dict[str, Any]) -> str:
+    if kind.startswith("map_"):
+        return (f"feature map, {kind[4:].replace('_', ' ')} (a pose for {rep.get('localized')}"
+                f" of {rep.get('views')}, {rep.get('confident')} confident)")  # fmt: skip
+    return f"regressor, {kind.replace('_', ' ')}"
 
 
 def _live_lines(title: str, lv: dict[str, Any]) -> list[str]:
