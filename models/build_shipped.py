@@ -1,11 +1,12 @@
-"""Build the shipped model: ``models/registry/pump-room/`` (model.onnx + card.json).
+"""Build the shipped model: ``models/registry/pump-room/`` (model.onnx, map/, card.json).
 
 Renders the built-in ``pump-room`` scene with the simulator (random static views
 0.5–2 m from the object, 640×360 like a 1280×720 frame area-resized; each view once, the
 marker shown on a random half, or with ``--marker both`` each view with and without it),
 trains a regressor, exports it with the contract (the command below
 and the training data's hash in its metadata), and evaluates it on 200 random views never
-used in training (another seed), rendered without the marker and with it::
+used in training (another seed), rendered without the marker and with it; then builds
+the entry's feature map from a marker-labelled collection (:mod:`models.shipped_map`)::
 
     .venv/bin/python -m models.build_shipped            # the shipped settings (~68 min, 2 cores)
     .venv/bin/python -m models.build_shipped --views 300 --epochs 3 --out /tmp/reg   # quick
@@ -34,6 +35,7 @@ from models import simdata
 from models.data import TrainData, concat
 from models.export import contract_for, export_onnx, parity, write_card
 from models.nets import NetConfig, input_spec
+from models.shipped_map import COLLECT_FRAMES, attach_map
 from models.train import TrainConfig, fit
 
 REGISTRY = Path(__file__).resolve().parent / "registry"
@@ -106,8 +108,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", type=Path, default=REGISTRY / SCENE)
     p.add_argument("--work", type=Path, default=Path("runs/build_shipped"), help="checkpoints")
+    p.add_argument("--map-only", action="store_true",
+                   help="keep the entry's regressor; (re)build and attach its feature map only")  # fmt: skip
+    p.add_argument("--map-frames", type=int, default=COLLECT_FRAMES,
+                   help="frames of the marker-labelled collection the map is built from")  # fmt: skip
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    if args.map_only:
+        built = attach_map(args.out, args.work / "map", SCENE, args.map_frames)
+        print(f"map attached to {args.out}: {json.dumps(built['report'])[:400]}")
+        return 0
     command = " ".join(
         shlex.quote(a) for a in ["python", "-m", "models.build_shipped", *sys.argv[1:]]
     )
@@ -175,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     print(f"wrote {onnx_path} ({onnx_path.stat().st_size / 1e6:.1f} MB) and {card}")
     print(json.dumps(check))
+    attach_map(args.out, args.work / "map", SCENE, args.map_frames)
     return 0
 
 
