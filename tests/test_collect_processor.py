@@ -173,7 +173,7 @@ def test_config_section_validation_and_factory(tmp_path) -> None:
     assert isinstance(section, CollectConfig) and section.shells == [0.5, 1.0]
     for bad, match in [
         ({"rho": 1.5}, "collect.rho"),
-        ({"lambdas": [0.1, 0.2]}, "lambdas has 2 values for 3 shells"),
+        ({"lambdas": [0.1, 0.2]}, r"lambdas \(--lambda\) has 2 values for 3 shells"),
         ({"shells": [1.0, 0.5]}, "increasing"),
         ({"region": "sideways"}, "collect.region"),
         ({"blur_width": 8}, "blur_width"),

@@ -161,7 +161,7 @@ def test_regions() -> None:
 
 
 def test_virtual_balls_config_errors() -> None:
-    with pytest.raises(ConfigError, match="lambdas has 2 values for 3 shells"):
+    with pytest.raises(ConfigError, match=r"lambdas \(--lambda\) has 2 values for 3 shells"):
         VirtualBalls(lambdas=(0.1, 0.2))
     with pytest.raises(ConfigError, match="chords"):
         VirtualBalls(lambdas=(3.0,))
