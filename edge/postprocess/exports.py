@@ -149,6 +149,10 @@ def export(
     return ExportReport(out, fmt, unit, len(train), len(test))
 
 
+# the writers' record lists: the split's train and test samples
+Recs = list[DatasetRecord]
+
+
 def _intrinsics(ds: Dataset, rec: DatasetRecord | None = None) -> Intrinsics:
     """The image's own intrinsics (a focal-scaled zoom), else the manifest's."""
     k = rec.intrinsics if rec is not None and rec.intrinsics is not None else ds.intrinsics
@@ -171,28 +175,14 @@ def _into(folder: Path) -> Callable[[DatasetRecord], Path]:
     return lambda r: folder / Path(r.image).name
 
 
-def _cambridge(
-    ds: Dataset,
-    out: Path,
-    train: list[DatasetRecord],
-    test: list[DatasetRecord],
-    unit: str,
-    scale: float,
-) -> None:
+def _cambridge(ds: Dataset, out: Path, train: Recs, test: Recs, unit: str, scale: float) -> None:
     _place_all(ds, [*train, *test], lambda r: out / r.image)
     title = f"WatchPose {ds.object_id or ds.root.name}"
     write_pose_txt(out / "dataset_train.txt", out, train, unit, "cambridge", title)
     write_pose_txt(out / "dataset_test.txt", out, test, unit, "cambridge", title)
 
 
-def _seven_scenes(
-    ds: Dataset,
-    out: Path,
-    train: list[DatasetRecord],
-    test: list[DatasetRecord],
-    unit: str,
-    scale: float,
-) -> None:
+def _seven_scenes(ds: Dataset, out: Path, train: Recs, test: Recs, unit: str, scale: float) -> None:
     write_text(out / "intrinsics.json", json.dumps(_intrinsics(ds).to_dict(), indent=2) + "\n")
     position = {r.index: i for i, r in enumerate(ds.records)}
     lines = ["# sequence frame watchpose_index"]
@@ -237,14 +227,7 @@ def _camera_ids(
     return ids, cams
 
 
-def _colmap(
-    ds: Dataset,
-    out: Path,
-    train: list[DatasetRecord],
-    test: list[DatasetRecord],
-    unit: str,
-    scale: float,
-) -> None:
+def _colmap(ds: Dataset, out: Path, train: Recs, test: Recs, unit: str, scale: float) -> None:
     recs = [*train, *test]
     model = out / "sparse" / "0"
     mkdir(model)
@@ -298,14 +281,7 @@ def _ns_camera(k: Intrinsics) -> dict[str, Any]:
     }
 
 
-def _nerfstudio(
-    ds: Dataset,
-    out: Path,
-    train: list[DatasetRecord],
-    test: list[DatasetRecord],
-    unit: str,
-    scale: float,
-) -> None:
+def _nerfstudio(ds: Dataset, out: Path, train: Recs, test: Recs, unit: str, scale: float) -> None:
     base = _intrinsics(ds)
     doc: dict[str, Any] = {"camera_model": "OPENCV", **_ns_camera(base), "frames": []}
     _place_all(ds, [*train, *test], lambda r: out / r.image)
@@ -330,14 +306,7 @@ def _nerfstudio(
     write_text(out / "transforms.json", json.dumps(doc, indent=2) + "\n")
 
 
-def _kapture(
-    ds: Dataset,
-    out: Path,
-    train: list[DatasetRecord],
-    test: list[DatasetRecord],
-    unit: str,
-    scale: float,
-) -> None:
+def _kapture(ds: Dataset, out: Path, train: Recs, test: Recs, unit: str, scale: float) -> None:
     for part, recs in (("mapping", train), ("query", test)):
         if not recs:
             continue
