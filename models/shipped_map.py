@@ -26,8 +26,9 @@ from edge.files import write_json_atomic
 from edge.localization import CARD_NAME, card_files
 
 # the collection: the guided operator on pump-room, as the README's main job collects
+# (configs/pump-room-map.toml: its seed, the balls around the scene's reference point)
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "pump-room-map.toml"
 COLLECT_FRAMES = 3000
-COLLECT_SEED = 21  # the held-out views (seed 7) and the training renders (1001…) are others
 
 
 def _watchpose(argv: list[str]) -> None:
@@ -42,10 +43,8 @@ def dataset_sha256(dataset: Path) -> str:
 
 
 def collect_argv(dataset: Path, scene: str, frames: int) -> list[str]:
-    return ["collect", "--camera", "sim", "--scene", scene, "--trajectory", "guided",
-            "--tracker", "aruco", "--out", str(dataset), "--max-frames", str(frames),
-            "--set", f"collect.object_id={scene}", "--set", f"camera.sim.seed={COLLECT_SEED}",
-            "--set", "collect.lambdas=[0.1]"]  # fmt: skip
+    return ["collect", "--config", str(CONFIG), "--scene", scene, "--out", str(dataset),
+            "--max-frames", str(frames)]  # fmt: skip
 
 
 def attach_map(entry: Path, work: Path, scene: str, frames: int = COLLECT_FRAMES) -> dict[str, Any]:

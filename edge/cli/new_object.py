@@ -475,6 +475,13 @@ def check_stage_flags(args: argparse.Namespace, r: Run) -> None:
     from edge.rig import Rig
 
     host = args.host
+    if not args.no_regressor:  # the train stage needs torch: say so now, not after collecting
+        from edge.cli.train import require_torch
+
+        try:
+            require_torch()
+        except ConfigError as exc:
+            raise ConfigError(f"{exc}; or --no-regressor for the feature map alone") from None
     host.registration("camera", args.camera)  # a wrong name: one line, nothing written
     host.registration("tracker", args.tracker)
     goal.register(host)
