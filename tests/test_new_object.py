@@ -333,3 +333,21 @@ def test_ctrl_c_exits_130_and_says_how_to_resume(tmp_path) -> None:
     assert proc.returncode == 130
     assert "new-object ctrlc: interrupted; rerun the same command to resume" in out
     assert _state(work)["stages"]["collect"]["status"] == "running"  # resumed on the rerun
+
+
+def test_without_torch_new_object_refuses_before_stage_1(tmp_path) -> None:
+    """A new user's clone with the base install (scripts/demo.sh): one line at once, not
+    after the collection, and nothing written."""
+    work = tmp_path / "work"
+    code = (
+        "import sys; sys.modules['torch'] = None\n"
+        "from edge.cli import main\n"
+        f"sys.exit(main(['new-object', 'n', '--work', {str(work)!r}]))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                          timeout=120)  # fmt: skip
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("watchpose: error: watchpose train needs torch")
+    assert last.endswith("or --no-regressor for the feature map alone")
+    assert not work.exists()
