@@ -117,6 +117,7 @@ class Session:
         self.control = ControlChannel()
         parts.ctx.control = self.control  # sinks (the live view) send commands through it
         self.processor: Processor = TrackingOnly()
+        self.runners: list[SinkRunner] = []
         self.info: SessionInfo | None = None
         self._stop = threading.Event()
         self._hard_stop = threading.Event()
@@ -207,6 +208,7 @@ class Session:
         come out only once every part has opened, so a refusal is the one line the CLI
         prints (:func:`edge.host.held_logs.info_held_until_success`)."""
         runners: list[SinkRunner] = []
+        self.runners = runners  # what the session's sinks have queued, for status views
         try:
             with info_held_until_success():
                 for note in self.parts.notes:  # what was chosen for the user, first

@@ -25,6 +25,10 @@ class FrameQueue:
         self._closed = False
         self.dropped = 0
 
+    def __len__(self) -> int:
+        """Frames waiting now (a status figure; the soak bench samples it)."""
+        return len(self._items)
+
     def put(self, item: Any) -> bool:
         """Queue ``item``; False if the queue was closed (the consumer is gone)."""
         with self._cond:

@@ -61,6 +61,11 @@ class SinkRunner:
         self.disabled = False
         self._thread = threading.Thread(target=self._run, name=f"sink-{name}", daemon=True)
 
+    @property
+    def depth(self) -> int:
+        """Items waiting for the sink's thread now (frames and samples)."""
+        return len(self._items)
+
     def start(self, info: SessionInfo) -> None:
         self.sink.open(info)
         self._thread.start()
