@@ -70,7 +70,8 @@ def disk_bytes(folder: Path) -> int:
 
 
 def slope_mb_per_10min(rows: list[dict[str, Any]], warmup_min: float) -> float | None:
-    pts = [(r["minute"], r["rss_mb"]) for r in rows if r["minute"] >= warmup_min]
+    pts = [(r["minute"], r["rss_mb"]) for r in rows
+           if r["minute"] >= warmup_min and not r.get("after_end")]  # fmt: skip
     if len(pts) < 3:
         return None
     x, y = np.array(pts).T
@@ -96,8 +97,8 @@ def plot(rows: list[dict[str, Any]], path: Path, slope: float | None) -> None:
         ax.grid(alpha=0.3)
     for ax in axes[1]:
         ax.set_xlabel("minutes")
-    note = f"RSS slope after warm-up: {slope:+.2f} MB / 10 min" if slope is not None else ""
-    fig.suptitle(f"soak: 640×480 sim session, live view in Chromium, MCAP, WT901 on a pty. {note}")
+    note = f"RSS slope after warm-up {slope:+.2f} MB / 10 min" if slope is not None else ""
+    fig.suptitle(f"soak: 640×480 sim session, live view in Chromium, MCAP, WT901 on a pty\n{note}")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
@@ -110,7 +111,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--warmup", type=float, default=10.0, help="minutes left out of the slope (10)")
     ap.add_argument("--out", type=Path, default=Path("runs/soak"), help="session folder")
     ap.add_argument("--plot", type=Path, default=None, help="write the plot here")
+    ap.add_argument("--replot", type=Path, default=None, metavar="SOAK_JSON",
+                    help="only draw --plot again from a finished run's soak.json")  # fmt: skip
     args = ap.parse_args(argv)
+    if args.replot is not None:
+        rows = [r for r in json.loads(args.replot.read_text())["samples"] if not r.get("after_end")]
+        slope = slope_mb_per_10min(rows, args.warmup)
+        plot(rows, args.plot or args.replot.with_suffix(".png"), slope)
+        print(f"RSS slope after {args.warmup:g} min: {slope} MB / 10 min")
+        return 0
     if args.minutes <= 0 or args.every <= 0:
         ap.error("--minutes and --every must be > 0")
     register_config_sections()
@@ -157,6 +166,8 @@ def main(argv: list[str] | None = None) -> int:
                     "mcap_mb": mcap.stat().st_size / 1e6 if mcap.exists() else 0.0,
                     "dataset_mb": disk_bytes(dataset) / 1e6 if dataset.exists() else 0.0,
                 }
+                if not thread.is_alive():
+                    row["after_end"] = True  # the session's parts are closed: not a sample of it
                 rows.append(row)
                 print(json.dumps(row), flush=True)
         thread.join(60)
