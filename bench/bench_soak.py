@@ -115,9 +115,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="only draw --plot again from a finished run's soak.json")  # fmt: skip
     args = ap.parse_args(argv)
     if args.replot is not None:
-        rows = [r for r in json.loads(args.replot.read_text())["samples"] if not r.get("after_end")]
-        slope = slope_mb_per_10min(rows, args.warmup)
-        plot(rows, args.plot or args.replot.with_suffix(".png"), slope)
+        kept = [r for r in json.loads(args.replot.read_text())["samples"] if not r.get("after_end")]
+        slope = slope_mb_per_10min(kept, args.warmup)
+        plot(kept, args.plot or args.replot.with_suffix(".png"), slope)
         print(f"RSS slope after {args.warmup:g} min: {slope} MB / 10 min")
         return 0
     if args.minutes <= 0 or args.every <= 0:
