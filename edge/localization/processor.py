@@ -137,6 +137,7 @@ class LocalizationProcessor(TrackingOnly):
         self.estimator_errors = 0
         self.object_id: str = estimator.select_for_rig(None)
         self._info: dict[str, ObjectInfo] = {}
+        self._calibrations: dict[str, ObjectCalibration | None] = {}
         self.current_shell: int | None = None
         self._warned_frame = False
         self.mismatch: str | None = None  # why the model is not for what is in view
@@ -173,11 +174,18 @@ class LocalizationProcessor(TrackingOnly):
         return self.info().frame
 
     def _calibration(self) -> ObjectCalibration | None:
+        """The session's calibration, else the current object's (parsed once per object:
+        this runs for every frame)."""
         if self.calibration is not None:
             return self.calibration
-        info = self.info()
-        data = info.object_calibration
-        return None if not data else ObjectCalibration.from_dict(data, source=info.source)
+        oid = self.object_id
+        if oid not in self._calibrations:
+            info = self.info()
+            data = info.object_calibration
+            self._calibrations[oid] = (
+                None if not data else ObjectCalibration.from_dict(data, source=info.source)
+            )
+        return self._calibrations[oid]
 
     def check_rig(self, rig_name: str) -> None:
         """Say once when the marker in view is not one of the model's rigs: the model is
