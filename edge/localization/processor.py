@@ -1,26 +1,34 @@
-"""The localization processor: per frame, the pose model's estimate, the live error against
-the marker and the "collect more here" map (issue 15; the paper's Figure 15).
+"""The localization processor: per frame, the estimator's pose, the live error against
+the marker, the "collect more here" map (issue 15; the paper's Figure 15) and the record
+of every pose (issue 26).
 
 Per frame (:meth:`LocalizationProcessor.process`, tracking excluded):
 
-1. the estimator picks the model of the object whose rig is in view (if it can), and
-   regresses the camera pose from the image alone (in the model's frame, MCS or object);
+1. the estimator (:class:`edge.host.interfaces.PoseEstimator`) picks the object whose rig
+   is in view (if it can) and estimates the camera pose from the image alone, in the
+   object's model frame (MCS or object), saying where the pose came from (map, track,
+   regressor, none) and whether it is confident (:class:`edge.types.PoseEstimate`); an
+   estimator that raises is isolated (the frame gets no pose);
 2. optional temporal smoothing (:class:`~edge.localization.smoothing.PoseSmoother`);
 3. when the marker is tracked, its pose is the ground truth: the live position error
    (mm) and rotation error (degrees, ``2·acos|⟨q₁,q₂⟩|``) go into ``FrameResult.metrics``
    and, where they are large, the viewpoint is marked on the virtual ball
-   (:class:`~edge.localization.needs.NeedsMap`);
-4. :meth:`draw_overlay` (only when a sink takes the frame) re-projects the marker's box
-   from the predicted pose (green) beside the tracked one (blue), as the paper's Figure 15,
-   with the ball of "collect more here" marks (red) and the figures.
+   (:class:`~edge.localization.needs.NeedsMap`); a tracked rig that is not the object's
+   is said once (another object's model);
+4. the frame's line of ``OUT/poses.jsonl`` (docs/models.md);
+5. :meth:`draw_overlay` (only when a sink takes the frame) re-projects the marker's box
+   from the estimated pose (green confident, orange coarse) beside the tracked one
+   (blue), as the paper's Figure 15, with the ball of "collect more here" marks (red) and
+   the figures.
 
-``FrameResult.metrics`` keys (all floats): ``estimate_latency_ms``; ``predicted_x_mm``,
-``predicted_y_mm``, ``predicted_z_mm``, ``predicted_qw`` … ``predicted_qz`` (the model's
-frame, camera centre and camera-to-world quaternion); ``predicted_distance_m`` (from the
-ball centre); with the marker in view also ``live_position_error_mm``,
-``live_rotation_error_deg`` and ``distance_m`` (true distance from the ball centre, m).
+``FrameResult.metrics`` keys (all floats): ``estimate_latency_ms``; ``pose_inliers``,
+``pose_confident`` (1/0), ``pose_source`` (index into ``edge.types.POSE_SOURCES``);
+with a pose ``predicted_x_mm``, ``predicted_y_mm``, ``predicted_z_mm``, ``predicted_qw``
+… ``predicted_qz`` (the model's frame, camera centre and camera-to-world quaternion) and
+``predicted_distance_m`` (from the ball centre); with the marker in view also
+``live_position_error_mm``, ``live_rotation_error_deg`` and ``distance_m`` (true
+distance from the ball centre, m).
 """
-
 from __future__ import annotations
 
 import collections
