@@ -9,7 +9,8 @@ Stages (``--stage``, default ``all``; each reuses what the earlier ones left in 
   refined labels and the marker labels against the truth (camera centre mm, rotation °);
 * ``heldout`` — 200 ``sim render --clean`` random views (1280×720, 0.5–2 m, seed 4242,
   never used for mapping), each localized on its own (no prior, no tracking):
-  mean/median error of the confident poses, % confident, the worst confident pose, the
+  mean/median error of the confident poses, % confident (of all, and of those in the
+  map's coverage: a mapping view within 0.35 m and 15°), the worst confident pose, the
   time per view (a full relocalization);
 * ``relit`` — the same views under other lights (``bench/scenes/pump-plinth-relit.toml``);
 * ``timing`` — 300 frames of a handheld (``guided``) camera at 30 fps, 1280×720, written to
@@ -49,10 +50,14 @@ ROOT = Path(__file__).resolve().parents[1]
 SINK_NAME = "map-truth"
 HELDOUT_SEED = 4242
 TIMING_SEED = 4343
+# a held-out view is "in the map's coverage" when a mapping view is this near (centre, axis)
+COVER_M = 0.35
+COVER_DEG = 15.0
 
 
 class MapTruth:
-    """Writes each kept sample's true MCS camera pose: ``{"index", "mcs": [x y z (m), q]}``."""
+    """Writes each kept sample's true MCS camera pose, in the order kept:
+    ``{"frame_index", "mcs": [x y z (m), qw qx qy qz]}``."""
 
     wants_frames = False
     wants_overlay = False
@@ -73,9 +78,8 @@ class MapTruth:
     def on_sample(self, sample: Sample, frame: Frame) -> None:
         true = true_camera_pose(frame, self.rig)
         if true is not None and self._fh is not None:
-            self._fh.write(
-                json.dumps({"index": sample.index, "mcs": true.as_vector("m").tolist()}) + "\n"
-            )
+            rec = {"frame_index": sample.frame_index, "mcs": true.as_vector("m").tolist()}
+            self._fh.write(json.dumps(rec) + "\n")
 
     def close(self, summary: SessionSummary) -> None:
         if self._fh is not None:
@@ -135,21 +139,26 @@ def stage_collect(out: Path, max_frames: int) -> dict[str, Any]:
     return {"samples": n, "seconds": time.perf_counter() - t0}
 
 
-def stage_map(out: Path) -> dict[str, Any]:
+def stage_map(out: Path, skip_build: bool = False) -> dict[str, Any]:
     from edge.dataset import Dataset, read_label_set
     from edge.localization import build_map
 
-    t0 = time.perf_counter()
-    report = build_map(out / "dataset", out / "map")
-    build_s = time.perf_counter() - t0
     ds = Dataset.open(out / "dataset")
+    res: dict[str, Any] = {}
+    if not skip_build:
+        t0 = time.perf_counter()
+        res["report"] = build_map(out / "dataset", out / "map").to_dict()
+        res["build_s"] = time.perf_counter() - t0
+        ds = Dataset.open(out / "dataset")
     cal = calibration(out / "dataset")
+    by_frame = {r.sample.frame_index: r.index for r in ds}
     truth = {}
-    for line in (out / "truth.jsonl").read_text().splitlines():
+    for k, line in enumerate((out / "truth.jsonl").read_text().splitlines()):
         o = json.loads(line)
         v = np.asarray(o["mcs"], dtype=np.float64)
-        truth[o["index"]] = CameraPose(position=v[:3], quaternion=v[3:])
-    res: dict[str, Any] = {"build_s": build_s, "report": report.to_dict()}
+        # the sink sees samples in the order kept (= sample index in a fresh dataset)
+        idx = by_frame.get(o["frame_index"], k) if "frame_index" in o else k
+        truth[idx] = CameraPose(position=v[:3], quaternion=v[3:])
     for name in ("marker", "refined"):
         poses = read_label_set(ds, name)
         pos, rot = [], []
@@ -202,9 +211,22 @@ def stage_views(out: Path, scene: str) -> dict[str, Any]:
     intr, rows = rendered(folder, clean=True)
     cal = calibration(out / "dataset")
     est = estimator(out)
+    fmap = est.map
+    views = [fmap.view_pose(v) for v in range(fmap.n_views)]
+    views = [cal.to_mcs(p) for p in views] if cal is not None and fmap.frame == "object" else views
+    centres = np.array([p.position for p in views])
+    axes = np.array([p.rotation_world_cam()[:, 2] for p in views])
     pos, rot, times, worst = [], [], [], (0.0, 0.0)
     localized = 0
+    covered, covered_confident = 0, 0
     for i, (path, true) in enumerate(rows):
+        # in the map's coverage: a mapping view within COVER_M and COVER_DEG of this one
+        ax = true.rotation_world_cam()[:, 2]
+        near = (np.linalg.norm(centres - true.position, axis=1) <= COVER_M) & (
+            np.degrees(np.arccos(np.clip(axes @ ax, -1.0, 1.0))) <= COVER_DEG
+        )
+        in_cover = bool(near.any())
+        covered += in_cover
         image = cv2.imread(str(path))
         est.reset()
         t0 = time.perf_counter()
@@ -213,6 +235,7 @@ def stage_views(out: Path, scene: str) -> dict[str, Any]:
         if not e.confident or e.pose is None:
             continue
         localized += 1
+        covered_confident += in_cover
         p = cal.to_mcs(e.pose) if cal is not None and e.frame == "object" else e.pose
         ep, er = errors(p, true)
         pos.append(ep)
@@ -220,7 +243,8 @@ def stage_views(out: Path, scene: str) -> dict[str, Any]:
         worst = max(worst, (ep, er))
     return {"views": len(rows), "confident": localized, "confident_pct": 100 * localized / len(rows),
             "position_mm": stats(pos), "rotation_deg": stats(rot), "worst_confident": worst,
-            "ms_per_view": stats(times)}  # fmt: skip
+            "ms_per_view": stats(times), "in_coverage": covered,
+            "confident_in_coverage_pct": 100 * covered_confident / max(covered, 1)}  # fmt: skip
 
 
 def stage_timing(out: Path) -> dict[str, Any]:
@@ -249,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--stage", default="all",
-                    choices=("all", "collect", "map", "heldout", "relit", "timing"))  # fmt: skip
+                    choices=("all", "collect", "map", "labels", "heldout", "relit", "timing"))  # fmt: skip
     ap.add_argument("--max-frames", type=int, default=3000, help="collection frames")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -266,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
             res = stage_collect(args.out, args.max_frames)
         elif stage == "map":
             res = stage_map(args.out)
+        elif stage == "labels":  # the labels against the truth again, without rebuilding
+            res = stage_map(args.out, skip_build=True)
         elif stage == "heldout":
             res = stage_views(args.out, "pump-plinth")
         elif stage == "relit":

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
 from edge import CameraPose, Intrinsics
@@ -145,7 +146,8 @@ class MapMatcher:
         ratio: float = 0.9,
         ransac_px: float = 4.0,
         fine_min: int = 30,
-        retrieval_points: int = 5000,
+        retrieval_points: int = 4000,
+        unguided_queries: int = 1200,
     ) -> None:
         self.map = fmap
         self.binary = fmap.feature.kind == "orb"
@@ -169,6 +171,12 @@ class MapMatcher:
         self.retrieval_ids = np.sort(np.argsort(-counts, kind="stable")[:retrieval_points])
         desc = fmap.point_descriptors[self.retrieval_ids]
         self.point_desc = desc if self.binary else desc.astype(np.float32)
+        self.unguided_queries = unguided_queries
+        # which mapping views see each point (n_points × n_views), for the views' vote
+        self.point_views = csr_matrix(
+            (np.ones(len(fmap.obs_point), dtype=np.float32), (fmap.obs_point, fmap.obs_view)),
+            shape=(fmap.n_points, fmap.n_views),
+        )
 
     # -- candidates --------------------------------------------------------------------
 
@@ -248,18 +256,30 @@ class MapMatcher:
         first = np.r_[True, m_kp[1:] != m_kp[:-1]]
         return m_kp[first], m_pid[first]
 
-    def unguided(self, desc: np.ndarray, ratio: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
-        """Every map point against the frame: ``(frame keypoint indices, map point ids)``."""
+    def unguided(
+        self, desc: np.ndarray, ratio: float = 0.8, top_views: int = 3
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The frame against the retrieval points, then the mapping views' vote:
+        ``(frame keypoint indices, map point ids)`` of the ratio-test matches whose points
+        the ``top_views`` most voted views see (all of them if that leaves fewer than
+        12). At most ``unguided_queries`` keypoints, evenly over the detector's list,
+        are searched (the brute-force search is the cost of a relocalization)."""
         if len(desc) < 2 or len(self.point_desc) < 2:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        q = desc if self.binary else desc.astype(np.float32)
+        sub = np.unique(
+            np.linspace(0, len(desc) - 1, min(len(desc), self.unguided_queries)).astype(np.int64)
+        )
+        q = desc[sub] if self.binary else desc[sub].astype(np.float32)
         knn = self.bf.knnMatch(q, self.point_desc, k=2)
-        kp, pid = [], []
-        for m in knn:
-            if len(m) == 2 and m[0].distance < ratio * m[1].distance:
-                kp.append(m[0].queryIdx)
-                pid.append(m[0].trainIdx)
-        return np.asarray(kp, dtype=np.int64), self.retrieval_ids[np.asarray(pid, dtype=np.int64)]
+        pairs = [m for m in knn if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+        kp = sub[np.fromiter((m[0].queryIdx for m in pairs), np.int64, len(pairs))]
+        pid = self.retrieval_ids[np.fromiter((m[0].trainIdx for m in pairs), np.int64, len(pairs))]
+        if len(pid) < 12:
+            return kp, pid
+        votes = np.asarray(self.point_views[pid].sum(axis=0)).ravel()
+        best = np.argsort(-votes)[:top_views]
+        seen = np.asarray(self.point_views[pid][:, best].sum(axis=1)).ravel() > 0
+        return (kp[seen], pid[seen]) if seen.sum() >= 12 else (kp, pid)
 
     def locate(
         self,

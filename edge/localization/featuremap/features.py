@@ -69,7 +69,9 @@ def make_detector(params: FeatureParams) -> cv2.Feature2D:
             nlevels=params.orb_levels,
             fastThreshold=params.orb_fast_threshold,
         )
-    return cv2.SIFT_create(nfeatures=params.max_features)  # type: ignore[attr-defined]
+    # contrastThreshold 0.01 (OpenCV: 0.04): the default finds ~7 keypoints per image on
+    # the simulator's smooth paint (336 map points from 48 views, measured)
+    return cv2.SIFT_create(nfeatures=params.max_features, contrastThreshold=0.01)  # type: ignore[attr-defined]
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
