@@ -7,6 +7,8 @@ Stages (``--stage``, default ``all``; each reuses what the earlier ones left in 
   records every kept sample's true MCS pose (``OUT/truth.jsonl``);
 * ``map`` — ``build_map`` on that dataset with its **marker labels** (time, size), then the
   refined labels and the marker labels against the truth (camera centre mm, rotation °);
+* ``map-sift`` — the same build with SIFT features on a copy of the dataset (the refined
+  labels of SIFT, beside ORB's; not used by the stages below);
 * ``heldout`` — 200 ``sim render --clean`` random views (1280×720, 0.5–2 m, seed 4242,
   never used for mapping), each localized on its own (no prior, no tracking):
   mean/median error of the confident poses, % confident (of all, and of those in the
@@ -139,17 +141,28 @@ def stage_collect(out: Path, max_frames: int) -> dict[str, Any]:
     return {"samples": n, "seconds": time.perf_counter() - t0}
 
 
-def stage_map(out: Path, skip_build: bool = False) -> dict[str, Any]:
-    from edge.dataset import Dataset, read_label_set
-    from edge.localization import build_map
+def stage_map(out: Path, skip_build: bool = False, feature: str = "orb") -> dict[str, Any]:
+    """Build the map (ORB: ``OUT/map`` from ``OUT/dataset``; SIFT: ``OUT/map-sift`` from a
+    copy of the dataset in ``OUT/dataset-sift``, so both refined label sets are kept) and
+    score the marker and refined labels against the truth."""
+    import shutil
 
-    ds = Dataset.open(out / "dataset")
+    from edge.dataset import Dataset, read_label_set
+    from edge.localization import FeatureParams, build_map
+
+    ds_dir, map_dir = out / "dataset", out / "map"
+    if feature != "orb":
+        ds_dir, map_dir = out / f"dataset-{feature}", out / f"map-{feature}"
+        if not skip_build:
+            shutil.rmtree(ds_dir, ignore_errors=True)
+            shutil.copytree(out / "dataset", ds_dir)
     res: dict[str, Any] = {}
     if not skip_build:
         t0 = time.perf_counter()
-        res["report"] = build_map(out / "dataset", out / "map").to_dict()
+        params = FeatureParams(kind=feature)
+        res["report"] = build_map(ds_dir, map_dir, feature=params).to_dict()
         res["build_s"] = time.perf_counter() - t0
-        ds = Dataset.open(out / "dataset")
+    ds = Dataset.open(ds_dir)
     cal = calibration(out / "dataset")
     by_frame = {r.sample.frame_index: r.index for r in ds}
     truth = {}
@@ -273,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--stage", default="all",
-                    choices=("all", "collect", "map", "labels", "heldout", "relit", "timing"))  # fmt: skip
+                    choices=("all", "collect", "map", "labels", "map-sift", "heldout", "relit", "timing"))  # fmt: skip
     ap.add_argument("--max-frames", type=int, default=3000, help="collection frames")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -292,6 +305,8 @@ def main(argv: list[str] | None = None) -> int:
             res = stage_map(args.out)
         elif stage == "labels":  # the labels against the truth again, without rebuilding
             res = stage_map(args.out, skip_build=True)
+        elif stage == "map-sift":  # the same with SIFT features (labels only)
+            res = stage_map(args.out, feature="sift")
         elif stage == "heldout":
             res = stage_views(args.out, "pump-plinth")
         elif stage == "relit":

@@ -19,8 +19,9 @@ Per frame (:meth:`FeatureMapEstimator.locate` → :class:`edge.localization.Pose
 ``max_rms_px`` (pixels of a 1280-wide frame, scaled with the width), inliers spread over
 the image (their standard deviation ≥ ``min_spread`` of the width), a camera centre
 the inliers' geometry determines to ``max_position_std_m`` (predicted from the PnP
-Jacobian at the inliers' RMS: near-collinear inliers on a repeated stripe fail it) and,
-where a
+Jacobian at the inliers' RMS: near-collinear inliers on a repeated stripe fail it), at
+least ``min_inlier_ratio`` of the final pass's matches as inliers (a pose 236 mm off on a
+brick wall had 45 %, the correct ones of the same run ≥ 58 %) and, where a
 regressor's prior exists, within ``prior_max_m`` / ``prior_max_deg`` of it.
 
 The frame's own intrinsics are used (a 1280×720 camera on a map built at 1024×768
@@ -34,7 +35,8 @@ guided search radius (40); ``min_inliers`` (20); ``max_rms_px`` (2.5); ``min_spr
 ``rematch_every`` (15 frames); ``prior_model`` — an ONNX regressor (``onnx``
 estimator's ``model`` option) for the coarse prior (empty: none); ``prior_max_m`` (0.3)
 and ``prior_max_deg`` (20); ``max_position_std_m`` (0.005); ``object_id`` — the object
-the session is about (empty: the map's; another is one ConfigError).
+the session is about (empty: the map's; another is one ConfigError); ``min_inlier_ratio``
+(0.5).
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ class FeatureMapEstimator:
         prior_max_deg: float = 20.0,
         max_position_std_m: float = 0.005,
         object_id: str = "",
+        min_inlier_ratio: float = 0.5,
     ) -> None:
         from dataclasses import replace
 
@@ -106,6 +109,7 @@ class FeatureMapEstimator:
         self.prior_max_m = float(prior_max_m)
         self.prior_max_deg = float(prior_max_deg)
         self.max_position_std_m = float(max_position_std_m)
+        self.min_inlier_ratio = float(min_inlier_ratio)
         self.objects = [self.map.object_id]
         self.current = self.map.object_id
         self.regressor: Any = None
@@ -227,6 +231,7 @@ class FeatureMapEstimator:
             sol.inliers >= self.min_inliers
             and sol.rms_px <= self.max_rms_px * scale
             and spread >= self.min_spread
+            and sol.inliers >= self.min_inlier_ratio * sol.matches
             and sol.position_std_m(self.map.points, intr) <= self.max_position_std_m
         )
         if confident and prior is not None:
