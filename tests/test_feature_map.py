@@ -244,3 +244,16 @@ def test_labels_option_in_check_and_export(built, tmp_path: Path, capsys) -> Non
     (copy / "labels" / "refined.jsonl").unlink()
     _one_line_exit_2(capsys, ["export", str(copy), "--format", "cambridge", "--out",
                               str(tmp_path / "e2"), "--labels", "refined"], "refined")  # fmt: skip
+
+
+def test_colmap_opens_the_map(built) -> None:
+    """Cross-check where pycolmap installs (x86; never needed at run time)."""
+    pycolmap = pytest.importorskip("pycolmap")
+    fmap = load_map(built["map"])
+    rec = pycolmap.Reconstruction(str(built["map"]))
+    assert rec.num_images() == fmap.n_views and rec.num_points3D() == fmap.n_points
+    pose = rec.images[1].cam_from_world()
+    assert np.allclose(pose.rotation.matrix(), fmap.view_R_cw[0], atol=1e-9)
+    assert np.allclose(pose.translation, fmap.view_t_cw[0], atol=1e-9)
+    # COLMAP's own reprojection of our points through our cameras (its pixel convention)
+    assert rec.compute_mean_reprojection_error() < 1.5
