@@ -206,6 +206,12 @@ def test_bad_input_is_one_line_and_exit_2(built, tmp_path: Path, capsys) -> None
     (tiny / "manifest.json").write_text(json.dumps(man))
     capsys.readouterr()  # the dataset sink's own log lines
     _one_line_exit_2(capsys, ["map", str(tiny), "--out", str(tmp_path / "m")], "no intrinsics")
+    other = tmp_path / "other"
+    shutil.copytree(built["map"], other)
+    man = json.loads((other / "featuremap.json").read_text())
+    (other / "featuremap.json").write_text(json.dumps({**man, "object_id": "pump-42"}))
+    _one_line_exit_2(capsys, ["map", str(built["ds"]), "--out", str(other)],
+                     "holds the map of object 'pump-42'")  # fmt: skip
     # a truncated map and a map of another object, through the localize command
     cut = tmp_path / "cut"
     shutil.copytree(built["map"], cut)

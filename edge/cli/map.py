@@ -84,6 +84,15 @@ def run(args: argparse.Namespace) -> int:
             datasets.append(Dataset.open(path))
         except InputError as exc:
             raise ConfigError(str(exc)) from exc
+    existing = out / "featuremap.json"
+    if existing.is_file():  # never replace the map of another object
+        try:
+            other = json.loads(existing.read_text()).get("object_id")
+        except (OSError, ValueError):
+            other = None
+        ours = args.object_id or datasets[0].object_id
+        if other is not None and ours is not None and other != ours:
+            raise ConfigError(f"--out {out}: holds the map of object {other!r}, not {ours!r}")
     feature = FeatureParams(
         kind=args.feature, max_features=args.features, orb_fast_threshold=args.fast_threshold
     )

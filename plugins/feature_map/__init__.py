@@ -167,7 +167,7 @@ class FeatureMapEstimator:
 
     def locate(self, frame: Frame) -> PoseEstimate:
         """Track, match or fall back (see the module doc) and say how sure."""
-        from plugins.feature_map.tracking import TrackState, track
+        from plugins.feature_map.tracking import track
 
         intr = frame.intrinsics
         if intr is None:
@@ -189,7 +189,7 @@ class FeatureMapEstimator:
             if sol is not None and sol.inliers >= self.track_min_inliers:
                 est = self._judge(sol, intr, "track", None)
                 if est.confident:
-                    self._remember(TrackState, gray, sol, frame.index, intr)
+                    self._remember(gray, sol, frame.index, intr)
                     self._since_match += 1
                     return est
         prior = self.last.pose if self.last.confident else None
@@ -209,16 +209,17 @@ class FeatureMapEstimator:
             return self.last
         est = self._judge(sol, intr, "map", regressor_pose)
         if est.confident:
-            self._remember(TrackState, gray, sol, frame.index, intr)
+            self._remember(gray, sol, frame.index, intr)
             self._since_match = 0
         else:
             self._state = None
             self.last = est
         return est
 
-    def _remember(
-        self, TrackState: Any, gray: np.ndarray, sol: Any, index: int, intr: Intrinsics
-    ) -> None:
+    def _remember(self, gray: np.ndarray, sol: Any, index: int, intr: Intrinsics) -> None:
+        """Keep a confident solution's inliers to track into the next frame."""
+        from plugins.feature_map.tracking import TrackState
+
         self._state = TrackState(gray, sol.xy, sol.point_ids, sol.rvec, sol.tvec, index, intr.size)
 
     def _judge(

@@ -328,6 +328,8 @@ def build_map(
         ],
         "view_dataset": [v.ds for v in views],
         "prior_sigmas": prior.to_dict(),
+        # an object-frame map's way back to the MCS (the live error against the marker)
+        "object_calibration": dss[0].object_calibration,
         "bundle_adjustment": {
             "rms_before_px": rms_before,
             "rms_after_px": ba.final_rms_px,
