@@ -9,6 +9,8 @@ Stages (``--stage``, default ``all``; each reuses what the earlier ones left in 
   refined labels and the marker labels against the truth (camera centre mm, rotation °);
 * ``map-sift`` — the same build with SIFT features on a copy of the dataset (the refined
   labels of SIFT, beside ORB's; not used by the stages below);
+* ``build-300`` — build time and size for ~300 views (333 static views of pump-plinth,
+  1024×768, rendered and tracked by ``bench.simdata.make_dataset``);
 * ``heldout`` — 200 ``sim render --clean`` random views (1280×720, 0.5–2 m, seed 4242,
   never used for mapping), each localized on its own (no prior, no tracking):
   mean/median error of the confident poses, % confident (of all, and of those in the
@@ -186,6 +188,22 @@ def stage_map(out: Path, skip_build: bool = False, feature: str = "orb") -> dict
     return res
 
 
+def stage_build_300(out: Path) -> dict[str, Any]:
+    """Map build time and size for ~300 views: static views of pump-plinth at 0.5/1/2 m
+    (``bench.simdata.make_dataset``: 160 a distance, those the tracker tracks),
+    1024×768, marker labels."""
+    from bench.simdata import make_dataset
+    from edge.localization import build_map
+
+    ds = out / "views-300"
+    if not (ds / "manifest.json").is_file():
+        make_dataset(ds, [0.5, 1.0, 2.0], 160, scene="pump-plinth", width=1024, height=768,
+                     seed=21, object_id="pump-plinth")  # fmt: skip
+    t0 = time.perf_counter()
+    report = build_map(ds, out / "map-300")
+    return {"build_s": time.perf_counter() - t0, "report": report.to_dict()}
+
+
 def render(out: Path, scene: str, frames: int, seed: int, trajectory: str, fps: float = 0) -> Path:
     folder = out / f"render-{Path(scene).stem}-{trajectory}-{seed}"
     if not (folder / "truth.jsonl").is_file():
@@ -286,7 +304,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--stage", default="all",
-                    choices=("all", "collect", "map", "labels", "map-sift", "heldout", "relit", "timing"))  # fmt: skip
+                    choices=("all", "collect", "map", "labels", "map-sift", "build-300", "heldout", "relit",
+                             "timing"))  # fmt: skip
     ap.add_argument("--max-frames", type=int, default=3000, help="collection frames")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -307,6 +326,8 @@ def main(argv: list[str] | None = None) -> int:
             res = stage_map(args.out, skip_build=True)
         elif stage == "map-sift":  # the same with SIFT features (labels only)
             res = stage_map(args.out, feature="sift")
+        elif stage == "build-300":
+            res = stage_build_300(args.out)
         elif stage == "heldout":
             res = stage_views(args.out, "pump-plinth")
         elif stage == "relit":

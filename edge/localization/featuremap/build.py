@@ -11,8 +11,10 @@ dataset as the ``refined`` label set (beside the marker's, never over it).
 from __future__ import annotations
 
 import logging
+import os
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -125,6 +127,7 @@ def build_map(
     min_angle_deg: float = 1.5,
     sigma_px: float = 0.7,
     max_nfev: int = 100,
+    workers: int = 0,
     object_id: str | None = None,
     write_refined: bool = True,
     progress: Progress | None = None,
@@ -138,12 +141,14 @@ def build_map(
     a few pixels); ``max_error_px``: reprojection threshold of triangulation and of the
     second bundle-adjustment pass; ``sigma_px``: keypoint noise at the finest pyramid
     level (px; × the keypoint's scale); ``max_nfev``: function evaluations of the first
-    bundle-adjustment pass (the second gets half); ``write_refined``: write the refined poses as each
+    bundle-adjustment pass (the second gets half); ``workers``: threads matching view
+    pairs (0: the machine's cores); ``write_refined``: write the refined poses as each
     dataset's ``refined`` label set. Raises :class:`InputError` for a dataset without
     intrinsics, of another object, or in another pose frame than the first.
     """
     feature = feature or FeatureParams()
     prior = prior or PriorSigmas()
+    workers = workers or (os.cpu_count() or 1)
     seq = [datasets] if isinstance(datasets, (Dataset, str, Path)) else list(datasets)
     if not seq:
         raise InputError("build_map: no dataset given")
@@ -220,16 +225,22 @@ def build_map(
     t1 = time.perf_counter()
     depth = np.maximum(np.linalg.norm(t_cw, axis=1), 0.1)
     pairs = select_pairs(centres, R_cw, depth, k=pairs_per_view)
-    matches: dict[tuple[int, int], np.ndarray] = {}
-    for n, (i, j) in enumerate(pairs):
+
+    def match_pair(ij: np.ndarray) -> np.ndarray:
+        i, j = int(ij[0]), int(ij[1])
         vi, vj = views[i], views[j]
         thr = max_sampson_px if max_sampson_px is not None else 0.005 * vi.intr.width
         E = essential(R_cw[i], t_cw[i], R_cw[j], t_cw[j])
-        matches[(int(i), int(j))] = verified_matches(
-            vi.desc, vj.desc, vi.xn, vj.xn, E, float(focal[i] + focal[j]) / 2, feature.norm, thr
-        )
-        if progress:
-            progress("matching", n + 1, len(pairs))
+        f = float(focal[i] + focal[j]) / 2
+        return verified_matches(vi.desc, vj.desc, vi.xn, vj.xn, E, f, feature.norm, thr)
+
+    matches: dict[tuple[int, int], np.ndarray] = {}
+    # OpenCV's brute-force matcher releases the GIL: one pair per core
+    with ThreadPoolExecutor(max_workers=max(1, min(workers, len(pairs)))) as pool:
+        for n, (ij, m) in enumerate(zip(pairs, pool.map(match_pair, pairs))):
+            matches[(int(ij[0]), int(ij[1]))] = m
+            if progress:
+                progress("matching", n + 1, len(pairs))
     seconds["matching"] = time.perf_counter() - t1
 
     # -- 4. tracks, 5. triangulation ---------------------------------------------------
