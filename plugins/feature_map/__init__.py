@@ -125,6 +125,7 @@ class FeatureMapEstimator:
         self._state: Any = None
         self._since_match = 0
         self.last: PoseEstimate = PoseEstimate.none(self.map.frame)
+        self._good: CameraPose | None = None  # the last confident pose: the next prior
 
     # -- the PoseEstimator surface ---------------------------------------------------
 
@@ -152,6 +153,7 @@ class FeatureMapEstimator:
         self._state = None
         self._since_match = 0
         self.last = PoseEstimate.none(self.map.frame)
+        self._good = None
 
     def close(self) -> None:
         if self.regressor is not None and hasattr(self.regressor, "close"):
@@ -192,7 +194,7 @@ class FeatureMapEstimator:
                     self._remember(gray, sol, frame.index, intr)
                     self._since_match += 1
                     return est
-        prior = self.last.pose if self.last.confident else None
+        prior = self._good
         regressor_pose = None
         if prior is None and self.regressor is not None:
             regressor_pose = self.regressor.estimate(frame)
@@ -248,6 +250,8 @@ class FeatureMapEstimator:
             frame=self.map.frame,
         )
         self.last = est
+        if est.confident:
+            self._good = pose
         return est
 
 
