@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from edge.errors import ConfigError, InputError
+from edge.files import check_creatable
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -72,10 +73,17 @@ def run(args: argparse.Namespace) -> int:
     from edge.localization import FeatureParams, PriorSigmas, build_map
 
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: is a file, not a folder")
+    check_creatable(out, "--out", folder=True)
+    if args.json:
+        check_creatable(args.json, "--json")
     if args.features < 100:
         raise ConfigError(f"--features must be ≥ 100, got {args.features}")
+    if args.pairs < 1:
+        raise ConfigError(f"--pairs must be ≥ 1, got {args.pairs}")
+    if not (args.fast_threshold >= 1 and args.prior_rotation_deg > 0 and args.prior_t_fraction > 0):
+        raise ConfigError(
+            "--fast-threshold must be ≥ 1, --prior-rotation-deg and --prior-t-fraction > 0"
+        )
     datasets = []
     for path in args.datasets:
         if not Path(path).is_dir():

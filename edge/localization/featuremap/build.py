@@ -21,7 +21,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from edge.dataset.format import Dataset
 from edge.dataset.labels import labelled_samples, write_label_set
@@ -32,7 +31,6 @@ from edge.localization.featuremap.features import FeatureParams, detect, make_de
 from edge.localization.featuremap.mapfile import FeatureMap, save_map
 from edge.localization.featuremap.matching import essential, verified_matches
 from edge.localization.featuremap.pairs import select_pairs
-from edge.localization.featuremap.tracks import build_tracks
 from edge.localization.featuremap.triangulate import triangulate_tracks
 from edge.types import CameraPose, Intrinsics
 
@@ -146,6 +144,10 @@ def build_map(
     dataset's ``refined`` label set. Raises :class:`InputError` for a dataset without
     intrinsics, of another object, or in another pose frame than the first.
     """
+    from scipy.spatial.transform import Rotation
+
+    from edge.localization.featuremap.tracks import build_tracks
+
     feature = feature or FeatureParams()
     prior = prior or PriorSigmas()
     workers = workers or (os.cpu_count() or 1)

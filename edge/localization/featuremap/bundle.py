@@ -26,10 +26,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.sparse import csr_matrix
-from scipy.spatial.transform import Rotation
-from threadpoolctl import threadpool_limits
+
+# scipy and threadpoolctl are imported where used: ``edge.localization`` (which every
+# estimator imports) would otherwise pay ~1 s of scipy imports at start-up
 
 
 @dataclass(frozen=True)
@@ -76,6 +75,8 @@ def project(
     With ``view`` (M indices) the poses are per view (``rvecs``/``tvecs`` V×3, one
     rotation matrix per view: 25× cheaper than a rotation per observation); without it
     they are per row (M×3 each)."""
+    from scipy.spatial.transform import Rotation
+
     if view is None:
         Xc = Rotation.from_rotvec(rvecs).apply(X) + tvecs
     else:
@@ -88,6 +89,8 @@ def project(
 
 def _sparsity_fast(n_views: int, n_points: int, obs_view: np.ndarray, obs_point: np.ndarray):
     """The Jacobian's sparsity pattern, built as COO triplets (much faster than lil)."""
+    from scipy.sparse import csr_matrix
+
     m = len(obs_view)
     r_obs = np.repeat(np.arange(2 * m), 9)
     cam_cols = (6 * obs_view[:, None] + np.arange(6)).repeat(2, axis=0)
@@ -122,6 +125,9 @@ def bundle_adjust(
     point and undistorted normalised keypoint; ``focal_px``: per view; ``sigma_px``: the
     keypoints' standard deviation (px; scalar or per observation, e.g. the pyramid
     scale); ``sigma_rot_rad``/``sigma_t_m``: per view prior standard deviations."""
+    from scipy.spatial.transform import Rotation
+    from threadpoolctl import threadpool_limits
+
     n_v, n_p = len(rvecs0), len(points0)
     obs_view = np.asarray(obs_view, dtype=np.int64)
     obs_point = np.asarray(obs_point, dtype=np.int64)
@@ -171,6 +177,8 @@ def bundle_adjust(
 
 
 def _solve(residuals, x0: np.ndarray, A, loss: str, loss_scale: float, max_nfev: int):
+    from scipy.optimize import least_squares
+
     return least_squares(
         residuals,
         x0,
@@ -218,5 +226,7 @@ def _pose_std(jac, rv: np.ndarray, tv: np.ndarray, n_v: int) -> tuple[np.ndarray
 
 
 def _centre(p: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
     R = Rotation.from_rotvec(p[:3]).as_matrix()
     return -R.T @ p[3:]
