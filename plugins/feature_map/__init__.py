@@ -18,7 +18,8 @@ Per frame (:meth:`FeatureMapEstimator.locate` → :class:`edge.localization.Pose
 **Confident** only with ≥ ``min_inliers`` inliers, an inlier RMS reprojection error ≤
 ``max_rms_px`` (pixels of a 1280-wide frame, scaled with the width), inliers spread over
 the image (their standard deviation ≥ ``min_spread`` of the width), a camera centre
-the inliers' geometry determines to ``max_position_std_m`` (predicted from the PnP
+the inliers' geometry determines to ``max_position_std_m`` (at 1280 px wide; × 1280/width
+for a smaller frame, whose pixels are larger angles; predicted from the PnP
 Jacobian at the inliers' RMS: near-collinear inliers on a repeated stripe fail it), at
 least ``min_inlier_ratio`` of the final pass's matches as inliers (a pose 236 mm off on a
 brick wall had 45 %, the correct ones of the same run ≥ 58 %) and, where a
@@ -34,7 +35,7 @@ guided search radius (40); ``min_inliers`` (20); ``max_rms_px`` (2.5); ``min_spr
 (0.05); ``track`` — follow frames by optical flow (true); ``track_min_inliers`` (30);
 ``rematch_every`` (15 frames); ``prior_model`` — an ONNX regressor (``onnx``
 estimator's ``model`` option) for the coarse prior (empty: none); ``prior_max_m`` (0.3)
-and ``prior_max_deg`` (20); ``max_position_std_m`` (0.005); ``object_id`` — the object
+and ``prior_max_deg`` (20); ``max_position_std_m`` (0.003); ``object_id`` — the object
 the session is about (empty: the map's; another is one ConfigError); ``min_inlier_ratio``
 (0.5).
 """
@@ -75,7 +76,7 @@ class FeatureMapEstimator:
         prior_model: str = "",
         prior_max_m: float = 0.3,
         prior_max_deg: float = 20.0,
-        max_position_std_m: float = 0.005,
+        max_position_std_m: float = 0.003,
         object_id: str = "",
         min_inlier_ratio: float = 0.5,
     ) -> None:
@@ -229,13 +230,14 @@ class FeatureMapEstimator:
     ) -> PoseEstimate:
         pose = sol.pose()
         scale = max(intr.width / 1280.0, 1.0)  # coarse pyramid levels: ≥ 1 px at any size
+        px = max(1280.0 / intr.width, 1.0)  # a smaller frame's pixel is a larger angle
         spread = float(np.sqrt(np.mean(np.var(sol.xy, axis=0)))) / intr.width
         confident = (
             sol.inliers >= self.min_inliers
             and sol.rms_px <= self.max_rms_px * scale
             and spread >= self.min_spread
             and sol.inliers >= self.min_inlier_ratio * sol.matches
-            and sol.position_std_m(self.map.points, intr) <= self.max_position_std_m
+            and sol.position_std_m(self.map.points, intr) <= self.max_position_std_m * px
         )
         if confident and prior is not None:
             far = float(np.linalg.norm(pose.position - prior.position)) > self.prior_max_m

@@ -195,6 +195,21 @@ class MapMatcher:
         _, first = np.unique(self.map.obs_point[obs], return_index=True)
         return obs[np.sort(first)]
 
+    def visible(self, sol: Solution, intr: Intrinsics) -> int:
+        """How many candidate points of the views nearest ``sol``'s pose project into the
+        frame in front of the camera: what a right pose should find again."""
+        pid = self.map.obs_point[self.candidates(sol.pose())]
+        X = self.map.points[pid]
+        R, _ = cv2.Rodrigues(sol.rvec)
+        front = X @ R[2] + sol.tvec[2] > 0.05
+        if not front.any():
+            return 0
+        proj, _ = cv2.projectPoints(
+            X[front].reshape(-1, 1, 3), sol.rvec, sol.tvec, intr.K, intr.dist
+        )
+        u, v = proj.reshape(-1, 2).T
+        return int(np.count_nonzero((u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)))
+
     # -- matching ----------------------------------------------------------------------
 
     def guided(
