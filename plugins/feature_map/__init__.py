@@ -29,7 +29,7 @@ The frame's own intrinsics are used (a 1280×720 camera on a map built at 1024×
 works: the keypoints are matched in the frame's own pixels).
 
 Options (``[estimator.feature-map]``): ``map`` — the map folder (required); ``threads``
-— OpenCV's threads (default 1); ``features`` — keypoints per frame (default 2000);
+— OpenCV's threads (``cv2.setNumThreads``: process-wide; default 1); ``features`` — keypoints per frame (default 2000);
 ``views`` — nearest mapping views whose points are candidates (6); ``radius_px`` —
 guided search radius (40); ``min_inliers`` (20); ``max_rms_px`` (2.5); ``min_spread``
 (0.05); ``track`` — follow frames by optical flow (true); ``track_min_inliers`` (30);
