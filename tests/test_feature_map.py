@@ -92,7 +92,8 @@ def test_heldout_views_localize_to_millimetres(built) -> None:
         confident += 1
         pos.append(1000 * np.linalg.norm(e.pose.position - truth.position))
         rot.append(rotation_error_deg(e.pose.quaternion, truth.quaternion))
-    # measured: 12-16 of 20 confident, mean 3-4 mm / 0.2-0.3°, worst ~7 mm
+    # measured: 12 of 20 confident, mean 3.5 mm / 0.22°, worst 6.2 mm (the others have no
+    # mapping view near enough, or too few inliers to be sure)
     assert confident >= 10, f"only {confident}/20 confident"
     assert np.mean(pos) <= 10.0 and np.mean(rot) <= 1.0, (np.mean(pos), np.mean(rot))
     assert max(pos) <= 50.0 and max(rot) <= 5.0  # no confident pose is far off
@@ -206,6 +207,12 @@ def test_bad_input_is_one_line_and_exit_2(built, tmp_path: Path, capsys) -> None
     (tiny / "manifest.json").write_text(json.dumps(man))
     capsys.readouterr()  # the dataset sink's own log lines
     _one_line_exit_2(capsys, ["map", str(tiny), "--out", str(tmp_path / "m")], "no intrinsics")
+    other = tmp_path / "other"
+    shutil.copytree(built["map"], other)
+    man = json.loads((other / "featuremap.json").read_text())
+    (other / "featuremap.json").write_text(json.dumps({**man, "object_id": "pump-42"}))
+    _one_line_exit_2(capsys, ["map", str(built["ds"]), "--out", str(other)],
+                     "holds the map of object 'pump-42'")  # fmt: skip
     # a truncated map and a map of another object, through the localize command
     cut = tmp_path / "cut"
     shutil.copytree(built["map"], cut)
@@ -244,3 +251,16 @@ def test_labels_option_in_check_and_export(built, tmp_path: Path, capsys) -> Non
     (copy / "labels" / "refined.jsonl").unlink()
     _one_line_exit_2(capsys, ["export", str(copy), "--format", "cambridge", "--out",
                               str(tmp_path / "e2"), "--labels", "refined"], "refined")  # fmt: skip
+
+
+def test_colmap_opens_the_map(built) -> None:
+    """Cross-check where pycolmap installs (x86; never needed at run time)."""
+    pycolmap = pytest.importorskip("pycolmap")
+    fmap = load_map(built["map"])
+    rec = pycolmap.Reconstruction(str(built["map"]))
+    assert rec.num_images() == fmap.n_views and rec.num_points3D() == fmap.n_points
+    pose = rec.images[1].cam_from_world()
+    assert np.allclose(pose.rotation.matrix(), fmap.view_R_cw[0], atol=1e-9)
+    assert np.allclose(pose.translation, fmap.view_t_cw[0], atol=1e-9)
+    # COLMAP's own reprojection of our points through our cameras (its pixel convention)
+    assert rec.compute_mean_reprojection_error() < 1.5

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from edge.errors import ConfigError, InputError
+from edge.files import check_creatable
 from edge.host.hookspecs import Subcommands
 
 
@@ -73,10 +74,17 @@ def run(args: argparse.Namespace) -> int:
     from edge.localization import FeatureParams, PriorSigmas, build_map
 
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: is a file, not a folder")
+    check_creatable(out, "--out", folder=True)
+    if args.json:
+        check_creatable(args.json, "--json")
     if args.features < 100:
         raise ConfigError(f"--features must be ≥ 100, got {args.features}")
+    if args.pairs < 1:
+        raise ConfigError(f"--pairs must be ≥ 1, got {args.pairs}")
+    if not (args.fast_threshold >= 1 and args.prior_rotation_deg > 0 and args.prior_t_fraction > 0):
+        raise ConfigError(
+            "--fast-threshold must be ≥ 1, --prior-rotation-deg and --prior-t-fraction > 0"
+        )
     datasets = []
     for path in args.datasets:
         if not Path(path).is_dir():
@@ -85,6 +93,15 @@ def run(args: argparse.Namespace) -> int:
             datasets.append(Dataset.open(path))
         except InputError as exc:
             raise ConfigError(str(exc)) from exc
+    existing = out / "featuremap.json"
+    if existing.is_file():  # never replace the map of another object
+        try:
+            other = json.loads(existing.read_text()).get("object_id")
+        except (OSError, ValueError):
+            other = None
+        ours = args.object_id or datasets[0].object_id
+        if other is not None and ours is not None and other != ours:
+            raise ConfigError(f"--out {out}: holds the map of object {other!r}, not {ours!r}")
     feature = FeatureParams(
         kind=args.feature, max_features=args.features, orb_fast_threshold=args.fast_threshold
     )

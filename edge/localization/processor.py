@@ -29,6 +29,7 @@ with a pose ``predicted_x_mm``, ``predicted_y_mm``, ``predicted_z_mm``, ``predic
 ``live_position_error_mm``, ``live_rotation_error_deg`` and ``distance_m`` (true
 distance from the ball centre, m).
 """
+
 from __future__ import annotations
 
 import collections

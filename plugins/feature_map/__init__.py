@@ -18,9 +18,11 @@ Per frame (:meth:`FeatureMapEstimator.locate` → :class:`edge.localization.Pose
 **Confident** only with ≥ ``min_inliers`` inliers, an inlier RMS reprojection error ≤
 ``max_rms_px`` (pixels of a 1280-wide frame, scaled with the width), inliers spread over
 the image (their standard deviation ≥ ``min_spread`` of the width), a camera centre
-the inliers' geometry determines to ``max_position_std_m`` (predicted from the PnP
-Jacobian at the inliers' RMS: near-collinear inliers on a repeated stripe fail it) and,
-where a
+the inliers' geometry determines to ``max_position_std_m`` (at 1280 px wide; × 1280/width
+for a smaller frame, whose pixels are larger angles; predicted from the PnP
+Jacobian at the inliers' RMS: near-collinear inliers on a repeated stripe fail it), at
+least ``min_inlier_ratio`` of the final pass's matches as inliers (a pose 236 mm off on a
+brick wall had 45 %, the correct ones of the same run ≥ 58 %) and, where a
 regressor's prior exists, within ``prior_max_m`` / ``prior_max_deg`` of it.
 
 The frame's own intrinsics are used (a 1280×720 camera on a map built at 1024×768
@@ -30,14 +32,15 @@ Options (``[estimator.feature-map]``): ``model`` — the registry entry whose ma
 object id on the registry's search path, a card or an entry folder; empty: the only
 entry with a map), its regressor the prior (``registry``: one registry folder instead of
 the search path); ``map`` — a map folder instead of an entry; ``threads``
-— OpenCV's threads (default 1); ``features`` — keypoints per frame (default 2000);
+— OpenCV's threads (``cv2.setNumThreads``: process-wide; default 1); ``features`` — keypoints per frame (default 2000);
 ``views`` — nearest mapping views whose points are candidates (6); ``radius_px`` —
 guided search radius (40); ``min_inliers`` (20); ``max_rms_px`` (2.5); ``min_spread``
 (0.05); ``track`` — follow frames by optical flow (true); ``track_min_inliers`` (30);
 ``rematch_every`` (15 frames); ``prior_model`` — an ONNX regressor (``onnx``
 estimator's ``model`` option) for the coarse prior (empty: none); ``prior_max_m`` (0.3)
-and ``prior_max_deg`` (20); ``max_position_std_m`` (0.005); ``object_id`` — the object
-the session is about (empty: the map's; another is one ConfigError).
+and ``prior_max_deg`` (20); ``max_position_std_m`` (0.003); ``object_id`` — the object
+the session is about (empty: the map's; another is one ConfigError); ``min_inlier_ratio``
+(0.5).
 """
 
 from __future__ import annotations
@@ -91,8 +94,9 @@ class FeatureMapEstimator:
         prior_model: str = "",
         prior_max_m: float = 0.3,
         prior_max_deg: float = 20.0,
-        max_position_std_m: float = 0.005,
+        max_position_std_m: float = 0.003,
         object_id: str = "",
+        min_inlier_ratio: float = 0.5,
         model: str = "",
         registry: str = "",
     ) -> None:
@@ -131,6 +135,7 @@ class FeatureMapEstimator:
         self.prior_max_m = float(prior_max_m)
         self.prior_max_deg = float(prior_max_deg)
         self.max_position_std_m = float(max_position_std_m)
+        self.min_inlier_ratio = float(min_inlier_ratio)
         self.current = self.map.object_id
         self.regressor: Any = None
         if prior_model:
@@ -144,6 +149,7 @@ class FeatureMapEstimator:
         self._state: Any = None
         self._since_match = 0
         self.last: PoseEstimate = PoseEstimate.none()
+        self._good: CameraPose | None = None  # the last confident pose: the next prior
 
     # -- the PoseEstimator surface ---------------------------------------------------
 
@@ -192,6 +198,7 @@ class FeatureMapEstimator:
         self._state = None
         self._since_match = 0
         self.last = PoseEstimate.none()
+        self._good = None
 
     def close(self) -> None:
         if self.regressor is not None:
@@ -207,7 +214,7 @@ class FeatureMapEstimator:
 
     def locate(self, frame: Frame) -> PoseEstimate:
         """Track, match or fall back (see the module doc) and say how sure."""
-        from plugins.feature_map.tracking import TrackState, track
+        from plugins.feature_map.tracking import track
 
         intr = frame.intrinsics
         if intr is None:
@@ -229,10 +236,10 @@ class FeatureMapEstimator:
             if sol is not None and sol.inliers >= self.track_min_inliers:
                 est = self._judge(sol, intr, "track", None)
                 if est.confident:
-                    self._remember(TrackState, gray, sol, frame.index, intr)
+                    self._remember(gray, sol, frame.index, intr)
                     self._since_match += 1
                     return est
-        prior = self.last.pose if self.last.confident else None
+        prior = self._good
         regressor_pose = None
         if prior is None and self.regressor is not None:
             regressor_pose = self.regressor.estimate(
@@ -251,16 +258,17 @@ class FeatureMapEstimator:
             return self.last
         est = self._judge(sol, intr, "map", regressor_pose)
         if est.confident:
-            self._remember(TrackState, gray, sol, frame.index, intr)
+            self._remember(gray, sol, frame.index, intr)
             self._since_match = 0
         else:
             self._state = None
             self.last = est
         return est
 
-    def _remember(
-        self, TrackState: Any, gray: np.ndarray, sol: Any, index: int, intr: Intrinsics
-    ) -> None:
+    def _remember(self, gray: np.ndarray, sol: Any, index: int, intr: Intrinsics) -> None:
+        """Keep a confident solution's inliers to track into the next frame."""
+        from plugins.feature_map.tracking import TrackState
+
         self._state = TrackState(gray, sol.xy, sol.point_ids, sol.rvec, sol.tvec, index, intr.size)
 
     def _judge(
@@ -268,12 +276,14 @@ class FeatureMapEstimator:
     ) -> PoseEstimate:
         pose = sol.pose()
         scale = max(intr.width / 1280.0, 1.0)  # coarse pyramid levels: ≥ 1 px at any size
+        px = max(1280.0 / intr.width, 1.0)  # a smaller frame's pixel is a larger angle
         spread = float(np.sqrt(np.mean(np.var(sol.xy, axis=0)))) / intr.width
         confident = (
             sol.inliers >= self.min_inliers
             and sol.rms_px <= self.max_rms_px * scale
             and spread >= self.min_spread
-            and sol.position_std_m(self.map.points, intr) <= self.max_position_std_m
+            and sol.inliers >= self.min_inlier_ratio * sol.matches
+            and sol.position_std_m(self.map.points, intr) <= self.max_position_std_m * px
         )
         if confident and prior is not None:
             far = float(np.linalg.norm(pose.position - prior.position)) > self.prior_max_m
@@ -287,6 +297,8 @@ class FeatureMapEstimator:
             confident=bool(confident),
         )
         self.last = est
+        if est.confident:
+            self._good = pose
         return est
 
 

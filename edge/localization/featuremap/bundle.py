@@ -23,13 +23,14 @@ needs only about 9 function evaluations per Jacobian, whatever the map's size.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.sparse import csr_matrix
-from scipy.spatial.transform import Rotation
-from threadpoolctl import threadpool_limits
+
+# scipy and threadpoolctl are imported where used: ``edge.localization`` (which every
+# estimator imports) would otherwise pay ~1 s of scipy imports at start-up
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,8 @@ def project(
     With ``view`` (M indices) the poses are per view (``rvecs``/``tvecs`` V×3, one
     rotation matrix per view: 25× cheaper than a rotation per observation); without it
     they are per row (M×3 each)."""
+    from scipy.spatial.transform import Rotation
+
     if view is None:
         Xc = Rotation.from_rotvec(rvecs).apply(X) + tvecs
     else:
@@ -86,8 +89,10 @@ def project(
     return Xc[:, :2] / zs[:, None], z
 
 
-def _sparsity_fast(n_views: int, n_points: int, obs_view: np.ndarray, obs_point: np.ndarray):
+def _sparsity_fast(n_views: int, n_points: int, obs_view: np.ndarray, obs_point: np.ndarray) -> Any:
     """The Jacobian's sparsity pattern, built as COO triplets (much faster than lil)."""
+    from scipy.sparse import csr_matrix
+
     m = len(obs_view)
     r_obs = np.repeat(np.arange(2 * m), 9)
     cam_cols = (6 * obs_view[:, None] + np.arange(6)).repeat(2, axis=0)
@@ -122,6 +127,9 @@ def bundle_adjust(
     point and undistorted normalised keypoint; ``focal_px``: per view; ``sigma_px``: the
     keypoints' standard deviation (px; scalar or per observation, e.g. the pyramid
     scale); ``sigma_rot_rad``/``sigma_t_m``: per view prior standard deviations."""
+    from scipy.spatial.transform import Rotation
+    from threadpoolctl import threadpool_limits
+
     n_v, n_p = len(rvecs0), len(points0)
     obs_view = np.asarray(obs_view, dtype=np.int64)
     obs_point = np.asarray(obs_point, dtype=np.int64)
@@ -170,7 +178,16 @@ def bundle_adjust(
     )
 
 
-def _solve(residuals, x0: np.ndarray, A, loss: str, loss_scale: float, max_nfev: int):
+def _solve(
+    residuals: Callable[[np.ndarray], np.ndarray],
+    x0: np.ndarray,
+    A: Any,
+    loss: str,
+    loss_scale: float,
+    max_nfev: int,
+) -> Any:
+    from scipy.optimize import least_squares
+
     return least_squares(
         residuals,
         x0,
@@ -188,7 +205,7 @@ def _solve(residuals, x0: np.ndarray, A, loss: str, loss_scale: float, max_nfev:
     )
 
 
-def _pose_std(jac, rv: np.ndarray, tv: np.ndarray, n_v: int) -> tuple[np.ndarray, np.ndarray]:
+def _pose_std(jac: Any, rv: np.ndarray, tv: np.ndarray, n_v: int) -> tuple[np.ndarray, np.ndarray]:
     """Conditional per-view standard deviations from the Gauss–Newton information blocks
     (residuals are whitened, so the covariance is the inverse information)."""
     J = jac.tocsc()[:, : 6 * n_v]
@@ -218,5 +235,7 @@ def _pose_std(jac, rv: np.ndarray, tv: np.ndarray, n_v: int) -> tuple[np.ndarray
 
 
 def _centre(p: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
     R = Rotation.from_rotvec(p[:3]).as_matrix()
-    return -R.T @ p[3:]
+    return np.asarray(-R.T @ p[3:])

@@ -63,13 +63,17 @@ class FeatureParams:
 def make_detector(params: FeatureParams) -> cv2.Feature2D:
     """The OpenCV detector+descriptor for ``params`` (create once, reuse per frame)."""
     if params.kind == "orb":
-        return cv2.ORB_create(  # type: ignore[attr-defined]
+        orb: cv2.Feature2D = cv2.ORB_create(  # type: ignore[attr-defined]
             nfeatures=params.max_features,
             scaleFactor=params.orb_scale,
             nlevels=params.orb_levels,
             fastThreshold=params.orb_fast_threshold,
         )
-    return cv2.SIFT_create(nfeatures=params.max_features)  # type: ignore[attr-defined]
+        return orb
+    # contrastThreshold 0.01 (OpenCV: 0.04): the default finds ~7 keypoints per image on
+    # the simulator's smooth paint (336 map points from 48 views, measured)
+    sift: cv2.Feature2D = cv2.SIFT_create(nfeatures=params.max_features, contrastThreshold=0.01)  # type: ignore[attr-defined]
+    return sift
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:

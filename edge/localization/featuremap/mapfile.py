@@ -102,7 +102,7 @@ class FeatureMap:
 
     def view_centres(self) -> np.ndarray:
         """V×3 camera centres of the mapping views (world, m)."""
-        return -np.einsum("vji,vj->vi", self.view_R_cw, self.view_t_cw)
+        return np.asarray(-np.einsum("vji,vj->vi", self.view_R_cw, self.view_t_cw))
 
     def view_pose(self, v: int) -> CameraPose:
         """The refined :class:`CameraPose` (metres, world frame) of mapping view ``v``."""

@@ -20,7 +20,7 @@ def essential(R_i: np.ndarray, t_i: np.ndarray, R_j: np.ndarray, t_j: np.ndarray
     """``E`` with ``x_jᵀ E x_i = 0`` for normalised points of views i and j (``T_cam←world``)."""
     R_ji = R_j @ R_i.T
     t_ji = t_j - R_ji @ t_i
-    return skew(t_ji) @ R_ji
+    return np.asarray(skew(t_ji) @ R_ji)
 
 
 def sampson_distance(E: np.ndarray, x_i: np.ndarray, x_j: np.ndarray) -> np.ndarray:
@@ -31,7 +31,7 @@ def sampson_distance(E: np.ndarray, x_i: np.ndarray, x_j: np.ndarray) -> np.ndar
     Etx = hj @ E  # Eᵀ x_j
     num = np.einsum("ij,ij->i", hj, Ex) ** 2
     den = Ex[:, 0] ** 2 + Ex[:, 1] ** 2 + Etx[:, 0] ** 2 + Etx[:, 1] ** 2
-    return np.sqrt(num / np.maximum(den, 1e-30))
+    return np.asarray(np.sqrt(num / np.maximum(den, 1e-30)))
 
 
 def match_descriptors(

@@ -24,7 +24,7 @@ def dlt(P: np.ndarray, xn: np.ndarray) -> np.ndarray:
     X = vt[:, -1, :]
     w = X[:, 3:4]
     w = np.where(np.abs(w) < 1e-12, 1e-12, w)
-    return X[:, :3] / w
+    return np.asarray(X[:, :3] / w)
 
 
 def triangulate_tracks(
