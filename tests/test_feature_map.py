@@ -264,3 +264,19 @@ def test_colmap_opens_the_map(built) -> None:
     assert np.allclose(pose.translation, fmap.view_t_cw[0], atol=1e-9)
     # COLMAP's own reprojection of our points through our cameras (its pixel convention)
     assert rec.compute_mean_reprojection_error() < 1.5
+
+
+def test_eval_scores_the_map_and_says_how_many_views_it_localized(built, capsys) -> None:
+    """``watchpose eval MAP DATASET --estimator feature-map``: every view relocalized on
+    its own (no tracking across the independent views), the share localized and confident
+    said first, the confident poses' errors beside the table."""
+    rc = main(["eval", str(built["map"]), str(built["ds"]), "--estimator", "feature-map"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    head = next(ln for ln in out.splitlines() if ln.startswith("feature-map: a pose for "))
+    localized, views = (
+        int(x) for x in head.split("a pose for ")[1].split(" views")[0].split(" of ")
+    )
+    assert views == built["n"] and localized >= 0.9 * views
+    line = next(ln for ln in out.splitlines() if ln.strip().startswith("confident poses: mean"))
+    assert float(line.split("mean ")[1].split(" mm")[0]) < 10.0  # its own mapping views

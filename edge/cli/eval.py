@@ -20,7 +20,10 @@ from edge.localization.evaluation import (
     Evaluation,
     cdf_plot,
     load_predictions,
+    position_errors_mm,
+    rotation_errors_deg,
     save_predictions,
+    summarise,
     table_rows,
 )
 from edge.localization.posedata import IMAGE_KINDS, open_labelled
@@ -101,11 +104,14 @@ def predict(args: argparse.Namespace) -> tuple[Evaluation, dict[str, Any]]:
         )
     oid = data.object_id if data.object_id in objects else objects[0]
     to_mcs = _frame_map(est.object_info(oid), data.frame)
-    preds, confident = [], 0
+    preds, sure = [], []
     for i in range(len(data)):
-        frame = Frame(data.load(i), t_ns=i, intrinsics=data.intrinsics, source="eval", index=i)
+        # the views are independent stills: no frame follows another (index 2i), so an
+        # estimator that tracks from frame to frame relocalizes on every view
+        frame = Frame(data.load(i), t_ns=i, intrinsics=data.intrinsics, source="eval",
+                      index=2 * i)  # fmt: skip
         e = est.estimate(frame, oid)
-        confident += int(e.confident)
+        sure.append(bool(e.confident))
         if e.pose is None:
             preds.append(np.full(7, np.nan))
             continue
@@ -113,6 +119,7 @@ def predict(args: argparse.Namespace) -> tuple[Evaluation, dict[str, Any]]:
     est.close()
     pred = np.stack(preds)
     ok = np.isfinite(pred).all(axis=1)
+    confident = np.asarray(sure, dtype=bool)
     if not ok.any():
         raise WatchPoseError(f"the estimator localized none of the {len(data)} views")
     model = est.model(oid) if isinstance(est, HasRegressors) else None
@@ -131,8 +138,14 @@ def predict(args: argparse.Namespace) -> tuple[Evaluation, dict[str, Any]]:
         "frame": data.frame,
         "views": len(data),
         "localized": int(ok.sum()),
-        "confident": confident,
+        "confident": int(confident.sum()),
     }
+    if confident.any():  # a confident pose must be right: its errors on their own
+        pe = position_errors_mm(pred[confident], data.poses_mm[confident])
+        re = rotation_errors_deg(pred[confident], data.poses_mm[confident])
+        meta["confident_errors"] = summarise(pe, re).to_dict()
+        meta["confident_errors"]["position_mm"]["max"] = float(pe.max())
+        meta["confident_errors"]["rotation_deg"]["max"] = float(re.max())
     names = [n for n, k in zip(data.names, ok) if k]
     return Evaluation(truth=data.poses_mm[ok], pred=pred[ok], baseline_pose=base,
                       names=names), meta  # fmt: skip
@@ -183,8 +196,13 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
     else:
         if "views" in meta:
-            print(f"{args.estimator}: a pose for {meta['localized']} of {meta['views']} views, "
-                  f"{meta['confident']} confident (errors below: the views with a pose)")  # fmt: skip
+            print(f"{meta['estimator']}: a pose for {meta['localized']} of {meta['views']} views, "
+                  f"{meta['confident']} confident (the table: every view with a pose)")  # fmt: skip
+        ce = meta.get("confident_errors")
+        if ce:
+            print(f"  confident poses: mean {ce['position_mm']['mean']:.1f} mm "
+                  f"{ce['rotation_deg']['mean']:.2f}°, median {ce['position_mm']['median']:.1f} "
+                  f"mm, max {ce['position_mm']['max']:.1f} mm {ce['rotation_deg']['max']:.2f}°")  # fmt: skip
         for line in table_rows(rows):
             print(line)
         better = report.get("better_than_baseline")

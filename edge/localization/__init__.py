@@ -38,6 +38,7 @@ from edge.localization.evaluation import (
     rotation_errors_deg,
     summarise,
 )
+from edge.localization.featuremap import MANIFEST_NAME as MAP_MANIFEST_NAME
 from edge.localization.featuremap import (
     MAP_FORMAT,
     FeatureMap,
@@ -74,6 +75,7 @@ __all__ = [
     "FORMAT",
     "IMAGE_KINDS",
     "MAP_FORMAT",
+    "MAP_MANIFEST_NAME",
     "POSE_VECTOR",
     "SOURCES",
     "THRESHOLDS",

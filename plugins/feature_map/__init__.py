@@ -109,7 +109,7 @@ class FeatureMapEstimator:
         if not map:  # a registry entry's map, and its regressor as the prior
             map_dir, self.card = map_entry(model or object_id, registry)
             map = str(map_dir)
-            if not prior_model and self.card.data.get("model"):
+            if not prior_model and self.card is not None and self.card.data.get("model"):
                 prior_model = str(self.card.path)
         if threads < 1 or features < 50 or min_inliers < 6 or views < 1:
             raise ConfigError(

@@ -11,18 +11,21 @@ from __future__ import annotations
 from pathlib import Path, PurePosixPath
 
 from edge import ConfigError, InputError
-from edge.localization import CARD_NAME, ModelCard, find_cards
+from edge.localization import CARD_NAME, MAP_MANIFEST_NAME, ModelCard, find_cards
 
 
 def has_map(card: ModelCard) -> bool:
     return isinstance(card.data.get("map"), str) and bool(card.data["map"])
 
 
-def map_entry(model: str = "", registry: str = "") -> tuple[Path, ModelCard]:
+def map_entry(model: str = "", registry: str = "") -> tuple[Path, ModelCard | None]:
     """The map folder and card of the entry ``model`` names: a card file, an entry
     folder, or an object id on the registry's search path (``registry``: one folder
-    instead); empty: the only entry on the path that has a map. One
+    instead); empty: the only entry on the path that has a map. A map folder itself
+    (``watchpose map``'s ``--out``) is taken as it is, without a card. One
     :class:`ConfigError` when there is none, or several to choose from."""
+    if model and (Path(model) / MAP_MANIFEST_NAME).is_file():
+        return Path(model), None
     try:
         card = _card(model, registry)
     except InputError as exc:
