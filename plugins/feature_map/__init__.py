@@ -58,6 +58,7 @@ from edge import (
     InputError,
     Intrinsics,
     ObjectInfo,
+    PoseEstimator,
     Registration,
     hookimpl,
 )
@@ -137,7 +138,7 @@ class FeatureMapEstimator:
         self.max_position_std_m = float(max_position_std_m)
         self.min_inlier_ratio = float(min_inlier_ratio)
         self.current = self.map.object_id
-        self.regressor: Any = None
+        self.regressor: PoseEstimator | None = None
         if prior_model:
             self.regressor = ctx.host.create("estimator", "onnx", ctx, {"model": prior_model})
             rframe = self.regressor.object_info(self.regressor.select_for_rig(None)).frame
@@ -234,36 +235,40 @@ class FeatureMapEstimator:
         if continuing:
             sol = track(st, gray, self.map.points, intr, 3.0 * max(scale, 0.5))
             if sol is not None and sol.inliers >= self.track_min_inliers:
-                est = self._judge(sol, intr, "track", None)
-                if est.confident:
+                tracked = self._judge(sol, intr, "track", None)
+                if tracked.confident:
                     self._remember(gray, sol, frame.index, intr)
                     self._since_match += 1
-                    return est
+                    return tracked
         prior = self._good
         regressor_pose = None
         if prior is None and self.regressor is not None:
-            regressor_pose = self.regressor.estimate(
-                frame, self.regressor.select_for_rig(None)
-            ).pose
+            regressor_pose = self._regress(frame)
             prior = regressor_pose
         xy, desc, kp_scale = detect_features(self.detector, gray)
         sol = self.matcher.locate(xy, desc, intr, prior, kp_scale) if len(xy) >= 6 else None
-        if sol is None:
-            self._state = None
-            self.last = (
-                PoseEstimate(regressor_pose, "regressor")
-                if regressor_pose is not None
-                else PoseEstimate.none()
-            )
-            return self.last
-        est = self._judge(sol, intr, "map", regressor_pose)
-        if est.confident:
+        est: PoseEstimate | None = (
+            self._judge(sol, intr, "map", regressor_pose) if sol is not None else None
+        )
+        if est is not None and est.confident:
+            assert sol is not None
             self._remember(gray, sol, frame.index, intr)
             self._since_match = 0
-        else:
-            self._state = None
-            self.last = est
-        return est
+            return est
+        # matching failed or is not sure: the regressor's pose, flagged as coarse, where
+        # there is one (an unconfident map pose can be far off: the shipped entry's
+        # held-out views, 304 mm mean, against the regressor's 36 mm), else the map's say
+        self._state = None
+        if self.regressor is not None:
+            pose = regressor_pose if regressor_pose is not None else self._regress(frame)
+            est = PoseEstimate(pose, "regressor") if pose is not None else est
+        self.last = est if est is not None else PoseEstimate.none()
+        return self.last
+
+    def _regress(self, frame: Frame) -> CameraPose | None:
+        """The regressor's pose of ``frame`` (the map's frame, checked when it loaded)."""
+        assert self.regressor is not None
+        return self.regressor.estimate(frame, self.regressor.select_for_rig(None)).pose
 
     def _remember(self, gray: np.ndarray, sol: Any, index: int, intr: Intrinsics) -> None:
         """Keep a confident solution's inliers to track into the next frame."""
