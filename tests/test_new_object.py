@@ -134,6 +134,9 @@ def test_the_report_has_every_figure(killed_and_resumed) -> None:
     m = r["heldout"]["map_without_marker"]
     assert m["views"] == 6 and 0 <= m["confident"] <= m["localized"] <= 6
     assert r["live_map"]["frames"] == 5 and sum(r["live_map"]["sources"].values()) == 5
+    for name in ("live_map_summary.json", "live_summary.json"):  # the collection's rig in view
+        live_summary = json.loads((killed_and_resumed["work"] / name).read_text())
+        assert "mismatch" not in live_summary["localization"]
     assert r["map"]["views"] > 0 and _finite(r["time"]["seconds_to_map"])
     assert "| calibrate | done | 1 |" in (killed_and_resumed["work"] / "report.md").read_text()
 

@@ -442,6 +442,13 @@ class Run:
         # on the simulator the check uses static random views: the config's camera table
         # (the guided operator's options) does not apply to them, so it is left out
         flags = self._session_flags(config=not self.sim)
+        if self.sim:  # without the config: the collection's rig (its file or the dataset's)
+            from edge.dataset import Dataset
+
+            rig = Dataset.open(self.dataset).rig
+            if rig is not None:
+                rig.save(self.work / "rig.json")
+                flags += ["--rig", str(self.work / "rig.json")]
         runs = [("feature-map", self.live_map_dir, self.live_map_summary)]
         if not self.args.no_regressor:
             runs.append(("onnx", self.live_dir, self.live_summary))
