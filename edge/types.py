@@ -197,7 +197,14 @@ class MarkerObservation:
 
 @dataclass
 class RigPose:
-    """``T_cam←MCS`` of a whole marker rig, solved from every visible element jointly."""
+    """``T_cam←MCS`` of a whole marker rig, solved from every visible element jointly.
+
+    Uncertainty (from one Gauss–Newton covariance over every element's corners with the
+    trackers' corner-noise model, :func:`edge.markers.pose.pose_covariance`):
+    ``rotation_std_deg`` (degrees, the least determined axis), ``position_std_pct`` (the
+    camera centre's RMS error in % of its distance) and ``covariance`` (6×6, float64, in
+    the parametrisation ``[ω (rad, camera frame, left-applied), t (m)]`` of ``T_cam←MCS``;
+    a bundle adjustment weighs the label by its inverse)."""
 
     rig: str
     R: np.ndarray
@@ -209,6 +216,17 @@ class RigPose:
     # the rotation's standard deviation (degrees) along its least determined axis, from
     # the corners' noise model (edge.markers.pose.rotation_std_deg); nan = not computed
     rotation_std_deg: float = math.nan
+    # the camera position's σ in % of its distance from the MCS origin: the RMS length of
+    # the camera-centre error, 100·√trace(Σ_C)/|C| (edge.markers.pose.position_std_pct),
+    # from the same covariance; nan = not computed
+    position_std_pct: float = math.nan
+    # the 6×6 Gauss–Newton covariance (float64) of the pose behind both σ's
+    # (edge.markers.pose.pose_covariance): rows/columns [ω_x, ω_y, ω_z, t_x, t_y, t_z],
+    # ω a small rotation vector (rad) applied on the left in the camera frame
+    # (R ← exp([ω]×)·R) and t the translation (m, camera frame) of T_cam←MCS = (R, t);
+    # edge.markers.pose.camera_centre_covariance maps it onto the camera centre in the
+    # MCS. None = not computed
+    covariance: np.ndarray | None = None
 
     def camera_pose(self) -> CameraPose:
         return CameraPose.from_cam_marker(self.R, self.t)

@@ -189,26 +189,25 @@ def flip_margin_factor(
     return 0.2 + 0.8 * s * s * (3.0 - 2.0 * s)
 
 
-def rotation_std_deg(
+def pose_covariance(
     object_points: np.ndarray,
     R: np.ndarray,
     t: np.ndarray,
     intrinsics: Intrinsics,
     noise_px: np.ndarray,
-) -> float:
-    """The rotation's standard deviation (degrees) along its least determined axis, for
-    the pose ``T_cam←obj = (R, t)`` of ``object_points`` (N×3, metres) whose image points
-    carry independent noise ``noise_px`` (N, px RMS per axis): the Gauss–Newton
-    covariance ``(JᵀWJ)⁻¹`` of the 6 pose parameters (a rotation ``ω`` applied in the
-    camera frame, rad, and ``t``), ``J`` the pinhole projection's Jacobian at the pose
-    (lens distortion left out: it hardly changes an uncertainty), ``W = diag(1/σ²)``.
+) -> np.ndarray:
+    """The Gauss–Newton covariance ``(JᵀWJ)⁻¹`` (6×6, float64) of the pose
+    ``T_cam←obj = (R, t)`` of ``object_points`` (N×3, metres, the object frame: the MCS
+    for a rig) whose image points carry independent noise ``noise_px`` (N, px RMS per
+    axis), ``W = diag(1/σ²)``, ``J`` the pinhole projection's Jacobian at the pose (lens
+    distortion left out: it hardly changes an uncertainty).
 
-    Why: a square seen nearly head-on from far has a tilt the image hardly constrains (the
-    corners move by ``≈ f·a²/Z² · δθ`` px, ``a`` its half side: 0.7 px per radian for a
-    100 mm square at 2 m at f = 804 px), and when the two IPPE branches merge the flip
-    margin cannot see it; a label needs its rotation known, so every rig pose carries this
-    figure (``RigPose.rotation_std_deg``) and the collection's ``max_rotation_std_deg``
-    gate refuses a pose above it."""
+    Parametrisation (the order of rows and columns): ``[ω_x, ω_y, ω_z, t_x, t_y, t_z]`` —
+    ``ω`` a small rotation vector (rad) applied on the left, in the **camera frame**
+    (``R ← exp([ω]×)·R``), and ``t`` the translation of ``T_cam←obj`` (m, camera frame)
+    — the update :func:`refine_on_edges` uses. :func:`camera_centre_covariance` maps it
+    onto the camera centre in the object frame. All entries ``inf`` where the corners do
+    not determine the pose (singular normal matrix)."""
     X = np.asarray(object_points, np.float64) @ np.asarray(R, np.float64).T
     Xc = X + np.asarray(t, np.float64).reshape(1, 3)
     z = np.maximum(Xc[:, 2], 1e-9)
@@ -228,9 +227,64 @@ def rotation_std_deg(
     try:
         cov = np.linalg.inv(info)
     except np.linalg.LinAlgError:
+        return np.full((6, 6), np.inf)
+    return 0.5 * (cov + cov.T)
+
+
+def camera_centre_covariance(cov: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The 3×3 covariance (m²) of the camera centre ``C = −Rᵀt`` in the object frame
+    (MCS) from the pose covariance ``cov`` of :func:`pose_covariance` (``ω`` in the camera
+    frame, ``t``): to first order ``dC = −Rᵀ([t]×·ω + dt)``."""
+    R = np.asarray(R, np.float64)
+    tx, ty, tz = (float(v) for v in np.asarray(t, np.float64).reshape(3))
+    t_skew = np.array([[0.0, -tz, ty], [tz, 0.0, -tx], [-ty, tx, 0.0]])
+    G = -R.T @ np.hstack([t_skew, np.eye(3)])  # 3×6
+    return G @ np.asarray(cov, np.float64) @ G.T
+
+
+def rotation_std_from_covariance(cov: np.ndarray) -> float:
+    """The rotation σ (degrees) along the least determined axis of a
+    :func:`pose_covariance`: the square root of the largest eigenvalue of its ω block."""
+    if not np.all(np.isfinite(cov)):
         return math.inf
-    eig = np.linalg.eigvalsh(0.5 * (cov[:3, :3] + cov[:3, :3].T))
+    eig = np.linalg.eigvalsh(cov[:3, :3])
     return math.degrees(math.sqrt(max(float(eig[-1]), 0.0)))
+
+
+def position_std_pct(cov: np.ndarray, R: np.ndarray, t: np.ndarray) -> float:
+    """The camera position's σ in % of its distance from the object frame's origin:
+    ``100·√trace(Σ_C) / |C|``, ``Σ_C`` = :func:`camera_centre_covariance` — the RMS
+    length of the camera-centre error vector (the figure the label benches compare with
+    the real error ``|C − C_true|``; for a single dominant axis it is that axis's σ)."""
+    if not np.all(np.isfinite(cov)):
+        return math.inf
+    C = -np.asarray(R, np.float64).T @ np.asarray(t, np.float64).reshape(3)
+    cov_c = camera_centre_covariance(cov, R, t)
+    return (
+        100.0 * math.sqrt(max(float(np.trace(cov_c)), 0.0)) / max(float(np.linalg.norm(C)), 1e-12)
+    )
+
+
+def rotation_std_deg(
+    object_points: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    intrinsics: Intrinsics,
+    noise_px: np.ndarray,
+) -> float:
+    """The rotation's standard deviation (degrees) along its least determined axis, for
+    the pose ``T_cam←obj = (R, t)`` of ``object_points`` (N×3, metres) whose image points
+    carry independent noise ``noise_px`` (N, px RMS per axis): from the Gauss–Newton
+    covariance :func:`pose_covariance` (a rotation ``ω`` applied in the camera frame, rad,
+    and ``t``).
+
+    Why: a square seen nearly head-on from far has a tilt the image hardly constrains (the
+    corners move by ``≈ f·a²/Z² · δθ`` px, ``a`` its half side: 0.7 px per radian for a
+    100 mm square at 2 m at f = 804 px), and when the two IPPE branches merge the flip
+    margin cannot see it; a label needs its rotation known, so every rig pose carries this
+    figure (``RigPose.rotation_std_deg``) and the collection's ``max_rotation_std_deg``
+    gate refuses a pose above it."""
+    return rotation_std_from_covariance(pose_covariance(object_points, R, t, intrinsics, noise_px))
 
 
 def error_ratio(best: float, second: float) -> float:
@@ -389,6 +443,58 @@ def solve_rig(
     return _refine_lm(obj, img, intrinsics, initial[0], initial[1])
 
 
+# The weighted joint solve's robust loss: residuals beyond this many of their own σ count
+# linearly (Huber), so one element whose corners are off by far more than their noise
+# cannot pull the pose before it is found and dropped.
+ROBUST_SIGMAS = 2.0
+
+
+def solve_rig_weighted(
+    points_mcs: np.ndarray,
+    points_px: np.ndarray,
+    noise_px: np.ndarray,
+    intrinsics: Intrinsics,
+    initial: tuple[np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Joint ``T_cam←MCS`` over every element's corners, each image point weighted by its
+    own noise: least squares (``scipy.optimize.least_squares``, trust region, Huber loss
+    at :data:`ROBUST_SIGMAS`) of the reprojection residuals divided by ``noise_px`` (N, px
+    RMS per axis, e.g. :func:`flip_noise_px` of each element's side), from ``initial`` =
+    ``(R, t)``. The Jacobian is ``cv2.projectPoints``' (distortion included).
+
+    ``points_mcs`` N×3 (metres), ``points_px`` N×2. Returns ``(R, t, rms px)``, the RMS
+    unweighted over every point, as :func:`solve_rig` does. Why: an unweighted sum gives
+    a 23 px inner square's 4 corners the weight of the well-seen outer square's (issue 16
+    traced a 252 mm / 10.5° label to that); weighted, a small, far or partly occluded
+    element pulls the pose no more than its corners deserve."""
+    from scipy.optimize import least_squares
+
+    obj = np.asarray(points_mcs, dtype=np.float64).reshape(-1, 3)
+    img = check_points(points_px, obj.shape[0], "solve_rig_weighted image points")
+    w = 1.0 / np.repeat(np.maximum(np.asarray(noise_px, np.float64).reshape(-1), 1e-6), 2)
+    if obj.shape[0] < 4 or w.shape[0] != 2 * obj.shape[0]:
+        raise InputError("solve_rig_weighted: need ≥ 4 points and one noise figure per point")
+    K, dist = intrinsics.K, intrinsics.dist
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        proj, _ = cv2.projectPoints(obj, x[:3], x[3:], K, dist)
+        return (proj.reshape(-1) - img.reshape(-1)) * w
+
+    def jac(x: np.ndarray) -> np.ndarray:
+        _, J = cv2.projectPoints(obj, x[:3], x[3:], K, dist)
+        return np.asarray(J[:, :6]) * w[:, None]
+
+    rvec0, _ = cv2.Rodrigues(np.asarray(initial[0], dtype=np.float64))
+    x0 = np.concatenate([rvec0.reshape(3), np.asarray(initial[1], np.float64).reshape(3)])
+    res = least_squares(
+        fun, x0, jac=jac, method="trf", loss="huber", f_scale=ROBUST_SIGMAS,
+        x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=50,
+    )  # fmt: skip
+    rvec, tvec = res.x[:3], res.x[3:]
+    R = np.asarray(cv2.Rodrigues(rvec)[0], dtype=np.float64)
+    return R, np.asarray(tvec, np.float64).copy(), _rms(obj, img, rvec, tvec, intrinsics)
+
+
 # Edge polish: at most this many Gauss–Newton steps; crossings farther than this many
 # robust sigmas (and 0.5 px) from their model line are dropped after the first solve.
 EDGE_POLISH_ITERATIONS = 6
@@ -477,6 +583,7 @@ def refine_on_edges(
     intrinsics: Intrinsics,
     erosion_max_px: float = 0.0,
     line_of: np.ndarray | None = None,
+    weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, float] | None:
     """``T_cam←MCS`` refined on edge crossings rather than corners: least squares over
     the distances (px) of every crossing ``points_px[i]`` (N×2, observed pixels) to the
@@ -495,9 +602,12 @@ def refine_on_edges(
     distance). Distortion: the crossings are
     undistorted first (model lines stay straight). Crossings more than
     :data:`EDGE_OUTLIER_SIGMAS` robust sigmas (and 0.5 px) off after the first solve are
-    dropped. Returns ``(R, t, δ px, rms px)`` — the RMS distance over every crossing, the
-    dropped ones included — or ``None`` (too few crossings, a singular system, behind the
-    camera)."""
+    dropped. ``weights`` (N, relative inverse variances, the largest 1) weigh each
+    crossing by its element's noise (a small element's edges are noisier: its corner σ,
+    :func:`flip_noise_px`, relative to the best element's); without them every crossing
+    counts the same. Returns ``(R, t, δ px, rms px)`` — the RMS distance over every
+    crossing, the dropped ones included, unweighted — or ``None`` (too few crossings, a
+    singular system, behind the camera)."""
     pts = check_points(points_px, None, "refine_on_edges points")
     L = np.asarray(lines_mcs, dtype=np.float64).reshape(-1, 2, 3)
     nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
@@ -514,14 +624,19 @@ def refine_on_edges(
     R0 = np.asarray(R, dtype=np.float64)
     t0 = np.asarray(t, dtype=np.float64).reshape(3)
     lines = (L[:, 0], L[:, 1], idx)
+    sw = np.ones(len(pts)) if weights is None else np.sqrt(np.asarray(weights, np.float64))
+    if sw.shape != (len(pts),) or not np.all(np.isfinite(sw)) or sw.max() <= 0:
+        raise InputError("refine_on_edges: weights must be N finite values, one positive")
+    sw = sw / sw.max()
     free = 7 if erosion_max_px > 0 else 6
     first = _edges_gauss_newton(
-        R0, t0, free, pts, nrm, lines, Kinv_T, EDGE_NOISE_PX, erosion_max_px
+        R0, t0, free, pts, nrm, lines, Kinv_T, EDGE_NOISE_PX, erosion_max_px, sw
     )
     if first is None:
         return None
     R1, t1, delta, H = first
     r, _ = _edge_residuals(R1, t1, delta, pts, nrm, *lines, Kinv_T, False)
+    r = r * sw
     noise = max(1.4826 * float(np.median(np.abs(r))), EDGE_NOISE_PX)
     if H.shape[0] == 7:
         # the edges must pin δ on their own (its spread without the prior): else hold δ
@@ -541,7 +656,7 @@ def refine_on_edges(
     else:
         kept = (lines[0], lines[1], lines[2][keep])
         second = _edges_gauss_newton(
-            R1, t1, free, pts[keep], nrm[keep], kept, Kinv_T, noise, erosion_max_px
+            R1, t1, free, pts[keep], nrm[keep], kept, Kinv_T, noise, erosion_max_px, sw[keep]
         )
         if second is None:
             return None
@@ -564,10 +679,12 @@ def _edges_gauss_newton(
     Kinv_T: np.ndarray,
     noise: float,
     erosion_max_px: float,
+    sw: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray] | None:
     """Gauss–Newton of :func:`refine_on_edges` from ``(R, t)`` with δ = 0: the pose (6
     unknowns) or the pose and δ (``free`` = 7; δ held at ±``erosion_max_px`` once it
-    reaches it), δ with its prior for crossings of noise ``noise`` px; ``lines`` = the
+    reaches it), δ with its prior for crossings of noise ``noise`` px, each crossing's
+    residual scaled by ``sw`` (√ of its relative weight); ``lines`` = the
     distinct model lines' two points and each crossing's line. Stops when a step moves
     the pose by under :data:`EDGE_STEP_TOL` (rad and m). Returns ``(R, t, δ, normal
     matrix)`` or ``None`` if singular."""
@@ -577,6 +694,7 @@ def _edges_gauss_newton(
     for _ in range(EDGE_POLISH_ITERATIONS):
         r, J = _edge_residuals(R, t, delta, pts, nrm, *lines, Kinv_T, True)
         assert J is not None  # asked for
+        r, J = r * sw, J * sw[:, None]  # each crossing in units of its element's noise
         if not (np.isfinite(r).all() and np.isfinite(J).all()):
             return None  # a model line seen edge-on through the camera centre
         Jf = J[:, :free]
