@@ -30,6 +30,7 @@ Without a rig (or for a marker the rig does not list) each detection is posed al
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -58,6 +59,13 @@ EDGE_SUPPORT_MIN_SIDE_PX = 24.0
 # The edge refinement may turn a corner solution by at most this (deg): a 20-px quad's
 # corners leave its tilt a few degrees off, its flip is twice the tilt away.
 EDGE_POLISH_MAX_DEG = 10.0
+# An element whose corners miss the joint pose by more than this many times their own
+# noise (RMS per point over √2·σ, σ = pose.flip_noise_px of its side: about 1 for corners
+# as noisy as the model says) while the rest fit within half of that is dropped from the
+# joint solve, and the drop is logged.
+ELEMENT_OUTLIER_SIGMAS = 6.0
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -107,6 +115,13 @@ class _Loose:
     det: Detection
     element: None
     square: pose.SquarePose
+
+
+def _corner_noise(known: list[_Solved]) -> np.ndarray:
+    """Each corner's noise (px RMS per axis), element by element as
+    :func:`_correspondences`: the trackers' corner-noise model
+    (:func:`edge.markers.pose.flip_noise_px` of the element's mean side)."""
+    return np.repeat([pose.flip_noise_px(s.square.side_px) for s in known], 4)
 
 
 def _correspondences(known: list[_Solved]) -> tuple[np.ndarray, np.ndarray]:
@@ -196,6 +211,11 @@ class RigTracker:
         self.flip_keep_ratio = flip_keep_ratio
         self._switch_votes = 0
         self.flips_resolved_by_history = 0
+        # elements dropped from the joint solve for disagreeing beyond their noise: count
+        # per element name, and the ones dropped in the last frame (a drop is logged when
+        # it starts)
+        self.elements_dropped: dict[str, int] = {}
+        self._dropped_last: set[str] = set()
 
     def reset(self) -> None:
         """Forget the temporal state (new sequence)."""
@@ -287,6 +307,7 @@ class RigTracker:
         known = [s for s in solved if s.element is not None and s.element.known]
         if not known or self.rig is None:
             return None
+        dropped: list[str] = []
         while True:
             result = self._joint(known, intr, prev)
             if result is None or len(known) == 1:
@@ -296,9 +317,21 @@ class RigTracker:
                 pose.reprojection_rms(s.element.corners_mcs(), s.det.corners, R, t, intr)
                 for s in known
             ]
+            # beyond its own noise: the corners of one element disagree with the rest
+            z = [
+                e / (np.sqrt(2.0) * pose.flip_noise_px(s.square.side_px))
+                for e, s in zip(errs, known)
+            ]
+            worst_z = int(np.argmax(z))
+            rest_z = max((v for i, v in enumerate(z) if i != worst_z), default=0.0)
+            if z[worst_z] > ELEMENT_OUTLIER_SIGMAS and rest_z <= 0.5 * z[worst_z]:
+                dropped.append(known[worst_z].element.name)
+                known = [s for i, s in enumerate(known) if i != worst_z]
+                continue
             worst = int(np.argmax(errs))
             others = np.median([e for i, e in enumerate(errs) if i != worst])
             if errs[worst] > self.outlier_px and errs[worst] > 3.0 * max(others, 0.2):
+                dropped.append(known[worst].element.name)
                 known = [s for i, s in enumerate(known) if i != worst]
                 continue
             if result[2] > self.outlier_px:
@@ -307,9 +340,11 @@ class RigTracker:
                 # reliable corners), then solve again
                 rel = [e / max(s.square.side_px, 1.0) for e, s in zip(errs, known)]
                 drop = int(np.argmax(rel))
+                dropped.append(known[drop].element.name)
                 known = [s for i, s in enumerate(known) if i != drop]
                 continue
             break
+        self._log_drops(dropped)
         if result is None:
             return None
         R, t, rms, ambiguity, delta, rival = result
@@ -321,7 +356,7 @@ class RigTracker:
             R, t, rms = self._erosion_corrected(known, intr, R, t, rms)
         reliability = pose.reliability_score(rms, ambiguity, side) * margin
         obj, _img = _correspondences(known)
-        noise = np.repeat([pose.flip_noise_px(s.square.side_px) for s in known], 4)
+        cov = pose.pose_covariance(obj, R, t, intr, _corner_noise(known))
         return RigPose(
             rig=self.rig.name,
             R=R,
@@ -330,8 +365,24 @@ class RigTracker:
             reliability=reliability,
             elements=tuple(s.element.name for s in known),
             tracker=self.tracker,
-            rotation_std_deg=pose.rotation_std_deg(obj, R, t, intr, noise),
+            rotation_std_deg=pose.rotation_std_from_covariance(cov),
+            position_std_pct=pose.position_std_pct(cov, R, t),
+            covariance=cov,
         )
+
+    def _log_drops(self, dropped: list[str]) -> None:
+        """Count the elements dropped from this frame's joint solve and log each drop
+        when it starts (not on every frame of a run of drops)."""
+        for name in dropped:
+            self.elements_dropped[name] = self.elements_dropped.get(name, 0) + 1
+            if name not in self._dropped_last:
+                log.info(
+                    "rig %s: element %s dropped from the joint pose (its corners disagree "
+                    "with the other elements beyond their noise)",
+                    self.rig.name if self.rig is not None else "",
+                    name,
+                )
+        self._dropped_last = set(dropped)
 
     @staticmethod
     def _flip_margin(
@@ -368,7 +419,7 @@ class RigTracker:
         than :data:`EDGE_POLISH_MAX_DEG` (a different minimum, not a polish)."""
         if not known:
             return None
-        pts, nrm, lines, line_of = [], [], [], []
+        pts, nrm, lines, line_of, weights = [], [], [], [], []
         n_lines = 0
         for s in known:
             e = s.det.edges
@@ -376,6 +427,7 @@ class RigTracker:
                 return None
             el = s.element
             L = e.lines.reshape(-1, 3) * el.size_m @ np.asarray(el.R).T + np.asarray(el.t)
+            weights.append(np.full(len(e.points_px), pose.flip_noise_px(s.square.side_px) ** -2))
             pts.append(e.points_px)
             nrm.append(e.normals)
             lines.append(L.reshape(-1, 2, 3))
@@ -390,6 +442,7 @@ class RigTracker:
             intr,
             self.erosion_max_px,
             line_of=np.concatenate(line_of),
+            weights=np.concatenate(weights),
         )
         if out is None or pose.rotation_angle_deg(out[0], R) > EDGE_POLISH_MAX_DEG:
             return None
@@ -433,6 +486,8 @@ class RigTracker:
 
     def _joint(self, known: list[_Solved], intr: Intrinsics, prev):
         obj, img = _correspondences(known)
+        noise = _corner_noise(known)
+        weighted = len(known) > 1 and float(noise.max()) > float(noise.min())
         starts = []
         for s in known:
             starts.append(_to_mcs(s.square.R, s.square.t, s.element))
@@ -447,7 +502,10 @@ class RigTracker:
                 unique.append((R0, t0))
         for R0, t0 in unique:
             try:
-                R, t, err = pose.solve_rig(obj, img, intr, initial=(R0, t0))
+                if weighted:  # elements of different sizes: each by its own noise
+                    R, t, err = pose.solve_rig_weighted(obj, img, noise, intr, (R0, t0))
+                else:
+                    R, t, err = pose.solve_rig(obj, img, intr, initial=(R0, t0))
             except Exception:
                 continue
             if t[2] <= 0 or not np.isfinite(err):
