@@ -4,7 +4,8 @@ A frame becomes a sample only if it passes, in this order:
 
 1. **tracking** — the rig is tracked, its reprojection error ≤ max (pixels), its
    reliability ≥ min, its rotation's predicted standard deviation (``RigPose.
-   rotation_std_deg``, degrees, the least determined axis) ≤ max, and (if a list is
+   rotation_std_deg``, degrees, the least determined axis) ≤ max, its camera position's
+   predicted σ (``RigPose.position_std_pct``, % of the distance) ≤ max, and (if a list is
    given) one of the allowed elements produced it;
 2. **shell** — the camera's distance from the ball centre lies in a shell's interval;
 3. **object in view** — the object's centre (the ball centre, from the object calibration)
@@ -59,6 +60,7 @@ REJECT_REASONS = {
     "reprojection_error": "rig pose reprojection error above the maximum",
     "reliability": "rig pose reliability below the minimum",
     "rotation_uncertain": "rig pose rotation too poorly determined (a far marker seen head-on)",
+    "position_uncertain": "rig pose camera position too poorly determined (a marker too far)",
     "element": "the pose came from an element not in collect.elements",
     "out_of_shell": "camera distance outside every distance shell",
     "object_out_of_view": "the object's centre outside the central box of the image",
@@ -77,6 +79,7 @@ REJECT_ADVICE = {
     "reprojection_error": "hold the camera steadier, or check --intrinsics",
     "reliability": "come closer to the marker or face it more squarely",
     "rotation_uncertain": "come closer, or view the marker at an angle or with a second one",
+    "position_uncertain": "come closer to the marker (or use a larger one)",
     "element": "the element in view is not in collect.elements",
     "out_of_shell": "move to one of the shell distances ({shells} m from the object)",
     "object_out_of_view": "aim the camera at the object (its centre in the middle of the view)",
@@ -137,6 +140,7 @@ class GateLimits:
     max_reprojection_error_px: float = 2.0
     min_reliability: float = 0.5
     max_rotation_std_deg: float = 2.0
+    max_position_std_pct: float = 2.0
     elements: tuple[str, ...] = ()
     motion: MotionLimits = field(default_factory=MotionLimits)
     default_exposure_s: float = 0.01
@@ -284,6 +288,8 @@ class Gates:
             return "reliability"
         if rp.rotation_std_deg > lim.max_rotation_std_deg:  # nan (not computed) passes
             return "rotation_uncertain"
+        if rp.position_std_pct > lim.max_position_std_pct:  # nan (not computed) passes
+            return "position_uncertain"
         if lim.elements and not any(e in lim.elements for e in rp.elements):
             return "element"
         return None
@@ -448,6 +454,7 @@ class Gates:
             "max_reprojection_error_px": lim.max_reprojection_error_px,
             "min_reliability": lim.min_reliability,
             "max_rotation_std_deg": lim.max_rotation_std_deg,
+            "max_position_std_pct": lim.max_position_std_pct,
             "elements": list(lim.elements),
             "max_angular_speed_rad_s": lim.motion.max_angular_speed_rad_s,
             "max_accel_excess_mps2": lim.motion.max_accel_excess_mps2,

@@ -16,6 +16,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import logging
+import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +37,7 @@ from edge.host.config import Config, register_section
 from edge.host.control import Command, CommandRefused
 from edge.host.session_info import FrameResult, SessionInfo
 from edge.rig import Rig
-from edge.types import Alert, Frame, Intrinsics, NavigationHint, Sample, Tracking
+from edge.types import Alert, Frame, Intrinsics, NavigationHint, RigPose, Sample, Tracking
 
 log = logging.getLogger("watchpose.collect")
 
@@ -79,8 +80,9 @@ class CollectConfig:
       frame (object frame once calibrated, else the MCS), metres, drawn in the AR view;
       empty = the box of the calibration's reference points (none without calibration);
     * ``max_reprojection_error_px``, ``min_reliability``, ``max_rotation_std_deg`` (the
-      rig pose's predicted rotation uncertainty, degrees), ``elements`` (allowed rig
-      elements; empty = any);
+      rig pose's predicted rotation uncertainty, degrees), ``max_position_std_pct`` (its
+      predicted camera-position uncertainty, % of the distance), ``elements`` (allowed
+      rig elements; empty = any);
     * ``max_angular_speed_rad_s``, ``max_accel_excess_mps2``, ``max_motion_blur_px``
       (predicted blur length at native resolution), ``default_exposure_s`` (when frames
       carry none), ``max_pose_gap_s`` (pose-based speed only across shorter gaps),
@@ -114,6 +116,7 @@ class CollectConfig:
     max_reprojection_error_px: float = 2.0
     min_reliability: float = 0.5
     max_rotation_std_deg: float = 2.0
+    max_position_std_pct: float = 2.0
     elements: list[str] = field(default_factory=list)
     # the motion limits' defaults are MotionLimits' own (one definition)
     max_angular_speed_rad_s: float = MotionLimits.max_angular_speed_rad_s
@@ -163,6 +166,7 @@ class CollectConfig:
             "max_pose_gap_s",
             "max_resume_gap_s",
             "max_rotation_std_deg",
+            "max_position_std_pct",
         ):
             if not getattr(self, key) > 0:
                 raise ConfigError(f"collect.{key} must be > 0, got {getattr(self, key)}")
@@ -225,6 +229,7 @@ class CollectConfig:
             max_reprojection_error_px=self.max_reprojection_error_px,
             min_reliability=self.min_reliability,
             max_rotation_std_deg=self.max_rotation_std_deg,
+            max_position_std_pct=self.max_position_std_pct,
             elements=tuple(self.elements),
             motion=self.motion_limits(),
             default_exposure_s=self.default_exposure_s,
@@ -233,6 +238,20 @@ class CollectConfig:
             rho=self.rho,
             object_view_box=self.object_view_box,
         )
+
+
+def _label_sigmas(rp: RigPose) -> dict[str, float]:
+    """The rig pose's predicted σ's as a kept sample records them (``Sample.motion``):
+    ``label_position_std_pct`` (camera position, % of its distance) and
+    ``label_rotation_std_deg`` (least determined axis, degrees); not computed: left out."""
+    out = {}
+    for key, v in (
+        ("label_position_std_pct", rp.position_std_pct),
+        ("label_rotation_std_deg", rp.rotation_std_deg),
+    ):
+        if math.isfinite(v):
+            out[key] = float(v)
+    return out
 
 
 class CollectionProcessor:
@@ -400,7 +419,10 @@ class CollectionProcessor:
                 reprojection_error=float(rp.reprojection_error),
                 reliability=float(rp.reliability),
                 blur=c.blur,
-                motion=dict(c.motion),
+                # the label's predicted σ's ride in the sample's free-form number dict (the
+                # journal stores it as it is; the dataset format has no field of its own
+                # for them yet), keyed with their units like the motion figures
+                motion={**c.motion, **_label_sigmas(rp)},
             )
             self.kept += 1
             self._since_kept.clear()
