@@ -164,6 +164,184 @@ def bench_jitter(s: Setup, distance: float, tilt: float, rng, frames: int = 100)
     return res
 
 
+# The label-accuracy grid (issue 29): distances 0.05–6 m × tilts × blurs, the camera of the
+# issue's goals (1280×720, 65° horizontal), each view at a random azimuth and roll.
+LABEL_DISTANCES = (0.05, 0.1, 0.2, 0.3, 0.5, 0.8, 1.2, 2.0, 3.0, 4.0, 5.0, 6.0)
+LABEL_TILTS = (0.0, 22.5, 45.0)
+LABEL_BLURS = (0.0, 0.6, 1.0)  # Gaussian σ, px
+
+
+def single_rig(name: str):
+    """A one-element rig of a 100 mm single marker for tracker ``name`` (the single-marker
+    tail of issue 29): ``DICT_4X4_50`` id 0, ``tag36h11`` id 0 or the Hiro pattern."""
+    from bench.bench_labels import HIRO_PATT
+    from bench.bench_labels import single_rig as make
+
+    if name == "aruco":
+        return make("aruco:DICT_4X4_50", 0), {}
+    if name == "apriltag":
+        return make("apriltag:tag36h11", 0), {"families": "tag36h11"}
+    return make("artoolkit", "hiro", {"pattern": str(HIRO_PATT / "hiro.patt")}), {}
+
+
+def sheet_artwork(s: Setup, rig, single: bool):
+    """The printed artwork of ``bench.bench_labels`` for ``rig``: OpenCV's
+    ``generateImageMarker`` for a single ArUco / AprilTag marker, else the PNG ``watchpose
+    marker make`` writes (the Nestmarkers, the Hiro pattern), on a white A4 page."""
+    from bench.bench_labels import SINGLE_SIDE_M, opencv_marker, printed_sheet
+
+    if single and s.name == "aruco":
+        return opencv_marker(cv2.aruco.DICT_4X4_50, 0, SINGLE_SIDE_M)
+    if single and s.name == "apriltag":
+        return opencv_marker(cv2.aruco.DICT_APRILTAG_36h11, 0, SINGLE_SIDE_M)
+    return printed_sheet(rig, s.host)
+
+
+def label_stats(rows: list[dict]) -> dict:
+    """Median, p95 and max of the camera position error (% of the distance) and the
+    rotation error (deg) over ``rows`` with a pose; the predicted σ against the real error:
+    the share of position errors within 2 ``position_std_pct`` (and rotation errors within
+    2 ``rotation_std_deg``), and median σ / median error; the share the tracking gate keeps
+    (:data:`edge.collection.gates.GateLimits` defaults) and the worst error it keeps."""
+    from edge.collection.gates import GateLimits
+
+    lim = GateLimits()
+    posed = [r for r in rows if r.get("pos_pct") is not None]
+    out: dict = {"views": len(rows), "posed": len(posed)}
+    if not posed:
+        return out
+    e = np.array([r["pos_pct"] for r in posed])
+    q = np.array([r["rot_deg"] for r in posed])
+    sp = np.array([r["position_std_pct"] for r in posed])
+    sq = np.array([r["rotation_std_deg"] for r in posed])
+    kept = [
+        r
+        for r in posed
+        if r["reliability"] >= lim.min_reliability
+        and r["reprojection_error"] <= lim.max_reprojection_error_px
+        and not r["rotation_std_deg"] > lim.max_rotation_std_deg
+        and not r["position_std_pct"] > getattr(lim, "max_position_std_pct", np.inf)
+    ]
+    ke = [r["pos_pct"] for r in kept]
+    out.update(
+        pos_median_pct=float(np.median(e)),
+        pos_p95_pct=float(np.percentile(e, 95)),
+        pos_max_pct=float(e.max()),
+        rot_median_deg=float(np.median(q)),
+        rot_p95_deg=float(np.percentile(q, 95)),
+        rot_max_deg=float(q.max()),
+        pos_within_2sigma=float(np.mean(e <= 2 * sp)),
+        rot_within_2sigma=float(np.mean(q <= 2 * sq)),
+        pos_sigma_over_error=float(np.median(sp) / max(float(np.median(e)), 1e-12)),
+        rot_sigma_over_error=float(np.median(sq) / max(float(np.median(q)), 1e-12)),
+        kept_share=len(kept) / len(rows),
+        kept_pos_median_pct=float(np.median(ke)) if ke else None,
+        kept_pos_max_pct=float(np.max(ke)) if ke else None,
+    )
+    return out
+
+
+def _label_line(key: str, st: dict) -> str:
+    if not st.get("posed"):
+        return f"{key:>10}  {st['views']:4d} views, no pose"
+    kp = st["kept_pos_max_pct"]
+    return (
+        f"{key:>10}  {st['posed']:3d}/{st['views']:<3d} pos % med {st['pos_median_pct']:6.3f} "
+        f"p95 {st['pos_p95_pct']:7.3f} max {st['pos_max_pct']:8.3f}  rot ° med "
+        f"{st['rot_median_deg']:6.3f} p95 {st['rot_p95_deg']:6.3f} max {st['rot_max_deg']:7.2f}"
+        f"  in 2σ pos {st['pos_within_2sigma']:4.2f} rot {st['rot_within_2sigma']:4.2f}"
+        f"  σ/err pos {st['pos_sigma_over_error']:5.2f} rot {st['rot_sigma_over_error']:5.2f}"
+        f"  kept {st['kept_share']:4.2f}" + (f" (max {kp:.3f} %)" if kp is not None else "")
+    )
+
+
+def bench_labels_truth(
+    s: Setup,
+    rng,
+    per_cell: int = 2,
+    single: bool = False,
+    distances=LABEL_DISTANCES,
+    size: tuple[int, int] = (1280, 720),
+    renderer: str = "sheet",
+) -> dict:
+    """Every tracker's rig pose against the exact truth by distance, tilt and blur
+    (:data:`LABEL_DISTANCES` × :data:`LABEL_TILTS` × :data:`LABEL_BLURS`, ``per_cell``
+    views each at a random azimuth and roll; tracker reset per view): median, p95 and max
+    of the camera position error in % of the distance and of the rotation error, the
+    predicted σ (``RigPose.position_std_pct``, ``rotation_std_deg``) against the real
+    error, and what the tracking gate keeps (:func:`label_stats`). ``single``: a 100 mm
+    single marker (:func:`single_rig`) instead of the tracker's Nestmarker. ``renderer``:
+    ``sheet`` — the printed artwork warped by the exact homography, 4× super-sampled from
+    mip levels (``bench.bench_labels.render``, :func:`sheet_artwork`), or ``synth`` — the
+    project's :func:`edge.markers.synth.render_elements`."""
+    from edge.host.hookspecs import PluginContext as Ctx
+
+    intr = Intrinsics.from_fov(size[0], size[1], HFOV)
+    if single:
+        rig, extra = single_rig(s.name)
+        tr = s.host.create("tracker", s.name, Ctx(host=s.host, rig=rig), {**s.options, **extra})
+    else:
+        tr = s.tracker()
+    sheet = sheet_artwork(s, tr.rig, single) if renderer == "sheet" else None
+    rows = []
+    for d in distances:
+        for tilt in LABEL_TILTS:
+            for blur in LABEL_BLURS:
+                for _ in range(per_cell):
+                    R, t = look_at_pose(
+                        float(d), tilt, float(rng.uniform(0, 360)), float(rng.uniform(0, 360))
+                    )
+                    if sheet is not None:
+                        from bench.bench_labels import render
+
+                        img = render(sheet, R, t, intr, blur, rng)
+                    else:
+                        img = render_elements(tr.rig.elements, s.art, R, t, intr)
+                        if blur > 0:
+                            img = cv2.GaussianBlur(img, (0, 0), blur)
+                        img = add_noise(img, NOISE, rng)
+                    if hasattr(tr, "rig_tracker"):
+                        tr.rig_tracker.reset()
+                    rp = tr.track(Frame(img, 0, intr, "bench", len(rows))).rig_pose
+                    row: dict = {"distance_m": float(d), "tilt_deg": tilt, "blur_px": blur}
+                    if rp is not None:
+                        c_est, c = -rp.R.T @ rp.t, -R.T @ t
+                        row.update(
+                            pos_pct=100 * float(np.linalg.norm(c_est - c) / np.linalg.norm(c)),
+                            rot_deg=geometry.rotation_error_deg_matrices(rp.R, R),
+                            # (nan on a tree from before issue 29, for its "before" figures)
+                            position_std_pct=getattr(rp, "position_std_pct", np.nan),
+                            rotation_std_deg=rp.rotation_std_deg,
+                            reliability=rp.reliability,
+                            reprojection_error=rp.reprojection_error,
+                            elements=list(rp.elements),
+                        )
+                    rows.append(row)
+    tr.close()
+    what = "single 100 mm marker" if single else "Nestmarker"
+    print(f"labels: {s.name} tracker, {what}, {renderer} renders, {size[0]}x{size[1]}, "
+          f"{len(rows)} views")  # fmt: skip
+    out: dict = {"rows": rows}
+    for key, values in (
+        ("distance_m", distances),
+        ("tilt_deg", LABEL_TILTS),
+        ("blur_px", LABEL_BLURS),
+    ):
+        table = {}
+        for v in values:
+            st = label_stats([r for r in rows if r[key] == v])
+            table[str(v)] = st
+            print(_label_line(f"{v:g}{key.rsplit('_', 1)[1]}", st))
+        out[f"by_{key}"] = table
+    out["all"] = label_stats(rows)
+    print(_label_line("all", out["all"]))
+    for lo, hi in ((0.3, 2.0), (3.0, 3.0), (4.0, 6.0)):
+        sub = [r for r in rows if lo <= r["distance_m"] <= hi and r["blur_px"] <= 1.0]
+        out[f"{lo:g}-{hi:g}m"] = st = label_stats(sub)
+        print(_label_line(f"{lo:g}-{hi:g}m", st))
+    return out
+
+
 def raw_detector(name: str, tracker):
     """The raw detector call the tracker is compared with."""
     if name == "aruco":
@@ -336,14 +514,20 @@ def bench_sim(s: Setup, frames: int = 60, seed: int = 1, trajectory: str = "trad
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--tracker", default="aruco")
-    p.add_argument("--only", choices=["range", "jitter", "speed", "refine", "sim"], action="append")
+    p.add_argument(
+        "--only", choices=["range", "jitter", "speed", "refine", "sim", "labels"], action="append"
+    )
+    p.add_argument("--per-cell", type=int, default=2, help="labels: views per cell")
+    p.add_argument("--single", action="store_true", help="labels: a single 100 mm marker")
+    p.add_argument("--distances", help="labels: comma-separated distances (m)")
+    p.add_argument("--renderer", choices=["sheet", "synth"], default="sheet", help="labels")
     p.add_argument("-o", "--option", action="append", default=[], metavar="KEY=JSON")
     p.add_argument("--json", metavar="FILE", help="write all figures as JSON")
     args = p.parse_args(argv)
     opts = {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)}
     s = Setup(PluginHost(), args.tracker, opts)
     rng = np.random.default_rng(0)
-    parts = args.only or ["range", "jitter", "speed", "refine", "sim"]
+    parts = args.only or ["range", "jitter", "speed", "refine", "sim", "labels"]
     result: dict = {"tracker": args.tracker, "options": opts}
     if "range" in parts:
         dists = np.round(np.geomspace(0.05, 6.0, 22), 3)
@@ -358,6 +542,16 @@ def main(argv: list[str] | None = None) -> int:
         result["refine"] = bench_refine(s, np.random.default_rng(1))
     if "sim" in parts:
         result["sim"] = bench_sim(s)
+    if "labels" in parts:
+        dists = (
+            tuple(float(v) for v in args.distances.split(","))
+            if args.distances
+            else LABEL_DISTANCES
+        )
+        result["labels"] = bench_labels_truth(
+            s, np.random.default_rng(29), args.per_cell, args.single, dists,
+            renderer=args.renderer,
+        )  # fmt: skip
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(result, fh, indent=2)
