@@ -10,7 +10,9 @@ position error (mm) and rotation error (``2·acos|⟨q₁,q₂⟩|``, degrees) a
 and whether it was kept. Both errors are those of the kept sample's label (a rigid change
 of frame, MCS → object, leaves them as they are). Then it prints, per shell, the kept
 samples' label errors and the frames the reliability gate would have let through
-(reliability ≥ ``collect.min_reliability``) that are more than 5° off::
+(reliability ≥ ``collect.min_reliability``) that are more than 5° off, and every tracked
+frame's error in % of the distance against its predicted σ (``position_std_pct``,
+``rotation_std_deg``: the share within 2σ, median σ / median error)::
 
     .venv/bin/python -m bench.bench_label_truth --out /tmp/labels -- \\
         --config configs/demo.toml --set camera.sim.width=640 --set camera.sim.height=480 \\
@@ -73,8 +75,10 @@ class LabelTrace:
             "elements": list(rp.elements),
             "reliability": rp.reliability,
             "rotation_std_deg": rp.rotation_std_deg,
+            "position_std_pct": getattr(rp, "position_std_pct", math.nan),  # nan: before #29
             "position_error_mm": 1000.0 * geometry.translation_error(cam.position, true.position),
             "rotation_error_deg": geometry.rotation_error_deg(cam.quaternion, true.quaternion),
+            "reprojection_error_px": rp.reprojection_error,
             "rejected": result.rejected,
             "kept": result.sample is not None,
         }
@@ -126,6 +130,7 @@ def summarise(
                 "rotation_deg": {"median": statistics.median(rot), "mean": statistics.fmean(rot),
                                  "max": max(rot)},
             }  # fmt: skip
+        out |= calibration(group)
         return out
 
     def shell(r: dict[str, Any]) -> float:
@@ -134,6 +139,34 @@ def summarise(
     per = {f"{s:g}m": stats([r for r in rows if shell(r) == s]) for s in SHELLS_M}
     return {"all": stats(rows), "shells": per, "min_reliability": min_reliability,
             "max_rotation_std_deg": max_rotation_std_deg}  # fmt: skip
+
+
+def calibration(group: list[dict[str, Any]]) -> dict[str, Any]:
+    """Every tracked frame's error against its predicted σ (issue 29): camera position
+    error in % of the distance (median, p95, max), the share within 2 ``position_std_pct``
+    and of the rotation errors within 2 ``rotation_std_deg``, and median σ / median error
+    (goal: 90–99 % within 2σ, the ratio ≤ 2). Frames without a σ (traces from before
+    issue 29) are left out of the σ figures."""
+    pct = [100 * r["position_error_mm"] / 1000 / max(r["distance_m"], 1e-9) for r in group]
+    if not pct:
+        return {}
+    out: dict[str, Any] = {"position_pct": {
+        "median": float(np.median(pct)), "p95": float(np.percentile(pct, 95)),
+        "max": float(np.max(pct))}}  # fmt: skip
+    with_sigma = [(p, r) for p, r in zip(pct, group, strict=True)
+                  if math.isfinite(r.get("position_std_pct", math.nan))]  # fmt: skip
+    if with_sigma:
+        e = np.array([p for p, _ in with_sigma])
+        sp = np.array([r["position_std_pct"] for _, r in with_sigma])
+        q = np.array([r["rotation_error_deg"] for _, r in with_sigma])
+        sq = np.array([r["rotation_std_deg"] for _, r in with_sigma])
+        out |= {
+            "position_within_2sigma": float(np.mean(e <= 2 * sp)),
+            "rotation_within_2sigma": float(np.mean(q <= 2 * sq)),
+            "position_sigma_over_error": float(np.median(sp) / max(float(np.median(e)), 1e-12)),
+            "rotation_sigma_over_error": float(np.median(sq) / max(float(np.median(q)), 1e-12)),
+        }
+    return out
 
 
 def _print(summary: dict[str, Any]) -> None:
@@ -145,6 +178,18 @@ def _print(summary: dict[str, Any]) -> None:
         rot = f"{q['mean']:.2f} / {q['max']:.1f}" if q else "-"
         print(f"{name:>6} {s['tracked']:>8} {s['kept']:>5} {pos:>24} {rot:>15} "
               f"{s['kept_wrong']:>9} {s['eligible_wrong']:>7} of {s['eligible']}")  # fmt: skip
+    print(f"{'shell':>6} {'tracked: position % median/p95/max':>36} {'in 2σ pos/rot':>14} "
+          f"{'median σ/err pos/rot':>21}")  # fmt: skip
+    for name, s in [*summary["shells"].items(), ("all", summary["all"])]:
+        p = s.get("position_pct")
+        if p is None:
+            continue
+        cal = (f"{s['position_within_2sigma']:.2f} / {s['rotation_within_2sigma']:.2f}"
+               if "position_within_2sigma" in s else "-")  # fmt: skip
+        ratio = (f"{s['position_sigma_over_error']:.2f} / {s['rotation_sigma_over_error']:.2f}"
+                 if "position_sigma_over_error" in s else "-")  # fmt: skip
+        print(f"{name:>6} {p['median']:>14.3f} / {p['p95']:.3f} / {p['max']:.2f} {cal:>14} "
+              f"{ratio:>21}")  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
