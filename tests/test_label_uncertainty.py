@@ -63,7 +63,7 @@ def test_the_covariance_is_6x6_float64_and_its_sigmas_agree() -> None:
 def test_position_sigma_grows_with_distance_until_the_gate_refuses() -> None:
     """The same view from 0.3 to 6 m: the predicted position σ (% of the distance) grows
     with every step, and from far enough it is above the collection's default
-    ``max_position_std_pct`` (2 %), so the gate refuses those poses as uncertain."""
+    ``max_position_std_pct`` (1.5 %), so the gate refuses those poses as uncertain."""
     from edge.collection.gates import GateLimits
 
     sig = []
@@ -153,3 +153,25 @@ def test_an_element_that_disagrees_beyond_its_noise_is_dropped_and_logged(caplog
     assert tracker.elements_dropped == {"small": 3}
     assert sum("small dropped" in r.getMessage() for r in caplog.records) == 1
     assert float(np.linalg.norm(_centre(rp.R, rp.t) - _centre(R, t))) < 1e-6
+
+
+def test_a_quad_that_is_no_square_image_is_uncertain() -> None:
+    """One corner of a lone 100 mm square at 1 m moved 1.5 px (the corner on an occluder
+    as light as the paper, which the occlusion rule cannot see): the corners no longer fit
+    one square, the a-posteriori variance factor inflates the covariance and the position
+    σ goes above the gate; the clean quad's σ is the noise model's own."""
+    from edge.collection.gates import GateLimits
+
+    rig = Rig("one", (RigElement("big", "aruco:DICT_4X4_50", 0, 0.100),))
+    R, t = look_at_pose(1.0, 20.0, 30.0, 10.0)
+    clean = RigTracker(rig, "test").update(_detections(rig, R, t), INTR).rig_pose
+    bad = _detections(rig, R, t)
+    bad[0].corners[2] += [1.5, 1.0]
+    off = RigTracker(rig, "test").update(bad, INTR).rig_pose
+    assert clean is not None and off is not None
+    noise = pose.flip_noise_px(pose.side_length_px(bad[0].corners))
+    obj = rig.elements[0].corners_mcs()
+    assert pose.variance_factor(obj, _detections(rig, R, t)[0].corners, R, t, INTR,
+                                np.full(4, noise)) == 1.0  # fmt: skip
+    assert clean.position_std_pct < 0.5 * GateLimits().max_position_std_pct
+    assert off.position_std_pct > GateLimits().max_position_std_pct

@@ -231,6 +231,34 @@ def pose_covariance(
     return 0.5 * (cov + cov.T)
 
 
+def variance_factor(
+    object_points: np.ndarray,
+    points_px: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    intrinsics: Intrinsics,
+    noise_px: np.ndarray,
+) -> float:
+    """How much more the image points miss the pose than their noise says, ≥ 1: the a
+    posteriori variance factor ``Σ(r/σ)² / (2N − 6)`` of the reprojection residuals ``r``
+    (px; ``object_points`` N×3 m, ``points_px`` N×2, ``noise_px`` N px per axis) under
+    ``T_cam←obj = (R, t)``, floored at 1 (never shrinks a covariance). A quad whose
+    corners do not fit one square (one corner on an occluder, a bent sheet) has a pose
+    the noise model alone would call certain; multiplied by this, its
+    :func:`pose_covariance` says it is not. 1 where there are no residual degrees of
+    freedom (N ≤ 3)."""
+    obj = np.asarray(object_points, np.float64).reshape(-1, 3)
+    dof = 2 * len(obj) - 6
+    if dof <= 0:
+        return 1.0
+    rvec, _ = cv2.Rodrigues(np.asarray(R, np.float64))
+    proj, _ = cv2.projectPoints(obj, rvec, np.asarray(t, np.float64), intrinsics.K, intrinsics.dist)
+    r = (proj.reshape(-1, 2) - np.asarray(points_px, np.float64).reshape(-1, 2)) / np.maximum(
+        np.asarray(noise_px, np.float64).reshape(-1, 1), 1e-9
+    )
+    return max(1.0, float((r * r).sum()) / dof)
+
+
 def camera_centre_covariance(cov: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """The 3×3 covariance (m²) of the camera centre ``C = −Rᵀt`` in the object frame
     (MCS) from the pose covariance ``cov`` of :func:`pose_covariance` (``ω`` in the camera

@@ -355,8 +355,10 @@ class RigTracker:
         if delta is None and self.erosion_max_px > 0:
             R, t, rms = self._erosion_corrected(known, intr, R, t, rms)
         reliability = pose.reliability_score(rms, ambiguity, side) * margin
-        obj, _img = _correspondences(known)
-        cov = pose.pose_covariance(obj, R, t, intr, _corner_noise(known))
+        obj, img = _correspondences(known)
+        noise = _corner_noise(known)
+        cov = pose.pose_covariance(obj, R, t, intr, noise)
+        cov = cov * pose.variance_factor(obj, img, R, t, intr, noise)
         return RigPose(
             rig=self.rig.name,
             R=R,
