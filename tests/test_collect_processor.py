@@ -375,3 +375,23 @@ def test_object_gate_in_counts_status_and_summary(tmp_path) -> None:
         edge_config.from_dict({"collect": {"object_view_box": 1.5}})
     with pytest.raises(ConfigError, match="object_box_m"):
         edge_config.from_dict({"collect": {"object_box_m": [[0, 0, 0], [1, -1, 1]]}})
+
+
+def test_a_kept_sample_records_its_label_sigmas_and_the_position_gate_refuses() -> None:
+    """Issue 29: a kept sample carries the rig pose's predicted σ's in its journal's
+    ``motion`` object (``label_position_std_pct``, ``label_rotation_std_deg``); a pose whose
+    position σ is above ``max_position_std_pct`` is refused as ``position_uncertain``."""
+    proc = make_processor()
+    fr = Frame(SHARP, 0, INTR, "test", 0, exposure_s=0.005)
+    tk = tracking_at([0.1, 0.2, 1.0])
+    assert tk.rig_pose is not None
+    tk.rig_pose.position_std_pct, tk.rig_pose.rotation_std_deg = 0.4, 0.2
+    r = proc.process(fr, tk)
+    assert r.sample is not None
+    assert r.sample.motion["label_position_std_pct"] == 0.4
+    assert r.sample.motion["label_rotation_std_deg"] == 0.2
+    vague = tracking_at([-0.3, 0.1, 1.0])
+    assert vague.rig_pose is not None
+    vague.rig_pose.position_std_pct = 1.6  # above the default 1.5 %
+    fr2 = Frame(SHARP, 10**9, INTR, "test", 1, exposure_s=0.005)
+    assert proc.process(fr2, vague).rejected == "position_uncertain"
