@@ -4,7 +4,9 @@ For checking a printed marker and a camera before going on site. Every observati
 printed with its id, element, corners (px, TL, TR, BR, BL), ``T_cam←marker`` (R, t in
 metres, rvec in radians), the camera pose in the marker frame ``[x (m), q (w,x,y,z)]``,
 the RMS reprojection error (px) and the reliability; the rig pose ``T_cam←MCS`` and the
-camera pose in the MCS follow when a rig was solved. Without ``--intrinsics`` an ideal
+camera pose in the MCS follow when a rig was solved, with its predicted σ's (camera
+position, % of the distance; rotation, degrees) and, in ``--json``, its 6×6 covariance
+(``edge.types.RigPose.covariance``). Without ``--intrinsics`` an ideal
 pinhole with ``--hfov`` degrees horizontal field of view (default 65°, the paper's webcam)
 is assumed, and the output says so.
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -107,8 +110,21 @@ def tracking_dict(tk: Tracking) -> dict[str, Any]:
             **_pose_dict(rp.R, rp.t),
             "reprojection_error_px": rp.reprojection_error,
             "reliability": rp.reliability,
+            # predicted uncertainty (issue 29); null where not computed or unbounded
+            "position_std_pct": _finite_or_none(rp.position_std_pct),
+            "rotation_std_deg": _finite_or_none(rp.rotation_std_deg),
+            # 6×6, [ω (rad, camera frame) | t (m)] of T_cam←MCS (edge.types.RigPose)
+            "covariance": (
+                rp.covariance.tolist()
+                if rp.covariance is not None and np.all(np.isfinite(rp.covariance))
+                else None
+            ),
         }
     return {"observations": obs, "rig_pose": rig}
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
 
 
 def _intrinsics_for(image: np.ndarray, base: Intrinsics | None, hfov: float):
@@ -142,6 +158,12 @@ def _print_text(path: str, note: str, result: dict[str, Any]) -> None:
             f"  rig {rp['rig']} from {'+'.join(rp['elements'])}: camera x [{x}] m, q [{q}]; "
             f"reprojection {rp['reprojection_error_px']:.3f} px, reliability "
             f"{rp['reliability']:.2f}"
+            + (
+                f", σ position {rp['position_std_pct']:.3f} % of the distance, rotation "
+                f"{rp['rotation_std_deg']:.3f}°"
+                if rp["position_std_pct"] is not None and rp["rotation_std_deg"] is not None
+                else ""
+            )
         )
 
 
