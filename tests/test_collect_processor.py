@@ -392,6 +392,6 @@ def test_a_kept_sample_records_its_label_sigmas_and_the_position_gate_refuses() 
     assert r.sample.motion["label_rotation_std_deg"] == 0.2
     vague = tracking_at([-0.3, 0.1, 1.0])
     assert vague.rig_pose is not None
-    vague.rig_pose.position_std_pct = 1.6  # above the default 1.5 %
+    vague.rig_pose.position_std_pct = 2.5  # above the default 2 %
     fr2 = Frame(SHARP, 10**9, INTR, "test", 1, exposure_s=0.005)
     assert proc.process(fr2, vague).rejected == "position_uncertain"

@@ -63,7 +63,7 @@ def test_the_covariance_is_6x6_float64_and_its_sigmas_agree() -> None:
 def test_position_sigma_grows_with_distance_until_the_gate_refuses() -> None:
     """The same view from 0.3 to 6 m: the predicted position σ (% of the distance) grows
     with every step, and from far enough it is above the collection's default
-    ``max_position_std_pct`` (1.5 %), so the gate refuses those poses as uncertain."""
+    ``max_position_std_pct`` (2 %), so the gate refuses those poses as uncertain."""
     from edge.collection.gates import GateLimits
 
     sig = []

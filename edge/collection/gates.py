@@ -140,7 +140,7 @@ class GateLimits:
     max_reprojection_error_px: float = 2.0
     min_reliability: float = 0.5
     max_rotation_std_deg: float = 2.0
-    max_position_std_pct: float = 1.5
+    max_position_std_pct: float = 2.0
     elements: tuple[str, ...] = ()
     motion: MotionLimits = field(default_factory=MotionLimits)
     default_exposure_s: float = 0.01

@@ -116,7 +116,7 @@ class CollectConfig:
     max_reprojection_error_px: float = 2.0
     min_reliability: float = 0.5
     max_rotation_std_deg: float = 2.0
-    max_position_std_pct: float = 1.5
+    max_position_std_pct: float = 2.0
     elements: list[str] = field(default_factory=list)
     # the motion limits' defaults are MotionLimits' own (one definition)
     max_angular_speed_rad_s: float = MotionLimits.max_angular_speed_rad_s
