@@ -11,6 +11,7 @@ dataset as the ``refined`` label set (beside the marker's, never over it).
 from __future__ import annotations
 
 import logging
+import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -100,6 +101,21 @@ class _View:
     desc: np.ndarray
     scale: np.ndarray
     rgb: np.ndarray
+    # the label's own predicted σ's from the tracker (journalled with the sample, issue
+    # 29): rotation (deg, least determined axis), camera position (% of the distance)
+    label_rotation_std_deg: float = math.nan
+    label_position_std_pct: float = math.nan
+
+
+def _label_sigmas(sample: Any) -> tuple[float, float]:
+    """The sample's journalled label σ's (``motion["label_rotation_std_deg"]``,
+    ``["label_position_std_pct"]``); NaN where it has none (older datasets)."""
+    m = getattr(sample, "motion", None) or {}
+    rot, pct = m.get("label_rotation_std_deg"), m.get("label_position_std_pct")
+    return (
+        float(rot) if rot is not None else math.nan,
+        float(pct) if pct is not None else math.nan,
+    )
 
 
 def _open(d: Dataset | str | Path) -> Dataset:
@@ -211,6 +227,7 @@ def build_map(
                 desc,
                 scale,
                 rgb,
+                *_label_sigmas(samples_of[k][rec.index]),
             )
         )
         if progress:
@@ -264,8 +281,13 @@ def build_map(
     # -- 6. bundle adjustment (two passes) ----------------------------------------------
     t3 = time.perf_counter()
     rv0 = Rotation.from_matrix(R_cw).as_rotvec()
-    sig_rot = np.full(n_v, np.radians(prior.rotation_deg))
-    sig_t = np.maximum(prior.t_fraction * np.linalg.norm(t_cw, axis=1), prior.t_min_m)
+    # each label's prior σ: the tracker's own prediction for that pose where the journal
+    # has it (a far or head-on view is less sure), never below the measured label accuracy
+    own_rot = np.array([v.label_rotation_std_deg for v in views])
+    own_pct = np.array([v.label_position_std_pct for v in views])
+    sig_rot = np.radians(np.fmax(prior.rotation_deg, own_rot))
+    dist = np.linalg.norm(t_cw, axis=1)
+    sig_t = np.maximum(np.fmax(prior.t_fraction, own_pct / 100.0) * dist, prior.t_min_m)
     rv, tv, pts = rv0, t_cw, X
     rms_before = float("nan")
     ba = None
