@@ -31,6 +31,9 @@ from edge.types import CameraPose, Frame, ObjectInfo
 
 log = logging.getLogger("watchpose.eval")
 
+# frame indices of the evaluated views: far apart, as unrelated stills are
+STILL_STRIDE = 1000
+
 
 def register(subparsers: Subcommands) -> None:
     p = subparsers.add_parser(
@@ -106,10 +109,10 @@ def predict(args: argparse.Namespace) -> tuple[Evaluation, dict[str, Any]]:
     to_mcs = _frame_map(est.object_info(oid), data.frame)
     preds, sure = [], []
     for i in range(len(data)):
-        # the views are independent stills: no frame follows another (index 2i), so an
-        # estimator that tracks from frame to frame relocalizes on every view
+        # the views are independent stills: no frame follows another (indices 1000 apart),
+        # so an estimator that tracks or takes the last pose as a prior relocalizes anew
         frame = Frame(data.load(i), t_ns=i, intrinsics=data.intrinsics, source="eval",
-                      index=2 * i)  # fmt: skip
+                      index=STILL_STRIDE * i)  # fmt: skip
         e = est.estimate(frame, oid)
         sure.append(bool(e.confident))
         if e.pose is None:

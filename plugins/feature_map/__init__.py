@@ -74,6 +74,11 @@ from edge.localization import (
 
 log = logging.getLogger("watchpose.feature_map")
 
+# the last confident pose is the next frame's prior for this many frames (at 30 fps 1 s);
+# an older one, or one from a frame that does not come before (a still of `eval`, a
+# replay restarted), is no prior
+PRIOR_MAX_GAP = 30
+
 
 class FeatureMapEstimator:
     """``PoseEstimator`` over one object's feature map (see the module doc)."""
@@ -151,6 +156,7 @@ class FeatureMapEstimator:
         self._since_match = 0
         self.last: PoseEstimate = PoseEstimate.none()
         self._good: CameraPose | None = None  # the last confident pose: the next prior
+        self._good_index = -1  # … of this frame
 
     # -- the PoseEstimator surface ---------------------------------------------------
 
@@ -224,6 +230,8 @@ class FeatureMapEstimator:
             intr = intr.scaled(frame.image.shape[1], frame.image.shape[0])
         gray = frame.gray
         scale = intr.width / 1280.0
+        if self._good is not None and not 0 < frame.index - self._good_index <= PRIOR_MAX_GAP:
+            self._good = None  # a still, a jump or a restart: that pose says nothing here
         st = self._state
         continuing = (
             st is not None
@@ -239,6 +247,7 @@ class FeatureMapEstimator:
                 if tracked.confident:
                     self._remember(gray, sol, frame.index, intr)
                     self._since_match += 1
+                    self._good_index = frame.index
                     return tracked
         prior = self._good
         regressor_pose = None
@@ -254,6 +263,7 @@ class FeatureMapEstimator:
             assert sol is not None
             self._remember(gray, sol, frame.index, intr)
             self._since_match = 0
+            self._good_index = frame.index
             return est
         # matching failed or is not sure: the regressor's pose, flagged as coarse, where
         # there is one (an unconfident map pose can be far off: the shipped entry's
