@@ -504,10 +504,12 @@ class RigTracker:
                 unique.append((R0, t0))
         for R0, t0 in unique:
             try:
-                if weighted:  # elements of different sizes: each by its own noise
-                    R, t, err = pose.solve_rig_weighted(obj, img, noise, intr, (R0, t0))
-                else:
-                    R, t, err = pose.solve_rig(obj, img, intr, initial=(R0, t0))
+                R, t, err = pose.solve_rig(obj, img, intr, initial=(R0, t0))
+                if weighted and all(pose.rotation_angle_deg(R, c[0]) >= 1.0 for c in cands):
+                    # elements of different sizes: each corner by its own noise, from the
+                    # plain minimum (one weighted solve per distinct minimum, ~0.9 ms each
+                    # against 0.07 ms for solvePnPRefineLM)
+                    R, t, err = pose.solve_rig_weighted(obj, img, noise, intr, (R, t))
             except Exception:
                 continue
             if t[2] <= 0 or not np.isfinite(err):
