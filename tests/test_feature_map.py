@@ -280,3 +280,21 @@ def test_eval_scores_the_map_and_says_how_many_views_it_localized(built, capsys)
     assert views == built["n"] and localized >= 0.9 * views
     line = next(ln for ln in out.splitlines() if ln.strip().startswith("confident poses: mean"))
     assert float(line.split("mean ")[1].split(" mm")[0]) < 10.0  # its own mapping views
+
+
+def test_a_full_disk_while_mapping_is_one_line_and_the_earlier_map_stays(
+    built, tmp_path, monkeypatch, capfd
+) -> None:
+    """ENOSPC on the map's arrays (through ``edge.files``' one write seam): exit 1, one
+    line with the space needed, no temporaries, and the map already in ``--out`` whole."""
+    from test_write_failures import fails_one_line, full_disk, no_temporaries, snapshot
+
+    out = tmp_path / "maps" / "m"
+    shutil.copytree(built["map"], out)
+    before = snapshot(out)
+    full_disk(monkeypatch, match=lambda name: name.endswith("map.npz"))
+    fails_one_line(["map", str(built["ds"]), "--out", str(out), "--features", "600",
+                    "--no-refined-labels", "--no-progress"], capfd)  # fmt: skip
+    assert snapshot(out) == before
+    no_temporaries(tmp_path / "maps")
+    load_map(out)  # still verifies

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from edge.errors import InputError
+from edge.files import remove_tree, temp_path, write_npz_atomic, write_text_atomic, writing
 from edge.geometry import quat_from_matrix
 from edge.localization.featuremap.features import FeatureParams
 from edge.types import CameraPose, Intrinsics
@@ -125,10 +126,34 @@ def _sha256(path: Path) -> str:
 
 
 def save_map(fmap: FeatureMap, out_dir: str | Path, extra: dict[str, Any] | None = None) -> Path:
-    """Write ``fmap`` into ``out_dir`` (created; files replaced); returns the manifest path."""
+    """Write ``fmap`` as the folder ``out_dir``, as one unit: every file into a stage
+    beside it (through :mod:`edge.files`: a full disk is one :class:`WriteError` naming
+    the file and the space needed), then the stage swapped in for the old folder, so a
+    killed or failed build leaves the earlier map whole. Returns the manifest path."""
     root = Path(out_dir)
-    root.mkdir(parents=True, exist_ok=True)
-    np.savez(root / ARRAYS_NAME, **fmap.arrays())  # type: ignore[arg-type]
+    stage = temp_path(root.with_name(root.name + ".new"))
+    remove_tree(stage)
+    try:
+        with writing(stage):
+            stage.mkdir(parents=True)
+        _write_files(fmap, stage, extra)
+        with writing(root):
+            old = temp_path(root.with_name(root.name + ".old"))
+            remove_tree(old)
+            if root.exists():
+                os.rename(root, old)
+            os.rename(stage, root)
+            remove_tree(old)
+    finally:
+        remove_tree(stage)
+    fmap.manifest = json.loads((root / MANIFEST_NAME).read_text())
+    fmap.root = root
+    return root / MANIFEST_NAME
+
+
+def _write_files(fmap: FeatureMap, root: Path, extra: dict[str, Any] | None) -> None:
+    """The map's files in ``root``: the arrays, the COLMAP text model, the manifest last."""
+    write_npz_atomic(root / ARRAYS_NAME, compressed=False, **fmap.arrays())
     write_colmap_text(fmap, root)
     files = {}
     for name in (ARRAYS_NAME, *COLMAP_FILES):
@@ -159,12 +184,7 @@ def save_map(fmap: FeatureMap, out_dir: str | Path, extra: dict[str, Any] | None
         "files": files,
         **(extra or {}),
     }
-    path = root / MANIFEST_NAME
-    tmp = root / (MANIFEST_NAME + ".tmp")
-    tmp.write_text(json.dumps(manifest, indent=2) + "\n")
-    os.replace(tmp, path)
-    fmap.manifest, fmap.root = manifest, root
-    return path
+    write_text_atomic(root / MANIFEST_NAME, json.dumps(manifest, indent=2) + "\n")
 
 
 def _confined(root: Path, name: str) -> Path:
@@ -269,10 +289,11 @@ def write_colmap_text(fmap: FeatureMap, root: Path) -> None:
                 f"{K[0, 2] + 0.5:.10g} {K[1, 2] + 0.5:.10g} " + " ".join(f"{x:.10g}" for x in d)
             )
         cam_of_view.append(cams[key])
-    (root / "cameras.txt").write_text(
+    write_text_atomic(
+        root / "cameras.txt",
         "# Camera list with one line of data per camera:\n"
         "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n"
-        f"# Number of cameras: {len(cams)}\n" + "".join(line + "\n" for line in cam_lines)
+        f"# Number of cameras: {len(cams)}\n" + "".join(line + "\n" for line in cam_lines),
     )
     order = np.argsort(fmap.obs_view, kind="stable")
     ov, op, oxy = fmap.obs_view[order], fmap.obs_point[order], fmap.obs_xy[order]
@@ -297,12 +318,13 @@ def write_colmap_text(fmap: FeatureMap, root: Path) -> None:
             + "\n"
         )
     n_obs = len(fmap.obs_view)
-    (root / "images.txt").write_text(
+    write_text_atomic(
+        root / "images.txt",
         "# Image list with two lines of data per image:\n"
         "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n"
         "#   POINTS2D[] as (X, Y, POINT3D_ID)\n"
         f"# Number of images: {fmap.n_views}, mean observations per image: "
-        f"{n_obs / max(fmap.n_views, 1):.1f}\n" + "".join(img_lines)
+        f"{n_obs / max(fmap.n_views, 1):.1f}\n" + "".join(img_lines),
     )
     p_order = np.argsort(fmap.obs_point, kind="stable")
     pcuts = np.searchsorted(fmap.obs_point[p_order], np.arange(fmap.n_points + 1))
@@ -316,9 +338,10 @@ def write_colmap_text(fmap: FeatureMap, root: Path) -> None:
             f"{p + 1} {X[0]:.12g} {X[1]:.12g} {X[2]:.12g} {rgb[0]} {rgb[1]} {rgb[2]} "
             f"{float(fmap.point_errors_px[p]):.4g} {track}\n"
         )
-    (root / "points3D.txt").write_text(
+    write_text_atomic(
+        root / "points3D.txt",
         "# 3D point list with one line of data per point:\n"
         "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n"
         f"# Number of points: {fmap.n_points}, mean track length: "
-        f"{n_obs / max(fmap.n_points, 1):.2f}\n" + "".join(pt_lines)
+        f"{n_obs / max(fmap.n_points, 1):.2f}\n" + "".join(pt_lines),
     )
