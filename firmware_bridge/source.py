@@ -7,6 +7,7 @@ motion-source plugin returns): ``open``, ``read``, ``close``, ``stats`` and
 # No ``from __future__ import annotations``: a subclass's generated ``__init__`` (its
 # config schema, read with typing.get_type_hints) must see these fields' types as objects.
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
@@ -67,7 +68,7 @@ class ReaderSource:
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
-class SerialImuSource(ReaderSource):
+class SerialImuSource(ReaderSource, ABC):
     """A serial IMU as a motion source, built as ``Source(ctx, **options)``: its keywords
     are the ``[motion_source.NAME]`` config keys.
 
@@ -92,9 +93,9 @@ class SerialImuSource(ReaderSource):
     def __post_init__(self) -> None:
         object.__setattr__(self, "reader", self.make_reader())
 
+    @abstractmethod
     def make_reader(self) -> ImuReader:
         """The device's reader (not opened), from :meth:`link` and its own options."""
-        raise NotImplementedError
 
     def R_cam_dev(self) -> np.ndarray:
         """The mount as a rotation (device axes in camera coordinates)."""
