@@ -129,8 +129,9 @@ def test_the_report_has_every_figure(killed_and_resumed) -> None:
     live = r["live"]
     assert live["frames"] == 5 and _finite(live["model_fps"]) and live["model_fps"] > 0
     assert set(r["goals"]) == {"minutes_to_model", "heldout_mean_mm", "heldout_mean_deg",
-                               "model_fps", "minutes_to_map", "heldout_map_mean_mm",
-                               "heldout_map_mean_deg", "refined_labels_mean_mm"}  # fmt: skip
+                               "model_fps", "minutes_to_map", "heldout_map_confident_share",
+                               "heldout_map_mean_mm", "heldout_map_mean_deg",
+                               "heldout_map_max_confident_mm", "refined_labels_mean_mm"}  # fmt: skip
     m = r["heldout"]["map_without_marker"]
     assert m["views"] == 6 and 0 <= m["confident"] <= m["localized"] <= 6
     assert r["live_map"]["frames"] == 5 and sum(r["live_map"]["sources"].values()) == 5

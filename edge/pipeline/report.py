@@ -48,9 +48,11 @@ TO_MODEL = ("calibrate", "collect", "map", "postprocess", "train", "register")
 # trained, or right after the map with --no-regressor)
 TO_MAP = ("calibrate", "collect", "map")
 SECTORS = 8  # azimuth sectors of 45°
+AT_LEAST = ("model_fps", "heldout_map_confident_share")  # goals met from above
 GOALS = {"minutes_to_model": 30.0, "heldout_mean_mm": 20.0, "heldout_mean_deg": 3.0,
-         "model_fps": 30.0, "minutes_to_map": 10.0, "heldout_map_mean_mm": 5.0,
-         "heldout_map_mean_deg": 0.5, "refined_labels_mean_mm": 1.0}  # fmt: skip
+         "model_fps": 30.0, "minutes_to_map": 10.0, "heldout_map_confident_share": 0.97,
+         "heldout_map_mean_mm": 5.0, "heldout_map_mean_deg": 0.5,
+         "heldout_map_max_confident_mm": 50.0, "refined_labels_mean_mm": 1.0}  # fmt: skip
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -171,6 +173,8 @@ def heldout(work: Path, cfg: CollectConfig | None, cal: ObjectCalibration | None
         rep = ev.report()
         rep["views"], rep["localized"] = meta.get("views"), meta.get("localized")
         rep["confident"] = meta.get("confident")
+        if meta.get("confident_errors"):  # the feature map's promise: its confident poses
+            rep["confident_errors"] = meta["confident_errors"]
         if kind == "without_marker" and cfg is not None:
             pe, re = ev.errors()
             rep["weak_spots"] = weak_spots(ev.truth, pe, re, cfg, cal)
@@ -207,7 +211,9 @@ def live(path: Path) -> dict[str, Any]:
 def goals(report: dict[str, Any]) -> dict[str, Any]:
     """Each goal: the measured value, the goal, met, measured/goal."""
     held = (report.get("heldout") or {}).get("without_marker", {}).get("model", {})
-    mapped = (report.get("heldout") or {}).get("map_without_marker", {}).get("model", {})
+    held_map = (report.get("heldout") or {}).get("map_without_marker", {})
+    mapped = held_map.get("confident_errors") or {}  # the map's goals: its confident poses
+    views = held_map.get("views")
     refined = (report.get("refined_labels") or {}).get("refined_mm") or {}
     measured = {
         "minutes_to_model": report["time"]["seconds_to_registered_model"] / 60.0,
@@ -215,8 +221,10 @@ def goals(report: dict[str, Any]) -> dict[str, Any]:
         "heldout_mean_deg": (held.get("rotation_deg") or {}).get("mean"),
         "model_fps": (report.get("live") or {}).get("model_fps"),
         "minutes_to_map": report["time"].get("seconds_to_map", 0.0) / 60.0,
+        "heldout_map_confident_share": held_map.get("confident", 0) / views if views else None,
         "heldout_map_mean_mm": (mapped.get("position_mm") or {}).get("mean"),
         "heldout_map_mean_deg": (mapped.get("rotation_deg") or {}).get("mean"),
+        "heldout_map_max_confident_mm": (mapped.get("position_mm") or {}).get("max"),
         "refined_labels_mean_mm": refined.get("mean"),
     }
     out = {}
@@ -225,7 +233,7 @@ def goals(report: dict[str, Any]) -> dict[str, Any]:
         if value is None:
             out[key] = {"goal": target, "measured": None, "met": None}
             continue
-        met = value >= target if key == "model_fps" else value <= target
+        met = value >= target if key in AT_LEAST else value <= target
         out[key] = {"goal": target, "measured": value, "met": bool(met),
                     "ratio": value / target}  # fmt: skip
     return out
@@ -375,8 +383,11 @@ def markdown(r: dict[str, Any]) -> str:
 
 def _heldout_label(kind: str, rep: dict[str, Any]) -> str:
     if kind.startswith("map_"):
+        ce = (rep.get("confident_errors") or {}).get("position_mm") or {}
+        sure = f": mean {_f(ce.get('mean'))}, max {_f(ce.get('max'))} mm" if ce else ""
         return (f"feature map, {kind[4:].replace('_', ' ')} (a pose for {rep.get('localized')}"
-                f" of {rep.get('views')}, {rep.get('confident')} confident)")  # fmt: skip
+                f" of {rep.get('views')}, {rep.get('confident')} confident{sure}; the rest "
+                "the regressor's)")  # fmt: skip
     return f"regressor, {kind.replace('_', ' ')}"
 
 
