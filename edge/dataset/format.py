@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from edge.dataset import schema
+from edge.dataset.posetxt import write_pose_txt
 from edge.errors import InputError
 from edge.files import TEMP_PREFIX as TEMP_PREFIX
 from edge.files import read_inside, stat_inside
@@ -603,8 +604,6 @@ class Dataset:
         ``DATASET/dataset_train.txt``. Returns the path written.
         See :mod:`edge.dataset.posetxt` for both conventions.
         """
-        from edge.dataset.posetxt import write_pose_txt
-
         out = Path(path) if path is not None else self.root / "dataset_train.txt"
         return write_pose_txt(out, self.root, self.records, unit, "cambridge", self.root.name)
 
@@ -612,8 +611,6 @@ class Dataset:
         """The same text layout with this dataset's own convention: camera centre and the
         **camera→world** quaternion (the journal's ``pose``), position in ``unit``.
         Default path ``DATASET/poses_watchpose.txt``; not for Cambridge-style code."""
-        from edge.dataset.posetxt import write_pose_txt
-
         out = Path(path) if path is not None else self.root / "poses_watchpose.txt"
         return write_pose_txt(out, self.root, self.records, unit, "watchpose", self.root.name)
 

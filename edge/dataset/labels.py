@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from edge.dataset.format import POSE_UNITS, Dataset, read_manifest
-from edge.dataset.tools import locked, write_manifest
+from edge.dataset.writing import locked, write_manifest
 from edge.errors import InputError
 from edge.files import write_bytes_atomic
 from edge.types import CameraPose, Sample

@@ -19,12 +19,26 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
-from edge.dataset.format import FORMAT, POSE_UNITS, DatasetRecord
+from edge.dataset.schema import FORMAT, POSE_UNITS
 from edge.errors import InputError
 from edge.files import write_text_atomic
+from edge.types import Sample
+
+
+class PoseRecord(Protocol):
+    """What a pose list needs of a record (:class:`edge.dataset.format.DatasetRecord`
+    is one): its image's path, relative to the dataset root, and its sample."""
+
+    @property
+    def image(self) -> str: ...
+
+    @property
+    def sample(self) -> Sample: ...
+
 
 CONVENTIONS = ("cambridge", "watchpose")
 HEADER_COLUMNS = "ImageFile, Camera Position [X Y Z W P Q R]"
@@ -36,7 +50,7 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
     return np.array([q[0], -q[1], -q[2], -q[3]])
 
 
-def pose_row(record: DatasetRecord, unit: str, convention: str) -> np.ndarray:
+def pose_row(record: PoseRecord, unit: str, convention: str) -> np.ndarray:
     """``[X, Y, Z, W, P, Q, R]`` of one record in ``convention`` (see the module doc)."""
     if convention not in CONVENTIONS:
         raise InputError(f"pose convention must be one of {CONVENTIONS}, got {convention!r}")
@@ -60,7 +74,7 @@ def header(title: str, unit: str, convention: str) -> list[str]:
 def write_pose_txt(
     out: str | Path,
     root: Path,
-    records: Sequence[DatasetRecord],
+    records: Sequence[PoseRecord],
     unit: str,
     convention: str,
     title: str,

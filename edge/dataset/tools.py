@@ -20,7 +20,6 @@ Edits take the dataset's ``.lock`` (the writer's flock), so they never race a se
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import hashlib
 import json
 import os
@@ -34,8 +33,6 @@ import numpy as np
 
 from edge.dataset.format import (
     JOURNAL_NAME,
-    LOCK_NAME,
-    MANIFEST_NAME,
     Dataset,
     LoadReport,
     decode_image,
@@ -43,31 +40,13 @@ from edge.dataset.format import (
     read_journal,
     read_manifest,
 )
+from edge.dataset.labels import check_label_sets
 from edge.dataset.schema import IMAGE_PATH
+from edge.dataset.writing import locked, write_manifest
 from edge.errors import ConfigError, InputError
 from edge.files import atomic_dir, irregular_entries, read_inside, write_bytes_atomic
 
 Locate = Callable[[Any], bool]  # sample -> True when inside some shell
-
-
-@contextlib.contextmanager
-def locked(root: Path) -> Iterator[None]:
-    """Hold the dataset's writer lock; :class:`ConfigError` if a session holds it."""
-    fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError as exc:
-            raise ConfigError(f"{root} is being written by a session; try again after it") from exc
-        yield
-    finally:
-        os.close(fd)
-
-
-def write_manifest(root: Path, manifest: dict[str, Any], fsync: bool = True) -> None:
-    """``root/manifest.json`` ← ``manifest``, atomically (:mod:`edge.files`)."""
-    data = (json.dumps(manifest, indent=2, allow_nan=False) + "\n").encode()
-    write_bytes_atomic(root / MANIFEST_NAME, data, fsync=fsync)
 
 
 def _image_problems(ds: Dataset, decode: bool) -> Iterator[tuple[int, str | None, bytes | None]]:
@@ -127,8 +106,6 @@ def check(root: str | Path, locate: Locate | None = None, decode: bool = True) -
     root = Path(root)
     ds = Dataset.open(root, report_unsafe=True)
     problems = _integrity(ds)
-    from edge.dataset.labels import check_label_sets  # labels builds on this module
-
     problems += check_label_sets(ds)
     if not ds.object_id:
         problems.append("manifest: no object_id (set collect.object_id when collecting)")
