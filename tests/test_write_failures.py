@@ -282,3 +282,21 @@ def test_train_full_disk_keeps_the_old_model_and_card(tmp_path, monkeypatch, cap
     fails_one_line([*argv, "--resume", "--epochs", "2"], capfd)  # not torch's RuntimeError
     no_temporaries(out)
     assert snapshot(out)["checkpoint.pt"] == after["checkpoint.pt"]
+
+
+# -- new-object (its stages' own writes) -------------------------------------------------
+
+
+def test_new_object_on_a_full_disk_is_one_line_and_resumable(tmp_path, monkeypatch, capfd):
+    """The first stage's output cannot be written: exit 1, one line, no temporaries, and
+    the state file says the stage is to be resumed (the rerun continues there)."""
+    import json
+
+    work = tmp_path / "w"
+    full_disk(monkeypatch, match=lambda name: name.endswith("object_calibration.json"))
+    fails_one_line(["new-object", "n", "--work", str(work), "--no-regressor",
+                    "--config", str(ROOT / "configs" / "demo.toml"),
+                    "--set", "camera.sim.width=320", "--set", "camera.sim.height=240"], capfd)  # fmt: skip
+    state = json.loads((work / "state.json").read_text())
+    assert state["stages"]["calibrate"]["status"] == "running"
+    no_temporaries(work)

@@ -30,7 +30,7 @@ import numpy as np
 
 from edge import geometry
 from edge.errors import InputError
-from edge.files import read_json
+from edge.files import read_json, write_text_atomic
 from edge.types import CameraPose, Intrinsics
 
 FORMAT = "watchpose-object-calibration/1"
@@ -235,10 +235,8 @@ class ObjectCalibration:
         return cls(R, t, c, pts, dict(data.get("rms_px", {})), int(data.get("n_views", 0)))
 
     def save(self, path: str | Path) -> None:
-        path = Path(path)
-        tmp = path.with_name(f".tmp-{path.name}")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        tmp.replace(path)
+        """Atomically, through :mod:`edge.files` (a full disk: one ``WriteError``)."""
+        write_text_atomic(path, json.dumps(self.to_dict(), indent=2) + "\n")
 
     @classmethod
     def load(cls, path: str | Path) -> ObjectCalibration:
