@@ -32,7 +32,6 @@ def register(subparsers: Subcommands) -> None:
         "bundle-adjusted (points and poses, the labels as priors). Writes DIR (manifest, "
         "arrays, COLMAP text model) and, into each dataset, the refined poses as the "
         "'refined' label set beside the marker's.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("datasets", nargs="+", metavar="DATASET", help="collected dataset folder(s)")
     p.add_argument("--out", required=True, help="the map folder to write (created)")
