@@ -411,6 +411,16 @@ def _open_parent(root: Path, rel: str, parts: list[str]) -> int | None:
     return dirfd
 
 
+def _parent_of(root: Path, rel: str) -> tuple[list[str], int | None]:
+    """``rel``'s components (one refusal when it leaves ``root``) and a descriptor of the
+    folder holding its last one (:func:`_open_parent`; ``None`` when missing)."""
+    try:
+        parts = _parts(rel)
+    except ValueError as exc:
+        raise _refuse(root, str(rel), f"{rel!r} is {exc}") from None
+    return parts, _open_parent(root, rel, parts)
+
+
 def _checked(root: Path, rel: str, dirfd: int, name: str) -> os.stat_result | None:
     try:
         st = os.lstat(name, dir_fd=dirfd)
@@ -429,11 +439,7 @@ def stat_inside(root: str | Path, rel: str) -> os.stat_result | None:
     folder). A hard link is a regular file like any other (its bytes are checked by the
     caller: a dataset's journal has each image's size and CRC)."""
     root = Path(root)
-    try:
-        parts = _parts(rel)
-    except ValueError as exc:
-        raise _refuse(root, str(rel), f"{rel!r} is {exc}") from None
-    dirfd = _open_parent(root, rel, parts)
+    parts, dirfd = _parent_of(root, rel)
     if dirfd is None:
         return None
     try:
@@ -447,11 +453,7 @@ def read_inside(root: str | Path, rel: str) -> tuple[bytes, os.stat_result]:
     following a link (see :func:`stat_inside`); :class:`InputError` when it is missing,
     unsafe or unreadable (one line naming it)."""
     root = Path(root)
-    try:
-        parts = _parts(rel)
-    except ValueError as exc:
-        raise _refuse(root, str(rel), f"{rel!r} is {exc}") from None
-    dirfd = _open_parent(root, rel, parts)
+    parts, dirfd = _parent_of(root, rel)
     if dirfd is None:
         raise InputError(f"{root / rel}: no such file")
     try:
