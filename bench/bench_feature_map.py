@@ -267,7 +267,7 @@ def stage_views(out: Path, scene: str) -> dict[str, Any]:
             continue
         localized += 1
         covered_confident += in_cover
-        p = cal.to_mcs(e.pose) if cal is not None and e.frame == "object" else e.pose
+        p = cal.to_mcs(e.pose) if cal is not None and est.map.frame == "object" else e.pose
         ep, er = errors(p, true)
         pos.append(ep)
         rot.append(er)
@@ -291,7 +291,7 @@ def stage_timing(out: Path) -> dict[str, Any]:
         times.append(1000 * (time.perf_counter() - t0))
         sources.append(e.source if e.confident or e.source == "none" else e.source + "?")
         if e.confident and e.pose is not None:
-            p = cal.to_mcs(e.pose) if cal is not None and e.frame == "object" else e.pose
+            p = cal.to_mcs(e.pose) if cal is not None and est.map.frame == "object" else e.pose
             pos.append(errors(p, true)[0])
     by = {s: sources.count(s) for s in sorted(set(sources))}
     per_source = {s: stats([t for t, k in zip(times, sources) if k == s]) for s in by}

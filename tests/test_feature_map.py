@@ -298,3 +298,57 @@ def test_a_full_disk_while_mapping_is_one_line_and_the_earlier_map_stays(
     assert snapshot(out) == before
     no_temporaries(tmp_path / "maps")
     load_map(out)  # still verifies
+
+
+def test_a_large_map_is_searched_by_a_seeded_lsh_index() -> None:
+    """Above ``EXACT_MAX_POINTS`` the relocalization's index is LSH (approximate): it still
+    finds a stored descriptor again, and it is the same index in every run (seeded), so
+    every pose is reproducible."""
+    import cv2
+
+    from plugins.feature_map.localizer import EXACT_MAX_POINTS, point_index
+
+    rng = np.random.default_rng(7)
+    desc = rng.integers(0, 256, (EXACT_MAX_POINTS + 4000, 32), dtype=np.uint8)
+    query = desc[::97].copy()
+    query[:, 0] ^= 1  # one bit off: a near, not an identical, descriptor
+
+    def answers(index: cv2.DescriptorMatcher) -> list[int]:
+        return [m[0].trainIdx if m else -1 for m in index.knnMatch(query, k=2)]
+
+    first = point_index(desc, binary=True)
+    assert isinstance(first, cv2.FlannBasedMatcher)
+    found = answers(first)
+    assert np.mean(np.array(found) == np.arange(0, len(desc), 97)) >= 0.9
+    cv2.setRNGSeed(12345)  # whatever OpenCV's RNG did in between
+    assert answers(point_index(desc, binary=True)) == found
+    small = point_index(desc[:1000], binary=True)
+    assert isinstance(small, cv2.BFMatcher)  # a small map: every descriptor compared
+
+
+def test_a_pose_held_by_one_half_of_its_inliers_is_found_out() -> None:
+    """``halves_disagreement_m``: a pose all inliers agree with stays put when refined on
+    any half of them; when the points of one image half are off (a patch of the map 2 cm
+    wrong), the halves pull the pose apart by centimetres."""
+    import cv2
+
+    from edge.types import Intrinsics
+    from plugins.feature_map.localizer import Solution
+
+    intr = Intrinsics.from_fov(1280, 720, 65.0)
+    rng = np.random.default_rng(3)
+    X = np.c_[rng.uniform(-0.4, 0.4, (300, 2)), rng.uniform(-0.1, 0.1, 300)]
+    rvec, tvec = np.array([0.1, -0.2, 0.05]), np.array([0.02, -0.01, 1.2])
+    xy, _ = cv2.projectPoints(X, rvec, tvec, intr.K, intr.dist)
+    xy = xy.reshape(-1, 2) + rng.normal(0, 0.5, (300, 2))
+    ids = np.arange(300)
+    right = Solution(rvec, tvec, xy, ids, 0.5, 300)
+    assert right.halves_disagreement_m(X, intr) < 0.003
+    wrong_map = X.copy()
+    wrong_map[xy[:, 0] > np.median(xy[:, 0])] += [0.02, 0.0, 0.02]
+    rv, tv = cv2.solvePnPRefineLM(
+        wrong_map.reshape(-1, 1, 3), xy.reshape(-1, 1, 2), intr.K, intr.dist,
+        rvec.copy().reshape(3, 1), tvec.copy().reshape(3, 1),
+    )  # fmt: skip
+    biased = Solution(rv.reshape(3), tv.reshape(3), xy, ids, 0.5, 300)
+    assert biased.halves_disagreement_m(wrong_map, intr) > 0.015

@@ -22,8 +22,11 @@ the inliers' geometry determines to ``max_position_std_m`` (at 1280 px wide; × 
 for a smaller frame, whose pixels are larger angles; predicted from the PnP
 Jacobian at the inliers' RMS: near-collinear inliers on a repeated stripe fail it), at
 least ``min_inlier_ratio`` of the final pass's matches as inliers (a pose 236 mm off on a
-brick wall had 45 %, the correct ones of the same run ≥ 58 %) and, where a
-regressor's prior exists, within ``prior_max_m`` / ``prior_max_deg`` of it.
+brick wall had 45 %, the correct ones of the same run ≥ 58 %), a camera centre that
+moves by ≤ ``max_halves_m`` (× 1280/width likewise) when the pose is refined on any half
+of the inliers alone (left, right, top, bottom: a wrong pose that a patch of the map
+agrees with moves; :meth:`~plugins.feature_map.localizer.Solution.halves_disagreement_m`)
+and, where a regressor's prior exists, within ``prior_max_m`` / ``prior_max_deg`` of it.
 
 The frame's own intrinsics are used (a 1280×720 camera on a map built at 1024×768
 works: the keypoints are matched in the frame's own pixels).
@@ -40,7 +43,7 @@ guided search radius (40); ``min_inliers`` (20); ``max_rms_px`` (2.5); ``min_spr
 estimator's ``model`` option) for the coarse prior (empty: none); ``prior_max_m`` (0.3)
 and ``prior_max_deg`` (20); ``max_position_std_m`` (0.003); ``object_id`` — the object
 the session is about (empty: the map's; another is one ConfigError); ``min_inlier_ratio``
-(0.5).
+(0.5); ``max_halves_m`` (0.03).
 """
 
 from __future__ import annotations
@@ -103,6 +106,7 @@ class FeatureMapEstimator:
         max_position_std_m: float = 0.003,
         object_id: str = "",
         min_inlier_ratio: float = 0.5,
+        max_halves_m: float = 0.03,
         model: str = "",
         registry: str = "",
     ) -> None:
@@ -142,6 +146,7 @@ class FeatureMapEstimator:
         self.prior_max_deg = float(prior_max_deg)
         self.max_position_std_m = float(max_position_std_m)
         self.min_inlier_ratio = float(min_inlier_ratio)
+        self.max_halves_m = float(max_halves_m)
         self.current = self.map.object_id
         self.regressor: PoseEstimator | None = None
         if prior_model:
@@ -299,6 +304,7 @@ class FeatureMapEstimator:
             and spread >= self.min_spread
             and sol.inliers >= self.min_inlier_ratio * sol.matches
             and sol.position_std_m(self.map.points, intr) <= self.max_position_std_m * px
+            and sol.halves_disagreement_m(self.map.points, intr) <= self.max_halves_m * px
         )
         if confident and prior is not None:
             far = float(np.linalg.norm(pose.position - prior.position)) > self.prior_max_m

@@ -5,9 +5,10 @@
   candidate observations; their points are projected with the prior and the frame's
   own intrinsics, and each is matched to the frame's keypoints within
   ``radius_px`` (descriptor distance, ratio test among the keypoints in reach).
-* **Without one**: every map point's representative descriptor against the frame's
-  (``cv2.BFMatcher``, ratio test), PnP-RANSAC on those, then one guided pass from that
-  pose.
+* **Without one**: the frame's descriptors against every map point's representative
+  descriptor through an approximate nearest-neighbour index (``cv2.FlannBasedMatcher``:
+  LSH for ORB, k-d trees for SIFT; ratio test), the mapping views' vote, PnP-RANSAC on
+  those, then one guided pass from that pose.
 * Each solve: ``cv2.solvePnPRansac`` (EPnP hypotheses, ``ransac_px`` threshold), then
   ``cv2.solvePnPRefineLM`` on the inliers, then a second guided pass from the refined pose
   with a small radius (more, and more exact, inliers) and a final refinement.
@@ -19,6 +20,7 @@ frame, metres.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -27,6 +29,10 @@ from scipy.spatial import cKDTree
 
 from edge import CameraPose, Intrinsics
 from edge.localization import FeatureMap
+
+# a projected map point is compared with at most this many keypoints around it (the
+# nearest in the image; a 40 px circle holds ~11 of 2000 keypoints at 1280×720)
+REACH_K = 16
 
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.int32)
 
@@ -73,6 +79,33 @@ class Solution:
             h[k] = 1e-6
             Jc[:, k] = (_centre(p0 + h) - _centre(p0 - h)) / 2e-6
         return float(np.sqrt(max(np.linalg.eigvalsh(Jc @ cov @ Jc.T).max(), 0.0)))
+
+    def halves_disagreement_m(self, points: np.ndarray, intr: Intrinsics) -> float:
+        """How far (m) the camera centre moves when the pose is refined (LM) on one half
+        of the inliers only — the left, right, top and bottom halves of the image, split
+        at the inliers' median — the largest of the four.
+
+        A right pose is held by all its inliers alike; a wrong one that many inliers
+        agree with (matches slid along a repeated hazard stripe, a patch of the map
+        whose points are off) is held by some of them and moves when they are left out.
+        On new-object's 333-view map and 200 held-out views at 1280×720 the four poses
+        30–90 mm off moved by 40–96 mm, 95 % of those within 20 mm by ≤ 30 mm."""
+        X = points[self.point_ids].reshape(-1, 1, 3)
+        x = self.xy.reshape(-1, 1, 2)
+        centre = _centre(np.concatenate([self.rvec, self.tvec]))
+        worst = 0.0
+        for axis in (0, 1):
+            median = np.median(self.xy[:, axis])
+            for half in (self.xy[:, axis] <= median, self.xy[:, axis] > median):
+                if half.sum() < 6:
+                    return float("inf")
+                rv, tv = cv2.solvePnPRefineLM(
+                    X[half], x[half], intr.K, intr.dist,
+                    self.rvec.copy().reshape(3, 1), self.tvec.copy().reshape(3, 1),
+                )  # fmt: skip
+                moved = _centre(np.concatenate([rv.reshape(3), tv.reshape(3)])) - centre
+                worst = max(worst, float(np.linalg.norm(moved)))
+        return worst
 
     def pose(self) -> CameraPose:
         R, _ = cv2.Rodrigues(self.rvec)
@@ -127,14 +160,50 @@ def solve_pnp(
     return Solution(rv.reshape(3), tv.reshape(3), xy[inl], ids[inl], rms, len(X))
 
 
+# up to this many map points a relocalization compares every descriptor (exact, ~20 ms
+# for 2000 queries); above, an LSH index answers (approximate: on a 4700-point map it
+# found a confident pose for 6 of 20 held-out views where brute force found 12)
+EXACT_MAX_POINTS = 8000
+
+
+def point_index(descriptors: np.ndarray, binary: bool) -> cv2.DescriptorMatcher:
+    """A nearest-neighbour index over the map points' descriptors (one row per point):
+    brute force up to ``EXACT_MAX_POINTS`` points, else approximate — LSH for binary ORB
+    (12 tables, 20-bit keys, no multi-probe), 4 randomized k-d trees for SIFT. OpenCV's
+    RNG is seeded first (``cv2.setRNGSeed(0)``): the hash functions, so every match and
+    pose, are the same in every run.
+
+    Against the 66 000 points of new-object's 333-view map and 2000 ORB queries of a
+    1280×720 held-out view, LSH takes ~15 ms; brute force over every point took ~540 ms,
+    and over the 4000 longest tracks it could afford it solved 149 of 200 held-out views
+    where the index solves 190 (docs/models.md, "Relocalization")."""
+    rows: np.ndarray[Any, np.dtype[np.uint8 | np.float32]] = np.ascontiguousarray(
+        descriptors, dtype=np.uint8 if binary else np.float32
+    )
+    index: cv2.DescriptorMatcher
+    if len(rows) <= EXACT_MAX_POINTS:
+        index = cv2.BFMatcher(cv2.NORM_HAMMING if binary else cv2.NORM_L2)
+    elif binary:
+        cv2.setRNGSeed(0)
+        params: dict[str, bool | int | float | str] = {
+            "algorithm": 6, "table_number": 12, "key_size": 20, "multi_probe_level": 0,
+        }  # fmt: skip
+        index = cv2.FlannBasedMatcher(params, {"checks": 32})
+    else:
+        cv2.setRNGSeed(0)
+        index = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64})
+    index.add([rows])
+    index.train()
+    return index
+
+
 class MapMatcher:
     """Matching of frames against one :class:`FeatureMap` (see the module doc).
 
     ``views``: mapping views whose points are candidates; ``radius_px``: search radius
     around a prior's projection (pixels of a 1280-wide frame, scaled with the width);
     ``max_distance``: descriptor distance (ORB: Hamming bits; SIFT: L2); ``ratio``: the
-    best candidate within reach must beat the second by this factor;
-    ``retrieval_points``: the map points (longest tracks first) an unguided search uses.
+    best candidate within reach must beat the second by this factor.
     """
 
     def __init__(
@@ -146,8 +215,6 @@ class MapMatcher:
         ratio: float = 0.9,
         ransac_px: float = 4.0,
         fine_min: int = 30,
-        retrieval_points: int = 4000,
-        unguided_queries: int = 1200,
     ) -> None:
         self.map = fmap
         self.binary = fmap.feature.kind == "orb"
@@ -163,15 +230,7 @@ class MapMatcher:
         order = np.argsort(fmap.obs_view, kind="stable")
         cuts = np.searchsorted(fmap.obs_view[order], np.arange(fmap.n_views + 1))
         self.obs_of_view = [order[cuts[v] : cuts[v + 1]] for v in range(fmap.n_views)]
-        self.bf = cv2.BFMatcher(cv2.NORM_HAMMING if self.binary else cv2.NORM_L2)
-        # relocalization without a prior matches against the points seen most often
-        # (longest tracks: the most repeatable), at most ``retrieval_points`` of them: all
-        # 24 000 of a 123-view map cost ~250 ms a frame by brute force on this machine
-        counts = np.bincount(fmap.obs_point, minlength=fmap.n_points)
-        self.retrieval_ids = np.sort(np.argsort(-counts, kind="stable")[:retrieval_points])
-        desc = fmap.point_descriptors[self.retrieval_ids]
-        self.point_desc = desc if self.binary else desc.astype(np.float32)
-        self.unguided_queries = unguided_queries
+        self.index = point_index(fmap.point_descriptors, self.binary)
         # which mapping views see each point (n_points × n_views), for the views' vote
         self.point_views = csr_matrix(
             (np.ones(len(fmap.obs_point), dtype=np.float32), (fmap.obs_point, fmap.obs_view)),
@@ -241,28 +300,26 @@ class MapMatcher:
         obs, pid, proj = obs[inside], pid[inside], proj[inside]
         if len(obs) == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        reach = tree.query_ball_point(proj, r=radius_px)
-        lens = np.fromiter((len(r) for r in reach), dtype=np.int64, count=len(reach))
-        if lens.sum() == 0:
+        # the ``REACH_K`` keypoints nearest each projection, within the radius (missing
+        # neighbours come back with index len(xy) and an infinite distance)
+        k = min(REACH_K, len(xy))
+        px, kp = tree.query(proj, k=k, distance_upper_bound=radius_px)
+        px, kp = px.reshape(len(proj), k), kp.reshape(len(proj), k)
+        near = np.isfinite(px)
+        if not near.any():
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        cand = np.repeat(np.arange(len(obs)), lens)
-        kp = np.fromiter((k for r in reach for k in r), dtype=np.int64, count=int(lens.sum()))
-        dist = descriptor_distance(fmap.obs_desc[obs[cand]], desc[kp], self.binary).astype(
-            np.float64
+        dist = np.full(kp.shape, np.inf)
+        rows, cols = np.nonzero(near)
+        dist[rows, cols] = descriptor_distance(
+            fmap.obs_desc[obs[rows]], desc[kp[rows, cols]], self.binary
         )
-        # best and second-best keypoint per candidate point
-        order = np.lexsort((dist, cand))
-        cand, kp, dist = cand[order], kp[order], dist[order]
-        starts = np.flatnonzero(np.r_[True, cand[1:] != cand[:-1]])
-        best = starts
-        second = np.where(
-            (starts + 1 < len(cand)) & (np.r_[cand[1:], -1][starts] == cand[starts]),
-            dist[np.minimum(starts + 1, len(cand) - 1)],
-            np.inf,
-        )
-        ok = (dist[best] <= self.max_distance) & (dist[best] < self.ratio * second)
-        b = best[ok]
-        m_kp, m_pid, m_d = kp[b], pid[cand[b]], dist[b]
+        # the best and the second-best keypoint of each candidate point (ratio test)
+        best_col = dist.argmin(axis=1)
+        best_d = dist[np.arange(len(dist)), best_col]
+        second_d = np.partition(dist, 1, axis=1)[:, 1] if k > 1 else np.full(len(dist), np.inf)
+        ok = (best_d <= self.max_distance) & (best_d < self.ratio * second_d)
+        m_kp = kp[np.flatnonzero(ok), best_col[ok]].astype(np.int64)
+        m_pid, m_d = pid[ok].astype(np.int64), best_d[ok]
         if len(m_kp) == 0:
             return m_kp, m_pid
         # one map point per keypoint: the closest in descriptor space
@@ -274,21 +331,17 @@ class MapMatcher:
     def unguided(
         self, desc: np.ndarray, ratio: float = 0.8, top_views: int = 3
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The frame against the retrieval points, then the mapping views' vote:
-        ``(frame keypoint indices, map point ids)`` of the ratio-test matches whose points
-        the ``top_views`` most voted views see (all of them if that leaves fewer than
-        12). At most ``unguided_queries`` keypoints, evenly over the detector's list,
-        are searched (the brute-force search is the cost of a relocalization)."""
-        if len(desc) < 2 or len(self.point_desc) < 2:
+        """The frame against every map point (:func:`point_index`), then the mapping
+        views' vote: ``(frame keypoint indices, map point ids)`` of the ratio-test matches
+        whose points the ``top_views`` most voted views see (all of them if that leaves
+        fewer than 12)."""
+        if len(desc) < 2 or self.map.n_points < 2:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        sub = np.unique(
-            np.linspace(0, len(desc) - 1, min(len(desc), self.unguided_queries)).astype(np.int64)
-        )
-        q = desc[sub] if self.binary else desc[sub].astype(np.float32)
-        knn = self.bf.knnMatch(q, self.point_desc, k=2)
+        q = desc if self.binary else desc.astype(np.float32)
+        knn = self.index.knnMatch(q, k=2)
         pairs = [m for m in knn if len(m) == 2 and m[0].distance < ratio * m[1].distance]
-        kp = sub[np.fromiter((m[0].queryIdx for m in pairs), np.int64, len(pairs))]
-        pid = self.retrieval_ids[np.fromiter((m[0].trainIdx for m in pairs), np.int64, len(pairs))]
+        kp = np.fromiter((m[0].queryIdx for m in pairs), np.int64, len(pairs))
+        pid = np.fromiter((m[0].trainIdx for m in pairs), np.int64, len(pairs))
         if len(pid) < 12:
             return kp, pid
         votes = np.asarray(self.point_views[pid].sum(axis=0)).ravel()
