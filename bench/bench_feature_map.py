@@ -27,6 +27,11 @@ calibration). Run::
 
     .venv/bin/python -m bench.bench_feature_map --out /tmp/fm-bench
     taskset -c 0 .venv/bin/python -m bench.bench_feature_map --out /tmp/fm-bench --stage timing
+
+The issue's goal configuration — the map new-object built from its own collection::
+
+    .venv/bin/python -m bench.bench_feature_map --out /tmp/fm-no --stage heldout \
+        --map runs/new-object/pump-42/map --dataset runs/new-object/pump-42/dataset
 """
 
 from __future__ import annotations
@@ -230,18 +235,18 @@ def rendered(folder: Path, clean: bool) -> tuple[Intrinsics, list[tuple[Path, Ca
     return intr, rows
 
 
-def estimator(out: Path, **options: Any) -> Any:
+def estimator(map_dir: Path, **options: Any) -> Any:
     host = PluginHost()
     return host.create("estimator", "feature-map", PluginContext(host=host),
-                       {"map": str(out / "map"), **options})  # fmt: skip
+                       {"map": str(map_dir), **options})  # fmt: skip
 
 
-def stage_views(out: Path, scene: str) -> dict[str, Any]:
+def stage_views(out: Path, scene: str, map_dir: Path, ds_dir: Path) -> dict[str, Any]:
     """Each held-out view on its own: no prior, no tracking (a full relocalization)."""
     folder = render(out, scene, 200, HELDOUT_SEED, "random")
     intr, rows = rendered(folder, clean=True)
-    cal = calibration(out / "dataset")
-    est = estimator(out)
+    cal = calibration(ds_dir)
+    est = estimator(map_dir)
     fmap = est.map
     views = [fmap.view_pose(v) for v in range(fmap.n_views)]
     views = [cal.to_mcs(p) for p in views] if cal is not None and fmap.frame == "object" else views
@@ -278,11 +283,11 @@ def stage_views(out: Path, scene: str) -> dict[str, Any]:
             "confident_in_coverage_pct": 100 * covered_confident / max(covered, 1)}  # fmt: skip
 
 
-def stage_timing(out: Path) -> dict[str, Any]:
+def stage_timing(out: Path, map_dir: Path, ds_dir: Path) -> dict[str, Any]:
     folder = render(out, "pump-plinth", 300, TIMING_SEED, "guided", fps=30)
     intr, rows = rendered(folder, clean=False)
-    cal = calibration(out / "dataset")
-    est = estimator(out)
+    cal = calibration(ds_dir)
+    est = estimator(map_dir)
     images = [imread(p) for p, _ in rows]  # replayed from disk, decoded up front
     times, sources, pos = [], [], []
     for i, (image, (_, true)) in enumerate(zip(images, rows)):
@@ -307,7 +312,18 @@ def main(argv: list[str] | None = None) -> int:
                     choices=("all", "collect", "map", "labels", "map-sift", "build-300", "heldout", "relit",
                              "timing"))  # fmt: skip
     ap.add_argument("--max-frames", type=int, default=3000, help="collection frames")
+    ap.add_argument("--map", type=Path, default=None,
+                    help="the map the heldout/relit/timing stages use (default OUT/map), e.g. "
+                    "new-object's WORK/map")  # fmt: skip
+    ap.add_argument(
+        "--dataset",
+        type=Path,
+        default=None,
+        help="its dataset, for the object calibration (default OUT/dataset)",
+    )
     args = ap.parse_args(argv)
+    map_dir = args.map or args.out / "map"
+    ds_dir = args.dataset or args.out / "dataset"
     args.out.mkdir(parents=True, exist_ok=True)
     results_path = args.out / "results.json"
     results = json.loads(results_path.read_text()) if results_path.is_file() else {}
@@ -329,11 +345,12 @@ def main(argv: list[str] | None = None) -> int:
         elif stage == "build-300":
             res = stage_build_300(args.out)
         elif stage == "heldout":
-            res = stage_views(args.out, "pump-plinth")
+            res = stage_views(args.out, "pump-plinth", map_dir, ds_dir)
         elif stage == "relit":
-            res = stage_views(args.out, str(ROOT / "bench/scenes/pump-plinth-relit.toml"))
+            res = stage_views(args.out, str(ROOT / "bench/scenes/pump-plinth-relit.toml"), map_dir,
+                              ds_dir)  # fmt: skip
         else:
-            res = stage_timing(args.out)
+            res = stage_timing(args.out, map_dir, ds_dir)
         res["stage_s"] = time.perf_counter() - t0
         res["load_before"] = os.getloadavg()
         results[stage] = res

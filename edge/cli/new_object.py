@@ -131,8 +131,8 @@ def register(subparsers: Subcommands) -> None:
     g = p.add_argument_group("checks")
     g.add_argument("--heldout-views", type=int, default=200,
                    help="random views 0.5-2 m for the held-out error (simulator; 0 = none)")  # fmt: skip
-    g.add_argument("--heldout-size", default="640x360", metavar="WxH",
-                   help="their render size (default 640x360)")  # fmt: skip
+    g.add_argument("--heldout-size", default="1280x720", metavar="WxH",
+                   help="their render size (default 1280x720, the live camera's)")  # fmt: skip
     g.add_argument("--live-frames", type=int, default=60, help="frames of the live check")
     g.add_argument("--live-size", default="1280x720", metavar="WxH",
                    help="simulator frame size of the live check (default 1280x720)")  # fmt: skip
