@@ -264,6 +264,17 @@ class FeatureMapEstimator:
         est: PoseEstimate | None = (
             self._judge(sol, intr, "map", regressor_pose) if sol is not None else None
         )
+        if (est is None or not est.confident) and regressor_pose is not None and len(xy) >= 6:
+            # a regressor's prior that is off leads the guided search to the wrong mapping
+            # views (new-object's entry, its regressor ~150 mm / 8° off: 89 of its 200
+            # held-out views confident with the prior alone, 146 without it, 142 with this
+            # retry): search the whole map too. (The last confident pose as the prior is
+            # not retried: a few lost frames after it, guided matching is what finds the
+            # object again, and a lost camera would pay two searches a frame.)
+            unguided = self.matcher.locate(xy, desc, intr, None, kp_scale)
+            again = self._judge(unguided, intr, "map", regressor_pose) if unguided else None
+            if again is not None and (again.confident or est is None):
+                sol, est = unguided, again
         if est is not None and est.confident:
             assert sol is not None
             self._remember(gray, sol, frame.index, intr)
