@@ -274,9 +274,10 @@ def test_model_and_threads_reach_the_estimator_the_config_names(tmp_path: Path) 
 
 
 def test_localize_records_every_frame_in_poses_jsonl_with_its_file_name(tmp_path: Path) -> None:
-    """A replayed folder of renders through the shipped regressor: one line per frame,
-    the file's name, the pose in mm with a unit quaternion, source 'regressor', never
-    confident (docs/models.md, poses.jsonl)."""
+    """A replayed folder of renders through the shipped entry (its map, its regressor the
+    fallback): one line per frame, the file's name, the pose in mm with a unit
+    quaternion; a regressor's pose never confident, a confident map pose near the truth
+    (docs/models.md, poses.jsonl)."""
     from edge.cli import main
 
     render = tmp_path / "render"
@@ -288,8 +289,15 @@ def test_localize_records_every_frame_in_poses_jsonl_with_its_file_name(tmp_path
     lines = [json.loads(ln) for ln in (out / "poses.jsonl").read_text().splitlines()]
     assert [ln["image"] for ln in lines] == [f"{i:06d}.png" for i in range(4)]
     assert [ln["frame"] for ln in lines] == [0, 1, 2, 3]
-    for ln in lines:
-        assert ln["source"] == "regressor" and ln["confident"] is False and ln["inliers"] == 0
+    truth = [json.loads(t) for t in (render / "truth.jsonl").read_text().splitlines()]
+    for ln, t in zip(lines, truth):
+        if ln["source"] == "regressor":
+            assert ln["confident"] is False and ln["inliers"] == 0
+        else:  # measured: frame 1 (320×240) by the map, 12 mm off
+            assert ln["source"] in ("map", "track") and ln["confident"] is True
+            assert ln["inliers"] >= 20
+            true_mm = 1000 * np.asarray(next(iter(t["rigs"].values()))["camera_pose_mcs"][:3])
+            assert np.linalg.norm(np.asarray(ln["pose"][:3]) - true_mm) <= 50.0
         assert ln["frame_kind"] == "mcs" and ln["object_id"] == "pump-room"
         pose = np.asarray(ln["pose"])
         assert pose.shape == (7,) and 300 < np.linalg.norm(pose[:3]) < 4000  # mm, 0.3–4 m
