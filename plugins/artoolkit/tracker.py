@@ -14,6 +14,7 @@ mean match reliability of its elements.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -300,12 +301,18 @@ class ArtoolkitTracker:
         """Every match with ``lines``-refined corners and, where they pay, their outer
         edge crossings: all quads at most :data:`~edge.markers.EDGES_MAX_SIDE_PX` wide, or
         some quad's refined corners off a square by more than
-        :data:`~edge.markers.EDGES_OFF_SQUARE_PX` (a bent sheet: the real Hiro photo)."""
+        :data:`~edge.markers.EDGES_OFF_SQUARE_PX` (a bent sheet: the real Hiro photo).
+        Such a sheet is refined again on the middle 70 % of its edges only (the profiles
+        near the corners, :data:`edge.markers.refine.PROFILE_END_PX`, are where a bend
+        departs most from the flat square: the Hiro photo's edge RMS 0.76 px with them,
+        0.63 px without)."""
         refined = {k: refine_lines(gray, d.corners) for k, d in best.items()}
         small = all(side_length_px(c) <= EDGES_MAX_SIDE_PX for c, _o in refined.values())
         off = intr is not None and any(
             square_fit_rms(c, intr) > EDGES_OFF_SQUARE_PX for c, _o in refined.values()
         )
+        if off:
+            refined = {k: refine_lines(gray, d.corners, end_px=math.inf) for k, d in best.items()}
         return {
             k: replace(
                 best[k],
