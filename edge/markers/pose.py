@@ -745,3 +745,154 @@ def _edges_gauss_newton(
         if float(np.max(np.abs(dx[:6]))) < EDGE_STEP_TOL:
             break
     return R, t, delta, H
+
+
+# An edge crossing's noise (px) in the a-posteriori covariance is never taken below this:
+# a noise-free synthetic image would otherwise call its pose exact.
+EDGE_SIGMA_FLOOR_PX = 0.005
+# Crossings on one line this close (px) are not independent (their profiles interpolate
+# the same pixels): a line's crossings count for at most its length over this.
+EDGE_CORRELATION_PX = 2.0
+# Fewer kept crossings than this in some element: no edge covariance (the corner model).
+EDGE_COVARIANCE_MIN_POINTS = 12
+
+
+def _se3_difference(R0: np.ndarray, t0: np.ndarray, R1: np.ndarray, t1: np.ndarray) -> np.ndarray:
+    """``(R1, t1)`` relative to ``(R0, t0)`` in the parametrisation of
+    :func:`pose_covariance`: ``[ω, dt]`` with ``R1 = exp([ω]×)·R0``, ``t1 = t0 + dt``."""
+    w, _ = cv2.Rodrigues(np.asarray(R1, np.float64) @ np.asarray(R0, np.float64).T)
+    dt = np.asarray(t1, np.float64).reshape(3) - np.asarray(t0, np.float64).reshape(3)
+    return np.concatenate([w.reshape(3), dt])
+
+
+def edge_covariance(
+    R: np.ndarray,
+    t: np.ndarray,
+    points_px: np.ndarray,
+    normals: np.ndarray,
+    lines_mcs: np.ndarray,
+    line_of: np.ndarray,
+    intrinsics: Intrinsics,
+    group: np.ndarray,
+    delta: float = 0.0,
+    erosion: bool = False,
+    rival: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray | None:
+    """The a-posteriori covariance (6×6, the parametrisation of :func:`pose_covariance`)
+    of ``T_cam←MCS = (R, t)`` from edge crossings (the arguments of
+    :func:`refine_on_edges`: ``points_px`` N×2 observed pixels, ``normals`` N×2,
+    ``lines_mcs`` U×2×3 m, ``line_of`` N), with the noise taken from the residuals
+    themselves rather than from a fixed corner-noise floor:
+
+    * per crossing: ``group`` (N ints, one per element) pools an element's crossings,
+      whose noise is their RMS distance to the model lines (px; crossings beyond
+      :data:`EDGE_OUTLIER_SIGMAS` robust sigmas and 0.5 px left out, as the refinement
+      drops them; degrees of freedom corrected; at least :data:`EDGE_SIGMA_FLOOR_PX`),
+      and the crossings of one line count for at most its length over
+      :data:`EDGE_CORRELATION_PX` (nearer ones interpolate the same pixels);
+    * per line: a common offset of all of a line's crossings (a printed edge off its
+      place, ink spread, a texture's sampling; it does not average out along the line)
+      of the spread the line means show beyond their crossing noise (the residuals'
+      line means, pooled over the lines, degrees of freedom corrected), marginalised out
+      line by line;
+    * ``rival`` (another minimum, e.g. the other flip branch): mixed in with the
+      probability its fit gives it against the chosen pose (its χ² on the same
+      crossings), so a pose the image hardly tells from its flip is as uncertain as
+      the flip is far.
+
+    ``delta`` (px) is the common erosion the pose was solved with; with ``erosion`` it is
+    a nuisance parameter with the refinement's prior (:data:`EROSION_PRIOR_PX`),
+    marginalised out. ``None`` with too few crossings (:data:`EDGE_COVARIANCE_MIN_POINTS`
+    kept in some element) or a singular system."""
+    pts = check_points(points_px, None, "edge_covariance points")
+    L = np.asarray(lines_mcs, dtype=np.float64).reshape(-1, 2, 3)
+    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
+    idx = np.asarray(line_of, dtype=np.int64)
+    grp = np.asarray(group, dtype=np.int64)
+    if idx.shape != (len(pts),) or grp.shape != (len(pts),) or nrm.shape != (len(pts), 2):
+        raise InputError("edge_covariance: points, normals, line_of and group must match")
+    if len(pts) < EDGE_COVARIANCE_MIN_POINTS:
+        return None
+    if np.any(intrinsics.dist != 0):
+        pts = cv2.undistortPoints(
+            pts.reshape(-1, 1, 2), intrinsics.K, intrinsics.dist, P=intrinsics.K
+        ).reshape(-1, 2)
+    Kinv_T = np.linalg.inv(intrinsics.K).T
+    R = np.asarray(R, np.float64)
+    t = np.asarray(t, np.float64).reshape(3)
+    lines = (L[:, 0], L[:, 1], idx)
+    r, J = _edge_residuals(R, t, float(delta), pts, nrm, *lines, Kinv_T, True)
+    assert J is not None  # asked for
+    if not (np.isfinite(r).all() and np.isfinite(J).all()):
+        return None
+    free = 7 if erosion else 6
+    keep = np.zeros(len(r), dtype=bool)
+    sigma = np.zeros(len(r))
+    for g in np.unique(grp):
+        m = grp == g
+        rg = r[m]
+        robust = 1.4826 * float(np.median(np.abs(rg)))
+        k = np.abs(rg) <= max(0.5, EDGE_OUTLIER_SIGMAS * robust)
+        if k.sum() < EDGE_COVARIANCE_MIN_POINTS:
+            return None
+        keep[np.nonzero(m)[0][k]] = True
+        sigma[m] = float(np.sqrt(np.mean(rg[k] ** 2)))
+    n = int(keep.sum())
+    if n <= free:
+        return None
+    # the residuals are smaller than the noise by the parameters fitted to them
+    sigma = np.maximum(sigma * math.sqrt(n / (n - free)), EDGE_SIGMA_FLOOR_PX)
+    w = np.where(keep, 1.0 / (sigma * sigma), 0.0)
+    # per line: the crossings' weights (at most its length over the correlation
+    # spacing), its mean residual and that mean's variance from the crossing noise alone
+    used = np.unique(idx[keep])
+    means, mean_var = [], []
+    for line in used:
+        m = keep & (idx == line)
+        k = int(m.sum())
+        if k >= 2:
+            d = pts[m] - pts[m].mean(axis=0)
+            extent = float(np.ptp(d @ np.linalg.svd(d, full_matrices=False)[2][0]))
+            w[m] *= min(1.0, (extent / EDGE_CORRELATION_PX + 1.0) / k)
+        means.append(float(np.sum(w[m] * r[m]) / np.sum(w[m])))
+        mean_var.append(1.0 / float(np.sum(w[m])))
+    # the spread of a line's common offset (px²): what the line means show beyond the
+    # crossing noise, over the degrees of freedom the pose leaves them
+    dof = len(used) - free
+    excess = float(np.sum(np.square(means) - np.asarray(mean_var)))
+    line_var = max(0.0, excess / dof) if dof > 0 else 0.0
+    info = np.zeros((free, free))
+    for line in used:
+        m = keep & (idx == line)
+        Jl, wl = J[m, :free], w[m]
+        info += (Jl * wl[:, None]).T @ Jl
+        if line_var > 0:
+            # marginalise the line's common offset (Sherman–Morrison on its block)
+            a = wl @ Jl
+            info -= np.outer(a, a) / (float(wl.sum()) + 1.0 / line_var)
+    if erosion:
+        info[6, 6] += EROSION_PRIOR_PX**-2
+    try:
+        cov = np.linalg.inv(info)[:6, :6]
+    except np.linalg.LinAlgError:
+        return None
+    if rival is not None:
+        r2, _ = _edge_residuals(
+            np.asarray(rival[0], np.float64),
+            np.asarray(rival[1], np.float64).reshape(3),
+            float(delta),
+            pts,
+            nrm,
+            *lines,
+            Kinv_T,
+            False,
+        )
+        if np.isfinite(r2).all():
+            # χ² of the rival over the chosen pose, on the same (kept) crossings
+            chi = float(np.sum(w * (np.minimum(r2 * r2, 0.25) - r * r)))
+            p = 1.0 / (1.0 + math.exp(min(0.5 * chi, 700.0)))
+            dx = _se3_difference(R, t, rival[0], rival[1])
+            cov = cov + p * np.outer(dx, dx)
+    if not np.all(np.isfinite(cov)):
+        return None
+    return 0.5 * (cov + cov.T)

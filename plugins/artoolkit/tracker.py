@@ -102,7 +102,8 @@ def shape_error(corners: np.ndarray, size_m: float, intr: Intrinsics) -> float:
 class PatternDetection:
     """A matched quad: pattern id, corners (4×2 px, the marker's TL, TR, BR, BL), ZNCC
     confidence, orientation index (0–3), the best confidence of any other pattern, the
-    border ratio it matched at, its edge crossings and its edges' contrast (see
+    border ratio it matched at, its edge crossings, its edges' contrast and, where the
+    crossings were not measured, its outer edges' points (``outline``; see
     :class:`edge.markers.tracking.Detection`)."""
 
     marker_id: str
@@ -113,6 +114,7 @@ class PatternDetection:
     border_ratio: float
     edges: EdgeSet | None = None
     edge_contrast: tuple[float, float, float, float] | None = None
+    outline: EdgeSet | None = None
 
 
 @dataclass(frozen=True)
@@ -144,7 +146,10 @@ class ArtoolkitTracker:
       of the quad's mean side, for a match to count (default 0.04);
     * ``edges`` — with ``refine = "lines"``, refine the rig pose on the elements' outer
       edge crossings rather than their corners (:func:`edge.markers.pose.refine_on_edges`;
-      the pattern inside is not a cell grid, so there are no interior boundaries).
+      the pattern inside is not a cell grid, so there are no interior boundaries);
+    * ``sigma`` — where the rig pose's covariance gets its noise
+      (:data:`edge.markers.tracking.SIGMA_MODELS`: ``"corners"``, the default, or
+      ``"edges"``; docs/trackers.md).
     """
 
     def __init__(
@@ -161,6 +166,7 @@ class ArtoolkitTracker:
         marker_size_m: float = 0.08,
         max_shape_error: float = DEFAULT_MAX_SHAPE_ERROR,
         edges: bool = True,
+        sigma: str = "corners",
     ) -> None:
         self.border_ratio = check_border_ratio(border_ratio)
         if not -1.0 <= min_confidence <= 1.0:
@@ -215,7 +221,9 @@ class ArtoolkitTracker:
                 [t.pattern.name for t in targets],
             )
         self._element_ids = {e.name: e.marker_id for e in self.rig.elements}
-        self.rig_tracker = RigTracker(self.rig, TRACKER, default_size_m=float(marker_size_m))
+        self.rig_tracker = RigTracker(
+            self.rig, TRACKER, default_size_m=float(marker_size_m), sigma=sigma
+        )
 
     def _add(self, target: _Target) -> None:
         name = target.pattern.name
@@ -319,6 +327,8 @@ class ArtoolkitTracker:
                 corners=c,
                 edges=element_edges(gray, c, o) if small or off else None,
                 edge_contrast=o.contrast if o is not None else None,
+                # the outer edges' own points: the pose's σ where the edges are not used
+                outline=None if small or off else element_edges(gray, c, o),
             )
             for k, (c, o) in refined.items()
         }
@@ -349,6 +359,7 @@ class ArtoolkitTracker:
                 extra={"confidence": d.confidence, "orientation": d.orientation},
                 edges=d.edges,
                 edge_contrast=d.edge_contrast,
+                outline=d.outline,
             )
             for d in found
         ]
