@@ -35,7 +35,8 @@ Options (``[estimator.feature-map]``): ``model`` — the registry entry whose ma
 object id on the registry's search path, a card or an entry folder; empty: the only
 entry with a map), its regressor the prior (``registry``: one registry folder instead of
 the search path); ``map`` — a map folder instead of an entry; ``threads``
-— OpenCV's threads (``cv2.setNumThreads``: process-wide; default 1); ``features`` — keypoints per frame (default 2000);
+— OpenCV's threads (``cv2.setNumThreads``: process-wide; default 1); ``features`` — keypoints per frame (default 3000, as many as a mapping view has: 2000 gave
+164 → 153 confident of 200 held-out views, 57 → 46.5 % re-lit, for 1/1.19 of the time);
 ``views`` — nearest mapping views whose points are candidates (6); ``radius_px`` —
 guided search radius (40); ``min_inliers`` (20); ``max_rms_px`` (2.5); ``min_spread``
 (0.05); ``track`` — follow frames by optical flow (true); ``track_min_inliers`` (30);
@@ -91,7 +92,7 @@ class FeatureMapEstimator:
         ctx: Any,
         map: str = "",
         threads: int = 1,
-        features: int = 2000,
+        features: int = 3000,
         views: int = 6,
         radius_px: float = 40.0,
         min_inliers: int = 20,

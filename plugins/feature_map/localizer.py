@@ -31,7 +31,8 @@ from edge import CameraPose, Intrinsics
 from edge.localization import FeatureMap
 
 # a projected map point is compared with at most this many keypoints around it (the
-# nearest in the image; a 40 px circle holds ~11 of 2000 keypoints at 1280×720)
+# nearest in the image; a 40 px circle holds ~16 of 3000 keypoints at 1280×720; 24 gave
+# 167 instead of 164 confident of 200 held-out views)
 REACH_K = 16
 
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.int32)
