@@ -352,3 +352,39 @@ def test_a_pose_held_by_one_half_of_its_inliers_is_found_out() -> None:
     )  # fmt: skip
     biased = Solution(rv.reshape(3), tv.reshape(3), xy, ids, 0.5, 300)
     assert biased.halves_disagreement_m(wrong_map, intr) > 0.015
+
+
+def test_the_bundle_adjustments_analytic_jacobian_equals_finite_differences() -> None:
+    """``featuremap.bundle.jacobian`` against scipy's central differences of the same
+    residuals (reprojection whitened by f/σ, rotation and translation priors), on random
+    views, points and rotations up to ~2 rad."""
+    from scipy.optimize._numdiff import approx_derivative
+    from scipy.spatial.transform import Rotation
+
+    from edge.localization.featuremap import bundle
+
+    rng = np.random.default_rng(0)
+    n_v, n_p = 4, 30
+    rv = rng.normal(0, 0.8, (n_v, 3))
+    tv = rng.normal(0, 0.1, (n_v, 3)) + [0, 0, 2]
+    X = rng.normal(0, 0.3, (n_p, 3))
+    obs_view, obs_point = np.repeat(np.arange(n_v), n_p), np.tile(np.arange(n_p), n_v)
+    scale = 800.0 / rng.uniform(0.7, 2.0, len(obs_view))
+    prior_rv, prior_t = rv + rng.normal(0, 0.01, rv.shape), tv + 0.001
+    w_rot, w_t = np.full(n_v, 500.0), np.full(n_v, 500.0)
+    prior_rot = Rotation.from_rotvec(prior_rv)
+
+    def residuals(p: np.ndarray) -> np.ndarray:
+        cams = p[: 6 * n_v].reshape(n_v, 6)
+        proj, _ = bundle.project(
+            cams[:, :3], cams[:, 3:], p[6 * n_v :].reshape(-1, 3)[obs_point], obs_view
+        )
+        r_rot = (Rotation.from_rotvec(cams[:, :3]) * prior_rot.inv()).as_rotvec() * w_rot[:, None]
+        r_t = (cams[:, 3:] - prior_t) * w_t[:, None]
+        return np.concatenate([(proj * scale[:, None]).ravel(), np.c_[r_rot, r_t].ravel()])
+
+    p = np.concatenate([np.hstack([rv, tv]).ravel(), X.ravel()])
+    pattern = bundle._sparsity_fast(n_v, n_p, obs_view, obs_point)
+    analytic = bundle.jacobian(p, n_v, obs_view, obs_point, scale, prior_rv, w_rot, w_t, pattern)
+    numeric = approx_derivative(residuals, p, method="3-point")
+    assert np.abs(analytic.toarray() - numeric).max() <= 1e-7 * np.abs(numeric).max()

@@ -372,7 +372,7 @@ def build_map(
             "rms_before_px": rms_before,
             "rms_after_px": ba.final_rms_px,
             "loss": "huber, 2 sigma",
-            "solver": "scipy.optimize.least_squares trf/lsmr, jac_sparsity, x_scale=jac",
+            "solver": "scipy.optimize.least_squares trf/lsmr, analytic sparse Jacobian, x_scale=jac",
         },
     }
     save_map(fmap, out_dir, extra)

@@ -16,9 +16,10 @@ with whitened residuals, so that one robust loss (``huber`` by default, scale
   ``−Rᵀt`` inherits the rotation error times the distance, which is what bundle
   adjustment corrects.
 
-The Jacobian is by finite differences on its sparsity pattern (``jac_sparsity``): a
-residual depends on one view's 6 parameters and one point's 3, so scipy's column grouping
-needs only about 9 function evaluations per Jacobian, whatever the map's size.
+The Jacobian is analytic (:func:`jacobian`: a residual depends on one view's 6
+parameters and one point's 3; the rotation through SO(3)'s left Jacobian), in the
+sparsity pattern of :func:`_sparsity_fast`. Finite differences on that pattern needed
+about 9 residual evaluations per Jacobian and were 76 % of the adjustment's time.
 """
 
 from __future__ import annotations
@@ -89,10 +90,12 @@ def project(
     return Xc[:, :2] / zs[:, None], z
 
 
-def _sparsity_fast(n_views: int, n_points: int, obs_view: np.ndarray, obs_point: np.ndarray) -> Any:
-    """The Jacobian's sparsity pattern, built as COO triplets (much faster than lil)."""
-    from scipy.sparse import csr_matrix
-
+def _sparsity_fast(
+    n_views: int, n_points: int, obs_view: np.ndarray, obs_point: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """The Jacobian's sparsity pattern as COO ``(rows, columns, shape)``: per observation
+    its two rows over the view's 6 and the point's 3 columns, per view its 6 prior rows
+    over its 6 columns (the order :func:`jacobian` fills)."""
     m = len(obs_view)
     r_obs = np.repeat(np.arange(2 * m), 9)
     cam_cols = (6 * obs_view[:, None] + np.arange(6)).repeat(2, axis=0)
@@ -103,7 +106,80 @@ def _sparsity_fast(n_views: int, n_points: int, obs_view: np.ndarray, obs_point:
     rows = np.concatenate([r_obs, r_pri])
     cols = np.concatenate([c_obs, c_pri])
     shape = (2 * m + 6 * n_views, 6 * n_views + 3 * n_points)
-    return csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=shape)
+    return rows, cols, shape
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """``[v]×`` of each row of ``v`` (N×3 → N×3×3)."""
+    z = np.zeros(len(v))
+    return np.stack(
+        [
+            np.stack([z, -v[:, 2], v[:, 1]], axis=1),
+            np.stack([v[:, 2], z, -v[:, 0]], axis=1),
+            np.stack([-v[:, 1], v[:, 0], z], axis=1),
+        ],
+        axis=1,
+    )
+
+
+def left_jacobian(w: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """SO(3)'s left Jacobian ``J_l(ω)`` (or its inverse) of each rotation vector (N×3 →
+    N×3×3): ``exp([ω + δ]×) ≈ exp([J_l(ω) δ]×) exp([ω]×)``."""
+    theta = np.linalg.norm(w, axis=1)
+    W = _skew(w)
+    W2 = W @ W
+    small = theta < 1e-6
+    t = np.where(small, 1.0, theta)
+    if inverse:
+        b = np.full(len(theta), -0.5)
+        c = np.where(small, 1.0 / 12.0, 1.0 / t**2 - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
+    else:
+        b = np.where(small, 0.5, (1.0 - np.cos(t)) / t**2)
+        c = np.where(small, 1.0 / 6.0, (t - np.sin(t)) / t**3)
+    return np.asarray(np.eye(3) + b[:, None, None] * W + c[:, None, None] * W2)
+
+
+def jacobian(
+    p: np.ndarray,
+    n_v: int,
+    obs_view: np.ndarray,
+    obs_point: np.ndarray,
+    scale_obs: np.ndarray,
+    prior_rvecs: np.ndarray,
+    w_rot: np.ndarray,
+    w_t: np.ndarray,
+    pattern: tuple[np.ndarray, np.ndarray, tuple[int, int]],
+) -> Any:
+    """The residuals' Jacobian at ``p`` (see :func:`bundle_adjust`), a CSR matrix in
+    ``pattern`` (rows, columns, shape of :func:`_sparsity_fast`). ``scale_obs``: per
+    observation ``f / σ_px``."""
+    from scipy.sparse import csr_matrix
+    from scipy.spatial.transform import Rotation
+
+    cams = p[: 6 * n_v].reshape(n_v, 6)
+    rv, tv = cams[:, :3], cams[:, 3:]
+    X = p[6 * n_v :].reshape(-1, 3)[obs_point]
+    R = Rotation.from_rotvec(rv).as_matrix()
+    RX = np.einsum("mij,mj->mi", R[obs_view], X)
+    Xc = RX + tv[obs_view]
+    z = np.where(np.abs(Xc[:, 2]) < 1e-9, 1e-9, Xc[:, 2])
+    # d(x/z, y/z)/dXc, times f/σ (m×2×3)
+    P = np.zeros((len(z), 2, 3))
+    P[:, 0, 0] = P[:, 1, 1] = 1.0 / z
+    P[:, 0, 2] = -Xc[:, 0] / z**2
+    P[:, 1, 2] = -Xc[:, 1] / z**2
+    P *= scale_obs[:, None, None]
+    d_rot = P @ (-_skew(RX) @ left_jacobian(rv)[obs_view])
+    d_point = P @ R[obs_view]
+    data_obs = np.concatenate([d_rot, P, d_point], axis=2)  # rows: rvec, tvec, point
+    # priors: log(R R_labelᵀ)·w_rot (d = J_l(φ)⁻¹ J_l(ω)) and (t − t_label)·w_t
+    phi = (Rotation.from_rotvec(rv) * Rotation.from_rotvec(prior_rvecs).inv()).as_rotvec()
+    block = np.zeros((n_v, 6, 6))
+    block[:, :3, :3] = (left_jacobian(phi, inverse=True) @ left_jacobian(rv)) * w_rot[:, None, None]
+    block[:, 3:, 3:] = np.eye(3) * w_t[:, None, None]
+    rows, cols, shape = pattern
+    data = np.concatenate([data_obs.ravel(), block.ravel()])
+    return csr_matrix((data, (rows, cols)), shape=shape)
 
 
 def bundle_adjust(
@@ -157,11 +233,16 @@ def bundle_adjust(
     m = len(obs_view)
     e0 = np.linalg.norm(r0[: 2 * m].reshape(-1, 2), axis=1) * s_obs
     initial_rms = float(np.sqrt(np.mean(e0**2))) if m else 0.0
-    A = _sparsity_fast(n_v, n_p, obs_view, obs_point)
+    pattern = _sparsity_fast(n_v, n_p, obs_view, obs_point)
+    scale_obs = f_obs / s_obs
+
+    def jac(p: np.ndarray) -> Any:
+        return jacobian(p, n_v, obs_view, obs_point, scale_obs, prior_rvecs, w_rot, w_t, pattern)
+
     # one BLAS thread: LSMR's many small dot products were 3.5x slower with OpenBLAS's
     # threads on a loaded 2-core machine (12.8 s → 3.7 s for 57 views, measured)
     with threadpool_limits(limits=1, user_api="blas"):
-        res = _solve(residuals, x0, A, loss, loss_scale, max_nfev)
+        res = _solve(residuals, x0, jac, loss, loss_scale, max_nfev)
     rv, tv, X = unpack(res.x)
     errors = np.linalg.norm(residuals(res.x)[: 2 * m].reshape(-1, 2), axis=1) * s_obs
     rot_std, pos_std = _pose_std(res.jac, rv, tv, n_v)
@@ -181,7 +262,7 @@ def bundle_adjust(
 def _solve(
     residuals: Callable[[np.ndarray], np.ndarray],
     x0: np.ndarray,
-    A: Any,
+    jac: Callable[[np.ndarray], Any],
     loss: str,
     loss_scale: float,
     max_nfev: int,
@@ -191,7 +272,7 @@ def _solve(
     return least_squares(
         residuals,
         x0,
-        jac_sparsity=A,
+        jac=jac,
         method="trf",
         tr_solver="lsmr",
         loss=loss,
