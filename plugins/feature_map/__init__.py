@@ -34,9 +34,10 @@ works: the keypoints are matched in the frame's own pixels).
 Options (``[estimator.feature-map]``): ``model`` — the registry entry whose map to use (an
 object id on the registry's search path, a card or an entry folder; empty: the only
 entry with a map), its regressor the prior (``registry``: one registry folder instead of
-the search path); ``map`` — a map folder instead of an entry; ``threads``
-— OpenCV's threads (``cv2.setNumThreads``: process-wide; default 1); ``features`` — keypoints per frame (default 3000, as many as a mapping view has: 2000 gave
-164 → 153 confident of 200 held-out views, 57 → 46.5 % re-lit, for 1/1.19 of the time);
+the search path); ``map`` — a map folder instead of an entry; ``threads`` — OpenCV's
+threads (``cv2.setNumThreads``: process-wide; default 1); ``features`` — keypoints per
+frame (default 3000, as many as a mapping view has: 2000 gave 153 instead of 164
+confident of 200 held-out views, 46.5 instead of 57 % re-lit, in 1/1.19 of the time);
 ``views`` — nearest mapping views whose points are candidates (6); ``radius_px`` —
 guided search radius (40); ``min_inliers`` (20); ``max_rms_px`` (2.5); ``min_spread``
 (0.05); ``track`` — follow frames by optical flow (true); ``track_min_inliers`` (30);
