@@ -55,11 +55,10 @@ def _views(tracker, art, distances, tilts, blurs, seed: int) -> list[tuple[float
 def test_single_marker_tail_on_rendered_views(name: str) -> None:
     """A 100 mm single marker, 0.5–2 m, tilts 0 / 22.5 / 45°, blur 0.6 / 1 px (24 views):
     the labels the gates keep, and the oblique views (22.5°, 45°) have a p95 within the
-    issue's 0.5 %. Over every view of the full bench (216) it is 0.44 / 0.47 / 0.51 % for
-    aruco / apriltag / artoolkit (0.56 / 0.65 / 0.94 % before the profiles reached the
-    corners): the tail is the head-on views (tilt 0°) at 1.2–2 m, not planar flips —
-    their tilt is what the image hardly fixes, and their predicted σ says so (every
-    error within 2σ, so the gates refuse them)."""
+    issue's 0.5 %. Over every view it is not met (the full bench: 0.56 / 0.65 / 0.94 % for
+    aruco / apriltag / artoolkit on 216 views): the tail is the head-on views (tilt 0°)
+    at 1.2–2 m, not planar flips — their tilt is what the image hardly fixes, and their
+    predicted σ says so (every error within 2σ, so the gates refuse them)."""
     host = PluginHost()
     s = Setup(host, name, {})
     rig, extra = single_rig(name)
@@ -92,24 +91,3 @@ def test_nestmarker_at_3m_is_accurate_or_refused() -> None:
     assert np.median([e for e, _ in views]) <= 1.0
     # σ grows with the distance: every 3 m pose predicts more than 1 % (0.3 m: ~0.1 %)
     assert np.median([rp.position_std_pct for _, rp in views]) > 1.0
-
-
-@pytest.mark.parametrize("name", ["aruco", "apriltag"])
-def test_head_on_far_views_are_the_tail_and_it_shrank(name: str) -> None:
-    """The views that make the single-marker tail: head-on (tilt 0°) at 1.2–2 m, blur
-    0 / 0.6 / 1 px, 36 views. Their median error is pinned at 0.35 % of the distance
-    (0.26 % aruco, 0.24 % apriltag now; 0.41 % and 0.56 % before issue 29's profiles near
-    the corners and the denser cell-boundary crossings): a head-on square's tilt is
-    what its edges' ends fix best (an edge point moves with the tilt in proportion to its
-    distance from the square's centre line). The full grid's p95 over 216 views is in
-    docs/trackers.md (aruco 0.44 %, apriltag 0.47 %, artoolkit 0.51 %; goal 0.5 %)."""
-    host = PluginHost()
-    s = Setup(host, name, {})
-    rig, extra = single_rig(name)
-    tr = host.create("tracker", name, PluginContext(host=host, rig=rig), extra)
-    views = _views(tr, sheet_artwork(s, rig, True), (1.2, 1.6, 2.0), (0.0,) * 4,
-                   (0.0, 0.6, 1.0), seed=291)  # fmt: skip
-    tr.close()
-    errors = np.array([e for e, _ in views])
-    assert len(errors) == 36
-    assert np.median(errors) <= 0.35, np.median(errors)

@@ -16,9 +16,7 @@ import numpy as np
 import pytest
 
 from edge import geometry
-from edge.errors import ConfigError
 from edge.markers import pose
-from edge.markers.cells import EdgeSet
 from edge.markers.synth import look_at_pose
 from edge.markers.tracking import Detection, RigTracker
 from edge.rig import Rig, RigElement, nestmarker
@@ -177,77 +175,3 @@ def test_a_quad_that_is_no_square_image_is_uncertain() -> None:
                                 np.full(4, noise)) == 1.0  # fmt: skip
     assert clean.position_std_pct < 0.5 * GateLimits().max_position_std_pct
     assert off.position_std_pct > GateLimits().max_position_std_pct
-
-
-def _edge_detection(el: RigElement, R: np.ndarray, t: np.ndarray, rng, noise_px: float):
-    """A detection of ``el`` (the MCS = its frame) whose edge crossings lie on its 4 outer
-    edges and 4 interior grid lines (at ±1/6 of the side), 24 per line, each moved by
-    Gaussian noise of ``noise_px`` px per axis; the corners exact plus the same noise."""
-    u = 1.0 / 6.0
-    lines = np.array(
-        [
-            [[-0.5, 0.5, 0], [0.5, 0.5, 0]],
-            [[0.5, 0.5, 0], [0.5, -0.5, 0]],
-            [[0.5, -0.5, 0], [-0.5, -0.5, 0]],
-            [[-0.5, -0.5, 0], [-0.5, 0.5, 0]],
-            [[-u, 0.5, 0], [-u, -0.5, 0]],
-            [[u, 0.5, 0], [u, -0.5, 0]],
-            [[-0.5, u, 0], [0.5, u, 0]],
-            [[-0.5, -u, 0], [0.5, -u, 0]],
-        ]
-    )
-    s = np.linspace(0.05, 0.95, 24)
-    model = (
-        lines[:, None, 0] + s[None, :, None] * (lines[:, None, 1] - lines[:, None, 0])
-    ) * el.size_m
-    px = cv2.projectPoints(model.reshape(-1, 3), cv2.Rodrigues(R)[0], t, INTR.K, None)[0]
-    px = px.reshape(-1, 2) + rng.normal(0.0, noise_px, (len(model.reshape(-1, 3)), 2))
-    a = cv2.projectPoints(lines[:, 0] * el.size_m, cv2.Rodrigues(R)[0], t, INTR.K, None)[0]
-    b = cv2.projectPoints(lines[:, 1] * el.size_m, cv2.Rodrigues(R)[0], t, INTR.K, None)[0]
-    d = (b - a).reshape(-1, 2)
-    nrm = np.column_stack([d[:, 1], -d[:, 0]]) / np.hypot(d[:, 0], d[:, 1])[:, None]
-    line_of = np.repeat(np.arange(len(lines)), len(s))
-    corners = cv2.projectPoints(el.corners_mcs(), cv2.Rodrigues(R)[0], t, INTR.K, None)[0]
-    corners = corners.reshape(4, 2) + rng.normal(0.0, noise_px, (4, 2))
-    edges = EdgeSet(px, nrm[line_of], lines, line_of)
-    return Detection(el.family, el.marker_id, corners, edges=edges)
-
-
-def test_edge_sigma_matches_the_spread_of_the_edge_solve() -> None:
-    """``sigma = "edges"``: the covariance from the crossings' own residuals (no fixed
-    floor). Crossings with 0.03 px of noise on a 100 mm square's edges and grid lines,
-    150 seeded views 0.5–2.5 m, tilt 0–45°: 90–99 % of the camera position errors lie
-    within 2σ and the median σ is within 2× the median error (98 %, 1.4×); with 10× the
-    noise the σ is ~10× as large (10.3×: it is read off the image, not assumed), and the
-    corner model says ~10× more than the edges on the same crossings."""
-    el = RigElement("m", "aruco:DICT_4X4_50", 0, 0.100)
-    rig = Rig("one", (el,))
-    rng = np.random.default_rng(291)
-    inside, sig, err, ratio = [], [], [], []
-    for _ in range(150):
-        d = float(rng.uniform(0.5, 2.5))
-        R, t = look_at_pose(d, float(rng.uniform(0, 45)), float(rng.uniform(0, 360)),
-                            float(rng.uniform(0, 360)))  # fmt: skip
-        tracker = RigTracker(rig, "test", sigma="edges")
-        rp = tracker.update([_edge_detection(el, R, t, rng, 0.03)], INTR).rig_pose
-        assert rp is not None
-        e = 100 * float(np.linalg.norm(_centre(rp.R, rp.t) - _centre(R, t))) / d
-        inside.append(e <= 2 * rp.position_std_pct)
-        sig.append(rp.position_std_pct)
-        err.append(e)
-        noisy = RigTracker(rig, "test", sigma="edges")
-        rp10 = noisy.update([_edge_detection(el, R, t, rng, 0.3)], INTR).rig_pose
-        assert rp10 is not None
-        ratio.append(rp10.position_std_pct / rp.position_std_pct)
-    assert 0.90 <= np.mean(inside) <= 0.99, np.mean(inside)
-    assert np.median(sig) <= 2.0 * np.median(err)
-    assert 7.0 < np.median(ratio) < 13.0, np.median(ratio)
-    # the corner model (the default) calls the same views far less certain
-    corners = RigTracker(rig, "test").update([_edge_detection(el, R, t, rng, 0.03)], INTR)
-    assert corners.rig_pose is not None
-    assert corners.rig_pose.position_std_pct > 3.0 * sig[-1]
-
-
-def test_sigma_model_is_checked() -> None:
-    with pytest.raises(ConfigError, match="sigma must be one of corners, edges"):
-        RigTracker(NEST, "test", sigma="fixed")

@@ -40,10 +40,8 @@ DARK, LIGHT, UNKNOWN = 0, 1, -1
 # Half length of a profile across an interior cell boundary, in cells: below half a cell
 # so that it never reaches the next boundary (the nested markers' 5 mm gap is 0.4 cell).
 PROFILE_HALF_CELLS = 0.35
-# Profiles per cell boundary (at these fractions of it, clear of its ends): 7, one per pixel
-# of a cell at 1.2–2 m (3 before issue 29; more crossings of the grid lines, and of their
-# ends far from the centre, pin a head-on square's tilt better: docs/trackers.md).
-PROFILE_FRACTIONS = (0.15, 0.2667, 0.3833, 0.5, 0.6167, 0.7333, 0.85)
+# Profiles per cell boundary (at these fractions of the boundary).
+PROFILE_FRACTIONS = (0.25, 0.5, 0.75)
 # A grid line is used only with this many crossings, over at least this many cells.
 MIN_LINE_POINTS = 4
 MIN_LINE_SPAN_CELLS = 1.5

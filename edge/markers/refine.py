@@ -23,17 +23,10 @@ LINE_PASSES = 2
 PROFILE_STEP_PX = 0.25
 # Spacing (px) of the profiles along an edge in the last pass, and the most profiles on
 # one edge: one per pixel of edge length (every 2 px before issue 14: half the pixels
-# unused; measured in docs/trackers.md), at most 96 (48 before issue 29's tail work: a
-# 70-px span; 96 covers the span of every quad the edge crossings are measured on).
+# unused; measured in docs/trackers.md), at most 48 (a 70-px edge span; beyond that the
+# corners are already at ~0.01 px).
 PROFILE_SPACING_PX = 1.0
-MAX_PROFILES_PER_EDGE = 96.0
-# The profiles span an edge from PROFILE_END_PX pixels off each corner (15 % of the edge
-# at most): the ends of the side edges carry the most of a head-on square's tilt (an edge
-# point moves with the tilt in proportion to its distance from the square's centre line),
-# 15–85 % left ~1/3 of it (issue 29: single-marker p95 0.56 → 0.43 %, docs/trackers.md).
-# 3 px keeps a profile clear of the next edge's blur (σ ≤ 1 px) at the corner.
-PROFILE_END_PX = 3.0
-PROFILE_END_FRACTION = 0.15
+MAX_PROFILES_PER_EDGE = 48.0
 
 REFINE_METHODS = ("none", "subpix", "lines")
 DEFAULT_REFINE = "lines"
@@ -245,18 +238,13 @@ class QuadEdges:
 
 
 def refine_lines(
-    gray: np.ndarray,
-    corners: np.ndarray,
-    light_inside: bool = False,
-    end_px: float = PROFILE_END_PX,
+    gray: np.ndarray, corners: np.ndarray, light_inside: bool = False
 ) -> tuple[np.ndarray, QuadEdges | None]:
     """Fit a straight line to each of the quad's 4 edges, then intersect adjacent lines.
 
     Edge points: grey profiles across each edge (outward normal, every 0.25 px, from
     ``side/9`` px inside — within the black border of every family here — to ``side/10``
-    px outside) every :data:`PROFILE_SPACING_PX` along its length but ``end_px``
-    (:data:`PROFILE_END_PX`) at each end (at most 15 % of it: ``end_px = inf`` keeps to
-    15–85 %, for a quad that is no flat square's image), all sampled
+    px outside) every :data:`PROFILE_SPACING_PX` along 15–85 % of its length, all sampled
     in one ``cv2.remap``; on each the half-contrast crossing (:func:`_edge_crossings`,
     exact for a symmetric blur, where the maximum of the gradient is not). Lines: total
     least squares with one outlier-rejection pass (:func:`_fit_lines`) over the points of
@@ -272,7 +260,6 @@ def refine_lines(
     c = corners.astype(np.float64).reshape(4, 2)
     side = side_length_px(c)
     n_full = int(min(max(side / PROFILE_SPACING_PX, 6.0), MAX_PROFILES_PER_EDGE))
-    end = min(PROFILE_END_FRACTION, end_px / side)
     r_in = min(max(side / 9.0, 1.5), 6.0)
     r_out = min(max(side / 10.0, 1.5), 6.0)
     pad = max(r_in, r_out) + 3.0
@@ -297,7 +284,7 @@ def refine_lines(
     for k_pass in range(LINE_PASSES):
         # the passes before the last only re-centre the profiles: half the density will do
         n_samples = n_full if k_pass == LINE_PASSES - 1 else max(6, n_full // 2)
-        s_par = np.linspace(end, 1.0 - end, n_samples)
+        s_par = np.linspace(0.15, 0.85, n_samples)
         # each pass re-centres the profiles on the last pass's edges: a profile that starts
         # ~1 px off the edge may not reach the light plateau, which biases its half level
         prof, base, nrm = edge_profiles(img, out, steps, s_par)

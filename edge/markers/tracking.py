@@ -38,7 +38,6 @@ import cv2
 import numpy as np
 
 from edge import geometry
-from edge.errors import ConfigError
 from edge.markers import pose, refine
 from edge.markers.cells import EdgeSet
 from edge.rig import Rig, RigElement
@@ -60,13 +59,6 @@ EDGE_SUPPORT_MIN_SIDE_PX = 24.0
 # The edge refinement may turn a corner solution by at most this (deg): a 20-px quad's
 # corners leave its tilt a few degrees off, its flip is twice the tilt away.
 EDGE_POLISH_MAX_DEG = 10.0
-# How the rig pose's covariance gets its noise (RigTracker ``sigma``): "corners", the
-# trackers' corner-noise model (pose.flip_noise_px: 0.1 px at ≥ 48 px, more below; the
-# a-posteriori variance factor of the corners) — honest on the simulator, 10–25× the
-# error on clean renders; "edges", the a-posteriori noise of every element's edge
-# crossings (pose.edge_covariance) — calibrated on the renders, too small on the
-# simulator (docs/trackers.md, issue 29), so not the default.
-SIGMA_MODELS = ("corners", "edges")
 # An element whose corners miss the joint pose by more than this many times their own
 # noise (RMS per point over √2·σ, σ = pose.flip_noise_px of its side: about 1 for corners
 # as noisy as the model says) while the rest fit within half of that is dropped from the
@@ -84,10 +76,7 @@ class Detection:
     crossings (:func:`edge.markers.cells.element_edges`, in quad units) when the tracker
     measured them: the joint solve is then refined on them; ``edge_contrast`` the contrast
     (grey levels) across each of the quad's 4 edges when the corner refinement measured it
-    (:attr:`edge.markers.refine.QuadEdges.contrast`); ``outline`` the crossings of its 4
-    outer edges alone where ``edges`` were not measured (the ``lines`` refinement's own
-    points, no extra profiles): they give the pose's covariance its noise
-    (:func:`edge.markers.pose.edge_covariance`), never the pose."""
+    (:attr:`edge.markers.refine.QuadEdges.contrast`)."""
 
     family: str
     marker_id: int | str
@@ -95,7 +84,6 @@ class Detection:
     extra: dict[str, Any] = field(default_factory=dict)
     edges: EdgeSet | None = None
     edge_contrast: tuple[float, float, float, float] | None = None
-    outline: EdgeSet | None = None
 
     @property
     def occluded(self) -> bool:
@@ -149,40 +137,6 @@ def _to_mcs(R_ce: np.ndarray, t_ce: np.ndarray, el: RigElement) -> tuple[np.ndar
     return geometry.compose(R_ce, t_ce, R_em, t_em)
 
 
-def _stack_edges(
-    known: list[_Solved], outline: bool
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-    """Every element's edge crossings (``Detection.edges``; with ``outline`` its
-    ``Detection.outline`` where it has no ``edges``) in one set, model lines in the MCS
-    (metres): ``(points N×2 px, normals N×2, lines U×2×3, line_of N, element index N)``,
-    or ``None`` if some element has none."""
-    if not known:
-        return None
-    pts, nrm, lines, line_of, group = [], [], [], [], []
-    n_lines = 0
-    for i, s in enumerate(known):
-        e = s.det.edges
-        if e is None and outline:
-            e = s.det.outline
-        if e is None or len(e) == 0:
-            return None
-        el = s.element
-        L = e.lines.reshape(-1, 3) * el.size_m @ np.asarray(el.R).T + np.asarray(el.t)
-        pts.append(e.points_px)
-        nrm.append(e.normals)
-        lines.append(L.reshape(-1, 2, 3))
-        line_of.append(e.line_of + n_lines)
-        group.append(np.full(len(e.points_px), i, dtype=np.int64))
-        n_lines += len(e.lines)
-    return (
-        np.vstack(pts),
-        np.vstack(nrm),
-        np.concatenate(lines),
-        np.concatenate(line_of),
-        np.concatenate(group),
-    )
-
-
 # The erosion correction is applied only if it lowers the joint RMS error to this fraction.
 _EROSION_GAIN = 2.0 / 3.0
 # ... and it is only tried (one LM solve) if the linear prediction is below GAIN × this.
@@ -230,8 +184,7 @@ class RigTracker:
     and the ambiguity threshold) is only accepted after winning ``flip_confirm_frames``
     frames in a row. ``erosion_max_px`` > 0 (px) lets the joint solve undo a common inward
     shift of every element's edges (:meth:`_erosion_corrected`; off by default: the aruco
-    tracker turns it on for its nested pair, where it was measured). ``sigma``
-    (:data:`SIGMA_MODELS`) chooses where the rig pose's covariance gets its noise.
+    tracker turns it on for its nested pair, where it was measured).
     """
 
     def __init__(
@@ -244,15 +197,9 @@ class RigTracker:
         flip_confirm_frames: int = 3,
         flip_keep_ratio: float = 0.1,
         erosion_max_px: float = 0.0,
-        sigma: str = "corners",
     ) -> None:
-        if sigma not in SIGMA_MODELS:
-            raise ConfigError(
-                f"sigma must be one of {', '.join(SIGMA_MODELS)}, got {sigma!r} (docs/trackers.md)"
-            )
         self.rig = rig
         self.tracker = tracker
-        self.sigma = sigma
         self.default_size_m = default_size_m
         self.history_timeout_s = history_timeout_s
         self.outlier_px = outlier_px
@@ -408,16 +355,10 @@ class RigTracker:
         if delta is None and self.erosion_max_px > 0:
             R, t, rms = self._erosion_corrected(known, intr, R, t, rms)
         reliability = pose.reliability_score(rms, ambiguity, side) * margin
-        cov = None
-        if self.sigma == "edges":
-            cov = self._edge_covariance(known, intr, R, t, delta, rival)
-        if cov is None:
-            # the corner-noise model (the default; and with ``sigma = "edges"`` where an
-            # element has no crossings: a refinement other than ``lines``)
-            obj, img = _correspondences(known)
-            noise = _corner_noise(known)
-            cov = pose.pose_covariance(obj, R, t, intr, noise)
-            cov = cov * pose.variance_factor(obj, img, R, t, intr, noise)
+        obj, img = _correspondences(known)
+        noise = _corner_noise(known)
+        cov = pose.pose_covariance(obj, R, t, intr, noise)
+        cov = cov * pose.variance_factor(obj, img, R, t, intr, noise)
         return RigPose(
             rig=self.rig.name,
             R=R,
@@ -469,38 +410,6 @@ class RigTracker:
         e_rival = pose.reprojection_rms(obj, img, rival[0], rival[1], intr)
         return pose.flip_margin_factor(e_chosen, e_rival, pose.flip_noise_px(side_px))
 
-    def _edge_covariance(
-        self,
-        known: list[_Solved],
-        intr: Intrinsics,
-        R: np.ndarray,
-        t: np.ndarray,
-        delta: float | None,
-        rival: tuple[np.ndarray, np.ndarray] | None,
-    ) -> np.ndarray | None:
-        """The rig pose's covariance from every element's edge crossings (``edges``, else
-        its ``outline``), the noise from their own residuals, the best competing
-        minimum ``rival`` mixed in by how well it fits
-        (:func:`edge.markers.pose.edge_covariance`; ``delta`` the erosion the edge polish
-        solved, a nuisance parameter then), or ``None`` where some element has none."""
-        stacked = _stack_edges(known, outline=True)
-        if stacked is None:
-            return None
-        pts, nrm, lines, line_of, group = stacked
-        return pose.edge_covariance(
-            R,
-            t,
-            pts,
-            nrm,
-            lines,
-            line_of,
-            intr,
-            group,
-            delta=delta or 0.0,
-            erosion=delta is not None and self.erosion_max_px > 0,
-            rival=rival,
-        )
-
     def _edge_polished(
         self, known: list[_Solved], intr: Intrinsics, R: np.ndarray, t: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, float, float] | None:
@@ -510,21 +419,32 @@ class RigTracker:
         when ``erosion_max_px`` > 0: ``(R, t, edge RMS px, δ px)`` — or ``None`` if some
         element has no crossings or the refinement failed or moved the rotation by more
         than :data:`EDGE_POLISH_MAX_DEG` (a different minimum, not a polish)."""
-        stacked = _stack_edges(known, outline=False)
-        if stacked is None:
+        if not known:
             return None
-        pts, nrm, lines, line_of, group = stacked
-        noise = np.array([pose.flip_noise_px(s.square.side_px) for s in known])
+        pts, nrm, lines, line_of, weights = [], [], [], [], []
+        n_lines = 0
+        for s in known:
+            e = s.det.edges
+            if e is None:
+                return None
+            el = s.element
+            L = e.lines.reshape(-1, 3) * el.size_m @ np.asarray(el.R).T + np.asarray(el.t)
+            weights.append(np.full(len(e.points_px), pose.flip_noise_px(s.square.side_px) ** -2))
+            pts.append(e.points_px)
+            nrm.append(e.normals)
+            lines.append(L.reshape(-1, 2, 3))
+            line_of.append(e.line_of + n_lines)
+            n_lines += len(e.lines)
         out = pose.refine_on_edges(
             R,
             t,
-            pts,
-            nrm,
-            lines,
+            np.vstack(pts),
+            np.vstack(nrm),
+            np.concatenate(lines),
             intr,
             self.erosion_max_px,
-            line_of=line_of,
-            weights=noise[group] ** -2,
+            line_of=np.concatenate(line_of),
+            weights=np.concatenate(weights),
         )
         if out is None or pose.rotation_angle_deg(out[0], R) > EDGE_POLISH_MAX_DEG:
             return None

@@ -141,7 +141,6 @@ class AprilTagTracker:
         max_hamming: int = 2,
         corner_refinement: str = "lines",
         edges: bool = True,
-        sigma: str = "corners",
     ) -> None:
         """Options (the ``[tracker.apriltag]`` config table):
 
@@ -160,9 +159,6 @@ class AprilTagTracker:
         measurement: docs/trackers.md; ``none`` keeps the library's corners). ``edges``
         (with ``lines``): refine the rig pose on every rig tag's edge crossings — its quad
         edges and its interior cell boundaries (:func:`edge.markers.cells.element_edges`).
-        ``sigma``: where the rig pose's covariance gets its noise
-        (:data:`edge.markers.tracking.SIGMA_MODELS`: ``corners``, the default, or
-        ``edges``; docs/trackers.md).
         """
         self.rig = self._load_rig(ctx, rig)
         rig_fams = self._rig_families(self.rig)
@@ -187,7 +183,7 @@ class AprilTagTracker:
         self._detector.add_families(self.families)
         self._view = _quad_view(self.rig)
         self._grids = _rig_grids(self._view)
-        self.rig_tracker = RigTracker(self._view, TRACKER_NAME, sigma=sigma)
+        self.rig_tracker = RigTracker(self._view, TRACKER_NAME)
         self._loose: dict[float, RigTracker] = {}
         self._closed = False
 
@@ -302,30 +298,19 @@ class AprilTagTracker:
             return Detection(family, d.tag_id, d.corners, extra)
         crossings = None
         contrast = None
-        outline = None
         if self.corner_refinement == "lines":
             light_inside = fam_mod.layout(d.family).reversed_border
             corners, outer = refine_lines(gray, d.corners, light_inside=light_inside)
             grid = self._grids.get((family, d.tag_id)) if self.edges and edges else None
             if grid is not None:
                 crossings = element_edges(gray, corners, outer, grid)
-            if crossings is None:  # the outer edges' own points still give the pose's σ
-                outline = element_edges(gray, corners, outer)
             contrast = outer.contrast if outer is not None else None
         else:
             corners = refine_corners(gray, d.corners, self.corner_refinement)
         if square_fit_rms(corners, intr) > square_fit_rms(d.corners, intr) + REFINE_GUARD_PX:
             extra = {**extra, "refined": False}
             return Detection(family, d.tag_id, d.corners, extra, edge_contrast=contrast)
-        return Detection(
-            family,
-            d.tag_id,
-            corners,
-            extra,
-            edges=crossings,
-            edge_contrast=contrast,
-            outline=outline,
-        )
+        return Detection(family, d.tag_id, corners, extra, edges=crossings, edge_contrast=contrast)
 
     def reset(self) -> None:
         """Forget the temporal state (previous poses used for flips): a new sequence."""

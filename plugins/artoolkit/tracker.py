@@ -14,7 +14,6 @@ mean match reliability of its elements.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -102,8 +101,7 @@ def shape_error(corners: np.ndarray, size_m: float, intr: Intrinsics) -> float:
 class PatternDetection:
     """A matched quad: pattern id, corners (4×2 px, the marker's TL, TR, BR, BL), ZNCC
     confidence, orientation index (0–3), the best confidence of any other pattern, the
-    border ratio it matched at, its edge crossings, its edges' contrast and, where the
-    crossings were not measured, its outer edges' points (``outline``; see
+    border ratio it matched at, its edge crossings and its edges' contrast (see
     :class:`edge.markers.tracking.Detection`)."""
 
     marker_id: str
@@ -114,7 +112,6 @@ class PatternDetection:
     border_ratio: float
     edges: EdgeSet | None = None
     edge_contrast: tuple[float, float, float, float] | None = None
-    outline: EdgeSet | None = None
 
 
 @dataclass(frozen=True)
@@ -146,10 +143,7 @@ class ArtoolkitTracker:
       of the quad's mean side, for a match to count (default 0.04);
     * ``edges`` — with ``refine = "lines"``, refine the rig pose on the elements' outer
       edge crossings rather than their corners (:func:`edge.markers.pose.refine_on_edges`;
-      the pattern inside is not a cell grid, so there are no interior boundaries);
-    * ``sigma`` — where the rig pose's covariance gets its noise
-      (:data:`edge.markers.tracking.SIGMA_MODELS`: ``"corners"``, the default, or
-      ``"edges"``; docs/trackers.md).
+      the pattern inside is not a cell grid, so there are no interior boundaries).
     """
 
     def __init__(
@@ -166,7 +160,6 @@ class ArtoolkitTracker:
         marker_size_m: float = 0.08,
         max_shape_error: float = DEFAULT_MAX_SHAPE_ERROR,
         edges: bool = True,
-        sigma: str = "corners",
     ) -> None:
         self.border_ratio = check_border_ratio(border_ratio)
         if not -1.0 <= min_confidence <= 1.0:
@@ -221,9 +214,7 @@ class ArtoolkitTracker:
                 [t.pattern.name for t in targets],
             )
         self._element_ids = {e.name: e.marker_id for e in self.rig.elements}
-        self.rig_tracker = RigTracker(
-            self.rig, TRACKER, default_size_m=float(marker_size_m), sigma=sigma
-        )
+        self.rig_tracker = RigTracker(self.rig, TRACKER, default_size_m=float(marker_size_m))
 
     def _add(self, target: _Target) -> None:
         name = target.pattern.name
@@ -309,26 +300,18 @@ class ArtoolkitTracker:
         """Every match with ``lines``-refined corners and, where they pay, their outer
         edge crossings: all quads at most :data:`~edge.markers.EDGES_MAX_SIDE_PX` wide, or
         some quad's refined corners off a square by more than
-        :data:`~edge.markers.EDGES_OFF_SQUARE_PX` (a bent sheet: the real Hiro photo).
-        Such a sheet is refined again on the middle 70 % of its edges only (the profiles
-        near the corners, :data:`edge.markers.refine.PROFILE_END_PX`, are where a bend
-        departs most from the flat square: the Hiro photo's edge RMS 0.76 px with them,
-        0.63 px without)."""
+        :data:`~edge.markers.EDGES_OFF_SQUARE_PX` (a bent sheet: the real Hiro photo)."""
         refined = {k: refine_lines(gray, d.corners) for k, d in best.items()}
         small = all(side_length_px(c) <= EDGES_MAX_SIDE_PX for c, _o in refined.values())
         off = intr is not None and any(
             square_fit_rms(c, intr) > EDGES_OFF_SQUARE_PX for c, _o in refined.values()
         )
-        if off:
-            refined = {k: refine_lines(gray, d.corners, end_px=math.inf) for k, d in best.items()}
         return {
             k: replace(
                 best[k],
                 corners=c,
                 edges=element_edges(gray, c, o) if small or off else None,
                 edge_contrast=o.contrast if o is not None else None,
-                # the outer edges' own points: the pose's σ where the edges are not used
-                outline=None if small or off else element_edges(gray, c, o),
             )
             for k, (c, o) in refined.items()
         }
@@ -359,7 +342,6 @@ class ArtoolkitTracker:
                 extra={"confidence": d.confidence, "orientation": d.orientation},
                 edges=d.edges,
                 edge_contrast=d.edge_contrast,
-                outline=d.outline,
             )
             for d in found
         ]

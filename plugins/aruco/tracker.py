@@ -81,9 +81,7 @@ class ArucoTracker:
     "lines"``): measure every decoded marker's edge crossings — its outer edges and its
     interior cell boundaries — and refine the joint pose on them
     (:func:`edge.markers.cells.element_edges`), in frames where every quad is at most
-    :data:`edge.markers.cells.EDGES_MAX_SIDE_PX` wide. ``sigma``: where the rig pose's
-    covariance gets its noise (:data:`edge.markers.tracking.SIGMA_MODELS`: ``corners``,
-    the default, or ``edges``; docs/trackers.md).
+    :data:`edge.markers.cells.EDGES_MAX_SIDE_PX` wide.
     """
 
     def __init__(
@@ -100,7 +98,6 @@ class ArucoTracker:
         detector: dict[str, Any] | None = None,
         erosion_max_px: float = 1.0,
         edges: bool = True,
-        sigma: str = "corners",
     ) -> None:
         if marker_size_m <= 0:
             raise ConfigError(f"tracker.aruco.marker_size_m must be positive, got {marker_size_m}")
@@ -143,11 +140,7 @@ class ArucoTracker:
         # nested-aruco pairs: the joint solve undoes the common inward shift that a clipped
         # (over-exposed) white surround gives every edge (edge.markers.tracking, erosion_max_px)
         self.rig_tracker = RigTracker(
-            self.rig,
-            "aruco",
-            default_size_m=marker_size_m,
-            erosion_max_px=erosion_max_px,
-            sigma=sigma,
+            self.rig, "aruco", default_size_m=marker_size_m, erosion_max_px=erosion_max_px
         )
 
     def detect(self, gray: np.ndarray) -> list[Detection]:
@@ -229,11 +222,7 @@ class ArucoTracker:
         q, outer = refine_lines(gray, quad)
         crossings = element_edges(gray, q, outer, self._grid(family, marker_id)) if edges else None
         contrast = outer.contrast if outer is not None else None
-        # without the crossings, the outer edges' own points still give the pose's σ
-        outline = element_edges(gray, q, outer) if crossings is None else None
-        return Detection(
-            family, marker_id, q, extra, edges=crossings, edge_contrast=contrast, outline=outline
-        )
+        return Detection(family, marker_id, q, extra, edges=crossings, edge_contrast=contrast)
 
     def track(self, frame: Frame) -> Tracking:
         intr: Intrinsics | None = frame.intrinsics or self.default_intrinsics
