@@ -26,6 +26,10 @@ set. Run (each training run is a few minutes; the whole script ~30–60 min on 2
     nice -n 10 .venv/bin/python -m bench.bench_paper_experiment --out runs/paper
 
 It prints Markdown tables like Tables 2, 3 and 4 and writes ``runs/paper/results.json``.
+
+``--scale paper`` runs the experiment at the paper's scale instead (issue 30), one part at
+a time (``--part``; each part's results JSON goes to ``bench/results/``): see
+:mod:`bench.paper_scale`.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import argparse
 import json
 import logging
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -41,6 +46,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from bench import paper_scale
 from edge import geometry
 from edge.cli import main as cli
 from edge.cli.startup import register_config_sections
@@ -179,7 +185,27 @@ def train_and_test(
 def main(argv: list[str] | None = None) -> int:
     register_config_sections()  # the wings' config tables, as `watchpose` starts
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=Path("runs/paper"))
+    p.add_argument("--scale", choices=("small", "paper"), default="small",
+                   help="small: this machine's rerun (default); paper: the paper's scale, by --part")  # fmt: skip
+    p.add_argument("--part", default="", help="with --scale paper: the part to run (see "
+                   "bench/paper_scale.py): " + ", ".join(paper_scale.PARTS))  # fmt: skip
+    p.add_argument("--force", action="store_true", help="run a part whose JSON exists again")
+    p.add_argument("--results", type=Path, default=None,
+                   help="with --scale paper: where the parts' JSON go (default bench/results)")  # fmt: skip
+    p.add_argument("--paper-lambdas", default="", help="sets part: λ per shell, e.g. "
+                   "0.05,0.025,0.0125 (default: bench.paper_scale.LAMBDAS)")  # fmt: skip
+    p.add_argument("--paper-target", type=int, default=0,
+                   help="sets part: kept images to collect (default: 1800)")  # fmt: skip
+    p.add_argument("--paper-chunk-frames", type=int, default=0,
+                   help="sets part: frames per collection chunk (default: 1500)")  # fmt: skip
+    p.add_argument("--paper-test-views", type=int, default=0,
+                   help="sets part: test views (default: 200)")  # fmt: skip
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="heavy data (default runs/paper; --scale paper: runs/paper-scale)",
+    )
     p.add_argument("--frames", type=int, default=1500, help="collection session length")
     p.add_argument("--test-views", type=int, default=200)
     p.add_argument("--backbone", default="small")
@@ -192,6 +218,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    if args.scale == "paper":
+        if args.part not in paper_scale.PARTS:
+            p.error(f"--scale paper needs --part, one of {', '.join(paper_scale.PARTS)}")
+        args.out = args.out or Path("runs/paper-scale")
+        return paper_scale.main(args, sys.argv[1:] if argv is None else argv)
+    if args.part:
+        p.error("--part is for --scale paper")
+    args.out = args.out or Path("runs/paper")
     from plugins.sim.scene import Scene
 
     args.out.mkdir(parents=True, exist_ok=True)

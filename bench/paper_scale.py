@@ -1,0 +1,699 @@
+"""The paper's experiment at the paper's scale (issue 30), in parts that each fit a session.
+
+``python -m bench.bench_paper_experiment --scale paper --part PART [--out DIR] [--force]``
+
+A part is one object's step (``pump-…`` on the simulator's ``pump-plinth`` scene: the
+pump-room pump set with the Nestmarker placed as the paper places it, ``configs/demo.toml``;
+``narrow-bay-…``: the valve manifold at the end of a corridor,
+``configs/paper-narrow-bay.toml``) or the ``report``:
+
+* ``OBJ-sets`` — the three image sets of the object, written under ``OUT/OBJ/``:
+
+  - ``calibration.json``: the scripted object calibration (``watchpose calibrate-object
+    --from-sim``), so the virtual balls are centred on the object;
+  - ``watchpose/``: a guided WatchPose collection session (``watchpose collect`` with the
+    object's config, λ and the frame budget of :data:`OBJECTS`, the simulator's seed
+    fixed), the simulator rendering every frame's marker-free twin too
+    (``camera.sim.render_clean``); a sink of this module writes the kept samples' true MCS
+    poses (``watchpose-truth.jsonl``) and their twins (``watchpose-clean/``: the
+    simulator's exact "inpainting", same blur and noise);
+  - ``traditional/``: the traditional capture (``sim render`` of the ``traditional``
+    trajectory: a video walked around the object at 0.5, 1 and 2 m) at the frame rate
+    that gives at least :data:`TRAD_OVERSAMPLE` × the WatchPose count, with the
+    collection's camera settings, and its marker-free twins; the set is the
+    ``n_watchpose`` frames picked uniformly from it (:func:`traditional_pick`);
+  - ``test/``: 200 ``sim render --clean`` random views 0.5–2 m, 1024×768, a seed used
+    nowhere else.
+
+  Its JSON: the kept counts per shell, coverage, the gates' rejections, the marker labels'
+  error against the truth, the traditional video's length, and a SHA-256 of the kept
+  labels and of the test truth (a part that regenerates the sets checks it gets them back).
+* ``OBJ-sfm`` — labels for the traditional set from structure-from-motion, as the paper's:
+  pycolmap (SIFT, sequential matching, incremental mapper) on the picked frames with the
+  camera's intrinsics, aligned to the MCS by an Umeyama similarity fitted to the frames on
+  which the ``aruco`` tracker tracks the marker. Its JSON: the share of frames registered,
+  the alignment residual, the SfM labels' error against the truth, the times.
+  ``OUT/OBJ/sfm/labels.jsonl`` keeps the labels (MCS, metres) for the later parts.
+* ``report`` — the tables of every part whose JSON exists (Markdown on stdout).
+
+Each part writes ``bench/results/paper-PART.json`` (numbers only, with the commit, the
+command, the seconds taken and the load average before and after) and is skipped when that
+file exists, unless ``--force``. A part whose inputs (an earlier part's heavy data under
+``--out``) are missing regenerates them first (deterministic: fixed seeds; the sets part
+then checks its labels' SHA-256 against its committed JSON).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import logging
+import os
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from bench.harness import imread
+from edge import geometry
+from edge.host.hookspecs import PluginContext, Registration, hookimpl
+from edge.host.registry import PluginHost
+from edge.host.session_info import SessionInfo, SessionSummary
+from edge.types import CameraPose, Frame, Sample
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results"
+TRUTH_SINK = "paper-truth"
+TEST_VIEWS = 200
+# the traditional video is rendered with at least this many frames per WatchPose image,
+# then subsampled uniformly to the WatchPose count
+TRAD_OVERSAMPLE = 1.25
+log = logging.getLogger("bench.paper_scale")
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """One object of the experiment: its scene, collection config and settings."""
+
+    key: str
+    scene: str
+    config: str  # collection config, relative to the repository
+    collect_seed: int
+    traditional_seed: int
+    test_seed: int
+
+
+# The WatchPose collection (the same for both objects; docs/models.md says why): the paper's
+# shells, λ per shell ∝ 1/r (the operator walks at a constant speed, so a constant λ keeps
+# 4× fewer views a frame on the 2 m ball than on the 0.5 m one: λ·r = 2.5 cm of walk between
+# kept views on every shell); each ball filled until every target of it within REACH of a
+# kept view is covered (goal coverage 1: the operator is sent on to the next ball only when
+# this one is full, not at 90 % of the default reach 0.25, which ~100 views reach); the
+# session run in chunks of CHUNK_FRAMES frames (``--resume``) until TARGET_KEPT images are
+# kept, at most MAX_CHUNKS chunks.
+SHELLS = (0.5, 1.0, 2.0)
+LAMBDAS = (0.05, 0.025, 0.0125)
+REACH = 0.1
+GOAL_COVERAGE = 1.0
+TARGET_KEPT = 1800
+CHUNK_FRAMES = 1000
+MAX_CHUNKS = 18
+OBJECTS = {
+    "pump": ObjectSpec("pump", "pump-plinth", "configs/demo.toml", 30, 31, 3030),
+    "narrow-bay": ObjectSpec(
+        "narrow-bay", "narrow-bay", "configs/paper-narrow-bay.toml", 40, 41, 4040
+    ),
+}
+PER_OBJECT = ("sets", "sfm")
+PARTS = [f"{o}-{p}" for o in OBJECTS for p in PER_OBJECT] + ["report"]
+
+
+# -- the truth sink --------------------------------------------------------------------
+
+
+class PaperTruth:
+    """Writes each kept sample's true MCS camera pose (``{"session", "frame_index", "mcs":
+    [x y z (m), qw qx qy qz]}``: a session's frame indices restart on ``--resume``, and the
+    sinks run in threads of their own, so the dataset's sample index is not known here) to
+    ``path`` and its marker-free twin (``frame.truth["clean_image"]``) as
+    ``clean_dir/SESSION-FRAME_INDEX.png``; appends on ``--resume``."""
+
+    wants_frames = False
+    wants_overlay = False
+
+    def __init__(self, ctx: PluginContext, path: str = "", clean_dir: str = "") -> None:
+        self.path = Path(path)
+        self.clean_dir = Path(clean_dir) if clean_dir else None
+        self.rig = ""
+        self._fh: Any = None
+
+    def open(self, info: SessionInfo) -> None:
+        self.rig = info.rig.name if info.rig is not None else ""
+        self.session = info.session_id
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.clean_dir is not None:
+            self.clean_dir.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.path, "a" if info.resume else "w")  # noqa: SIM115 (closed in close)
+
+    def on_frame(self, frame: Frame, result: Any) -> None:
+        pass
+
+    def on_sample(self, sample: Sample, frame: Frame) -> None:
+        from edge.pipeline.goal import true_camera_pose
+
+        true = true_camera_pose(frame, self.rig)
+        if true is None or self._fh is None:
+            raise RuntimeError("the paper-truth sink needs the simulator's truth")
+        clean = (frame.truth or {}).get("clean_image")
+        if self.clean_dir is not None:
+            if clean is None:
+                raise RuntimeError("no clean image: set camera.sim.render_clean=true")
+            cv2.imwrite(str(self.clean_dir / clean_name(self.session, sample.frame_index)), clean)
+        rec = {
+            "session": self.session,
+            "frame_index": sample.frame_index,
+            "mcs": true.as_vector("m").tolist(),
+        }
+        self._fh.write(json.dumps(rec) + "\n")
+
+    def close(self, summary: SessionSummary) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+def clean_name(session: str, frame_index: int) -> str:
+    """The file name of a kept sample's marker-free twin (:class:`PaperTruth`)."""
+    return f"{session}-{frame_index:06d}.png"
+
+
+@hookimpl
+def watchpose_register_sinks() -> list[Registration]:
+    return [Registration(TRUTH_SINK, PaperTruth, "each kept sample's true pose and clean twin")]
+
+
+# -- helpers ---------------------------------------------------------------------------
+
+
+def stats(values: list[float] | np.ndarray) -> dict[str, float]:
+    a = np.asarray(values, dtype=np.float64)
+    if a.size == 0:
+        return {"n": 0}
+    return {"mean": float(a.mean()), "median": float(np.median(a)),
+            "p95": float(np.percentile(a, 95)), "max": float(a.max()), "n": int(a.size)}  # fmt: skip
+
+
+def pose_errors(a: CameraPose, b: CameraPose) -> tuple[float, float]:
+    """Camera-centre distance (mm) and rotation angle (degrees) between two poses."""
+    return (1000.0 * float(np.linalg.norm(a.position - b.position)),
+            geometry.rotation_error_deg(a.quaternion, b.quaternion))  # fmt: skip
+
+
+def sha256_rows(rows: list[np.ndarray]) -> str:
+    """SHA-256 of float vectors rounded to 1e-9 (metres/quaternion units), in order."""
+    h = hashlib.sha256()
+    for r in rows:
+        h.update(np.round(np.asarray(r, dtype=np.float64), 9).astype("<f8").tobytes())
+    return h.hexdigest()
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                             text=True, check=True).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=ROOT, capture_output=True, text=True, check=True).stdout  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return out + ("-dirty" if dirty.strip() else "")
+
+
+def wp_cli(argv: list[str], host: PluginHost | None = None) -> None:
+    """``watchpose ARGV`` in-process (on ``host``, so an in-process sink is available)."""
+    from edge.cli.new_object import command
+
+    command(argparse.Namespace(host=host or PluginHost()), ["--log-level", "warning", *argv])
+
+
+def camera_options(config: Path) -> dict[str, Any]:
+    """The collection config's ``[camera.sim]`` settings that make the picture (exposure,
+    noise), for rendering the other sets with the same camera."""
+    from edge.host.config import read_file
+
+    sim = dict((read_file(str(config)).get("camera") or {}).get("sim") or {})
+    keep = ("auto_exposure", "isp_noise_factor", "exposure_s", "noise", "motion_blur",
+            "width", "height", "hfov_deg", "defocus_px")  # fmt: skip
+    return {k: v for k, v in sim.items() if k in keep}
+
+
+def sim_render(folder: Path, options: dict[str, Any]) -> int:
+    """``watchpose sim render``'s writer (its Python function) with ``options``."""
+    from plugins.sim.camera import SimCamera
+    from plugins.sim.export import write_dataset
+
+    host = PluginHost()
+    cam = SimCamera(PluginContext(host=host), **options)
+    return write_dataset(cam, folder, options, progress=True, force=True)
+
+
+def read_render_truth(folder: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in (folder / "truth.jsonl").read_text().splitlines()]
+
+
+def render_pose(rec: dict[str, Any]) -> CameraPose:
+    """The primary rig's true camera pose (MCS) of a ``sim render`` truth record."""
+    v = np.asarray(next(iter(rec["rigs"].values()))["camera_pose_mcs"], dtype=np.float64)
+    return CameraPose(position=v[:3], quaternion=v[3:])
+
+
+def traditional_pick(n_video: int, n: int) -> np.ndarray:
+    """The ``n`` frame indices picked uniformly from a video of ``n_video`` frames."""
+    if n > n_video:
+        raise ValueError(f"cannot pick {n} frames from a video of {n_video}")
+    return np.linspace(0, n_video - 1, n).round().astype(int)
+
+
+# -- part: sets ------------------------------------------------------------------------
+
+
+def obj_dir(out: Path, spec: ObjectSpec) -> Path:
+    return out / spec.key
+
+
+def sets_done(d: Path) -> bool:
+    return all((d / f).is_file() for f in ("watchpose/manifest.json", "watchpose-truth.jsonl",
+               "traditional/manifest.json", "test/manifest.json"))  # fmt: skip
+
+
+def part_sets(spec: ObjectSpec, out: Path, settings: dict[str, Any]) -> dict[str, Any]:
+    """Calibrate, collect, render the traditional video and the test views (module doc)."""
+    import shutil
+
+    from edge.collection.object_calibration import ObjectCalibration
+    from edge.dataset import Dataset
+
+    lambdas = [float(x) for x in settings.get("lambdas") or LAMBDAS]
+    target = int(settings.get("target") or TARGET_KEPT)
+    chunk = int(settings.get("chunk_frames") or CHUNK_FRAMES)
+    test_views = int(settings.get("test_views") or TEST_VIEWS)
+    d = obj_dir(out, spec)
+    for sub in ("watchpose", "watchpose-clean", "traditional", "test"):
+        shutil.rmtree(d / sub, ignore_errors=True)
+    (d / "watchpose-truth.jsonl").unlink(missing_ok=True)
+    d.mkdir(parents=True, exist_ok=True)
+    config = ROOT / spec.config
+    res: dict[str, Any] = {"object": spec.key, "scene": spec.scene, "config": spec.config,
+                           "shells": list(SHELLS), "lambdas": lambdas, "reach": REACH,
+                           "goal_coverage": GOAL_COVERAGE, "target_kept": target,
+                           "chunk_frames": chunk}  # fmt: skip
+    t0 = time.perf_counter()
+    cal = d / "calibration.json"
+    wp_cli(["calibrate-object", "--from-sim", spec.scene, "--tracker", "aruco", "--output",
+            str(cal)])  # fmt: skip
+    res["calibration_seconds"] = time.perf_counter() - t0
+
+    # the WatchPose set: a guided collection session, in chunks until the target is kept
+    t0 = time.perf_counter()
+    host = PluginHost()
+    host.register(sys.modules[__name__], name=TRUTH_SINK)
+    chunks: list[dict[str, Any]] = []
+    kept = 0
+    while kept < target and len(chunks) < MAX_CHUNKS:
+        summary = d / f"collect-summary-{len(chunks)}.json"
+        tc = time.perf_counter()
+        wp_cli(["collect", "--config", str(config), "--out", str(d / "watchpose"),
+                "--max-frames", str(chunk), "--shells", ",".join(str(x) for x in SHELLS),
+                "--lambda", ",".join(str(x) for x in lambdas),
+                "--set", f"collect.reach={REACH}",
+                "--set", f"collect.goal_coverage={GOAL_COVERAGE}",
+                "--set", f"camera.sim.seed={spec.collect_seed}",
+                "--set", "camera.sim.render_clean=true",
+                "--set", f"collect.object_calibration={cal}",
+                "--sink", "dataset", "--sink", TRUTH_SINK, "--no-live-view",
+                "--set", f"sink.{TRUTH_SINK}.path={d / 'watchpose-truth.jsonl'}",
+                "--set", f"sink.{TRUTH_SINK}.clean_dir={d / 'watchpose-clean'}",
+                "--summary-json", str(summary), *(["--resume"] if chunks else [])], host)  # fmt: skip
+        summ = json.loads(summary.read_text())
+        kept += int(summ["accepted"])
+        chunks.append({"frames": summ["processed"], "tracked": summ["tracked"],
+                       "kept": summ["accepted"], "kept_total": kept,
+                       "kept_per_shell": summ.get("kept_per_shell"),
+                       "coverage": summ.get("coverage"), "rejected": summ.get("rejected"),
+                       "fps": summ.get("fps"), "seconds": time.perf_counter() - tc})  # fmt: skip
+        log.info("%s: chunk %d: %d kept (%d in all) in %.0f s", spec.key, len(chunks),
+                 summ["accepted"], kept, chunks[-1]["seconds"])  # fmt: skip
+    collect_s = time.perf_counter() - t0
+    ds = Dataset.open(d / "watchpose", check_images=False)
+    calib = ObjectCalibration.load(cal)
+    truth = [json.loads(x) for x in (d / "watchpose-truth.jsonl").read_text().splitlines()]
+    by_key = {(t["session"], t["frame_index"]): np.asarray(t["mcs"], dtype=np.float64)
+              for t in truth}  # fmt: skip
+    pos_err, rot_err, label_rows = [], [], []
+    per_shell: dict[str, int] = {}
+    for r in ds.records:
+        s = r.sample
+        label = calib.to_mcs(s.pose) if s.pose_frame == "object" else s.pose
+        v = by_key[(r.session_id, s.frame_index)]
+        e = pose_errors(label, CameraPose(position=v[:3], quaternion=v[3:]))
+        pos_err.append(e[0])
+        rot_err.append(e[1])
+        label_rows.append(s.pose.as_vector("m"))
+        key = f"{s.shell_m}m"
+        per_shell[key] = per_shell.get(key, 0) + 1
+    n = len(ds.records)
+    res["watchpose"] = {
+        "frames": sum(c["frames"] for c in chunks),
+        "kept": n,
+        "kept_per_shell": per_shell,
+        "chunks": chunks,
+        "marker_label_error": {"position_mm": stats(pos_err), "rotation_deg": stats(rot_err)},
+        "labels_sha256": sha256_rows(label_rows),
+        "seconds": collect_s,
+    }  # fmt: skip
+    log.info(
+        "%s: %d kept of %d frames (%.0f s)", spec.key, n, res["watchpose"]["frames"], collect_s
+    )
+
+    # the traditional capture: the video, at a frame rate giving ≥ TRAD_OVERSAMPLE × n
+    from plugins.sim.scene import Scene
+    from plugins.sim.trajectory import make_trajectory
+
+    t0 = time.perf_counter()
+    cam_opts = camera_options(config)
+    traj = make_trajectory(
+        "traditional", Scene.load(spec.scene).layout(), seed=spec.traditional_seed
+    )
+    fps = float(np.ceil(TRAD_OVERSAMPLE * n / traj.duration_s))
+    n_video = sim_render(d / "traditional", {**cam_opts, "scene": spec.scene,
+                         "trajectory": "traditional", "fps": fps, "seed": spec.traditional_seed,
+                         "render_clean": True})  # fmt: skip
+    pick = traditional_pick(n_video, n)
+    trad = read_render_truth(d / "traditional")
+    res["traditional"] = {"video_seconds": traj.duration_s, "fps": fps, "video_frames": n_video,
+                          "picked": len(pick),
+                          "labels_sha256": sha256_rows([render_pose(trad[k]).as_vector("m")
+                                                         for k in pick]),
+                          "seconds": time.perf_counter() - t0}  # fmt: skip
+
+    # the test views
+    t0 = time.perf_counter()
+    n_test = sim_render(d / "test", {**cam_opts, "scene": spec.scene, "trajectory": "random",
+                        "frames": test_views, "seed": spec.test_seed, "render_clean": True})  # fmt: skip
+    test = read_render_truth(d / "test")
+    primary = Scene.load(spec.scene).primary.rig.name
+    visible = sum(any(e["visible"] for e in t["elements"].values() if e.get("rig") == primary)
+                  for t in test)  # fmt: skip
+    res["test"] = {"views": n_test, "seed": spec.test_seed, "marker_visible": visible,
+                   "labels_sha256": sha256_rows([render_pose(t).as_vector("m") for t in test]),
+                   "seconds": time.perf_counter() - t0}  # fmt: skip
+    return res
+
+
+def ensure_sets(spec: ObjectSpec, out: Path, results: Path) -> None:
+    """Regenerate the object's sets under ``out`` when missing, and check them against the
+    committed sets JSON (same labels: the part is deterministic)."""
+    d = obj_dir(out, spec)
+    if sets_done(d):
+        return
+    committed = results / f"paper-{spec.key}-sets.json"
+    settings = {}
+    if committed.is_file():
+        settings = json.loads(committed.read_text()).get("settings", {})
+    log.info(
+        "%s: the sets are missing under %s: regenerating them (the sets part's time)", spec.key, d
+    )
+    res = part_sets(spec, out, settings)
+    if committed.is_file():
+        want = json.loads(committed.read_text())["results"]
+        for k in ("watchpose", "traditional", "test"):
+            if want[k]["labels_sha256"] != res[k]["labels_sha256"]:
+                raise RuntimeError(f"{spec.key}: regenerated {k} labels differ from {committed}")
+
+
+# -- part: sfm -------------------------------------------------------------------------
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Similarity ``dst ≈ s R src + t`` (least squares, Umeyama 1991): ``(s, R, t)``."""
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    a, b = src - mu_s, dst - mu_d
+    cov = b.T @ a / len(src)
+    U, D, Vt = np.linalg.svd(cov)
+    S = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        S[2, 2] = -1.0
+    R = U @ S @ Vt
+    var = float((a**2).sum() / len(src))
+    s = float(np.trace(np.diag(D) @ S) / var)
+    return s, R, mu_d - s * R @ mu_s
+
+
+def track_marker(spec: ObjectSpec, folder: Path, picks: np.ndarray) -> dict[int, CameraPose]:
+    """The ``aruco`` tracker's camera pose (MCS) on each picked frame it tracks."""
+    from edge.types import Intrinsics
+    from plugins.sim.scene import Scene
+
+    host = PluginHost()
+    intr = Intrinsics.load(folder / "intrinsics.json")
+    rig = Scene.load(spec.scene).primary.rig
+    trk = host.create("tracker", "aruco", PluginContext(host=host, rig=rig, intrinsics=intr), {})
+    out = {}
+    try:
+        for k in picks:
+            img = imread(folder / "frames" / f"{int(k):06d}.png")
+            if hasattr(trk, "rig_tracker"):
+                trk.rig_tracker.reset()  # each frame on its own (no temporal prior)
+            tk = trk.track(Frame(img, int(k), intr, "replay", int(k)))
+            if tk.rig_pose is not None:
+                out[int(k)] = tk.rig_pose.camera_pose()
+    finally:
+        trk.close()
+    return out
+
+
+def part_sfm(
+    spec: ObjectSpec, out: Path, settings: dict[str, Any], results: Path = RESULTS
+) -> dict[str, Any]:
+    """SfM labels for the picked traditional frames (module doc)."""
+    import shutil
+
+    import pycolmap
+
+    from edge.types import Intrinsics
+
+    d = obj_dir(out, spec)
+    sets = json.loads((results / f"paper-{spec.key}-sets.json").read_text())["results"]
+    n = int(sets["watchpose"]["kept"])
+    folder = d / "traditional"
+    trad = read_render_truth(folder)
+    picks = traditional_pick(len(trad), n)
+    work = d / "sfm"
+    shutil.rmtree(work, ignore_errors=True)
+    (work / "images").mkdir(parents=True)
+    names = []
+    for k in picks:
+        name = f"{int(k):06d}.png"
+        os.symlink((folder / "frames" / name).resolve(), work / "images" / name)
+        names.append(name)
+    intr = Intrinsics.load(folder / "intrinsics.json")
+    K = intr.K
+    res: dict[str, Any] = {"object": spec.key, "frames": n}
+    threads = int(settings.get("threads") or 2)
+
+    t0 = time.perf_counter()
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "PINHOLE"
+    reader.camera_params = f"{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}"
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = threads
+    db = work / "database.db"
+    pycolmap.extract_features(db, work / "images", image_names=names,
+                              camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
+                              extraction_options=extraction, device=pycolmap.Device.cpu)  # fmt: skip
+    res["extract_seconds"] = time.perf_counter() - t0
+    log.info("%s sfm: features of %d frames (%.0f s)", spec.key, n, res["extract_seconds"])
+
+    t0 = time.perf_counter()
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = threads
+    pairing = pycolmap.SequentialPairingOptions()
+    pairing.overlap = int(settings.get("overlap") or 10)
+    pairing.loop_detection = False
+    pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
+                              device=pycolmap.Device.cpu)  # fmt: skip
+    res["match_seconds"] = time.perf_counter() - t0
+    res["sequential_overlap"] = pairing.overlap
+    log.info("%s sfm: sequential matching (%.0f s)", spec.key, res["match_seconds"])
+
+    t0 = time.perf_counter()
+    opts = pycolmap.IncrementalPipelineOptions()
+    opts.num_threads = threads
+    opts.random_seed = 0
+    opts.ba_refine_focal_length = False
+    opts.ba_refine_principal_point = False
+    opts.ba_refine_extra_params = False
+    (work / "sparse").mkdir()
+    recs = pycolmap.incremental_mapping(db, work / "images", work / "sparse", options=opts)
+    res["mapper_seconds"] = time.perf_counter() - t0
+    res["models"] = len(recs)
+    if not recs:
+        res["registered"] = 0
+        res["registered_share"] = 0.0
+        return res
+    rec = max(recs.values(), key=lambda r: r.num_reg_images())
+    log.info("%s sfm: %d models, the largest %d of %d frames (%.0f s)", spec.key, len(recs),
+             rec.num_reg_images(), n, res["mapper_seconds"])  # fmt: skip
+    sfm: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # frame → (R_sfm←cam, centre)
+    for img in rec.images.values():
+        if not img.has_pose:
+            continue
+        T = img.cam_from_world() if callable(img.cam_from_world) else img.cam_from_world
+        R_cw = np.asarray(T.rotation.matrix())
+        t_cw = np.asarray(T.translation)
+        sfm[int(Path(img.name).stem)] = (R_cw.T, -R_cw.T @ t_cw)
+    res["registered"] = len(sfm)
+    res["registered_share"] = len(sfm) / n
+    res["points3d"] = rec.num_points3D()
+    res["mean_reprojection_px"] = float(rec.compute_mean_reprojection_error())
+
+    # alignment to the MCS: the frames where the marker is tracked
+    t0 = time.perf_counter()
+    marker = track_marker(spec, folder, picks)
+    both = sorted(set(marker) & set(sfm))
+    res["marker_tracked"] = len(marker)
+    res["alignment_frames"] = len(both)
+    if len(both) < 3:
+        return res
+    src = np.array([sfm[k][1] for k in both])
+    dst = np.array([marker[k].position for k in both])
+    s, R, t = umeyama(src, dst)
+    resid = np.linalg.norm((s * (R @ src.T)).T + t - dst, axis=1) * 1000.0
+    res["alignment"] = {"scale": s, "residual_mm": stats(resid)}
+    res["track_seconds"] = time.perf_counter() - t0
+    truth = {int(k): render_pose(trad[int(k)]) for k in picks}
+    pos, rot, lines = [], [], []
+    for k, (R_sc, c) in sorted(sfm.items()):
+        pose = CameraPose(position=s * R @ c + t, quaternion=geometry.quat_from_matrix(R @ R_sc))
+        e = pose_errors(pose, truth[k])
+        pos.append(e[0])
+        rot.append(e[1])
+        lines.append(json.dumps({"frame": k, "mcs": pose.as_vector("m").tolist()}))
+    (work / "labels.jsonl").write_text("\n".join(lines) + "\n")
+    mpos, mrot = [], []
+    for k, p in marker.items():
+        e = pose_errors(p, truth[k])
+        mpos.append(e[0])
+        mrot.append(e[1])
+    res["sfm_label_error"] = {"position_mm": stats(pos), "rotation_deg": stats(rot)}
+    res["marker_label_error"] = {"position_mm": stats(mpos), "rotation_deg": stats(mrot)}
+    return res
+
+
+# -- part: report ----------------------------------------------------------------------
+
+
+def fmt(v: Any, digits: int = 1) -> str:
+    return "–" if v is None else f"{v:.{digits}f}"
+
+
+def report(results: Path = RESULTS) -> list[str]:
+    """Markdown tables of every part whose JSON is in bench/results."""
+    lines = ["| object | part | seconds | load before → after |", "| --- | --- | --- | --- |"]
+    done: dict[str, dict[str, Any]] = {}
+    for part in PARTS[:-1]:
+        f = results / f"paper-{part}.json"
+        if f.is_file():
+            done[part] = json.loads(f.read_text())
+            j = done[part]
+            lines.append(f"| {part.rsplit('-', 1)[0]} | {part.rsplit('-', 1)[1]} | "
+                         f"{j['seconds']:.0f} | {j['load']['before'][0]:.1f} → "
+                         f"{j['load']['after'][0]:.1f} |")  # fmt: skip
+    lines += ["", "| object | WatchPose kept (0.5/1/2 m) | frames | marker labels mm / ° "
+              "(mean) | traditional video frames → picked | test views (marker visible) |",
+              "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for key in OBJECTS:
+        sets = done.get(f"{key}-sets")
+        if sets is None:
+            continue
+        r = sets["results"]
+        w = r["watchpose"]
+        per = w["summary"].get("kept_per_shell", {})
+        err = w["marker_label_error"]
+        lines.append(f"| {key} | {w['kept']} ({'/'.join(str(v) for v in per.values())}) | "
+                     f"{w['frames']} | {fmt(err['position_mm'].get('mean'), 2)} / "
+                     f"{fmt(err['rotation_deg'].get('mean'), 3)} | "
+                     f"{r['traditional']['video_frames']} → {r['traditional']['picked']} | "
+                     f"{r['test']['views']} ({r['test']['marker_visible']}) |")  # fmt: skip
+    sfm_rows = [(k, done[f"{k}-sfm"]["results"]) for k in OBJECTS if f"{k}-sfm" in done]
+    if sfm_rows:
+        lines += ["", "| object | registered | alignment residual mm (median) | SfM labels mm / ° "
+                  "(mean) | SfM labels mm / ° (median) |", "| --- | --- | --- | --- | --- |"]  # fmt: skip
+        for key, r in sfm_rows:
+            e = r.get("sfm_label_error", {})
+            p, q = e.get("position_mm", {}), e.get("rotation_deg", {})
+            a = r.get("alignment", {}).get("residual_mm", {})
+            lines.append(f"| {key} | {r['registered']}/{r['frames']} "
+                         f"({100 * r['registered_share']:.0f} %) | {fmt(a.get('median'))} | "
+                         f"{fmt(p.get('mean'))} / {fmt(q.get('mean'), 2)} | "
+                         f"{fmt(p.get('median'))} / {fmt(q.get('median'), 2)} |")  # fmt: skip
+    return lines
+
+
+# -- driver ----------------------------------------------------------------------------
+
+
+def result_path(part: str, results: Path = RESULTS) -> Path:
+    return results / f"paper-{part}.json"
+
+
+def run_part(
+    part: str,
+    out: Path,
+    *,
+    force: bool = False,
+    settings: dict[str, Any] | None = None,
+    results: Path = RESULTS,
+    argv: list[str] | None = None,
+    runner: Callable[[str, Path, dict[str, Any]], dict[str, Any]] | None = None,
+) -> Path | None:
+    """Run ``part`` unless its JSON exists (``force``: again); returns the JSON written, or
+    None when skipped. ``runner`` replaces the part's own function (tests)."""
+    settings = settings or {}
+    path = result_path(part, results)
+    if part == "report":
+        print("\n".join(report(results)))
+        return None
+    if path.is_file() and not force:
+        print(f"{part}: done ({path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}); "
+              "--force runs it again")  # fmt: skip
+        return None
+    key, step = part.rsplit("-", 1)
+    spec = OBJECTS[key]
+    load_before = os.getloadavg()
+    t0 = time.perf_counter()
+    if runner is not None:
+        res = runner(part, out, settings)
+    elif step == "sets":
+        res = part_sets(spec, out, settings)
+    else:
+        ensure_sets(spec, out, results)
+        res = part_sfm(spec, out, settings, results)
+    doc = {
+        "part": part,
+        "scale": "paper",
+        "commit": git_commit(),
+        "command": "python -m bench.bench_paper_experiment " + shlex.join(argv or []),
+        "settings": settings,
+        "seconds": time.perf_counter() - t0,
+        "load": {
+            "before": list(load_before),
+            "after": list(os.getloadavg()),
+            "cpus": os.cpu_count(),
+        },
+        "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "results": res,
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n")
+    tmp.replace(path)
+    print(f"{part}: {doc['seconds']:.0f} s → {path}")
+    return path
+
+
+def main(args: argparse.Namespace, argv: list[str]) -> int:
+    lambdas = [float(x) for x in args.paper_lambdas.split(",")] if args.paper_lambdas else None
+    settings = {k: v for k, v in (("lambdas", lambdas), ("target", args.paper_target),
+                ("chunk_frames", args.paper_chunk_frames),
+                ("test_views", args.paper_test_views)) if v}  # fmt: skip
+    run_part(args.part, args.out, force=args.force, settings=settings, argv=argv,
+             results=args.results or RESULTS)  # fmt: skip
+    return 0

@@ -1,0 +1,74 @@
+"""The paper-scale experiment's parts (bench/paper_scale.py): skip, schema, the pieces.
+
+No part is run for real here (each takes tens of minutes); the driver is checked with a
+tiny runner, and the geometry it relies on (Umeyama, the traditional pick) on exact data.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from bench import paper_scale
+from edge import geometry
+
+
+def test_parts_listed() -> None:
+    assert paper_scale.PARTS == ["pump-sets", "pump-sfm", "narrow-bay-sets", "narrow-bay-sfm",
+                                 "report"]  # fmt: skip
+
+
+def test_part_writes_schema_then_skips(tmp_path: Path) -> None:
+    calls: list[str] = []
+
+    def runner(part: str, out: Path, settings: dict[str, Any]) -> dict[str, Any]:
+        calls.append(part)
+        return {"kept": 3, "out": str(out), "settings": settings}
+
+    kw: dict[str, Any] = {"results": tmp_path, "runner": runner, "argv": ["--part", "pump-sets"]}
+    path = paper_scale.run_part("pump-sets", tmp_path / "runs", settings={"lam": 0.1}, **kw)
+    assert path == tmp_path / "paper-pump-sets.json"
+    doc = json.loads(path.read_text())
+    assert set(doc) == {"part", "scale", "commit", "command", "settings", "seconds", "load",
+                        "finished_utc", "results"}  # fmt: skip
+    assert doc["part"] == "pump-sets" and doc["scale"] == "paper"
+    assert doc["command"].endswith("bench.bench_paper_experiment --part pump-sets")
+    assert doc["settings"] == {"lam": 0.1} and doc["results"]["kept"] == 3
+    assert doc["seconds"] >= 0 and len(doc["load"]["before"]) == 3 and doc["load"]["cpus"] >= 1
+    # exists: skipped, the file untouched
+    before = path.read_bytes()
+    assert paper_scale.run_part("pump-sets", tmp_path / "runs", **kw) is None
+    assert calls == ["pump-sets"] and path.read_bytes() == before
+    # --force: run again
+    assert paper_scale.run_part("pump-sets", tmp_path / "runs", force=True, **kw) == path
+    assert calls == ["pump-sets", "pump-sets"]
+
+
+def test_umeyama_recovers_similarity() -> None:
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(40, 3))
+    R = geometry.rodrigues([0.3, -0.7, 1.1])
+    t = np.array([0.2, -1.0, 3.0])
+    s, R_hat, t_hat = paper_scale.umeyama(src, 0.37 * (R @ src.T).T + t)
+    assert s == pytest.approx(0.37, rel=1e-12)
+    np.testing.assert_allclose(R_hat, R, atol=1e-12)
+    np.testing.assert_allclose(t_hat, t, atol=1e-12)
+
+
+def test_traditional_pick_uniform_and_bounded() -> None:
+    pick = paper_scale.traditional_pick(2250, 1800)
+    assert len(pick) == 1800 == len(set(pick.tolist()))
+    assert pick[0] == 0 and pick[-1] == 2249
+    with pytest.raises(ValueError):
+        paper_scale.traditional_pick(10, 11)
+
+
+def test_labels_hash_is_order_and_value_sensitive() -> None:
+    a, b = np.arange(7.0), np.arange(7.0) + 1e-6
+    h = paper_scale.sha256_rows
+    assert h([a, b]) == h([a.copy(), b.copy()])
+    assert h([a, b]) != h([b, a]) and h([a]) != h([b])
