@@ -436,6 +436,24 @@ def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nda
     return s, R, mu_d - s * R @ mu_s
 
 
+def robust_similarity(
+    src: np.ndarray, dst: np.ndarray, rounds: int = 5, floor: float = 0.01
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`umeyama` refitted without the pairs whose residual exceeds 3× the inliers'
+    median (at least ``floor``, metres): a marker pose flipped by the planar ambiguity is
+    metres off and would pull the fit. Returns ``(s, R, t, inlier mask)``."""
+    keep = np.ones(len(src), dtype=bool)
+    s, R, t = umeyama(src, dst)
+    for _ in range(rounds):
+        r = np.linalg.norm((s * (R @ src.T)).T + t - dst, axis=1)
+        new = r <= max(3.0 * float(np.median(r[keep])), floor)
+        if new.sum() < 3 or bool((new == keep).all()):
+            break
+        keep = new
+        s, R, t = umeyama(src[keep], dst[keep])
+    return s, R, t, keep
+
+
 def track_marker(spec: ObjectSpec, folder: Path, picks: np.ndarray) -> dict[int, CameraPose]:
     """The ``aruco`` tracker's camera pose (MCS) on each picked frame it tracks."""
     from edge.types import Intrinsics
@@ -554,9 +572,10 @@ def part_sfm(
         return res
     src = np.array([sfm[k][1] for k in both])
     dst = np.array([marker[k].position for k in both])
-    s, R, t = umeyama(src, dst)
+    s, R, t, inl = robust_similarity(src, dst)
     resid = np.linalg.norm((s * (R @ src.T)).T + t - dst, axis=1) * 1000.0
-    res["alignment"] = {"scale": s, "residual_mm": stats(resid)}
+    res["alignment"] = {"scale": s, "inliers": int(inl.sum()), "residual_mm": stats(resid[inl]),
+                        "residual_all_mm": stats(resid)}  # fmt: skip
     res["track_seconds"] = time.perf_counter() - t0
     truth = {int(k): render_pose(trad[int(k)]) for k in picks}
     pos, rot, lines = [], [], []

@@ -59,6 +59,18 @@ def test_umeyama_recovers_similarity() -> None:
     np.testing.assert_allclose(t_hat, t, atol=1e-12)
 
 
+def test_robust_similarity_ignores_flipped_marker_poses() -> None:
+    rng = np.random.default_rng(1)
+    src = rng.normal(size=(50, 3))
+    R = geometry.rodrigues([-0.2, 0.4, 2.0])
+    dst = 2.5 * (R @ src.T).T + np.array([1.0, 0.0, -0.5]) + rng.normal(scale=0.002, size=(50, 3))
+    dst[[3, 17, 40]] += np.array([3.0, -1.0, 0.5])  # three poses metres off
+    s, R_hat, _, keep = paper_scale.robust_similarity(src, dst)
+    assert keep.sum() == 47 and not keep[[3, 17, 40]].any()
+    assert s == pytest.approx(2.5, rel=1e-3)
+    assert geometry.rotation_error_deg_matrices(R_hat, R) < 0.1
+
+
 def test_traditional_pick_uniform_and_bounded() -> None:
     pick = paper_scale.traditional_pick(2250, 1800)
     assert len(pick) == 1800 == len(set(pick.tolist()))
