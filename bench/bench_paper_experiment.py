@@ -198,6 +198,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="sets part: kept images to collect (default: 1800)")  # fmt: skip
     p.add_argument("--paper-chunk-frames", type=int, default=0,
                    help="sets part: frames per collection chunk (default: 1500)")  # fmt: skip
+    p.add_argument("--paper-epochs", type=int, default=0,
+                   help="regressor part: epochs (default: bench.paper_scale.REG_TRAIN)")  # fmt: skip
+    p.add_argument("--paper-runs", default="", help="regressor part: only these runs, "
+                   "comma-separated (default: all)")  # fmt: skip
     p.add_argument("--paper-test-views", type=int, default=0,
                    help="sets part: test views (default: 200)")  # fmt: skip
     p.add_argument(

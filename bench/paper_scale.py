@@ -112,7 +112,7 @@ OBJECTS = {
         "narrow-bay", "narrow-bay", "configs/paper-narrow-bay.toml", 40, 41, 4040
     ),
 }
-PER_OBJECT = ("sets", "sfm")
+PER_OBJECT = ("sets", "sfm", "regressor", "map")
 PARTS = [f"{o}-{p}" for o in OBJECTS for p in PER_OBJECT] + ["report"]
 
 
@@ -596,6 +596,309 @@ def part_sfm(
     return res
 
 
+def ensure_sfm(spec: ObjectSpec, out: Path, results: Path) -> None:
+    """Rerun the SfM part's work when its labels are missing under ``out`` (COLMAP's mapper
+    on two threads is not bit-reproducible: the JSON of that rerun is not rewritten, its
+    registered count is logged beside the committed one)."""
+    if (obj_dir(out, spec) / "sfm" / "labels.jsonl").is_file():
+        return
+    log.info("%s: the SfM labels are missing: running the SfM part's work again", spec.key)
+    res = part_sfm(spec, out, {}, results)
+    committed = results / f"paper-{spec.key}-sfm.json"
+    if committed.is_file():
+        log.info("%s: SfM registered %s frames now, %s in %s", spec.key, res.get("registered"),
+                 json.loads(committed.read_text())["results"].get("registered"), committed)  # fmt: skip
+
+
+# -- part: regressor -------------------------------------------------------------------
+
+# The regressor of every run (the project's, as `watchpose new-object` trains it: the
+# pretrained efficientnet-lite0 with its first 15 blocks frozen and cached, the 6-D
+# rotation head, learned loss weights), the same settings and epochs for every set.
+REG_NET: dict[str, Any] = {"backbone": "efficientnet-lite0", "width": 224, "height": 126, "rotation": "6d",
+           "freeze_blocks": 15}  # fmt: skip
+REG_TRAIN: dict[str, Any] = {"loss": "learned", "epochs": 15, "batch": 32, "seed": 0}
+# the paper's augmentation (§4.3.2): each image rotated 4 times (in-plane, a roll of the
+# camera about its axis: exact), then each of those and the original zoomed 4 times about
+# the principal point to imitate 0.9, 0.8, 0.7 and 0.6 × the camera distance (the camera
+# moved along its axis: exact for a plane at the object's depth): 25 images per image
+AUG_ROLLS_DEG = (-20.0, -10.0, 10.0, 20.0)
+AUG_DISTANCES = (0.9, 0.8, 0.7, 0.6)
+
+
+@dataclass
+class ImageSet:
+    """Full-resolution image paths with their MCS poses (metres)."""
+
+    paths: list[Path]
+    poses: list[CameraPose]
+    intrinsics: Any
+
+    def poses_mm(self) -> np.ndarray:
+        return np.stack([p.as_vector("mm") for p in self.poses])
+
+
+def watchpose_set(d: Path, clean: bool) -> ImageSet:
+    """The collected images (or their marker-free twins) with the marker labels in the MCS."""
+    from edge.collection.object_calibration import ObjectCalibration
+    from edge.dataset import Dataset
+
+    ds = Dataset.open(d / "watchpose", check_images=False)
+    calib = ObjectCalibration.load(d / "calibration.json")
+    paths, poses = [], []
+    for r in ds.records:
+        s = r.sample
+        paths.append(d / "watchpose-clean" / clean_name(r.session_id, s.frame_index)
+                     if clean else ds.root / r.image)  # fmt: skip
+        poses.append(calib.to_mcs(s.pose) if s.pose_frame == "object" else s.pose)
+    return ImageSet(paths, poses, ds.intrinsics)
+
+
+def render_set(folder: Path, clean: bool, picks: np.ndarray | None = None,
+               labels: dict[int, CameraPose] | None = None) -> ImageSet:  # fmt: skip
+    """A ``sim render`` folder's frames (``picks``; all when None) with their true MCS
+    poses, or with ``labels`` (frame → pose) for the frames that have one."""
+    from edge.types import Intrinsics
+
+    truth = read_render_truth(folder)
+    ks = range(len(truth)) if picks is None else [int(k) for k in picks]
+    paths, poses = [], []
+    for k in ks:
+        if labels is not None and k not in labels:
+            continue
+        paths.append(folder / ("clean" if clean else "frames") / f"{k:06d}.png")
+        poses.append(labels[k] if labels is not None else render_pose(truth[k]))
+    return ImageSet(paths, poses, Intrinsics.load(folder / "intrinsics.json"))
+
+
+def sfm_labels(d: Path) -> dict[int, CameraPose]:
+    out = {}
+    for line in (d / "sfm" / "labels.jsonl").read_text().splitlines():
+        o = json.loads(line)
+        v = np.asarray(o["mcs"], dtype=np.float64)
+        out[int(o["frame"])] = CameraPose(position=v[:3], quaternion=v[3:])
+    return out
+
+
+def augmented_images(
+    img: np.ndarray, pose_mm: np.ndarray, K: np.ndarray, centre_mm: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The image, its 4 rolls, and 4 zooms of each of those five (module constants), with
+    their poses (mm, camera→world quaternion)."""
+    import math
+
+    h, w = img.shape[:2]
+    c = (float(K[0, 2]), float(K[1, 2]))
+    rolled = [(img, pose_mm)]
+    for a in AUG_ROLLS_DEG:
+        M = cv2.getRotationMatrix2D(c, a, 1.0)  # pixels turn by −a: the camera rolls by +a
+        R = geometry.matrix_from_quat(pose_mm[3:]) @ geometry.rodrigues([0.0, 0.0, math.radians(a)])
+        p = pose_mm.copy()
+        p[3:] = geometry.quat_from_matrix(R)
+        rolled.append((cv2.warpAffine(img, M, (w, h), borderMode=cv2.BORDER_REFLECT), p))
+    out = []
+    for im, p in rolled:
+        out.append((im, p))
+        z = geometry.matrix_from_quat(p[3:])[:, 2]
+        depth = float(np.dot(centre_mm - p[:3], z))  # the object's depth along the axis
+        for f in AUG_DISTANCES:
+            M = cv2.getRotationMatrix2D(c, 0.0, 1.0 / f)
+            q = p.copy()
+            q[:3] = p[:3] + (1.0 - f) * depth * z
+            out.append((cv2.warpAffine(im, M, (w, h), flags=cv2.INTER_AREA,
+                                       borderMode=cv2.BORDER_REFLECT), q))  # fmt: skip
+    return out
+
+
+def load_train(
+    images: ImageSet, spec: Any, object_id: str, augment_centre_mm: np.ndarray | None = None
+) -> Any:
+    """:class:`models.data.TrainData` of ``images`` (preprocessed for ``spec``), augmented
+    about ``augment_centre_mm`` when given."""
+    from edge.localization import crop_resize, input_intrinsics
+    from models.data import TrainData
+
+    imgs, poses = [], []
+    for path, pose in zip(images.paths, images.poses):
+        img = imread(path)
+        p = pose.as_vector("mm")
+        pairs = [(img, p)] if augment_centre_mm is None else augmented_images(
+            img, p, images.intrinsics.K, augment_centre_mm)  # fmt: skip
+        for im, q in pairs:
+            imgs.append(crop_resize(im, spec))
+            poses.append(q)
+    return TrainData(np.stack(imgs), np.stack(poses), object_id, "mcs",
+                     input_intrinsics(images.intrinsics, spec), [], [])  # fmt: skip
+
+
+def part_regressor(spec: ObjectSpec, out: Path, settings: dict[str, Any]) -> dict[str, Any]:
+    """Train the regressor on each training set and test it (module doc, Tables 2–4)."""
+    from edge.localization import Evaluation, mean_pose
+    from models.nets import NetConfig, input_spec
+    from models.train import Inputs, TrainConfig, fit, predict
+    from plugins.sim.scene import Scene
+
+    d = obj_dir(out, spec)
+    net = NetConfig(**REG_NET)
+    ispec = input_spec(net)
+    cfg = TrainConfig(net=net, threads=int(settings.get("threads") or 2),
+                      **{**REG_TRAIN, **({"epochs": int(settings["epochs"])}
+                                         if settings.get("epochs") else {})})  # fmt: skip
+    sc = Scene.load(spec.scene)
+    pl = sc.primary
+    centre_mm = 1000.0 * (pl.R_world_mcs.T @ (sc.reference_m - pl.t_world_mcs))
+    n = len(watchpose_set(d, clean=True).paths)
+    trad_folder = d / "traditional"
+    picks = traditional_pick(len(read_render_truth(trad_folder)), n)
+    sfm = sfm_labels(d)
+    t0 = time.perf_counter()
+    tests = {"test_clean": render_set(d / "test", clean=True),
+             "test_marker": render_set(d / "test", clean=False)}  # fmt: skip
+    test_data = {k: load_train(v, ispec, spec.scene) for k, v in tests.items()}
+    res: dict[str, Any] = {"object": spec.key, "net": REG_NET, "train": cfg.to_dict(),
+                           "rolls_deg": list(AUG_ROLLS_DEG), "zoom_distances": list(AUG_DISTANCES),
+                           "test_load_seconds": time.perf_counter() - t0, "runs": {}}  # fmt: skip
+    runs: list[tuple[str, Callable[[], ImageSet], bool]] = [
+        ("traditional_truth", lambda: render_set(trad_folder, True, picks), False),
+        ("traditional_sfm", lambda: render_set(trad_folder, True, picks, sfm), False),
+        ("watchpose", lambda: watchpose_set(d, clean=True), False),
+        ("watchpose_with_marker", lambda: watchpose_set(d, clean=False), False),
+        ("traditional_sfm_augmented", lambda: render_set(trad_folder, True, picks, sfm), True),
+        ("watchpose_augmented", lambda: watchpose_set(d, clean=True), True),
+    ]
+    only = settings.get("runs")
+    for name, make, aug in runs:
+        if only and name not in only:
+            continue
+        t0 = time.perf_counter()
+        train = load_train(make(), ispec, spec.scene, centre_mm if aug else None)
+        load_s = time.perf_counter() - t0
+        log.info("%s regressor %s: %d images (%.0f s to load)", spec.key, name, len(train), load_s)
+        fitted = fit(cfg, train, None, None, progress=True)
+        base = mean_pose(train.poses)
+        run: dict[str, Any] = {"train_images": len(train), "load_seconds": load_s,
+                               "train_seconds": fitted.seconds,
+                               "cache_seconds": fitted.cache_seconds,
+                               "epoch_seconds": fitted.epoch_seconds}  # fmt: skip
+        for tname, test in test_data.items():
+            pred = predict(fitted.model, Inputs(fitted.model, test.images, ispec), len(test))
+            ev = Evaluation(truth=test.poses, pred=pred, baseline_pose=base)
+            bs = ev.baseline_summary()
+            run[tname] = {"model": ev.summary().to_dict(),
+                          "mean_pose_baseline": None if bs is None else bs.to_dict()}  # fmt: skip
+        res["runs"][name] = run
+        m = run["test_clean"]["model"]
+        log.info("%s regressor %s: %.1f mm / %.2f° mean on the clean test views (%.0f s)", spec.key,
+                 name, m["position_mm"]["mean"], m["rotation_deg"]["mean"], time.perf_counter() - t0)  # fmt: skip
+    return res
+
+
+# -- part: map -------------------------------------------------------------------------
+
+
+def write_dataset(root: Path, images: ImageSet, scene: str, object_id: str, labels: str) -> Path:
+    """A WatchPose dataset of ``images`` with their poses as its labels (MCS), written by the
+    ``dataset`` sink as a collection session writes one (``labels`` names where they came
+    from, recorded as the samples' tracker)."""
+    import shutil
+
+    from plugins.sim.scene import Scene
+
+    shutil.rmtree(root, ignore_errors=True)
+    host = PluginHost()
+    sink = host.create("sink", "dataset", PluginContext(host=host, out_dir=root),
+                       {"min_free_mb": 0.0, "warn_free_mb": 0.0, "fsync": False})  # fmt: skip
+    rig = Scene.load(scene).primary.rig
+    sink.open(SessionInfo(session_id=f"paper-{labels}", started_unix_s=0.0, camera="sim",
+                          tracker=labels, sinks=["dataset"], intrinsics=images.intrinsics,
+                          rig=rig, out_dir=root,
+                          config={"collect": {"object_id": object_id, "lambdas": [0.0]}}))  # fmt: skip
+    try:
+        for k, (path, pose) in enumerate(zip(images.paths, images.poses)):
+            frame = Frame(imread(path), k * 100_000_000, images.intrinsics, "replay", k)
+            sink.on_sample(Sample(frame_index=k, t_ns=frame.t_ns, pose=pose, pose_frame="mcs",
+                                  tracker=labels), frame)  # fmt: skip
+    finally:
+        sink.close(SessionSummary(f"paper-{labels}"))
+    return root
+
+
+def localize_views(map_dir: Path, test: ImageSet, calib: Any) -> dict[str, Any]:
+    """Each test view on its own (no prior, no tracking: a full relocalization) with the
+    ``feature-map`` estimator: the share localized confidently and their errors (MCS)."""
+    from edge.localization.evaluation import summarise
+
+    host = PluginHost()
+    est = host.create("estimator", "feature-map", PluginContext(host=host), {"map": str(map_dir)})
+    in_object_frame = calib is not None and est.map.frame == "object"
+    pos, rot, ms = [], [], []
+    for i, (path, true) in enumerate(zip(test.paths, test.poses)):
+        image = imread(path)
+        est.reset()
+        t0 = time.perf_counter()
+        e = est.locate(Frame(image, 0, test.intrinsics, "replay", i))
+        ms.append(1000.0 * (time.perf_counter() - t0))
+        if not e.confident or e.pose is None:
+            continue
+        p = calib.to_mcs(e.pose) if in_object_frame else e.pose
+        ep, er = pose_errors(p, true)
+        pos.append(ep)
+        rot.append(er)
+    out: dict[str, Any] = {"views": len(test.paths), "confident": len(pos),
+                           "confident_share": len(pos) / max(1, len(test.paths)),
+                           "position_mm": stats(pos), "rotation_deg": stats(rot),
+                           "ms_per_view": stats(ms)}  # fmt: skip
+    if pos:
+        out["summary"] = summarise(np.asarray(pos), np.asarray(rot)).to_dict()
+    return out
+
+
+def part_map(spec: ObjectSpec, out: Path, settings: dict[str, Any]) -> dict[str, Any]:
+    """The feature map built from each set and the ``feature-map`` estimator on the test
+    views (module doc)."""
+    from edge.collection.object_calibration import ObjectCalibration
+    from edge.localization import build_map
+
+    d = obj_dir(out, spec)
+    calib = ObjectCalibration.load(d / "calibration.json")
+    trad_folder = d / "traditional"
+    n = len(watchpose_set(d, clean=True).paths)
+    picks = traditional_pick(len(read_render_truth(trad_folder)), n)
+    test = render_set(d / "test", clean=True)
+    sets: list[tuple[str, Callable[[], Path]]] = [
+        ("watchpose", lambda: d / "watchpose"),
+        ("traditional_sfm", lambda: write_dataset(
+            d / "dataset-traditional-sfm", render_set(trad_folder, False, picks, sfm_labels(d)),
+            spec.scene, spec.scene, "sfm")),
+        ("traditional_truth", lambda: write_dataset(
+            d / "dataset-traditional-truth", render_set(trad_folder, False, picks), spec.scene,
+            spec.scene, "truth")),
+    ]  # fmt: skip
+    res: dict[str, Any] = {"object": spec.key, "maps": {}}
+    only = settings.get("runs")
+    for name, make in sets:
+        if only and name not in only:
+            continue
+        t0 = time.perf_counter()
+        ds = make()
+        write_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        report = build_map(ds, d / f"map-{name}", write_refined=False)
+        build_s = time.perf_counter() - t0
+        log.info("%s map %s: built in %.0f s", spec.key, name, build_s)
+        t0 = time.perf_counter()
+        loc = localize_views(d / f"map-{name}", test, calib)
+        rep = report.to_dict()
+        res["maps"][name] = {"dataset_seconds": write_s, "build_seconds": build_s,
+                             "localize_seconds": time.perf_counter() - t0,
+                             "map": {k: v for k, v in rep.items()
+                                     if isinstance(v, (int, float)) and not isinstance(v, bool)},
+                             "test_clean": loc}  # fmt: skip
+        log.info("%s map %s: %d of %d test views confident", spec.key, name, loc["confident"],
+                 loc["views"])  # fmt: skip
+    return res
+
+
 # -- part: report ----------------------------------------------------------------------
 
 
@@ -682,9 +985,14 @@ def run_part(
         res = runner(part, out, settings)
     elif step == "sets":
         res = part_sets(spec, out, settings)
-    else:
+    elif step == "sfm":
         ensure_sets(spec, out, results)
         res = part_sfm(spec, out, settings, results)
+    else:
+        ensure_sets(spec, out, results)
+        ensure_sfm(spec, out, results)
+        run = part_regressor if step == "regressor" else part_map
+        res = run(spec, out, settings)
     doc = {
         "part": part,
         "scale": "paper",
@@ -712,7 +1020,8 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
     lambdas = [float(x) for x in args.paper_lambdas.split(",")] if args.paper_lambdas else None
     settings = {k: v for k, v in (("lambdas", lambdas), ("target", args.paper_target),
                 ("chunk_frames", args.paper_chunk_frames),
-                ("test_views", args.paper_test_views)) if v}  # fmt: skip
+                ("test_views", args.paper_test_views), ("epochs", args.paper_epochs),
+                ("runs", [r for r in args.paper_runs.split(",") if r])) if v}  # fmt: skip
     run_part(args.part, args.out, force=args.force, settings=settings, argv=argv,
              results=args.results or RESULTS)  # fmt: skip
     return 0

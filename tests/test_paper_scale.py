@@ -18,8 +18,10 @@ from edge import geometry
 
 
 def test_parts_listed() -> None:
-    assert paper_scale.PARTS == ["pump-sets", "pump-sfm", "narrow-bay-sets", "narrow-bay-sfm",
-                                 "report"]  # fmt: skip
+    assert paper_scale.PARTS == [
+        "pump-sets", "pump-sfm", "pump-regressor", "pump-map",
+        "narrow-bay-sets", "narrow-bay-sfm", "narrow-bay-regressor", "narrow-bay-map", "report",
+    ]  # fmt: skip
 
 
 def test_part_writes_schema_then_skips(tmp_path: Path) -> None:
