@@ -927,7 +927,7 @@ def report(results: Path = RESULTS) -> list[str]:
             continue
         r = sets["results"]
         w = r["watchpose"]
-        per = w["summary"].get("kept_per_shell", {})
+        per = w["kept_per_shell"]
         err = w["marker_label_error"]
         lines.append(f"| {key} | {w['kept']} ({'/'.join(str(v) for v in per.values())}) | "
                      f"{w['frames']} | {fmt(err['position_mm'].get('mean'), 2)} / "
@@ -946,7 +946,89 @@ def report(results: Path = RESULTS) -> list[str]:
                          f"({100 * r['registered_share']:.0f} %) | {fmt(a.get('median'))} | "
                          f"{fmt(p.get('mean'))} / {fmt(q.get('mean'), 2)} | "
                          f"{fmt(p.get('median'))} / {fmt(q.get('median'), 2)} |")  # fmt: skip
+    lines += regressor_tables(done)
+    lines += map_table(done)
     return lines
+
+
+# the paper's traditional / WatchPose ratios of the mean errors (location, orientation)
+PAPER_RATIOS = {"original": (4.7, 3.9), "augmented": (23.0, 15.0)}
+HEAD = ("| n | mean mm | mean ° | median mm | median ° | ≤10 mm/1° | ≤20 mm/2° | ≤50 mm/5° |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |")  # fmt: skip
+
+
+def summary_cells(sm: dict[str, Any]) -> str:
+    w = list(sm["within"].values())
+    return (f"{sm['n']} | {sm['position_mm']['mean']:.1f} | {sm['rotation_deg']['mean']:.2f} | "
+            f"{sm['position_mm']['median']:.1f} | {sm['rotation_deg']['median']:.2f} | "
+            + " | ".join(f"{100 * x:.0f} %" for x in w) + " |")  # fmt: skip
+
+
+def regressor_tables(done: dict[str, dict[str, Any]]) -> list[str]:
+    """Tables 2, 3 and 4 (the paper's layout) of every regressor part done."""
+    lines: list[str] = []
+    for key in OBJECTS:
+        j = done.get(f"{key}-regressor")
+        if j is None:
+            continue
+        runs = j["results"]["runs"]
+
+        def row(
+            label: str, run: str, test: str = "test_clean", runs: dict[str, Any] = runs
+        ) -> str | None:
+            if run not in runs:
+                return None
+            return f"| {label} | " + summary_cells(runs[run][test]["model"])
+
+        tables = [
+            (f"Table 2 ({key}, original images, trained and tested without the marker)", [
+                row("traditional, SfM labels", "traditional_sfm"),
+                row("traditional, true labels", "traditional_truth"),
+                row("WatchPose", "watchpose")]),
+            (f"Table 3 ({key}, WatchPose, train / test with or without the marker)", [
+                row("without / without", "watchpose"),
+                row("without / with", "watchpose", "test_marker"),
+                row("with / without", "watchpose_with_marker"),
+                row("with / with", "watchpose_with_marker", "test_marker")]),
+            (f"Table 4 ({key}, augmented)", [
+                row("traditional, SfM labels", "traditional_sfm_augmented"),
+                row("WatchPose", "watchpose_augmented")]),
+        ]  # fmt: skip
+        for title, rows in tables:
+            got = [r for r in rows if r is not None]
+            if got:
+                lines += ["", title, "", "| set " + HEAD[0], "| --- " + HEAD[1], *got]
+        for kind, (a, b) in (("original", ("traditional_sfm", "watchpose")),
+                             ("augmented", ("traditional_sfm_augmented", "watchpose_augmented"))):  # fmt: skip
+            if a in runs and b in runs:
+                ma, mb = runs[a]["test_clean"]["model"], runs[b]["test_clean"]["model"]
+                rl = ma["position_mm"]["mean"] / mb["position_mm"]["mean"]
+                ro = ma["rotation_deg"]["mean"] / mb["rotation_deg"]["mean"]
+                pl, po = PAPER_RATIOS[kind]
+                lines.append(f"\n{key}, {kind}: traditional / WatchPose mean error {rl:.2f}× "
+                             f"location, {ro:.2f}× orientation (paper {pl}×, {po}×)")  # fmt: skip
+    return lines
+
+
+def map_table(done: dict[str, dict[str, Any]]) -> list[str]:
+    """The feature-map estimator built from each set, on the test views."""
+    rows = []
+    for key in OBJECTS:
+        j = done.get(f"{key}-map")
+        if j is None:
+            continue
+        for name, m in j["results"]["maps"].items():
+            t = m["test_clean"]
+            p, q = t["position_mm"], t["rotation_deg"]
+            rows.append(f"| {key} | {name} | {m['map'].get('views')} | {m['map'].get('points')} | "
+                        f"{m['build_seconds']:.0f} | {100 * t['confident_share']:.0f} % | "
+                        f"{fmt(p.get('mean'))} / {fmt(q.get('mean'), 2)} | "
+                        f"{fmt(p.get('median'))} / {fmt(q.get('median'), 2)} |")  # fmt: skip
+    if not rows:
+        return []
+    return ["", "| object | map from | views | points | build s | test views confident | "
+            "mm / ° (mean) | mm / ° (median) |", "| --- | --- | --- | --- | --- | --- | --- | --- |",
+            *rows]  # fmt: skip
 
 
 # -- driver ----------------------------------------------------------------------------

@@ -86,3 +86,27 @@ def test_labels_hash_is_order_and_value_sensitive() -> None:
     h = paper_scale.sha256_rows
     assert h([a, b]) == h([a.copy(), b.copy()])
     assert h([a, b]) != h([b, a]) and h([a]) != h([b])
+
+
+def _summary(mm: float, deg: float) -> dict[str, Any]:
+    return {"n": 200, "position_mm": {"median": mm, "mean": mm},
+            "rotation_deg": {"median": deg, "mean": deg},
+            "within": {"10mm_1deg": 0.0, "20mm_2deg": 0.25, "50mm_5deg": 0.5}}  # fmt: skip
+
+
+def test_report_tables_and_ratios(tmp_path: Path) -> None:
+    runs = {name: {"test_clean": {"model": _summary(mm, deg)},
+                   "test_marker": {"model": _summary(mm + 1, deg + 1)}}
+            for name, mm, deg in (("traditional_sfm", 300.0, 6.0), ("watchpose", 100.0, 2.0),
+                                  ("watchpose_with_marker", 120.0, 3.0))}  # fmt: skip
+    doc = {"seconds": 12.0, "load": {"before": [1.0, 1.0, 1.0], "after": [2.0, 2.0, 2.0]},
+           "results": {"runs": runs}}  # fmt: skip
+    (tmp_path / "paper-pump-regressor.json").write_text(json.dumps(doc))
+    lines = paper_scale.report(tmp_path)
+    assert "| pump | regressor | 12 | 1.0 → 2.0 |" in lines
+    assert "| WatchPose | 200 | 100.0 | 2.00 | 100.0 | 2.00 | 0 % | 25 % | 50 % |" in lines
+    assert "| with / with | 200 | 121.0 | 4.00 | 121.0 | 4.00 | 0 % | 25 % | 50 % |" in lines
+    ratio = [x for x in lines if "traditional / WatchPose" in x]
+    assert ratio == ["\npump, original: traditional / WatchPose mean error 3.00× location, "
+                     "3.00× orientation (paper 4.7×, 3.9×)"]  # fmt: skip
+    assert not any("Table 4" in x for x in lines)  # no augmented run: no table
