@@ -1062,6 +1062,7 @@ def run_part(
     key, step = part.rsplit("-", 1)
     spec = OBJECTS[key]
     load_before = os.getloadavg()
+    commit = git_commit()  # the code that runs (a commit made meanwhile is not it)
     t0 = time.perf_counter()
     if runner is not None:
         res = runner(part, out, settings)
@@ -1078,7 +1079,7 @@ def run_part(
     doc = {
         "part": part,
         "scale": "paper",
-        "commit": git_commit(),
+        "commit": commit,
         "command": "python -m bench.bench_paper_experiment " + shlex.join(argv or []),
         "settings": settings,
         "seconds": time.perf_counter() - t0,
