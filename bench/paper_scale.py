@@ -94,15 +94,16 @@ class ObjectSpec:
 # The WatchPose collection (the same for both objects; docs/models.md says why): the paper's
 # shells, λ per shell ∝ 1/r (the operator walks at a constant speed, so a constant λ keeps
 # 4× fewer views a frame on the 2 m ball than on the 0.5 m one: λ·r = 2.5 cm of walk between
-# kept views on every shell); each ball filled until every target of it within REACH of a
-# kept view is covered (goal coverage 1: the operator is sent on to the next ball only when
-# this one is full, not at 90 % of the default reach 0.25, which ~100 views reach); the
-# session run in chunks of CHUNK_FRAMES frames (``--resume``) until TARGET_KEPT images are
-# kept, at most MAX_CHUNKS chunks.
+# kept views on every shell); the coverage reach REACH instead of the default 0.25 (which
+# ~100 views reach: at the configs' goal coverage 0.9 the operator moved on to the next ball
+# after ~100 views, then kept the rest on the last ball; at 0.1 the 1 m ball held ~620 views
+# at 90 %; a goal of 1.0 instead left the operator chasing unreachable targets, 5 s each:
+# 6 % of the frames kept); the session run in chunks of CHUNK_FRAMES frames (``--resume``)
+# until TARGET_KEPT images are kept, at most MAX_CHUNKS chunks.
 SHELLS = (0.5, 1.0, 2.0)
 LAMBDAS = (0.05, 0.025, 0.0125)
 REACH = 0.1
-GOAL_COVERAGE = 1.0
+GOAL_COVERAGE = 0.9
 TARGET_KEPT = 1800
 CHUNK_FRAMES = 1000
 MAX_CHUNKS = 18
