@@ -34,6 +34,17 @@ pump-room pump set with the Nestmarker placed as the paper places it, ``configs/
   which the ``aruco`` tracker tracks the marker. Its JSON: the share of frames registered,
   the alignment residual, the SfM labels' error against the truth, the times.
   ``OUT/OBJ/sfm/labels.jsonl`` keeps the labels (MCS, metres) for the later parts.
+* ``OBJ-regressor`` — the pose regressor (:data:`REG_NET`, :data:`REG_TRAIN`: the
+  pretrained efficientnet-lite0, the same settings and epochs for every run) trained on the
+  traditional set (true labels; SfM labels, its registered frames), the WatchPose set
+  (without the marker: the twins; with it), and augmented (the paper's 4 rotations × 4
+  zooms: :func:`augmented_images`) traditional-SfM and WatchPose sets, each tested on the
+  test views without and with the marker: Tables 2–4. ``--paper-runs`` picks runs.
+* ``OBJ-map`` — the feature map (``edge.localization.build_map``) of the WatchPose set (its
+  marker labels), of the traditional set with its SfM labels and with its true labels
+  (each written as a dataset by the ``dataset`` sink), and the ``feature-map`` estimator on
+  every test view on its own (no prior, no tracking): the share localized confidently and
+  their errors.
 * ``report`` — the tables of every part whose JSON exists (Markdown on stdout).
 
 Each part writes ``bench/results/paper-PART.json`` (numbers only, with the commit, the
