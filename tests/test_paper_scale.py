@@ -110,3 +110,33 @@ def test_report_tables_and_ratios(tmp_path: Path) -> None:
     assert ratio == ["\npump, original: traditional / WatchPose mean error 3.00× location, "
                      "3.00× orientation (paper 4.7×, 3.9×)"]  # fmt: skip
     assert not any("Table 4" in x for x in lines)  # no augmented run: no table
+
+
+def test_missing_sets_regenerated_and_checked(tmp_path: Path, monkeypatch: Any) -> None:
+    """A later part regenerates missing sets with the committed settings and refuses sets
+    whose labels differ from the committed ones."""
+    spec = paper_scale.OBJECTS["pump"]
+    committed = {"settings": {"target": 60},
+                 "results": {k: {"labels_sha256": "abc"} for k in ("watchpose", "traditional", "test")}}  # fmt: skip
+    (tmp_path / "paper-pump-sets.json").write_text(json.dumps(committed))
+    seen: list[dict[str, Any]] = []
+
+    def fake_sets(s: Any, out: Path, settings: dict[str, Any]) -> dict[str, Any]:
+        seen.append(settings)
+        return {k: {"labels_sha256": sha} for k, sha in
+                (("watchpose", "abc"), ("traditional", "abc"), ("test", hashes.pop(0)))}  # fmt: skip
+
+    hashes = ["abc", "other"]
+    monkeypatch.setattr(paper_scale, "part_sets", fake_sets)
+    paper_scale.ensure_sets(spec, tmp_path / "runs", tmp_path)  # same labels: fine
+    with pytest.raises(RuntimeError, match="test labels differ"):
+        paper_scale.ensure_sets(spec, tmp_path / "runs", tmp_path)
+    assert seen == [{"target": 60}, {"target": 60}]
+    # present: nothing regenerated
+    d = tmp_path / "runs" / "pump"
+    for f in ("watchpose/manifest.json", "watchpose-truth.jsonl", "traditional/manifest.json",
+              "test/manifest.json"):  # fmt: skip
+        (d / f).parent.mkdir(parents=True, exist_ok=True)
+        (d / f).write_text("{}")
+    paper_scale.ensure_sets(spec, tmp_path / "runs", tmp_path)
+    assert len(seen) == 2
