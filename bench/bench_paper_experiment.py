@@ -195,9 +195,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--paper-lambdas", default="", help="sets part: λ per shell, e.g. "
                    "0.05,0.025,0.0125 (default: bench.paper_scale.LAMBDAS)")  # fmt: skip
     p.add_argument("--paper-target", type=int, default=0,
-                   help="sets part: kept images to collect (default: 1800)")  # fmt: skip
-    p.add_argument("--paper-chunk-frames", type=int, default=0,
-                   help="sets part: frames per collection chunk (default: 1500)")  # fmt: skip
+                   help="sets part: the kept images the traditional video is sized for (default: 1800)")  # fmt: skip
+    p.add_argument("--paper-max-frames", type=int, default=0,
+                   help="sets part: the collection's frame limit (default: 14000)")  # fmt: skip
     p.add_argument("--paper-epochs", type=int, default=0,
                    help="regressor part: epochs (default: bench.paper_scale.REG_TRAIN)")  # fmt: skip
     p.add_argument("--paper-runs", default="", help="regressor part: only these runs, "

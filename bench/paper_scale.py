@@ -107,17 +107,19 @@ class ObjectSpec:
 # 4× fewer views a frame on the 2 m ball than on the 0.5 m one: λ·r = 2.5 cm of walk between
 # kept views on every shell); the coverage reach REACH instead of the default 0.25 (which
 # ~100 views reach: at the configs' goal coverage 0.9 the operator moved on to the next ball
-# after ~100 views, then kept the rest on the last ball; at 0.1 the 1 m ball held ~620 views
-# at 90 %; a goal of 1.0 instead left the operator chasing unreachable targets, 5 s each:
-# 6 % of the frames kept); the session run in chunks of CHUNK_FRAMES frames (``--resume``)
-# until TARGET_KEPT images are kept, at most MAX_CHUNKS chunks.
+# after ~100 views, then kept the rest on the last ball; at 0.1 the 1 m ball held ~640 views
+# at 90 %). One session, with new-object's goal sink: it ends the session once every ball
+# is at GOAL_COVERAGE, and gives up a ball that brought no new view in STALL_FRAMES
+# frames (the hint goes on to the next ball below the goal): without it a session stalled
+# at 0.5 m with 89.7 % coverage, 6 views in 1 000 frames, and never reached the 2 m ball.
+# At most MAX_FRAMES frames. TARGET_KEPT sizes the traditional video.
 SHELLS = (0.5, 1.0, 2.0)
 LAMBDAS = (0.05, 0.025, 0.0125)
 REACH = 0.1
 GOAL_COVERAGE = 0.9
 TARGET_KEPT = 1800
-CHUNK_FRAMES = 1000
-MAX_CHUNKS = 18
+STALL_FRAMES = 300
+MAX_FRAMES = 14000
 OBJECTS = {
     "pump": ObjectSpec("pump", "pump-plinth", "configs/demo.toml", 30, 31, 3030),
     "narrow-bay": ObjectSpec(
@@ -285,16 +287,44 @@ def sets_done(d: Path) -> bool:
                "traditional/manifest.json", "test/manifest.json"))  # fmt: skip
 
 
+def render_other_sets(spec: ObjectSpec, d: Path, fps: float, test_views: int) -> dict[str, Any]:
+    """The traditional video at ``fps`` and the test views (run beside the collection, in a
+    process of its own: neither depends on it)."""
+    from plugins.sim.scene import Scene
+
+    cam_opts = camera_options(ROOT / spec.config)
+    t0 = time.perf_counter()
+    n_video = sim_render(d / "traditional", {**cam_opts, "scene": spec.scene,
+                         "trajectory": "traditional", "fps": fps, "seed": spec.traditional_seed,
+                         "render_clean": True})  # fmt: skip
+    trad_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    n_test = sim_render(d / "test", {**cam_opts, "scene": spec.scene, "trajectory": "random",
+                        "frames": test_views, "seed": spec.test_seed, "render_clean": True})  # fmt: skip
+    test = read_render_truth(d / "test")
+    primary = Scene.load(spec.scene).primary.rig.name
+    visible = sum(any(e["visible"] for e in t["elements"].values() if e.get("rig") == primary)
+                  for t in test)  # fmt: skip
+    return {"video_frames": n_video, "traditional_seconds": trad_s,
+            "test": {"views": n_test, "seed": spec.test_seed, "marker_visible": visible,
+                     "labels_sha256": sha256_rows([render_pose(t).as_vector("m") for t in test]),
+                     "seconds": time.perf_counter() - t0}}  # fmt: skip
+
+
 def part_sets(spec: ObjectSpec, out: Path, settings: dict[str, Any]) -> dict[str, Any]:
     """Calibrate, collect, render the traditional video and the test views (module doc)."""
     import shutil
+    from concurrent.futures import ProcessPoolExecutor
 
     from edge.collection.object_calibration import ObjectCalibration
     from edge.dataset import Dataset
+    from edge.pipeline import goal
+    from plugins.sim.scene import Scene
+    from plugins.sim.trajectory import make_trajectory
 
     lambdas = [float(x) for x in settings.get("lambdas") or LAMBDAS]
     target = int(settings.get("target") or TARGET_KEPT)
-    chunk = int(settings.get("chunk_frames") or CHUNK_FRAMES)
+    max_frames = int(settings.get("max_frames") or MAX_FRAMES)
     test_views = int(settings.get("test_views") or TEST_VIEWS)
     d = obj_dir(out, spec)
     for sub in ("watchpose", "watchpose-clean", "traditional", "test"):
@@ -304,44 +334,46 @@ def part_sets(spec: ObjectSpec, out: Path, settings: dict[str, Any]) -> dict[str
     config = ROOT / spec.config
     res: dict[str, Any] = {"object": spec.key, "scene": spec.scene, "config": spec.config,
                            "shells": list(SHELLS), "lambdas": lambdas, "reach": REACH,
-                           "goal_coverage": GOAL_COVERAGE, "target_kept": target,
-                           "chunk_frames": chunk}  # fmt: skip
+                           "goal_coverage": GOAL_COVERAGE, "stall_frames": STALL_FRAMES,
+                           "max_frames": max_frames, "target_kept": target}  # fmt: skip
     t0 = time.perf_counter()
     cal = d / "calibration.json"
     wp_cli(["calibrate-object", "--from-sim", spec.scene, "--tracker", "aruco", "--output",
             str(cal)])  # fmt: skip
     res["calibration_seconds"] = time.perf_counter() - t0
 
-    # the WatchPose set: a guided collection session, in chunks until the target is kept
+    # the traditional video (≥ TRAD_OVERSAMPLE × the target's frames) and the test views,
+    # in a process beside the collection
+    traj = make_trajectory(
+        "traditional", Scene.load(spec.scene).layout(), seed=spec.traditional_seed
+    )
+    fps = float(np.ceil(TRAD_OVERSAMPLE * target / traj.duration_s))
+    import multiprocessing
+
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    other = pool.submit(render_other_sets, spec, d, fps, test_views)
+
+    # the WatchPose set: one guided collection session, ended by the coverage goal
     t0 = time.perf_counter()
     host = PluginHost()
     host.register(sys.modules[__name__], name=TRUTH_SINK)
-    chunks: list[dict[str, Any]] = []
-    kept = 0
-    while kept < target and len(chunks) < MAX_CHUNKS:
-        summary = d / f"collect-summary-{len(chunks)}.json"
-        tc = time.perf_counter()
-        wp_cli(["collect", "--config", str(config), "--out", str(d / "watchpose"),
-                "--max-frames", str(chunk), "--shells", ",".join(str(x) for x in SHELLS),
-                "--lambda", ",".join(str(x) for x in lambdas),
-                "--set", f"collect.reach={REACH}",
-                "--set", f"collect.goal_coverage={GOAL_COVERAGE}",
-                "--set", f"camera.sim.seed={spec.collect_seed}",
-                "--set", "camera.sim.render_clean=true",
-                "--set", f"collect.object_calibration={cal}",
-                "--sink", "dataset", "--sink", TRUTH_SINK, "--no-live-view",
-                "--set", f"sink.{TRUTH_SINK}.path={d / 'watchpose-truth.jsonl'}",
-                "--set", f"sink.{TRUTH_SINK}.clean_dir={d / 'watchpose-clean'}",
-                "--summary-json", str(summary), *(["--resume"] if chunks else [])], host)  # fmt: skip
-        summ = json.loads(summary.read_text())
-        kept += int(summ["accepted"])
-        chunks.append({"frames": summ["processed"], "tracked": summ["tracked"],
-                       "kept": summ["accepted"], "kept_total": kept,
-                       "kept_per_shell": summ.get("kept_per_shell"),
-                       "coverage": summ.get("coverage"), "rejected": summ.get("rejected"),
-                       "fps": summ.get("fps"), "seconds": time.perf_counter() - tc})  # fmt: skip
-        log.info("%s: chunk %d: %d kept (%d in all) in %.0f s", spec.key, len(chunks),
-                 summ["accepted"], kept, chunks[-1]["seconds"])  # fmt: skip
+    goal.register(host)
+    summary = d / "collect-summary.json"
+    wp_cli(["collect", "--config", str(config), "--out", str(d / "watchpose"),
+            "--max-frames", str(max_frames), "--shells", ",".join(str(x) for x in SHELLS),
+            "--lambda", ",".join(str(x) for x in lambdas),
+            "--set", f"collect.reach={REACH}",
+            "--set", f"collect.goal_coverage={GOAL_COVERAGE}",
+            "--set", f"camera.sim.seed={spec.collect_seed}",
+            "--set", "camera.sim.render_clean=true",
+            "--set", f"collect.object_calibration={cal}",
+            "--sink", "dataset", "--sink", TRUTH_SINK, "--sink", goal.SINK_NAME,
+            "--no-live-view",
+            "--set", f"sink.{TRUTH_SINK}.path={d / 'watchpose-truth.jsonl'}",
+            "--set", f"sink.{TRUTH_SINK}.clean_dir={d / 'watchpose-clean'}",
+            "--set", f"sink.{goal.SINK_NAME}.stall_frames={STALL_FRAMES}",
+            "--summary-json", str(summary)], host)  # fmt: skip
+    summ = json.loads(summary.read_text())
     collect_s = time.perf_counter() - t0
     ds = Dataset.open(d / "watchpose", check_images=False)
     calib = ObjectCalibration.load(cal)
@@ -362,50 +394,27 @@ def part_sets(spec: ObjectSpec, out: Path, settings: dict[str, Any]) -> dict[str
         per_shell[key] = per_shell.get(key, 0) + 1
     n = len(ds.records)
     res["watchpose"] = {
-        "frames": sum(c["frames"] for c in chunks),
-        "kept": n,
-        "kept_per_shell": per_shell,
-        "chunks": chunks,
+        "frames": summ["processed"], "tracked": summ["tracked"], "kept": n,
+        "kept_per_shell": per_shell, "coverage": summ.get("coverage"),
+        "rejected": summ.get("rejected"), "fps": summ.get("fps"),
         "marker_label_error": {"position_mm": stats(pos_err), "rotation_deg": stats(rot_err)},
         "labels_sha256": sha256_rows(label_rows),
         "seconds": collect_s,
     }  # fmt: skip
-    log.info(
-        "%s: %d kept of %d frames (%.0f s)", spec.key, n, res["watchpose"]["frames"], collect_s
-    )
-
-    # the traditional capture: the video, at a frame rate giving ≥ TRAD_OVERSAMPLE × n
-    from plugins.sim.scene import Scene
-    from plugins.sim.trajectory import make_trajectory
-
+    log.info("%s: %d kept of %d frames (%.0f s; %s)", spec.key, n, summ["processed"],
+             collect_s, summ.get("end_reason"))  # fmt: skip
     t0 = time.perf_counter()
-    cam_opts = camera_options(config)
-    traj = make_trajectory(
-        "traditional", Scene.load(spec.scene).layout(), seed=spec.traditional_seed
-    )
-    fps = float(np.ceil(TRAD_OVERSAMPLE * n / traj.duration_s))
-    n_video = sim_render(d / "traditional", {**cam_opts, "scene": spec.scene,
-                         "trajectory": "traditional", "fps": fps, "seed": spec.traditional_seed,
-                         "render_clean": True})  # fmt: skip
-    pick = traditional_pick(n_video, n)
+    rendered = other.result()
+    pool.shutdown()
+    res["waited_for_renders_seconds"] = time.perf_counter() - t0
+    pick = traditional_pick(rendered["video_frames"], n)
     trad = read_render_truth(d / "traditional")
-    res["traditional"] = {"video_seconds": traj.duration_s, "fps": fps, "video_frames": n_video,
-                          "picked": len(pick),
+    res["traditional"] = {"video_seconds": traj.duration_s, "fps": fps,
+                          "video_frames": rendered["video_frames"], "picked": len(pick),
                           "labels_sha256": sha256_rows([render_pose(trad[k]).as_vector("m")
                                                          for k in pick]),
-                          "seconds": time.perf_counter() - t0}  # fmt: skip
-
-    # the test views
-    t0 = time.perf_counter()
-    n_test = sim_render(d / "test", {**cam_opts, "scene": spec.scene, "trajectory": "random",
-                        "frames": test_views, "seed": spec.test_seed, "render_clean": True})  # fmt: skip
-    test = read_render_truth(d / "test")
-    primary = Scene.load(spec.scene).primary.rig.name
-    visible = sum(any(e["visible"] for e in t["elements"].values() if e.get("rig") == primary)
-                  for t in test)  # fmt: skip
-    res["test"] = {"views": n_test, "seed": spec.test_seed, "marker_visible": visible,
-                   "labels_sha256": sha256_rows([render_pose(t).as_vector("m") for t in test]),
-                   "seconds": time.perf_counter() - t0}  # fmt: skip
+                          "seconds": rendered["traditional_seconds"]}  # fmt: skip
+    res["test"] = rendered["test"]
     return res
 
 
@@ -1114,7 +1123,7 @@ def run_part(
 def main(args: argparse.Namespace, argv: list[str]) -> int:
     lambdas = [float(x) for x in args.paper_lambdas.split(",")] if args.paper_lambdas else None
     settings = {k: v for k, v in (("lambdas", lambdas), ("target", args.paper_target),
-                ("chunk_frames", args.paper_chunk_frames),
+                ("max_frames", args.paper_max_frames),
                 ("test_views", args.paper_test_views), ("epochs", args.paper_epochs),
                 ("runs", [r for r in args.paper_runs.split(",") if r])) if v}  # fmt: skip
     run_part(args.part, args.out, force=args.force, settings=settings, argv=argv,
