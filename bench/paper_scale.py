@@ -932,10 +932,9 @@ def report(results: Path = RESULTS) -> list[str]:
     lines = ["| object | part | seconds | load before → after |", "| --- | --- | --- | --- |"]
     done: dict[str, dict[str, Any]] = {}
     for part in PARTS[:-1]:
-        f = results / f"paper-{part}.json"
-        if f.is_file():
-            done[part] = json.loads(f.read_text())
-            j = done[part]
+        loaded = load_part(part, results)
+        if loaded is not None:
+            done[part] = j = loaded
             lines.append(f"| {part.rsplit('-', 1)[0]} | {part.rsplit('-', 1)[1]} | "
                          f"{j['seconds']:.0f} | {j['load']['before'][0]:.1f} → "
                          f"{j['load']['after'][0]:.1f} |")  # fmt: skip
@@ -997,7 +996,7 @@ def regressor_tables(done: dict[str, dict[str, Any]]) -> list[str]:
         def row(
             label: str, run: str, test: str = "test_clean", runs: dict[str, Any] = runs
         ) -> str | None:
-            if run not in runs:
+            if test not in runs.get(run, {}):
                 return None
             return f"| {label} | " + summary_cells(runs[run][test]["model"])
 
@@ -1055,8 +1054,27 @@ def map_table(done: dict[str, dict[str, Any]]) -> list[str]:
 # -- driver ----------------------------------------------------------------------------
 
 
-def result_path(part: str, results: Path = RESULTS) -> Path:
-    return results / f"paper-{part}.json"
+def result_path(part: str, results: Path = RESULTS, runs: list[str] | None = None) -> Path:
+    """``paper-PART.json``; a regressor or map part run for some of its runs only
+    (``--paper-runs``) writes ``paper-PART.RUN+RUN.json``, which the report merges."""
+    return results / (f"paper-{part}.{'+'.join(runs)}.json" if runs else f"paper-{part}.json")
+
+
+def load_part(part: str, results: Path) -> dict[str, Any] | None:
+    """A part's JSON, with the runs (regressor) or maps (map) of its ``--paper-runs``
+    pieces merged in; None when none exists."""
+    main = results / f"paper-{part}.json"
+    files = ([main] if main.is_file() else []) + sorted(results.glob(f"paper-{part}.*.json"))
+    docs: list[dict[str, Any]] = [json.loads(f.read_text()) for f in files]
+    if not docs:
+        return None
+    first = docs[0]
+    for doc in docs[1:]:
+        for key in ("runs", "maps"):
+            if key in doc["results"]:
+                first["results"].setdefault(key, {}).update(doc["results"][key])
+        first["seconds"] += doc["seconds"]
+    return first
 
 
 def run_part(
@@ -1072,7 +1090,8 @@ def run_part(
     """Run ``part`` unless its JSON exists (``force``: again); returns the JSON written, or
     None when skipped. ``runner`` replaces the part's own function (tests)."""
     settings = settings or {}
-    path = result_path(part, results)
+    pieces = settings.get("runs") if part.endswith(("-regressor", "-map")) else None
+    path = result_path(part, results, pieces)
     if part == "report":
         print("\n".join(report(results)))
         return None

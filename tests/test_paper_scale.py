@@ -140,3 +140,21 @@ def test_missing_sets_regenerated_and_checked(tmp_path: Path, monkeypatch: Any) 
         (d / f).write_text("{}")
     paper_scale.ensure_sets(spec, tmp_path / "runs", tmp_path)
     assert len(seen) == 2
+
+
+def test_runs_split_into_pieces_merged_by_report(tmp_path: Path) -> None:
+    def runner(part: str, out: Path, settings: dict[str, Any]) -> dict[str, Any]:
+        return {"runs": {name: {"test_clean": {"model": _summary(mm, 2.0)}}
+                         for name, mm in (("traditional_sfm", 300.0), ("watchpose", 100.0))
+                         if name in settings["runs"]}}  # fmt: skip
+
+    for run in ("watchpose", "traditional_sfm"):
+        path = paper_scale.run_part("pump-regressor", tmp_path, settings={"runs": [run]},
+                                    results=tmp_path, runner=runner)  # fmt: skip
+        assert path == tmp_path / f"paper-pump-regressor.{run}.json"
+    # a piece done is skipped
+    assert paper_scale.run_part("pump-regressor", tmp_path, settings={"runs": ["watchpose"]},
+                                results=tmp_path, runner=runner) is None  # fmt: skip
+    merged = paper_scale.load_part("pump-regressor", tmp_path)
+    assert merged is not None and set(merged["results"]["runs"]) == {"traditional_sfm", "watchpose"}
+    assert any("3.00× location" in x for x in paper_scale.report(tmp_path))
