@@ -949,7 +949,7 @@ def report(results: Path = RESULTS) -> list[str]:
         w = r["watchpose"]
         per = w["kept_per_shell"]
         err = w["marker_label_error"]
-        lines.append(f"| {key} | {w['kept']} ({'/'.join(str(v) for v in per.values())}) | "
+        lines.append(f"| {key} | {w['kept']} ({'/'.join(str(per.get(f'{x}m', 0)) for x in SHELLS)}) | "
                      f"{w['frames']} | {fmt(err['position_mm'].get('mean'), 2)} / "
                      f"{fmt(err['rotation_deg'].get('mean'), 3)} | "
                      f"{r['traditional']['video_frames']} → {r['traditional']['picked']} | "
