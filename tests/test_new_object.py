@@ -331,7 +331,8 @@ def test_ctrl_c_exits_130_and_says_how_to_resume(tmp_path) -> None:
                 break
             time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
-        out, _err = proc.communicate(timeout=120)
+        out, _err = proc.communicate(timeout=600)  # a hang guard too (120 s ran out once
+        # in a CI run beside a demo and two other jobs)
     finally:
         proc.kill()
     assert proc.returncode == 130

@@ -18,12 +18,12 @@ Per frame (:meth:`FeatureMapEstimator.locate` → :class:`edge.localization.Pose
 **Confident** only with ≥ ``min_inliers`` inliers, an inlier RMS reprojection error ≤
 ``max_rms_px`` (pixels of a 1280-wide frame, scaled with the width), inliers spread over
 the image (their standard deviation ≥ ``min_spread`` of the width), a camera centre
-the inliers' geometry determines to ``max_position_std_m`` (at 1280 px wide; × 1280/width
-for a smaller frame, whose pixels are larger angles; predicted from the PnP
+the inliers' geometry determines to ``max_position_std_m`` (metres at any frame size: a
+smaller frame's poses are less precise and less often confident; predicted from the PnP
 Jacobian at the inliers' RMS: near-collinear inliers on a repeated stripe fail it), at
 least ``min_inlier_ratio`` of the final pass's matches as inliers (a pose 236 mm off on a
 brick wall had 45 %, the correct ones of the same run ≥ 58 %), a camera centre that
-moves by ≤ ``max_halves_m`` (× 1280/width likewise) when the pose is refined on any half
+moves by ≤ ``max_halves_m`` (metres likewise) when the pose is refined on any half
 of the inliers alone (left, right, top, bottom: a wrong pose that a patch of the map
 agrees with moves; :meth:`~plugins.feature_map.localizer.Solution.halves_disagreement_m`)
 and, where a regressor's prior exists, within ``prior_max_m`` / ``prior_max_deg`` of it.
@@ -309,15 +309,17 @@ class FeatureMapEstimator:
     ) -> PoseEstimate:
         pose = sol.pose()
         scale = max(intr.width / 1280.0, 1.0)  # coarse pyramid levels: ≥ 1 px at any size
-        px = max(1280.0 / intr.width, 1.0)  # a smaller frame's pixel is a larger angle
         spread = float(np.sqrt(np.mean(np.var(sol.xy, axis=0)))) / intr.width
         confident = (
             sol.inliers >= self.min_inliers
             and sol.rms_px <= self.max_rms_px * scale
             and spread >= self.min_spread
             and sol.inliers >= self.min_inlier_ratio * sol.matches
-            and sol.position_std_m(self.map.points, intr) <= self.max_position_std_m * px
-            and sol.halves_disagreement_m(self.map.points, intr) <= self.max_halves_m * px
+            # in metres whatever the frame's size: a smaller frame's pose is less
+            # precise and is confident less often (a 640×480 view of one flat patch, σ
+            # 5.8 mm, was 74 mm off)
+            and sol.position_std_m(self.map.points, intr) <= self.max_position_std_m
+            and sol.halves_disagreement_m(self.map.points, intr) <= self.max_halves_m
         )
         if confident and prior is not None:
             far = float(np.linalg.norm(pose.position - prior.position)) > self.prior_max_m
