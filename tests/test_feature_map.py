@@ -92,8 +92,9 @@ def test_heldout_views_localize_to_millimetres(built) -> None:
         confident += 1
         pos.append(1000 * np.linalg.norm(e.pose.position - truth.position))
         rot.append(rotation_error_deg(e.pose.quaternion, truth.quaternion))
-    # measured: 12 of 20 confident, mean 3.5 mm / 0.22°, worst 6.2 mm (the others have no
-    # mapping view near enough, or too few inliers to be sure)
+    # measured: 11 of 20 confident, mean 4.2 mm, worst 8.8 mm (the others have no mapping
+    # view near enough, or too few inliers to be sure; one, a flat patch 74 mm off, passed
+    # while the σ gate was scaled by 1280/width)
     assert confident >= 10, f"only {confident}/20 confident"
     assert np.mean(pos) <= 10.0 and np.mean(rot) <= 1.0, (np.mean(pos), np.mean(rot))
     assert max(pos) <= 50.0 and max(rot) <= 5.0  # no confident pose is far off
