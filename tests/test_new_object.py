@@ -321,9 +321,13 @@ def test_ctrl_c_exits_130_and_says_how_to_resume(tmp_path) -> None:
     work = tmp_path / "work"
     argv = ["new-object", "ctrlc", "--work", str(work), "--registry", str(tmp_path / "reg"),
             *MINI[:6], "--max-collect-frames", "3000"]  # fmt: skip
+    # Ctrl-C as a terminal delivers it: a test run started in the background of a
+    # non-interactive shell (a CI script's `cmd &`) hands its children SIGINT ignored, and
+    # Python then keeps ignoring it (the collection ran its 3000 frames, twice)
     proc = subprocess.Popen([sys.executable, "-m", "edge.cli", "--log-level", "warning", *argv],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)  # fmt: skip
+                            text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     deadline = time.monotonic() + 600  # a guard against a hang, not a measurement
     try:
         while time.monotonic() < deadline and proc.poll() is None:
@@ -331,8 +335,7 @@ def test_ctrl_c_exits_130_and_says_how_to_resume(tmp_path) -> None:
                 break
             time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
-        out, _err = proc.communicate(timeout=600)  # a hang guard too (120 s ran out once
-        # in a CI run beside a demo and two other jobs)
+        out, _err = proc.communicate(timeout=120)
     finally:
         proc.kill()
     assert proc.returncode == 130
