@@ -184,15 +184,14 @@ def point_index(descriptors: np.ndarray, binary: bool) -> cv2.DescriptorMatcher:
     index: cv2.DescriptorMatcher
     if len(rows) <= EXACT_MAX_POINTS:
         index = cv2.BFMatcher(cv2.NORM_HAMMING if binary else cv2.NORM_L2)
-    elif binary:
-        cv2.setRNGSeed(0)
-        params: dict[str, bool | int | float | str] = {
-            "algorithm": 6, "table_number": 12, "key_size": 20, "multi_probe_level": 0,
-        }  # fmt: skip
-        index = cv2.FlannBasedMatcher(params, {"checks": 32})
     else:
-        cv2.setRNGSeed(0)
-        index = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64})
+        params: dict[str, bool | int | float | str] = (
+            {"algorithm": 6, "table_number": 12, "key_size": 20, "multi_probe_level": 0}
+            if binary
+            else {"algorithm": 1, "trees": 4}
+        )
+        index = cv2.FlannBasedMatcher(params, {"checks": 32 if binary else 64})
+        cv2.setRNGSeed(0)  # train() draws the hash functions (the trees)
     index.add([rows])
     index.train()
     return index
